@@ -1,0 +1,286 @@
+//! The two rigs behind one enum: names, task axes, strategies, nominal kinematics.
+
+use crate::{mapaman, rrr3, KinError};
+use trajectories::{Axis, TaskFrame, Trajectory, Unit};
+
+/// Which rig.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RigKind {
+    /// MaPaMan-I-like roll–pitch–heave platform.
+    Mapaman,
+    /// Planar 3-RRR manipulator.
+    Rrr3,
+}
+
+/// A control strategy of the papers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Strategy {
+    /// PD on the motor encoders (MaPaMan-I eq. 1; 3-RRR without the outer loop).
+    Single,
+    /// MaPaMan-I: outer PD on the rocker encoders (eq. 2). 3-RRR: integral outer loop on the
+    /// joint error from inverse kinematics of the tablet's (x, y) (eqs. 6–7).
+    Dual,
+    /// MaPaMan-I: task-space PI on FK(rocker, strut), through IK, then the dual loop (eqs. 3–5).
+    DoubleDual,
+}
+
+impl Strategy {
+    /// The public name (`single`, `dual`, `double-dual`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Single => "single",
+            Strategy::Dual => "dual",
+            Strategy::DoubleDual => "double-dual",
+        }
+    }
+}
+
+impl RigKind {
+    /// Every rig.
+    pub const ALL: [RigKind; 2] = [RigKind::Mapaman, RigKind::Rrr3];
+
+    /// The public name (`mapaman`, `rrr3`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RigKind::Mapaman => "mapaman",
+            RigKind::Rrr3 => "rrr3",
+        }
+    }
+
+    /// Parses a public rig name.
+    pub fn from_name(s: &str) -> Option<RigKind> {
+        RigKind::ALL.into_iter().find(|r| r.name() == s)
+    }
+
+    /// The strategies this rig supports, simplest first.
+    pub fn strategies(self) -> &'static [Strategy] {
+        match self {
+            RigKind::Mapaman => &[Strategy::Single, Strategy::Dual, Strategy::DoubleDual],
+            RigKind::Rrr3 => &[Strategy::Single, Strategy::Dual],
+        }
+    }
+
+    /// Parses a strategy name of this rig, or says which names it has.
+    pub fn strategy(self, name: &str) -> Result<Strategy, String> {
+        self.strategies()
+            .iter()
+            .copied()
+            .find(|s| s.name() == name)
+            .ok_or_else(|| {
+                let names: Vec<&str> = self.strategies().iter().map(|s| s.name()).collect();
+                format!(
+                    "unknown strategy `{name}` for rig {}; it has: {}",
+                    self.name(),
+                    names.join(", ")
+                )
+            })
+    }
+
+    /// Task axes and home, for trajectory generators.
+    pub fn frame(self) -> TaskFrame {
+        match self {
+            RigKind::Mapaman => TaskFrame {
+                rig: "mapaman",
+                axes: [
+                    Axis {
+                        name: "roll_deg",
+                        unit: Unit::Deg,
+                    },
+                    Axis {
+                        name: "pitch_deg",
+                        unit: Unit::Deg,
+                    },
+                    Axis {
+                        name: "heave_mm",
+                        unit: Unit::Mm,
+                    },
+                ],
+                home: mapaman::Geometry::default().home(),
+            },
+            RigKind::Rrr3 => TaskFrame {
+                rig: "rrr3",
+                axes: [
+                    Axis {
+                        name: "x_mm",
+                        unit: Unit::Mm,
+                    },
+                    Axis {
+                        name: "y_mm",
+                        unit: Unit::Mm,
+                    },
+                    Axis {
+                        name: "alpha_deg",
+                        unit: Unit::Deg,
+                    },
+                ],
+                home: rrr3::Geometry::default().home(),
+            },
+        }
+    }
+}
+
+/// A rig's kinematics (nominal for the controller, perturbed inside the plant).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kinematics {
+    /// MaPaMan-I-like platform.
+    Mapaman(mapaman::Geometry),
+    /// Planar 3-RRR.
+    Rrr3(rrr3::Geometry),
+}
+
+/// Task-space soft limits of the MaPaMan rig around home: roll, pitch (rad), heave (m).
+pub const MAPAMAN_TASK_LIMITS: [f64; 3] = [
+    20.0 * std::f64::consts::PI / 180.0,
+    15.0 * std::f64::consts::PI / 180.0,
+    0.03,
+];
+
+/// Why a trajectory is refused for a rig.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("at t = {t_s:.3} s ({axis}): {reason}")]
+pub struct PathError {
+    /// Time of the first offending sample, s.
+    pub t_s: f64,
+    /// The axis or leg concerned, as a user reads it (e.g. `roll_deg = 25.0`, `leg 2`).
+    pub axis: String,
+    /// Why, as a sentence fragment.
+    pub reason: String,
+}
+
+impl Kinematics {
+    /// The nominal kinematics of a rig.
+    pub fn nominal(kind: RigKind) -> Kinematics {
+        match kind {
+            RigKind::Mapaman => Kinematics::Mapaman(mapaman::Geometry::default()),
+            RigKind::Rrr3 => Kinematics::Rrr3(rrr3::Geometry::default()),
+        }
+    }
+
+    /// Which rig.
+    pub fn kind(&self) -> RigKind {
+        match self {
+            Kinematics::Mapaman(_) => RigKind::Mapaman,
+            Kinematics::Rrr3(_) => RigKind::Rrr3,
+        }
+    }
+
+    /// Joint (motor-side link) targets for a task pose, unchecked.
+    pub fn ik(&self, x: [f64; 3]) -> Result<[f64; 3], KinError> {
+        match self {
+            Kinematics::Mapaman(g) => g.ik_crank(x),
+            Kinematics::Rrr3(g) => g.ik(x),
+        }
+    }
+
+    /// Home pose.
+    pub fn home(&self) -> [f64; 3] {
+        match self {
+            Kinematics::Mapaman(g) => g.home(),
+            Kinematics::Rrr3(g) => g.home(),
+        }
+    }
+
+    /// Checks one pose against the workspace, its limits and singularities.
+    pub fn check_pose(&self, x: [f64; 3]) -> Result<[f64; 3], String> {
+        let frame = self.kind().frame();
+        let err = |e: KinError| e.to_string();
+        match self {
+            Kinematics::Mapaman(g) => {
+                for k in 0..3 {
+                    let off = x[k] - g.home()[k];
+                    if off.abs() > MAPAMAN_TASK_LIMITS[k] {
+                        let unit = frame.axes[k].unit;
+                        return Err(format!(
+                            "{} is {:.1} {} from home, beyond the rig's ±{:.0} {}",
+                            frame.axes[k].name,
+                            unit.from_si(off),
+                            unit.name(),
+                            unit.from_si(MAPAMAN_TASK_LIMITS[k]),
+                            unit.name()
+                        ));
+                    }
+                }
+                g.ik_checked(x).map(|j| j.crank).map_err(err)
+            }
+            Kinematics::Rrr3(g) => g.ik_checked(x).map_err(err),
+        }
+    }
+
+    /// Checks every sample of a trajectory and plans it: the error names the first offending
+    /// time and axis; the plan carries the joint targets of every sample, so that no control
+    /// tick has to solve the inverse kinematics of the desired pose again.
+    pub fn plan(&self, tr: &Trajectory) -> Result<Plan, PathError> {
+        let mut joints = Vec::with_capacity(tr.samples.len());
+        let frame = self.kind().frame();
+        let describe = |x: &[f64; 3]| -> String {
+            frame
+                .axes
+                .iter()
+                .zip(x)
+                .map(|(a, v)| format!("{} = {:.2}", a.name, a.unit.from_si(*v)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let mut prev: Option<[f64; 3]> = None;
+        for (k, x) in tr.samples.iter().enumerate() {
+            let t_s = k as f64 * tr.dt;
+            let th = self.check_pose(*x).map_err(|reason| PathError {
+                t_s,
+                axis: describe(x),
+                reason,
+            })?;
+            if let Some(p) = prev {
+                // A branch flip shows up as a joint jump between neighbouring samples.
+                for i in 0..3 {
+                    if (th[i] - p[i]).abs() > 0.5 {
+                        return Err(PathError {
+                            t_s,
+                            axis: format!("leg {}", i + 1),
+                            reason: "the joint would jump (the path crosses a branch or a \
+                                     step is too large for the rig)"
+                                .into(),
+                        });
+                    }
+                }
+            }
+            prev = Some(th);
+            joints.push(th);
+        }
+        Ok(Plan {
+            traj: tr.clone(),
+            joints,
+        })
+    }
+}
+
+/// A checked trajectory with the joint targets of its samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The task-space trajectory.
+    pub traj: Trajectory,
+    /// `joints[k]` = IK(`traj.samples[k]`), nominal kinematics.
+    pub joints: Vec<[f64; 3]>,
+}
+
+impl Plan {
+    /// Desired task pose and joint targets at time `t` (s), linearly interpolated between
+    /// samples (exact at the samples), held at both ends. Does not allocate.
+    pub fn setpoint(&self, t: f64) -> ([f64; 3], [f64; 3]) {
+        let n = self.joints.len();
+        let x = t / self.traj.dt;
+        if n == 0 || x.is_nan() || x <= 0.0 {
+            return (
+                self.traj.at(0.0),
+                self.joints.first().copied().unwrap_or_default(),
+            );
+        }
+        let k = x.floor();
+        let i = k as usize;
+        if i + 1 >= n {
+            return (self.traj.at(t), self.joints[n - 1]);
+        }
+        let f = x - k;
+        let (a, b) = (self.joints[i], self.joints[i + 1]);
+        (self.traj.at(t), [0, 1, 2].map(|j| a[j] + f * (b[j] - a[j])))
+    }
+}

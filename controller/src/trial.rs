@@ -1,0 +1,432 @@
+//! Trials on the simulated plant, as fast as the machine allows, with the papers' metrics.
+//!
+//! A trial is `repeats` runs of one strategy on one trajectory. Each run gets a fresh plant of
+//! the same build (same fabrication errors) and its own seed (noise, encoder phases, IMU bias).
+//! Before the trajectory's clock starts the rig holds its start pose for [`SETTLE_S`] with the
+//! controller running, as a real rig holds position before a run. Metrics per error source and
+//! axis are max |e| and RMS e over the trajectory's measure window, then averaged over runs,
+//! as the papers report them.
+
+use crate::params::PlantParams;
+use crate::plant::{Plant, PlantError, Truth};
+use crate::rig::{Plan, RigKind, Strategy};
+use crate::sensors::SensorFrame;
+use crate::strategy::{ControlOutput, Controller, Gains};
+use trajectories::Unit;
+
+/// Hold time before each run, s.
+pub const SETTLE_S: f64 = 1.0;
+
+/// An error source: where the "measured" pose comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    /// FK of the link-side encoders (MaPaMan-I rocker + strut).
+    Computed,
+    /// The end-effector IMU (MaPaMan-I).
+    Imu,
+    /// The digitiser tablet (3-RRR).
+    Tablet,
+    /// The simulated plant's true pose.
+    Truth,
+}
+
+impl Source {
+    /// The public name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Computed => "computed",
+            Source::Imu => "imu",
+            Source::Tablet => "tablet",
+            Source::Truth => "truth",
+        }
+    }
+}
+
+/// A metric channel: an axis (or the path error) of a source.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Channel {
+    /// Public name with unit (`roll_deg`, `path_mm`).
+    pub name: &'static str,
+    /// Edge unit.
+    pub unit: Unit,
+}
+
+const fn ch(name: &'static str, unit: Unit) -> Channel {
+    Channel { name, unit }
+}
+
+/// The error sources of a rig and their channels, in report order.
+pub fn sources(kind: RigKind) -> &'static [(Source, &'static [Channel])] {
+    const RP: [Channel; 3] = [
+        ch("roll_deg", Unit::Deg),
+        ch("pitch_deg", Unit::Deg),
+        ch("heave_mm", Unit::Mm),
+    ];
+    const XY: [Channel; 4] = [
+        ch("x_mm", Unit::Mm),
+        ch("y_mm", Unit::Mm),
+        ch("alpha_deg", Unit::Deg),
+        ch("path_mm", Unit::Mm),
+    ];
+    const TAB: [Channel; 3] = [
+        ch("x_mm", Unit::Mm),
+        ch("y_mm", Unit::Mm),
+        ch("path_mm", Unit::Mm),
+    ];
+    const IMU: [Channel; 2] = [ch("roll_deg", Unit::Deg), ch("pitch_deg", Unit::Deg)];
+    const MAPAMAN: [(Source, &[Channel]); 3] = [
+        (Source::Computed, &RP),
+        (Source::Imu, &IMU),
+        (Source::Truth, &RP),
+    ];
+    const RRR3: [(Source, &[Channel]); 2] = [(Source::Tablet, &TAB), (Source::Truth, &XY)];
+    match kind {
+        RigKind::Mapaman => &MAPAMAN,
+        RigKind::Rrr3 => &RRR3,
+    }
+}
+
+/// Max and RMS of an error, SI.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stat {
+    /// max |e|.
+    pub max: f64,
+    /// √(mean e²).
+    pub rms: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Acc {
+    sum_sq: f64,
+    max: f64,
+    n: u64,
+}
+
+impl Acc {
+    #[inline]
+    fn add(&mut self, e: f64) {
+        self.sum_sq += e * e;
+        self.max = self.max.max(e.abs());
+        self.n += 1;
+    }
+    fn stat(&self) -> Stat {
+        Stat {
+            max: self.max,
+            rms: if self.n > 0 {
+                (self.sum_sq / self.n as f64).sqrt()
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+/// Accumulates the metrics of one run, tick by tick. Fixed size, no allocation.
+#[derive(Debug, Clone)]
+pub struct MetricsAcc {
+    kind: RigKind,
+    acc: [[Acc; 4]; 3],
+    imu_seq: u64,
+    tablet_seq: u64,
+}
+
+impl MetricsAcc {
+    /// An empty accumulator.
+    pub fn new(kind: RigKind) -> Self {
+        MetricsAcc {
+            kind,
+            acc: [[Acc::default(); 4]; 3],
+            imu_seq: 0,
+            tablet_seq: 0,
+        }
+    }
+
+    /// Adds one tick: desired pose now, the sensors, the controller's output, the truth.
+    /// `desired_at` gives the desired pose at an earlier time (for delayed sensor samples).
+    pub fn add(
+        &mut self,
+        x_d: [f64; 3],
+        frame: &SensorFrame,
+        out: &ControlOutput,
+        truth: Option<&Truth>,
+        desired_at: impl Fn(f64) -> [f64; 3],
+    ) {
+        match self.kind {
+            RigKind::Mapaman => {
+                if let Some(x) = out.x_fb {
+                    for k in 0..3 {
+                        self.acc[0][k].add(x_d[k] - x[k]);
+                    }
+                }
+                if let Some(imu) = frame.imu {
+                    if imu.seq != self.imu_seq {
+                        self.imu_seq = imu.seq;
+                        let d = desired_at(imu.t);
+                        for k in 0..2 {
+                            self.acc[1][k].add(d[k] - imu.value[k]);
+                        }
+                    }
+                }
+                if let Some(t) = truth {
+                    for k in 0..3 {
+                        self.acc[2][k].add(x_d[k] - t.pose[k]);
+                    }
+                }
+            }
+            RigKind::Rrr3 => {
+                if let Some(tab) = frame.tablet {
+                    if tab.seq != self.tablet_seq {
+                        self.tablet_seq = tab.seq;
+                        let d = desired_at(tab.t);
+                        let (ex, ey) = (d[0] - tab.value[0], d[1] - tab.value[1]);
+                        self.acc[0][0].add(ex);
+                        self.acc[0][1].add(ey);
+                        self.acc[0][2].add(ex.hypot(ey));
+                    }
+                }
+                if let Some(t) = truth {
+                    let e = [0, 1, 2].map(|k| x_d[k] - t.pose[k]);
+                    for k in 0..3 {
+                        self.acc[1][k].add(e[k]);
+                    }
+                    self.acc[1][3].add(e[0].hypot(e[1]));
+                }
+            }
+        }
+    }
+
+    /// The run's metrics.
+    pub fn finish(&self) -> Metrics {
+        let mut m = Metrics::default();
+        for (si, (src, chans)) in sources(self.kind).iter().enumerate() {
+            let stats = chans
+                .iter()
+                .enumerate()
+                .filter(|_| self.acc[si].iter().any(|a| a.n > 0))
+                .map(|(k, c)| (*c, self.acc[si][k].stat()))
+                .collect::<Vec<_>>();
+            if !stats.is_empty() {
+                m.sources.push((*src, stats));
+            }
+        }
+        m
+    }
+}
+
+/// Metrics of a run or of a trial (averaged over its runs). SI units.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Metrics {
+    /// Per source, per channel.
+    pub sources: Vec<(Source, Vec<(Channel, Stat)>)>,
+}
+
+impl Metrics {
+    /// The stat of a source's channel.
+    pub fn get(&self, src: Source, channel: &str) -> Option<Stat> {
+        self.sources
+            .iter()
+            .find(|(s, _)| *s == src)
+            .and_then(|(_, c)| c.iter().find(|(c, _)| c.name == channel))
+            .map(|(_, s)| *s)
+    }
+
+    /// The mean of several runs' metrics (each max and RMS averaged, as the papers do).
+    pub fn mean(runs: &[Metrics]) -> Metrics {
+        let Some(first) = runs.first() else {
+            return Metrics::default();
+        };
+        let mut out = first.clone();
+        let n = runs.len() as f64;
+        for (si, (_, chans)) in out.sources.iter_mut().enumerate() {
+            for (ci, (_, stat)) in chans.iter_mut().enumerate() {
+                let (mut mx, mut rms) = (0.0, 0.0);
+                for r in runs {
+                    let s = r.sources[si].1[ci].1;
+                    mx += s.max;
+                    rms += s.rms;
+                }
+                *stat = Stat {
+                    max: mx / n,
+                    rms: rms / n,
+                };
+            }
+        }
+        out
+    }
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct TrialSpec {
+    /// The rig.
+    pub kind: RigKind,
+    /// The strategy.
+    pub strategy: Strategy,
+    /// Its gains.
+    pub gains: Gains,
+    /// The plant's parameters.
+    pub params: PlantParams,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Runs.
+    pub repeats: u32,
+    /// Base seed; run k uses [`run_seed`]`(seed, k)`.
+    pub seed: u64,
+}
+
+/// One recorded tick of a run (for sample series and plots). SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Trajectory time, s.
+    pub t: f64,
+    /// Desired pose.
+    pub x_d: [f64; 3],
+    /// The sensors.
+    pub frame: SensorFrame,
+    /// The controller's output.
+    pub out: ControlOutput,
+    /// The plant's truth.
+    pub truth: Truth,
+}
+
+/// Result of a trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialResult {
+    /// Averaged metrics.
+    pub metrics: Metrics,
+    /// Each run's metrics.
+    pub runs: Vec<Metrics>,
+    /// Simulated time over all runs (settling excluded), s.
+    pub simulated_s: f64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+}
+
+/// Why a trial stopped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrialError {
+    /// The plant could not go on.
+    #[error("run {run}: {source} (at t = {t_s:.3} s)")]
+    Plant {
+        /// 0-based run.
+        run: u32,
+        /// Trajectory time, s.
+        t_s: f64,
+        /// Why.
+        source: PlantError,
+    },
+    /// The controller's kinematics failed.
+    #[error("run {run}: the controller's kinematics failed at t = {t_s:.3} s: {source}")]
+    Control {
+        /// 0-based run.
+        run: u32,
+        /// Trajectory time, s.
+        t_s: f64,
+        /// Why.
+        source: crate::KinError,
+    },
+    /// Cancelled by the caller.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// The seed of run `k` of a trial seeded `seed` (SplitMix64 of the pair, so runs are
+/// independent and the same pair always gives the same run).
+pub fn run_seed(seed: u64, k: u32) -> u64 {
+    let mut z = seed.wrapping_add(0x9e37_79b9_7f4a_7c15u64.wrapping_mul(u64::from(k) + 1));
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Runs one run of a trial; `each` sees every tick inside the trajectory (return `false` to
+/// cancel).
+pub fn run_once(
+    spec: &TrialSpec,
+    plan: &Plan,
+    run: u32,
+    mut each: impl FnMut(&Sample) -> bool,
+) -> Result<Metrics, TrialError> {
+    let seed = run_seed(spec.seed, run);
+    let mut plant = Plant::new(spec.kind, spec.params, seed, spec.rate_hz).map_err(|source| {
+        TrialError::Plant {
+            run,
+            t_s: 0.0,
+            source,
+        }
+    })?;
+    let mut ctl = Controller::new(
+        spec.kind,
+        spec.strategy,
+        spec.gains,
+        spec.rate_hz,
+        spec.params.drive.v_max,
+    );
+    let mut acc = MetricsAcc::new(spec.kind);
+    let dt = 1.0 / spec.rate_hz;
+    let settle = (SETTLE_S * spec.rate_hz).round() as u64;
+    let traj = &plan.traj;
+    let ticks = (traj.duration() * spec.rate_hz).round() as u64 + 1;
+    for k in 0..settle + ticks {
+        let t = (k as f64 - settle as f64) * dt;
+        let (x_d, theta_d) = plan.setpoint(t.max(0.0));
+        let mut frame = plant.sense();
+        // The controller and the sensors' time stamps run on trajectory time.
+        frame.t = t;
+        if let Some(i) = frame.imu.as_mut() {
+            i.t -= SETTLE_S;
+        }
+        if let Some(i) = frame.tablet.as_mut() {
+            i.t -= SETTLE_S;
+        }
+        let out = ctl
+            .tick(x_d, theta_d, &frame)
+            .map_err(|source| TrialError::Control {
+                run,
+                t_s: t,
+                source,
+            })?;
+        if k >= settle {
+            let truth = plant.truth();
+            if traj.in_measure(t) {
+                acc.add(x_d, &frame, &out, Some(&truth), |ts| traj.at(ts));
+            }
+            let sample = Sample {
+                t,
+                x_d,
+                frame,
+                out,
+                truth,
+            };
+            if !each(&sample) {
+                return Err(TrialError::Cancelled);
+            }
+        }
+        plant.step(out.u).map_err(|source| TrialError::Plant {
+            run,
+            t_s: t,
+            source,
+        })?;
+    }
+    Ok(acc.finish())
+}
+
+/// Runs a whole trial; `progress(done_runs, total)` is called after each run.
+pub fn run_trial(
+    spec: &TrialSpec,
+    plan: &Plan,
+    mut progress: impl FnMut(u32, u32),
+) -> Result<TrialResult, TrialError> {
+    let t0 = std::time::Instant::now();
+    let mut runs = Vec::with_capacity(spec.repeats as usize);
+    for r in 0..spec.repeats {
+        runs.push(run_once(spec, plan, r, |_| true)?);
+        progress(r + 1, spec.repeats);
+    }
+    Ok(TrialResult {
+        metrics: Metrics::mean(&runs),
+        runs,
+        simulated_s: plan.traj.duration() * f64::from(spec.repeats),
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}

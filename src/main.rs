@@ -1,0 +1,21 @@
+//! `labconsole`: the lab console's one binary. Thin glue: parse the command line into a plain,
+//! validated config, then run it. The reusable parts are the library crates.
+
+mod cli;
+mod report;
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match cli::main() {
+        Ok(code) => code,
+        Err(cli::CliError::Usage(msg)) => {
+            eprintln!("labconsole: {msg}");
+            ExitCode::from(2)
+        }
+        Err(cli::CliError::Failed(msg)) => {
+            eprintln!("labconsole: {msg}");
+            ExitCode::from(1)
+        }
+    }
+}

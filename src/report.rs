@@ -1,0 +1,254 @@
+//! Metrics at the edge: the `--json` document of INTERFACE.md and the paper-style tables, with
+//! the papers' reference values beside ours. SI → degrees and millimetres happens here.
+
+use crate::cli::Experiment;
+use controller::rig::{RigKind, Strategy};
+use controller::trial::{sources, Metrics, Source, TrialResult};
+use serde_json::{json, Map, Value};
+use std::fmt::Write as _;
+use trajectories::Spec;
+
+/// A paper's value for (strategy, source, channel): (max, rms), edge units.
+// Table V's max heave error is 3.14 mm; it is a measurement, not an approximation of π.
+#[allow(clippy::approx_constant)]
+fn paper(exp: &Experiment, s: Strategy, src: Source, channel: &str) -> Option<(f64, f64)> {
+    match exp.kind {
+        RigKind::Mapaman => {
+            if !matches!(exp.spec, Spec::Bicycle8 { .. }) {
+                return None;
+            }
+            // MaPaMan-I paper, Tables III (single), IV (dual), V (double dual).
+            let (max, rms): ([f64; 3], [f64; 3]) = match (s, src) {
+                (Strategy::Single, Source::Computed) => ([3.01, 2.27, 4.00], [1.32, 0.83, 1.92]),
+                (Strategy::Dual, Source::Computed) => ([2.66, 1.91, 3.40], [1.01, 0.60, 1.51]),
+                (Strategy::DoubleDual, Source::Computed) => {
+                    ([2.19, 2.43, 3.14], [0.49, 0.49, 0.62])
+                }
+                (Strategy::Single, Source::Imu) => ([5.43, 3.98, f64::NAN], [2.51, 1.02, f64::NAN]),
+                (Strategy::Dual, Source::Imu) => ([4.63, 3.89, f64::NAN], [2.13, 1.14, f64::NAN]),
+                (Strategy::DoubleDual, Source::Imu) => {
+                    ([3.97, 4.22, f64::NAN], [1.66, 1.63, f64::NAN])
+                }
+                _ => return None,
+            };
+            let k = ["roll_deg", "pitch_deg", "heave_mm"]
+                .iter()
+                .position(|c| *c == channel)?;
+            Some((max[k], rms[k])).filter(|v| v.0.is_finite())
+        }
+        RigKind::Rrr3 => {
+            let Spec::Circle {
+                radius_mm,
+                speed_mm_s,
+                ..
+            } = exp.spec
+            else {
+                return None;
+            };
+            if src != Source::Tablet || channel != "path_mm" {
+                return None;
+            }
+            // 3-RRR paper, Table 1: (radius mm, speed mm/s) -> (no correction, dual loop),
+            // each (RMS, max) in mm, averaged over ten runs.
+            let table = [
+                ((80.0, 21.0), (4.71, 8.69), (0.37, 1.22)),
+                ((40.0, 21.0), (2.57, 4.80), (0.45, 1.21)),
+                ((80.0, 42.0), (4.72, 8.87), (0.58, 2.11)),
+                ((40.0, 42.0), (3.47, 6.32), (1.02, 2.09)),
+            ];
+            let (_, no, yes) = table
+                .iter()
+                .find(|((r, v), _, _)| *r == radius_mm && *v == speed_mm_s)?;
+            let (rms, max) = if s == Strategy::Single { *no } else { *yes };
+            Some((max, rms))
+        }
+    }
+}
+
+/// Improvement of `x` over `base` in percent (positive = smaller error).
+fn improvement(base: f64, x: f64) -> f64 {
+    if base > 0.0 {
+        100.0 * (base - x) / base
+    } else {
+        0.0
+    }
+}
+
+fn metrics_json(m: &Metrics) -> Value {
+    let mut out = Map::new();
+    for (src, chans) in &m.sources {
+        let mut c = Map::new();
+        for (ch, st) in chans {
+            c.insert(
+                ch.name.into(),
+                json!({"max": round(ch.unit.from_si(st.max)), "rms": round(ch.unit.from_si(st.rms))}),
+            );
+        }
+        out.insert(src.name().into(), Value::Object(c));
+    }
+    Value::Object(out)
+}
+
+fn improvement_json(base: &Metrics, m: &Metrics) -> Value {
+    let mut out = Map::new();
+    for (src, chans) in &m.sources {
+        let mut c = Map::new();
+        for (ch, st) in chans {
+            let b = base.get(*src, ch.name).unwrap_or_default();
+            c.insert(
+                ch.name.into(),
+                json!({"max": round(improvement(b.max, st.max)), "rms": round(improvement(b.rms, st.rms))}),
+            );
+        }
+        out.insert(src.name().into(), Value::Object(c));
+    }
+    Value::Object(out)
+}
+
+/// Rounds to 6 significant decimals, so documents are stable and readable.
+fn round(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+/// The `--json` document (INTERFACE.md, "Metrics").
+pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> String {
+    let base = results
+        .iter()
+        .find(|(s, _)| *s == Strategy::Single)
+        .map(|(_, r)| r.metrics.clone());
+    let mut strategies = Map::new();
+    for (s, r) in results {
+        let mut o = Map::new();
+        o.insert("metrics".into(), metrics_json(&r.metrics));
+        if let Some(b) = &base {
+            o.insert("improvement_pct".into(), improvement_json(b, &r.metrics));
+        }
+        o.insert("simulated_s".into(), json!(round(r.simulated_s)));
+        o.insert("wall_s".into(), json!(round(r.wall_s)));
+        o.insert(
+            "realtime_factor".into(),
+            json!(round(r.simulated_s / r.wall_s.max(1e-9))),
+        );
+        strategies.insert(s.name().into(), Value::Object(o));
+    }
+    let doc = json!({
+        "rig": exp.kind.name(),
+        "trajectory": exp.plan.traj.name,
+        "repeats": exp.repeats,
+        "seed": exp.seed,
+        "rate_hz": exp.rate_hz,
+        "strategies": strategies,
+    });
+    serde_json::to_string_pretty(&doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+}
+
+fn source_title(src: Source) -> &'static str {
+    match src {
+        Source::Computed => "computed: FK of the rocker + strut encoders",
+        Source::Imu => "imu: end-effector IMU (evaluation only)",
+        Source::Tablet => "tablet: digitiser (x, y)",
+        Source::Truth => "truth: the simulated plant's true pose",
+    }
+}
+
+/// The paper-style tables; `compare` adds the improvement over single-loop.
+pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bool) -> String {
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "rig {} | trajectory {} | {} runs per strategy, averaged | seed {} | {} Hz",
+        exp.kind.name(),
+        exp.plan.traj.name,
+        exp.repeats,
+        exp.seed,
+        exp.rate_hz
+    );
+    let _ = writeln!(
+        o,
+        "[in brackets: the paper's value; MaPaMan-I paper Tables III-V, 3-RRR paper Table 1]"
+    );
+    let base = results
+        .iter()
+        .find(|(s, _)| *s == Strategy::Single)
+        .map(|(_, r)| r.metrics.clone());
+    for (src, chans) in sources(exp.kind) {
+        let _ = writeln!(o, "\n{}", source_title(*src));
+        let mut head = format!("{:<12}", "max error");
+        for c in chans.iter() {
+            let _ = write!(head, " {:>16}", c.name);
+        }
+        let _ = write!(head, "   |{:<10}", " RMS error");
+        for c in chans.iter() {
+            let _ = write!(head, " {:>16}", c.name);
+        }
+        let _ = writeln!(o, "{head}");
+        for (s, r) in results {
+            let mut row = format!("{:<12}", s.name());
+            for pass in 0..2 {
+                if pass == 1 {
+                    let _ = write!(row, "   |{:<10}", "");
+                }
+                for c in chans.iter() {
+                    let st = r.metrics.get(*src, c.name).unwrap_or_default();
+                    let v = c.unit.from_si(if pass == 0 { st.max } else { st.rms });
+                    let cell = match paper(exp, *s, *src, c.name) {
+                        Some((pm, pr)) => {
+                            format!("{v:.2} [{:.2}]", if pass == 0 { pm } else { pr })
+                        }
+                        None => format!("{v:.3}"),
+                    };
+                    let _ = write!(row, " {cell:>16}");
+                }
+            }
+            let _ = writeln!(o, "{row}");
+        }
+        if let (true, Some(b)) = (compare, &base) {
+            for (s, r) in results.iter().filter(|(s, _)| *s != Strategy::Single) {
+                let mut row = format!("{:<12}", format!("{} %", s.name()));
+                for pass in 0..2 {
+                    if pass == 1 {
+                        let _ = write!(row, "   |{:<10}", "");
+                    }
+                    for c in chans.iter() {
+                        let st = r.metrics.get(*src, c.name).unwrap_or_default();
+                        let bs = b.get(*src, c.name).unwrap_or_default();
+                        let v = if pass == 0 {
+                            improvement(bs.max, st.max)
+                        } else {
+                            improvement(bs.rms, st.rms)
+                        };
+                        let paper_pct = match (
+                            paper(exp, Strategy::Single, *src, c.name),
+                            paper(exp, *s, *src, c.name),
+                        ) {
+                            (Some(pb), Some(ps)) => Some(if pass == 0 {
+                                improvement(pb.0, ps.0)
+                            } else {
+                                improvement(pb.1, ps.1)
+                            }),
+                            _ => None,
+                        };
+                        let cell = match paper_pct {
+                            Some(p) => format!("{v:+.0}% [{p:+.0}%]"),
+                            None => format!("{v:+.0}%"),
+                        };
+                        let _ = write!(row, " {cell:>16}");
+                    }
+                }
+                let _ = writeln!(o, "{row}");
+            }
+        }
+    }
+    let _ = writeln!(o);
+    for (s, r) in results {
+        let _ = writeln!(
+            o,
+            "{:<12} simulated {:.1} s in {:.3} s wall: {:.0}x real time",
+            s.name(),
+            r.simulated_s,
+            r.wall_s,
+            r.simulated_s / r.wall_s.max(1e-9)
+        );
+    }
+    o
+}
