@@ -165,7 +165,8 @@ impl Experiment {
                 params.set(key, v).map_err(usage)?;
             } else if strategy.is_some() {
                 let (s, g) = &mut gains[0];
-                g.set(kind, *s, key, v).map_err(usage)?;
+                g.set(kind, *s, key, v)
+                    .map_err(|e| usage(format!("--set {key}: not a plant parameter, and {e}")))?;
             } else {
                 return Err(usage(format!(
                     "--set {key}: not a plant parameter; gains are set as STRATEGY.NAME"
@@ -201,12 +202,17 @@ impl Experiment {
                     repeats: self.repeats,
                     seed: self.seed,
                 };
-                run_trial(&spec, &self.plan, |_, _| {})
+                run_trial(&spec, &self.plan, workers(), |_, _| {})
                     .map(|r| (strategy, r))
                     .map_err(|e| CliError::Failed(format!("{} trial failed: {e}", strategy.name())))
             })
             .collect()
     }
+}
+
+/// Worker threads for trial runs: the machine's cores.
+fn workers() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// Entry point after `main`.

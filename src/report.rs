@@ -173,7 +173,7 @@ pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bo
         .map(|(_, r)| r.metrics.clone());
     for (src, chans) in sources(exp.kind) {
         let _ = writeln!(o, "\n{}", source_title(*src));
-        let mut head = format!("{:<12}", "max error");
+        let mut head = format!("{:<14}", "max error");
         for c in chans.iter() {
             let _ = write!(head, " {:>16}", c.name);
         }
@@ -183,7 +183,7 @@ pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bo
         }
         let _ = writeln!(o, "{head}");
         for (s, r) in results {
-            let mut row = format!("{:<12}", s.name());
+            let mut row = format!("{:<14}", s.name());
             for pass in 0..2 {
                 if pass == 1 {
                     let _ = write!(row, "   |{:<10}", "");
@@ -204,7 +204,7 @@ pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bo
         }
         if let (true, Some(b)) = (compare, &base) {
             for (s, r) in results.iter().filter(|(s, _)| *s != Strategy::Single) {
-                let mut row = format!("{:<12}", format!("{} %", s.name()));
+                let mut row = format!("{:<14}", format!("{} %", s.name()));
                 for pass in 0..2 {
                     if pass == 1 {
                         let _ = write!(row, "   |{:<10}", "");

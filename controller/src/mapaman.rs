@@ -347,9 +347,8 @@ impl Geometry {
         let (sr, cr) = roll.sin_cos();
         let (sp, cp) = pitch.sin_cos();
         let (num, den) = (sp * sr, cr + cp);
-        let yaw = num.atan2(den);
-        let (sy, cy) = yaw.sin_cos();
         let q = num * num + den * den;
+        let (sy, cy) = (num / q.sqrt(), den / q.sqrt());
         let yaw_r = (sp * cr * den + num * sr) / q;
         let yaw_p = (cp * sr * den + num * sp) / q;
         let rz = Mat3::new(cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0);

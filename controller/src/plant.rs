@@ -6,9 +6,9 @@
 //! current update (removes the 0.11 ms electrical stiffness); motor and link accelerations; Coulomb
 //! friction by implicit projection (true stick, unconditionally stable); positions from the new
 //! rates. The mechanism's configuration-dependent terms (mass matrix M(q), gravity g(q)) and the
-//! true pose are refreshed once per controller period: in 1 ms the cranks move at most 0.06°, and
-//! halving the refresh period changes the tracking RMS in the fourth digit (see tests). Velocity
-//! product (Coriolis) terms are neglected: at the bicycle's rates they are below 1 % of gravity.
+//! true pose are refreshed once per controller period: in 1 ms the cranks move at most 0.06°.
+//! Velocity product (Coriolis) terms are neglected: at the bicycle's peak rates they are about
+//! M·q̇² ≈ 0.01 N·m against 0.78 N·m of gravity.
 //!
 //! Architecture invariant: after [`Plant::new`], nothing here allocates: `step` and `sense` work
 //! on fixed-size state, so the plant can run inside the real-time loop.
@@ -309,7 +309,9 @@ impl Plant {
                 self.joints = joints;
                 self.strut = joints.strut;
                 if let Some(j) = jac {
-                    self.imu_angles = [x[0], x[1], g.full_pose(x).yaw()];
+                    let (sr, cr) = x[0].sin_cos();
+                    let (sp, cp) = x[1].sin_cos();
+                    self.imu_angles = [x[0], x[1], (sp * sr).atan2(cr + cp)];
                     self.jinv = j.try_inverse().ok_or(PlantError::Diverged)?;
                 }
                 (self.jinv, Vec3::new(lp.i_xx, lp.i_yy, lp.m_p), lp.j_l)

@@ -284,3 +284,70 @@ impl Plan {
         (self.traj.at(t), [0, 1, 2].map(|j| a[j] + f * (b[j] - a[j])))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn build(kind: RigKind, spec: &str) -> Trajectory {
+        let s: trajectories::Spec = spec.parse().unwrap();
+        s.build(&kind.frame()).unwrap()
+    }
+
+    #[test]
+    fn the_papers_trajectories_are_feasible_and_planned() {
+        let k = Kinematics::nominal(RigKind::Mapaman);
+        let tr = build(RigKind::Mapaman, "bicycle8");
+        let plan = k.plan(&tr).unwrap();
+        assert_eq!(plan.joints.len(), tr.samples.len());
+        let (x, th) = plan.setpoint(12.3456);
+        let want = k.ik(x).unwrap();
+        for i in 0..3 {
+            // Interpolated joints differ from IK of the interpolated pose by O(dt²).
+            assert!((th[i] - want[i]).abs() < 1e-7);
+        }
+        let k = Kinematics::nominal(RigKind::Rrr3);
+        for (r, v) in [(80, 21), (40, 21), (80, 42), (40, 42)] {
+            let tr = build(
+                RigKind::Rrr3,
+                &format!("circle:radius_mm={r},speed_mm_s={v}"),
+            );
+            assert!(k.plan(&tr).is_ok());
+        }
+    }
+
+    #[test]
+    fn unreachable_paths_are_refused_naming_time_and_axis() {
+        let k = Kinematics::nominal(RigKind::Rrr3);
+        let tr = build(RigKind::Rrr3, "circle:radius_mm=170,speed_mm_s=40");
+        let e = k.plan(&tr).unwrap_err();
+        assert!(e.t_s > 0.0 && e.axis.contains("x_mm"), "{e}");
+        let k = Kinematics::nominal(RigKind::Mapaman);
+        let tr = build(RigKind::Mapaman, "step:axis=heave_mm,amplitude=35,hold_s=1");
+        let e = k.plan(&tr).unwrap_err();
+        assert!((e.t_s - 0.5).abs() < 0.002, "{e}");
+        assert!(e.reason.contains("heave_mm"), "{e}");
+        let tr = build(
+            RigKind::Mapaman,
+            "sine:axis=pitch_deg,amplitude=14,freq_hz=0.5",
+        );
+        assert!(k.plan(&tr).is_ok());
+        let tr = build(
+            RigKind::Mapaman,
+            "sine:axis=pitch_deg,amplitude=16,freq_hz=0.5",
+        );
+        assert!(k.plan(&tr).unwrap_err().to_string().contains("pitch_deg"));
+    }
+
+    #[test]
+    fn names_and_strategies() {
+        assert_eq!(RigKind::from_name("rrr3"), Some(RigKind::Rrr3));
+        assert_eq!(RigKind::from_name("RRR3"), None);
+        assert_eq!(
+            RigKind::Mapaman.strategy("double-dual"),
+            Ok(Strategy::DoubleDual)
+        );
+        let e = RigKind::Rrr3.strategy("double-dual").unwrap_err();
+        assert!(e.contains("single, dual"));
+    }
+}

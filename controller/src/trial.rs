@@ -411,22 +411,205 @@ pub fn run_once(
     Ok(acc.finish())
 }
 
-/// Runs a whole trial; `progress(done_runs, total)` is called after each run.
+/// Runs a whole trial on up to `workers` threads (runs are independent: each has its own seed,
+/// so the result does not depend on the number of workers); `progress(done_runs, total)` is
+/// called after each run, from the calling thread.
 pub fn run_trial(
     spec: &TrialSpec,
     plan: &Plan,
+    workers: usize,
     mut progress: impl FnMut(u32, u32),
 ) -> Result<TrialResult, TrialError> {
     let t0 = std::time::Instant::now();
-    let mut runs = Vec::with_capacity(spec.repeats as usize);
-    for r in 0..spec.repeats {
-        runs.push(run_once(spec, plan, r, |_| true)?);
-        progress(r + 1, spec.repeats);
-    }
+    let total = spec.repeats;
+    let workers = workers.clamp(1, total.max(1) as usize);
+    let next = std::sync::atomic::AtomicU32::new(0);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let mut slots: Vec<Option<Metrics>> = vec![None; total as usize];
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            let tx = tx.clone();
+            let next = &next;
+            scope.spawn(move || loop {
+                let r = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if r >= total {
+                    break;
+                }
+                let res = run_once(spec, plan, r, |_| true);
+                let failed = res.is_err();
+                if tx.send((r, res)).is_err() || failed {
+                    // Stop handing out runs after a failure.
+                    next.store(total, std::sync::atomic::Ordering::Relaxed);
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        let mut done = 0;
+        let mut first_err = None;
+        for (r, res) in rx {
+            match res {
+                Ok(m) => {
+                    slots[r as usize] = Some(m);
+                    done += 1;
+                    progress(done, total);
+                }
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
+        }
+        match first_err {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    })?;
+    let runs: Vec<Metrics> = slots.into_iter().flatten().collect();
     Ok(TrialResult {
         metrics: Metrics::mean(&runs),
         runs,
         simulated_s: plan.traj.duration() * f64::from(spec.repeats),
         wall_s: t0.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::Kinematics;
+
+    fn plan(kind: RigKind, spec: &str) -> Plan {
+        let s: trajectories::Spec = spec.parse().unwrap();
+        let tr = s.build(&kind.frame()).unwrap();
+        Kinematics::nominal(kind).plan(&tr).unwrap()
+    }
+
+    fn spec(kind: RigKind, strategy: Strategy, seed: u64) -> TrialSpec {
+        TrialSpec {
+            kind,
+            strategy,
+            gains: Gains::default_for(kind, strategy),
+            params: PlantParams::for_rig(kind),
+            rate_hz: 1000.0,
+            repeats: 2,
+            seed,
+        }
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_runs() {
+        let p = plan(
+            RigKind::Mapaman,
+            "sine:axis=roll_deg,amplitude=8,freq_hz=0.5,cycles=2",
+        );
+        let s = spec(RigKind::Mapaman, Strategy::DoubleDual, 42);
+        let record = |s: &TrialSpec| {
+            let mut v = Vec::new();
+            let m = run_once(s, &p, 0, |x| {
+                v.push(*x);
+                true
+            })
+            .unwrap();
+            (m, v)
+        };
+        let (m1, v1) = record(&s);
+        let (m2, v2) = record(&s);
+        assert_eq!(m1, m2);
+        assert!(v1 == v2, "sample streams differ");
+        let (m3, _) = record(&spec(RigKind::Mapaman, Strategy::DoubleDual, 43));
+        assert_ne!(m1, m3);
+    }
+
+    #[test]
+    fn repeats_differ_and_average() {
+        let p = plan(RigKind::Rrr3, "circle:radius_mm=40,speed_mm_s=42");
+        let s = spec(RigKind::Rrr3, Strategy::Dual, 1);
+        let r = run_trial(&s, &p, 2, |_, _| {}).unwrap();
+        let r1 = run_trial(&s, &p, 1, |_, _| {}).unwrap();
+        assert_eq!(r.runs, r1.runs, "the result does not depend on the workers");
+        assert_eq!(r.runs.len(), 2);
+        assert_ne!(r.runs[0], r.runs[1]);
+        let a = r.runs[0].get(Source::Tablet, "path_mm").unwrap().rms;
+        let b = r.runs[1].get(Source::Tablet, "path_mm").unwrap().rms;
+        let m = r.metrics.get(Source::Tablet, "path_mm").unwrap().rms;
+        assert!((m - (a + b) / 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn cancelling_stops_a_run() {
+        let p = plan(RigKind::Rrr3, "circle:radius_mm=40,speed_mm_s=42");
+        let s = spec(RigKind::Rrr3, Strategy::Single, 1);
+        let mut n = 0;
+        let r = run_once(&s, &p, 0, |_| {
+            n += 1;
+            n < 100
+        });
+        assert_eq!(r, Err(TrialError::Cancelled));
+    }
+
+    /// The inner PD loop on one joint, with backlash, friction, payload coupling and
+    /// saturation off, against the analytic step response of the continuous second-order
+    /// loop: J θ̈ = k_V (K_p (r − θ) − K_d θ̇) − B θ̇, with k_V = N k_t / R and
+    /// B = N² (k_t k_e / R + b_m) + b_l.
+    #[test]
+    fn inner_pd_matches_the_analytic_second_order_step_response() {
+        let kind = RigKind::Rrr3;
+        let mut p = PlantParams::for_rig(kind);
+        p.drive.backlash = 0.0;
+        p.drive.tau_cm = 0.0;
+        p.drive.eta = 1.0;
+        p.drive.k_g = 20_000.0;
+        p.drive.v_max = 1e6;
+        p.link.tau_cl = 0.0;
+        p.link.m_p = 0.0;
+        p.link.i_yy = 0.0;
+        p.link.m_passive = 0.0;
+        p.sensors.motor_counts = 1e9;
+        p.mech.tol = 0.0;
+        let rate = 10_000.0;
+        p.physics_hz = 100_000.0;
+        let mut g = Gains::default_for(kind, Strategy::Single);
+        g.deriv_cutoff_hz = 5000.0;
+        let mut plant = Plant::new(kind, p, 1, rate).unwrap();
+        let mut ctl = Controller::new(kind, Strategy::Single, g, rate, p.drive.v_max);
+        let home = plant.truth().link;
+        let step = 0.02;
+        let target = [home[0] + step, home[1], home[2]];
+        let d = p.drive;
+        let j = d.n * d.n * d.j_m + p.link.j_l;
+        let k_v = d.n * d.k_t / d.r;
+        let b = d.n * d.n * (d.k_t * d.k_t / d.r + d.b_m) + p.link.b_l;
+        let wn = (g.kp * k_v / j).sqrt();
+        let zeta = (b + g.kd * k_v) / (2.0 * j * wn);
+        // Step response of ω_n² / (s² + 2ζω_n s + ω_n²) with a zero-rate start.
+        let analytic = |t: f64| -> f64 {
+            if zeta < 1.0 {
+                let wd = wn * (1.0 - zeta * zeta).sqrt();
+                1.0 - (-zeta * wn * t).exp() * ((wd * t).cos() + zeta * wn / wd * (wd * t).sin())
+            } else if zeta > 1.0 {
+                let r = (zeta * zeta - 1.0).sqrt();
+                let (s1, s2) = (-wn * (zeta - r), -wn * (zeta + r));
+                1.0 + (s2 * (s1 * t).exp() - s1 * (s2 * t).exp()) / (s1 - s2)
+            } else {
+                1.0 - (1.0 + wn * t) * (-wn * t).exp()
+            }
+        };
+        let mut worst: f64 = 0.0;
+        for k in 0..(0.3 * rate) as usize {
+            let t = k as f64 / rate;
+            let frame = plant.sense();
+            let out = ctl.tick([0.0; 3], target, &frame).unwrap();
+            let got = (plant.truth().link[0] - home[0]) / step;
+            worst = worst.max((got - analytic(t)).abs());
+            plant.step(out.u).unwrap();
+        }
+        // Sampling, the derivative's filter, the 0.11 ms electrical pole and the stiff gear
+        // make it a touch slower than the ideal loop (0.2 % of the step as measured); 1 %
+        // covers them, while a wrong drive constant (η, N, k_t) is off by far more.
+        assert!(
+            worst < 0.01,
+            "worst deviation {worst:.4} of the step (ζ = {zeta:.2})"
+        );
+        assert!((0.5..3.0).contains(&zeta));
+    }
 }
