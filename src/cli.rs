@@ -38,6 +38,60 @@ enum Command {
     Trial(TrialArgs),
     /// Run every strategy of a rig on one trajectory; print the paper-style tables.
     Compare(CommonArgs),
+    /// One live run in real time on the rig (simulated in-process, or over UDP); headless.
+    Run(RunArgs),
+    /// Serve the simulated plant behind the rig wire protocol (UDP), in real time.
+    Emulate(EmulateArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Rig: `mapaman` or `rrr3`.
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// `sim` (in-process simulated plant) or `udp://HOST:PORT` (a rig, or `labconsole emulate`).
+    #[arg(long, default_value = "sim")]
+    pub plant: String,
+    /// Strategy.
+    #[arg(long, default_value = "dual")]
+    pub strategy: String,
+    /// Trajectory spec (default as for `trial`).
+    #[arg(long)]
+    pub trajectory: Option<String>,
+    /// Control-loop rate, Hz.
+    #[arg(long = "rate-hz", default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Seed of the simulated plant's sensors.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant or gain override, KEY=VALUE (repeatable), as for `trial`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print one JSON document instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct EmulateArgs {
+    /// UDP address to listen on.
+    #[arg(long, default_value = "127.0.0.1:9750")]
+    pub listen: String,
+    /// Rig: `mapaman` or `rrr3`.
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// Physics-tick rate of the emulated rig, Hz.
+    #[arg(long = "rate-hz", default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Seed of the simulated sensors.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant override, KEY=VALUE (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Stop after this many seconds (default: run until killed).
+    #[arg(long = "duration-s")]
+    pub duration_s: Option<f64>,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -97,8 +151,21 @@ pub struct Experiment {
     pub rate_hz: f64,
 }
 
-fn usage(msg: impl Into<String>) -> CliError {
+/// A usage error (exit code 2).
+pub fn usage(msg: impl Into<String>) -> CliError {
     CliError::Usage(msg.into())
+}
+
+/// Splits a `--set KEY=VALUE` into its key and its number.
+pub fn parse_set(kv: &str) -> Result<(&str, f64), CliError> {
+    let (key, value) = kv
+        .split_once('=')
+        .ok_or_else(|| usage(format!("--set takes KEY=VALUE, not `{kv}`")))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| usage(format!("--set {key}: `{value}` is not a number")))?;
+    Ok((key.trim(), v))
 }
 
 /// The default trajectory of a rig.
@@ -110,6 +177,20 @@ pub fn default_trajectory(kind: RigKind) -> &'static str {
 }
 
 impl Experiment {
+    /// An experiment of one live run from `run`'s options.
+    pub fn for_run(r: &RunArgs) -> Result<Experiment, CliError> {
+        let common = CommonArgs {
+            rig: r.rig.clone(),
+            trajectory: r.trajectory.clone(),
+            repeats: 1,
+            seed: r.seed,
+            rate_hz: r.rate_hz,
+            set: r.set.clone(),
+            json: r.json,
+        };
+        Experiment::from_args(&common, Some(&r.strategy))
+    }
+
     fn from_args(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliError> {
         let kind = RigKind::from_name(&a.rig)
             .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
@@ -145,14 +226,7 @@ impl Experiment {
             .map(|&s| (s, Gains::default_for(kind, s)))
             .collect();
         for kv in &a.set {
-            let (key, value) = kv
-                .split_once('=')
-                .ok_or_else(|| usage(format!("--set takes KEY=VALUE, not `{kv}`")))?;
-            let v: f64 = value
-                .trim()
-                .parse()
-                .map_err(|_| usage(format!("--set {key}: `{value}` is not a number")))?;
-            let key = key.trim();
+            let (key, v) = parse_set(kv)?;
             if let Some((sname, gname)) = key.split_once('.') {
                 let s = kind.strategy(sname).map_err(usage)?;
                 let Some(entry) = gains.iter_mut().find(|(st, _)| *st == s) else {
@@ -230,22 +304,24 @@ pub fn main() -> Result<ExitCode, CliError> {
             use clap::CommandFactory;
             let _ = Cli::command().print_help();
             println!(
-                "\nThe console server (`labconsole serve`) is not built yet; `trial` and \
-                 `compare` run the simulated rigs now."
+                "\nThe console server (`labconsole serve`) is not built yet; `trial`, `compare`, \
+                 `run` and `emulate` work now."
             );
             return Ok(ExitCode::SUCCESS);
         }
         Some(Command::Trial(t)) => (Experiment::from_args(&t.common, Some(&t.strategy))?, false),
         Some(Command::Compare(c)) => (Experiment::from_args(c, None)?, true),
+        Some(Command::Run(r)) => return crate::live::run(r),
+        Some(Command::Emulate(e)) => return crate::live::emulate(e),
     };
     let results = exp.run()?;
     let json = match &cli.command {
         Some(Command::Trial(t)) => t.common.json,
         Some(Command::Compare(c)) => c.json,
-        None => false,
+        _ => false,
     };
     if json {
-        println!("{}", report::json(&exp, &results));
+        println!("{}", report::pretty(&report::json(&exp, &results)));
     } else {
         print!("{}", report::tables(&exp, &results, compare));
     }

@@ -2,6 +2,7 @@
 //! validated config, then run it. The reusable parts are the library crates.
 
 mod cli;
+mod live;
 mod report;
 
 use std::process::ExitCode;

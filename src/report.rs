@@ -14,7 +14,8 @@ use trajectories::Spec;
 fn paper(exp: &Experiment, s: Strategy, src: Source, channel: &str) -> Option<(f64, f64)> {
     match exp.kind {
         RigKind::Mapaman => {
-            if !matches!(exp.spec, Spec::Bicycle8 { .. }) {
+            // The paper's ride: the default bicycle8 (126 s).
+            if !matches!(exp.spec, Spec::Bicycle8 { seed: 7, duration_s } if duration_s == 126.0) {
                 return None;
             }
             // MaPaMan-I paper, Tables III (single), IV (dual), V (double dual).
@@ -111,7 +112,7 @@ fn round(v: f64) -> f64 {
 }
 
 /// The `--json` document (INTERFACE.md, "Metrics").
-pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> String {
+pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> Value {
     let base = results
         .iter()
         .find(|(s, _)| *s == Strategy::Single)
@@ -139,7 +140,60 @@ pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> String {
         "rate_hz": exp.rate_hz,
         "strategies": strategies,
     });
-    serde_json::to_string_pretty(&doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    doc
+}
+
+/// Pretty JSON text of a document.
+pub fn pretty(doc: &Value) -> String {
+    serde_json::to_string_pretty(doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+}
+
+fn percentiles_json(p: &controller::live::stats::Percentiles) -> Value {
+    json!({"p50": round(p.p50), "p99": round(p.p99), "max": round(p.max)})
+}
+
+/// The `loop` object of INTERFACE.md's status: rate, ticks, overruns, period and execution
+/// time percentiles (µs), and what the real-time setup obtained.
+pub fn loop_json(st: &controller::live::Status) -> Value {
+    let l = &st.loop_stats;
+    json!({
+        "rate_hz": st.rate_hz,
+        "ticks": l.ticks,
+        "overruns": l.overruns,
+        "period_us": percentiles_json(&l.period),
+        "exec_us": percentiles_json(&l.exec),
+        "telemetry_dropped": st.telemetry_dropped,
+        "realtime": {"sched_fifo": st.rt.fifo, "memory_locked": st.rt.locked, "core": st.rt.core},
+    })
+}
+
+/// The loop statistics as lines of text.
+pub fn loop_text(st: &controller::live::Status, wall_s: f64) -> String {
+    let l = &st.loop_stats;
+    let expected = wall_s * st.rate_hz;
+    format!(
+        "loop: {} Hz, {} ticks in {:.3} s wall ({:.2} % of wall x rate), {} overruns ({:.3} %)\n\
+         period us: p50 {:.1}  p99 {:.1}  max {:.1}\n\
+         exec us:   p50 {:.1}  p99 {:.1}  max {:.1}\n\
+         real-time: SCHED_FIFO {}, memory locked {}, core {}\n",
+        st.rate_hz,
+        l.ticks,
+        wall_s,
+        100.0 * l.ticks as f64 / expected.max(1.0),
+        l.overruns,
+        100.0 * l.overruns as f64 / (l.ticks + l.overruns).max(1) as f64,
+        l.period.p50,
+        l.period.p99,
+        l.period.max,
+        l.exec.p50,
+        l.exec.p99,
+        l.exec.max,
+        if st.rt.fifo { "yes" } else { "no" },
+        if st.rt.locked { "yes" } else { "no" },
+        st.rt
+            .core
+            .map_or("not pinned".to_string(), |c| c.to_string()),
+    )
 }
 
 fn source_title(src: Source) -> &'static str {
@@ -172,6 +226,13 @@ pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bo
         .find(|(s, _)| *s == Strategy::Single)
         .map(|(_, r)| r.metrics.clone());
     for (src, chans) in sources(exp.kind) {
+        // A source no run measured (the true pose of a real rig) is left out.
+        if !results
+            .iter()
+            .any(|(_, r)| r.metrics.sources.iter().any(|(s, _)| s == src))
+        {
+            continue;
+        }
         let _ = writeln!(o, "\n{}", source_title(*src));
         let mut head = format!("{:<14}", "max error");
         for c in chans.iter() {

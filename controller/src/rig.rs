@@ -247,6 +247,7 @@ impl Kinematics {
             joints.push(th);
         }
         Ok(Plan {
+            kind: self.kind(),
             traj: tr.clone(),
             joints,
         })
@@ -256,6 +257,8 @@ impl Kinematics {
 /// A checked trajectory with the joint targets of its samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
+    /// The rig it was planned for.
+    pub kind: RigKind,
     /// The task-space trajectory.
     pub traj: Trajectory,
     /// `joints[k]` = IK(`traj.samples[k]`), nominal kinematics.

@@ -274,6 +274,12 @@ impl Derivative {
     pub fn reset(&mut self) {
         *self = Derivative::default();
     }
+
+    /// Moves the remembered value by `delta`, so a deliberate jump of the input by `delta`
+    /// (a bumpless transfer) reads as no rate at all.
+    pub fn shift(&mut self, delta: f64) {
+        self.prev += delta;
+    }
 }
 
 /// V = K_p e + K_d ė on the motor encoders, saturated at ±V_max.
@@ -309,6 +315,13 @@ impl JointPd {
     /// Forgets the derivative history.
     pub fn reset(&mut self) {
         self.d = [Derivative::default(); 3];
+    }
+
+    /// Shifts the remembered errors (see [`Derivative::shift`]).
+    pub fn shift(&mut self, delta: [f64; 3]) {
+        for k in 0..3 {
+            self.d[k].shift(delta[k]);
+        }
     }
 }
 
@@ -370,7 +383,17 @@ pub struct Controller {
     tablet_seq: u64,
     history: [(f64, [f64; 3]); HISTORY],
     head: usize,
+    /// The previous tick's command to the inner loop (None before the first tick).
+    last_cmd: Option<[f64; 3]>,
+    /// A bumpless transfer is due on the next tick.
+    transfer_pending: bool,
+    /// Transfer offset added to the command, decaying with [`BUMPLESS_TAU_S`].
+    offset: [f64; 3],
+    offset_decay: f64,
 }
+
+/// Time constant with which a bumpless-transfer offset fades, s.
+pub const BUMPLESS_TAU_S: f64 = 0.2;
 
 impl Controller {
     /// A controller for rig `kind` at `rate_hz`, with the nominal kinematics.
@@ -390,6 +413,74 @@ impl Controller {
             tablet_seq: 0,
             history: [(f64::NEG_INFINITY, [0.0; 3]); HISTORY],
             head: 0,
+            last_cmd: None,
+            transfer_pending: false,
+            offset: [0.0; 3],
+            offset_decay: (-1.0 / (rate_hz * BUMPLESS_TAU_S)).exp(),
+        }
+    }
+
+    /// Switches strategy (with that strategy's gains) bumplessly: on the next tick the new
+    /// law's integrators are seeded so that the command to the inner loop continues where the
+    /// old one was, and whatever they cannot express becomes an offset that fades with
+    /// [`BUMPLESS_TAU_S`]. Outer-loop derivative filters restart (no derivative kick).
+    pub fn set_strategy(&mut self, s: Strategy, gains: Gains) {
+        if s != self.strategy {
+            self.strategy = s;
+            self.task_i = Integral::default();
+            self.joint_i = Integral::default();
+            self.outer.reset();
+            self.transfer_pending = self.last_cmd.is_some();
+        }
+        self.set_gains(gains);
+    }
+
+    /// Restarts the loops from a held command `theta_cmd` (after a stop, a fault or an e-stop):
+    /// integrators empty, and a bumpless transfer from `theta_cmd` on the next tick.
+    pub fn restart_from(&mut self, theta_cmd: [f64; 3]) {
+        self.task_i = Integral::default();
+        self.joint_i = Integral::default();
+        self.outer.reset();
+        self.inner = InnerPd::default();
+        self.offset = [0.0; 3];
+        self.last_cmd = Some(theta_cmd);
+        self.transfer_pending = true;
+    }
+
+    /// Seeds the new law's integrators from the jump `r` its command would make, returning the
+    /// part of `r` they took up (as a joint-space change of the command).
+    fn seed_integrators(&mut self, r: [f64; 3], x_d1: [f64; 3]) -> [f64; 3] {
+        let g = self.gains;
+        match (&self.kin, self.strategy) {
+            (Kinematics::Rrr3(_), Strategy::Dual) => {
+                let before = self.joint_i.acc;
+                for k in 0..3 {
+                    self.joint_i.acc[k] = (before[k] + r[k]).clamp(-g.i_limit[k], g.i_limit[k]);
+                }
+                [0, 1, 2].map(|k| self.joint_i.acc[k] - before[k])
+            }
+            (Kinematics::Mapaman(geo), Strategy::DoubleDual) => {
+                let Ok(j) = geo.jacobian(x_d1) else {
+                    return [0.0; 3];
+                };
+                let Some(jinv) = j.try_inverse() else {
+                    return [0.0; 3];
+                };
+                // θ_c = IK(x_d1) + K_p2 (IK(x_d1) − φ) + ...: a change δ of IK(x_d1) moves the
+                // command by (1 + K_p2) δ.
+                let gain = 1.0 + g.kpo;
+                let dx = jinv * crate::math::v3(r) / gain;
+                let before = self.task_i.acc;
+                for k in 0..3 {
+                    self.task_i.acc[k] = (before[k] + dx[k]).clamp(-g.i_limit[k], g.i_limit[k]);
+                }
+                let moved = j * crate::math::Vec3::from_fn(|k, _| self.task_i.acc[k] - before[k]);
+                // The rocker error e_r = IK(x_d1) − φ jumps with it: no derivative kick.
+                self.outer.shift([moved.x, moved.y, moved.z]);
+                let took = moved * gain;
+                [took.x, took.y, took.z]
+            }
+            _ => [0.0; 3],
         }
     }
 
@@ -450,6 +541,7 @@ impl Controller {
             theta_d,
             ..ControlOutput::default()
         };
+        let mut x_d1 = x_d;
         match &self.kin {
             Kinematics::Mapaman(geo) => {
                 let (rocker, strut) = match (s.rocker, s.strut) {
@@ -468,7 +560,7 @@ impl Controller {
                     Strategy::DoubleDual => {
                         let e_x = [0, 1, 2].map(|k| x_d[k] - x_fb[k]);
                         let i = self.task_i.update(e_x, g.ki, g.i_limit, dt);
-                        let x_d1 = [0, 1, 2].map(|k| x_d[k] + g.kp_task[k] * e_x[k] + i[k]);
+                        x_d1 = [0, 1, 2].map(|k| x_d[k] + g.kp_task[k] * e_x[k] + i[k]);
                         let theta_d1 = geo.ik_crank(x_d1)?;
                         let e_r = [0, 1, 2].map(|k| theta_d1[k] - rocker[k]);
                         let c = self.outer.update(e_r, g.kpo, g.kdo, dt, alpha);
@@ -498,6 +590,24 @@ impl Controller {
                 };
             }
         }
+        if self.transfer_pending {
+            self.transfer_pending = false;
+            if let Some(old) = self.last_cmd {
+                let r = [0, 1, 2].map(|k| old[k] - out.theta_cmd[k]);
+                // The seeded integrators act from the next tick; this tick adds what they took
+                // directly, so the command continues exactly where it was.
+                let took = self.seed_integrators(r, x_d1);
+                for k in 0..3 {
+                    out.theta_cmd[k] += took[k];
+                }
+                self.offset = [0, 1, 2].map(|k| r[k] - took[k]);
+            }
+        }
+        for k in 0..3 {
+            out.theta_cmd[k] += self.offset[k];
+            self.offset[k] *= self.offset_decay;
+        }
+        self.last_cmd = Some(out.theta_cmd);
         let e_m = [0, 1, 2].map(|k| out.theta_cmd[k] - s.motor[k]);
         out.u = self.inner.update(e_m, &g, dt, alpha, self.v_max);
         Ok(out)

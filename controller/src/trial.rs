@@ -95,7 +95,7 @@ pub struct Stat {
     pub rms: f64,
 }
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Acc {
     sum_sq: f64,
     max: f64,
@@ -121,8 +121,8 @@ impl Acc {
     }
 }
 
-/// Accumulates the metrics of one run, tick by tick. Fixed size, no allocation.
-#[derive(Debug, Clone)]
+/// Accumulates the metrics of one run, tick by tick. Fixed size, `Copy`, no allocation.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MetricsAcc {
     kind: RigKind,
     acc: [[Acc; 4]; 3],
