@@ -1,13 +1,12 @@
 //! Command-line parsing into validated configs (exit code 2 with a sentence on bad input).
 
-use crate::report;
 use clap::{Args, Parser, Subcommand};
-use controller::params::PlantParams;
-use controller::rig::{Kinematics, Plan, RigKind, Strategy};
-use controller::strategy::Gains;
-use controller::trial::{run_trial, TrialResult, TrialSpec};
+use controller::rig::RigKind;
+use server::experiment::{
+    build_spec, default_trajectory, workers, Experiment, ExperimentInput, MAX_REPEATS,
+};
+use server::report;
 use std::process::ExitCode;
-use trajectories::Spec;
 
 /// How a command failed.
 #[derive(Debug)]
@@ -17,9 +16,6 @@ pub enum CliError {
     /// The work itself failed: exit code 1.
     Failed(String),
 }
-
-/// Largest `--repeats`.
-pub const MAX_REPEATS: u32 = 100;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -34,6 +30,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Start the console: control thread, HTTP server and dashboard (the default command).
+    Serve(ServeArgs),
     /// Run trials of one strategy faster than real time on the simulated plant; print metrics.
     Trial(TrialArgs),
     /// Run every strategy of a rig on one trajectory; print the paper-style tables.
@@ -42,6 +40,42 @@ enum Command {
     Run(RunArgs),
     /// Serve the simulated plant behind the rig wire protocol (UDP), in real time.
     Emulate(EmulateArgs),
+}
+
+#[derive(Args, Debug, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ServeArgs {
+    /// Listen address [default: 127.0.0.1:8080].
+    #[arg(long)]
+    pub bind: Option<String>,
+    /// Rig: `mapaman` or `rrr3` [default: mapaman].
+    #[arg(long)]
+    pub rig: Option<String>,
+    /// `sim` or `udp://HOST:PORT` [default: sim].
+    #[arg(long)]
+    pub plant: Option<String>,
+    /// Control-loop rate, Hz [default: 1000].
+    #[arg(long = "rate-hz")]
+    pub rate_hz: Option<f64>,
+    /// Trial store (SQLite, created if missing) [default: labconsole.sqlite].
+    #[arg(long)]
+    pub db: Option<String>,
+    /// Required on every mutating request when set.
+    #[arg(
+        long = "operator-token",
+        env = "LABCONSOLE_OPERATOR_TOKEN",
+        hide_env_values = true
+    )]
+    pub operator_token: Option<String>,
+    /// Extra browser origin allowed to open WebSockets and call the API (repeatable).
+    #[arg(long = "allow-origin")]
+    #[serde(default)]
+    pub allow_origin: Vec<String>,
+    /// Read these options from a TOML file (keys as the options, e.g. `rate-hz = 500`);
+    /// options on the command line win.
+    #[arg(long)]
+    #[serde(skip)]
+    pub config: Option<String>,
 }
 
 #[derive(Args, Debug)]
@@ -130,27 +164,6 @@ struct TrialArgs {
     strategy: String,
 }
 
-/// A validated experiment: everything needed to run trials.
-#[derive(Debug, Clone)]
-pub struct Experiment {
-    /// The rig.
-    pub kind: RigKind,
-    /// The trajectory spec as given, canonical.
-    pub spec: Spec,
-    /// The trajectory, checked and planned.
-    pub plan: Plan,
-    /// The strategies to run, with their gains.
-    pub strategies: Vec<(Strategy, Gains)>,
-    /// Plant parameters.
-    pub params: PlantParams,
-    /// Runs per strategy.
-    pub repeats: u32,
-    /// Base seed.
-    pub seed: u64,
-    /// Control rate, Hz.
-    pub rate_hz: f64,
-}
-
 /// A usage error (exit code 2).
 pub fn usage(msg: impl Into<String>) -> CliError {
     CliError::Usage(msg.into())
@@ -168,125 +181,58 @@ pub fn parse_set(kv: &str) -> Result<(&str, f64), CliError> {
     Ok((key.trim(), v))
 }
 
-/// The default trajectory of a rig.
-pub fn default_trajectory(kind: RigKind) -> &'static str {
-    match kind {
-        RigKind::Mapaman => "bicycle8",
-        RigKind::Rrr3 => "circle:radius_mm=80,speed_mm_s=21",
+/// Builds the validated experiment of `trial`, `compare` or `run`.
+fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliError> {
+    let kind = RigKind::from_name(&a.rig)
+        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
+    if let Some(s) = strategy {
+        kind.strategy(s).map_err(usage)?;
     }
+    if a.repeats == 0 || a.repeats > MAX_REPEATS {
+        return Err(usage(format!(
+            "--repeats must be between 1 and {MAX_REPEATS}, not {}",
+            a.repeats
+        )));
+    }
+    if !(a.rate_hz.is_finite() && (100.0..=10_000.0).contains(&a.rate_hz)) {
+        return Err(usage("--rate-hz must be between 100 and 10000"));
+    }
+    let text = a
+        .trajectory
+        .clone()
+        .unwrap_or_else(|| default_trajectory(kind).to_string());
+    let (spec, traj) = build_spec(kind, &text).map_err(usage)?;
+    let overrides = a
+        .set
+        .iter()
+        .map(|kv| parse_set(kv).map(|(k, v)| (k.to_string(), v)))
+        .collect::<Result<Vec<_>, _>>()?;
+    Experiment::new(ExperimentInput {
+        kind,
+        traj,
+        spec: Some(spec),
+        strategy,
+        strategies: &[],
+        repeats: a.repeats,
+        seed: a.seed,
+        rate_hz: a.rate_hz,
+        overrides: &overrides,
+    })
+    .map_err(|e| usage(format!("--set/--trajectory: {e}")))
 }
 
-impl Experiment {
-    /// An experiment of one live run from `run`'s options.
-    pub fn for_run(r: &RunArgs) -> Result<Experiment, CliError> {
-        let common = CommonArgs {
-            rig: r.rig.clone(),
-            trajectory: r.trajectory.clone(),
-            repeats: 1,
-            seed: r.seed,
-            rate_hz: r.rate_hz,
-            set: r.set.clone(),
-            json: r.json,
-        };
-        Experiment::from_args(&common, Some(&r.strategy))
-    }
-
-    fn from_args(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliError> {
-        let kind = RigKind::from_name(&a.rig)
-            .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
-        let strategies: Vec<Strategy> = match strategy {
-            Some(s) => vec![kind.strategy(s).map_err(usage)?],
-            None => kind.strategies().to_vec(),
-        };
-        if a.repeats == 0 || a.repeats > MAX_REPEATS {
-            return Err(usage(format!(
-                "--repeats must be between 1 and {MAX_REPEATS}, not {}",
-                a.repeats
-            )));
-        }
-        if !(a.rate_hz.is_finite() && a.rate_hz >= 100.0 && a.rate_hz <= 10_000.0) {
-            return Err(usage("--rate-hz must be between 100 and 10000"));
-        }
-        let text = a
-            .trajectory
-            .clone()
-            .unwrap_or_else(|| default_trajectory(kind).to_string());
-        let spec: Spec = text
-            .parse()
-            .map_err(|e: trajectories::TrajectoryError| usage(e.to_string()))?;
-        let traj = spec
-            .build(&kind.frame())
-            .map_err(|e| usage(e.to_string()))?;
-        let plan = Kinematics::nominal(kind)
-            .plan(&traj)
-            .map_err(|e| usage(format!("trajectory {} is not feasible: {e}", traj.name)))?;
-        let mut params = PlantParams::for_rig(kind);
-        let mut gains: Vec<(Strategy, Gains)> = strategies
-            .iter()
-            .map(|&s| (s, Gains::default_for(kind, s)))
-            .collect();
-        for kv in &a.set {
-            let (key, v) = parse_set(kv)?;
-            if let Some((sname, gname)) = key.split_once('.') {
-                let s = kind.strategy(sname).map_err(usage)?;
-                let Some(entry) = gains.iter_mut().find(|(st, _)| *st == s) else {
-                    return Err(usage(format!(
-                        "--set {key}: strategy {sname} is not part of this command"
-                    )));
-                };
-                entry.1.set(kind, s, gname, v).map_err(usage)?;
-            } else if controller::params::plant_param(key).is_some() {
-                params.set(key, v).map_err(usage)?;
-            } else if strategy.is_some() {
-                let (s, g) = &mut gains[0];
-                g.set(kind, *s, key, v)
-                    .map_err(|e| usage(format!("--set {key}: not a plant parameter, and {e}")))?;
-            } else {
-                return Err(usage(format!(
-                    "--set {key}: not a plant parameter; gains are set as STRATEGY.NAME"
-                )));
-            }
-        }
-        // The control rate must divide the physics rate.
-        controller::plant::Plant::new(kind, params, 0, a.rate_hz)
-            .map_err(|e| usage(e.to_string()))?;
-        Ok(Experiment {
-            kind,
-            spec,
-            plan,
-            strategies: gains,
-            params,
-            repeats: a.repeats,
-            seed: a.seed,
-            rate_hz: a.rate_hz,
-        })
-    }
-
-    /// Runs every strategy of the experiment in turn.
-    pub fn run(&self) -> Result<Vec<(Strategy, TrialResult)>, CliError> {
-        self.strategies
-            .iter()
-            .map(|&(strategy, gains)| {
-                let spec = TrialSpec {
-                    kind: self.kind,
-                    strategy,
-                    gains,
-                    params: self.params,
-                    rate_hz: self.rate_hz,
-                    repeats: self.repeats,
-                    seed: self.seed,
-                };
-                run_trial(&spec, &self.plan, workers(), |_, _| {})
-                    .map(|r| (strategy, r))
-                    .map_err(|e| CliError::Failed(format!("{} trial failed: {e}", strategy.name())))
-            })
-            .collect()
-    }
-}
-
-/// Worker threads for trial runs: the machine's cores.
-fn workers() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+/// The experiment of one live run from `run`'s options.
+pub fn run_experiment(r: &RunArgs) -> Result<Experiment, CliError> {
+    let common = CommonArgs {
+        rig: r.rig.clone(),
+        trajectory: r.trajectory.clone(),
+        repeats: 1,
+        seed: r.seed,
+        rate_hz: r.rate_hz,
+        set: r.set.clone(),
+        json: r.json,
+    };
+    experiment(&common, Some(&r.strategy))
 }
 
 /// Entry point after `main`.
@@ -300,21 +246,14 @@ pub fn main() -> Result<ExitCode, CliError> {
         }
     };
     let (exp, compare) = match &cli.command {
-        None => {
-            use clap::CommandFactory;
-            let _ = Cli::command().print_help();
-            println!(
-                "\nThe console server (`labconsole serve`) is not built yet; `trial`, `compare`, \
-                 `run` and `emulate` work now."
-            );
-            return Ok(ExitCode::SUCCESS);
-        }
-        Some(Command::Trial(t)) => (Experiment::from_args(&t.common, Some(&t.strategy))?, false),
-        Some(Command::Compare(c)) => (Experiment::from_args(c, None)?, true),
+        None => return crate::serve::serve(&ServeArgs::default()),
+        Some(Command::Serve(a)) => return crate::serve::serve(a),
+        Some(Command::Trial(t)) => (experiment(&t.common, Some(&t.strategy))?, false),
+        Some(Command::Compare(c)) => (experiment(c, None)?, true),
         Some(Command::Run(r)) => return crate::live::run(r),
         Some(Command::Emulate(e)) => return crate::live::emulate(e),
     };
-    let results = exp.run()?;
+    let results = exp.run(workers(), |_, _| {}).map_err(CliError::Failed)?;
     let json = match &cli.command {
         Some(Command::Trial(t)) => t.common.json,
         Some(Command::Compare(c)) => c.json,

@@ -1,7 +1,6 @@
 //! `labconsole run` and `labconsole emulate`: the live rig from the command line.
 
-use crate::cli::{parse_set, usage, CliError, EmulateArgs, Experiment, RunArgs};
-use crate::report;
+use crate::cli::{parse_set, run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::live::emulator;
 use controller::live::io::{RigIo, SimRig, UdpRig};
 use controller::live::{
@@ -11,6 +10,7 @@ use controller::params::PlantParams;
 use controller::rig::RigKind;
 use controller::trial::TrialResult;
 use serde_json::json;
+use server::report;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -62,7 +62,7 @@ pub fn open_rig(
 /// `labconsole run`: one live run in real time, headless.
 pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     let plant = parse_plant(&a.plant)?;
-    let exp = Experiment::for_run(a)?;
+    let exp = run_experiment(a)?;
     let (strategy, gains) = exp.strategies[0];
     let io = open_rig(&plant, exp.kind, exp.params, exp.seed, exp.rate_hz)?;
     let mut cfg = LiveConfig::for_rig(exp.kind);

@@ -3,7 +3,7 @@
 
 mod cli;
 mod live;
-mod report;
+mod serve;
 
 use std::process::ExitCode;
 

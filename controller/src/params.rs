@@ -407,8 +407,13 @@ pub fn check_range(name: &str, v: f64, min: f64, max: f64, unit: &str) -> Result
         return Err(format!("`{name}` must be a finite number"));
     }
     if v < min || v > max {
+        let unit = if unit == "1" {
+            String::new()
+        } else {
+            format!(" {unit}")
+        };
         return Err(format!(
-            "`{name}` = {v} is outside its range [{min}, {max}] {unit}"
+            "`{name}` = {v} is outside its range [{min}, {max}]{unit}"
         ));
     }
     Ok(())

@@ -418,24 +418,39 @@ pub fn run_trial(
     spec: &TrialSpec,
     plan: &Plan,
     workers: usize,
-    mut progress: impl FnMut(u32, u32),
+    progress: impl FnMut(u32, u32),
 ) -> Result<TrialResult, TrialError> {
+    run_trial_recorded(spec, plan, workers, progress, |_| (), |_, _| true).map(|(r, _)| r)
+}
+
+/// [`run_trial`], with a recorder per run: `make(run)` creates it, `each(&mut recorder, sample)`
+/// sees every tick of that run (return false to cancel the trial). The recorders come back in
+/// run order.
+pub fn run_trial_recorded<R: Send>(
+    spec: &TrialSpec,
+    plan: &Plan,
+    workers: usize,
+    mut progress: impl FnMut(u32, u32),
+    make: impl Fn(u32) -> R + Sync,
+    each: impl Fn(&mut R, &Sample) -> bool + Sync,
+) -> Result<(TrialResult, Vec<R>), TrialError> {
     let t0 = std::time::Instant::now();
     let total = spec.repeats;
     let workers = workers.clamp(1, total.max(1) as usize);
     let next = std::sync::atomic::AtomicU32::new(0);
     let (tx, rx) = std::sync::mpsc::channel();
-    let mut slots: Vec<Option<Metrics>> = vec![None; total as usize];
+    let mut slots: Vec<Option<(Metrics, R)>> = (0..total).map(|_| None).collect();
     std::thread::scope(|scope| {
         for _ in 0..workers {
             let tx = tx.clone();
-            let next = &next;
+            let (next, make, each) = (&next, &make, &each);
             scope.spawn(move || loop {
                 let r = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 if r >= total {
                     break;
                 }
-                let res = run_once(spec, plan, r, |_| true);
+                let mut rec = make(r);
+                let res = run_once(spec, plan, r, |s| each(&mut rec, s)).map(|m| (m, rec));
                 let failed = res.is_err();
                 if tx.send((r, res)).is_err() || failed {
                     // Stop handing out runs after a failure.
@@ -464,13 +479,16 @@ pub fn run_trial(
             None => Ok(()),
         }
     })?;
-    let runs: Vec<Metrics> = slots.into_iter().flatten().collect();
-    Ok(TrialResult {
-        metrics: Metrics::mean(&runs),
-        runs,
-        simulated_s: plan.traj.duration() * f64::from(spec.repeats),
-        wall_s: t0.elapsed().as_secs_f64(),
-    })
+    let (runs, recs): (Vec<Metrics>, Vec<R>) = slots.into_iter().flatten().unzip();
+    Ok((
+        TrialResult {
+            metrics: Metrics::mean(&runs),
+            runs,
+            simulated_s: plan.traj.duration() * f64::from(spec.repeats),
+            wall_s: t0.elapsed().as_secs_f64(),
+        },
+        recs,
+    ))
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Metrics at the edge: the `--json` document of INTERFACE.md and the paper-style tables, with
 //! the papers' reference values beside ours. SI → degrees and millimetres happens here.
 
-use crate::cli::Experiment;
+use crate::experiment::Experiment;
 use controller::rig::{RigKind, Strategy};
 use controller::trial::{sources, Metrics, Source, TrialResult};
 use serde_json::{json, Map, Value};
@@ -15,7 +15,8 @@ fn paper(exp: &Experiment, s: Strategy, src: Source, channel: &str) -> Option<(f
     match exp.kind {
         RigKind::Mapaman => {
             // The paper's ride: the default bicycle8 (126 s).
-            if !matches!(exp.spec, Spec::Bicycle8 { seed: 7, duration_s } if duration_s == 126.0) {
+            if !matches!(exp.spec, Some(Spec::Bicycle8 { seed: 7, duration_s }) if duration_s == 126.0)
+            {
                 return None;
             }
             // MaPaMan-I paper, Tables III (single), IV (dual), V (double dual).
@@ -38,11 +39,11 @@ fn paper(exp: &Experiment, s: Strategy, src: Source, channel: &str) -> Option<(f
             Some((max[k], rms[k])).filter(|v| v.0.is_finite())
         }
         RigKind::Rrr3 => {
-            let Spec::Circle {
+            let Some(Spec::Circle {
                 radius_mm,
                 speed_mm_s,
                 ..
-            } = exp.spec
+            }) = exp.spec
             else {
                 return None;
             };
@@ -148,7 +149,8 @@ pub fn pretty(doc: &Value) -> String {
     serde_json::to_string_pretty(doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
 }
 
-fn percentiles_json(p: &controller::live::stats::Percentiles) -> Value {
+/// p50, p99 and max as JSON (µs).
+pub fn percentiles_json(p: &controller::live::stats::Percentiles) -> Value {
     json!({"p50": round(p.p50), "p99": round(p.p99), "max": round(p.max)})
 }
 

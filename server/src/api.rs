@@ -1,0 +1,862 @@
+//! REST handlers under `/api`. Every request is validated at this edge; a refused request
+//! changes nothing.
+
+use crate::error::{ApiError, Json, Path};
+use crate::experiment::{build_spec, default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
+use crate::state::{lock, strategy_at, AppState, Uploaded};
+use crate::trials::{Job, On};
+use axum::body::Bytes;
+use axum::extract::{Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use controller::live::{strategy_index, Command, LiveRun};
+use controller::params::PLANT_PARAMS;
+use controller::rig::{Kinematics, Plan, Strategy};
+use controller::strategy::{gain_defs, Gains};
+use controller::trial::sources;
+use serde::Deserialize;
+use serde_json::{json, Map, Value};
+use std::collections::BTreeMap;
+use std::sync::atomic::Ordering;
+use trajectories::{Spec, BUILTIN};
+use utoipa::ToSchema;
+
+type ApiResult<T> = Result<T, ApiError>;
+
+/// The built-in trajectories of a rig: (name, description).
+fn builtins(state: &AppState) -> Vec<(String, String)> {
+    let kind = state.kind();
+    let desc = |k: &str| {
+        BUILTIN
+            .iter()
+            .find(|(n, _)| *n == k)
+            .map_or(String::new(), |(_, d)| d.to_string())
+    };
+    let mut v = Vec::new();
+    match kind {
+        controller::rig::RigKind::Mapaman => v.push(("bicycle8".to_string(), desc("bicycle8"))),
+        controller::rig::RigKind::Rrr3 => {
+            for (r, s) in [(80, 21), (40, 21), (80, 42), (40, 42)] {
+                v.push((
+                    format!("circle:radius_mm={r},speed_mm_s={s}"),
+                    desc("circle"),
+                ));
+            }
+        }
+    }
+    v.push(("sine".to_string(), desc("sine")));
+    v.push(("step".to_string(), desc("step")));
+    v
+}
+
+/// Resolves a trajectory name: an uploaded one, or a spec (`bicycle8`, `sine:axis=...`).
+pub fn resolve(state: &AppState, name: &str) -> ApiResult<(Option<Spec>, Plan)> {
+    if let Some(u) = lock(&state.uploaded).get(name) {
+        return Ok((None, u.plan.clone()));
+    }
+    if name.starts_with("file:") {
+        return Err(ApiError::invalid(
+            "invalid_trajectory",
+            "the server does not read files; upload the CSV with POST /api/trajectories",
+        ));
+    }
+    let (spec, traj) = build_spec(state.kind(), name).map_err(|e| {
+        if lock(&state.uploaded).is_empty() && !name.contains(':') && name.parse::<Spec>().is_err()
+        {
+            ApiError::not_found(format!("no trajectory `{name}`: {e}"))
+        } else {
+            ApiError::invalid("invalid_trajectory", e)
+        }
+    })?;
+    let plan = crate::experiment::plan(state.kind(), &traj)
+        .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
+    Ok((Some(spec), plan))
+}
+
+/// A trajectory document with a preview of at most 1000 points, edge units.
+fn trajectory_doc(state: &AppState, name: &str, plan: &Plan, builtin: bool, source: &str) -> Value {
+    let frame = state.kind().frame();
+    let tr = &plan.traj;
+    let step = (tr.samples.len() / 1000).max(1);
+    let mut preview = Map::new();
+    let idx: Vec<usize> = (0..tr.samples.len()).step_by(step).collect();
+    preview.insert(
+        "t_s".into(),
+        Value::Array(
+            idx.iter()
+                .map(|&k| crate::channels::num(k as f64 * tr.dt))
+                .collect(),
+        ),
+    );
+    for (a, axis) in frame.axes.iter().enumerate() {
+        preview.insert(
+            axis.name.into(),
+            Value::Array(
+                idx.iter()
+                    .map(|&k| crate::channels::num(axis.unit.from_si(tr.samples[k][a])))
+                    .collect(),
+            ),
+        );
+    }
+    json!({
+        "name": name,
+        "builtin": builtin,
+        "source": source,
+        "duration_s": tr.duration(),
+        "measure_s": [tr.measure.0, tr.measure.1],
+        "preview": preview,
+    })
+}
+
+#[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = Object)))]
+/// Liveness.
+pub async fn health() -> axum::Json<Value> {
+    axum::Json(json!({"status": "ok"}))
+}
+
+#[utoipa::path(get, path = "/api/status", responses((status = 200, description = "Rig, plant, strategy, state, fault, trajectory, progress and loop statistics", body = Object)))]
+/// The live rig's status.
+pub async fn status(State(s): State<AppState>) -> axum::Json<Value> {
+    axum::Json(s.status_json())
+}
+
+#[utoipa::path(get, path = "/api/rig", responses((status = 200, description = "Axes, units, sensors, strategies, geometry and plant parameters", body = Object)))]
+/// The rig.
+pub async fn rig(State(s): State<AppState>) -> axum::Json<Value> {
+    let kind = s.kind();
+    let frame = kind.frame();
+    let mut srcs = Map::new();
+    for (src, chans) in sources(kind) {
+        srcs.insert(
+            src.name().into(),
+            Value::Array(chans.iter().map(|c| json!(c.name)).collect()),
+        );
+    }
+    let params = controller::params::PlantParams::for_rig(kind);
+    let mut plant = Map::new();
+    for d in PLANT_PARAMS {
+        plant.insert(
+            d.name.into(),
+            json!({"value": crate::channels::num((d.get)(&params)), "unit": d.unit, "doc": d.doc}),
+        );
+    }
+    let geometry = match Kinematics::nominal(kind) {
+        Kinematics::Mapaman(g) => json!({
+            "r_b_mm": g.legs[0].r_b * 1e3, "l1_mm": g.legs[0].l1 * 1e3,
+            "l2_mm": g.legs[0].l2 * 1e3, "e_z_mm": g.legs[0].e_z * 1e3,
+            "r_p_mm": g.r_p * 1e3, "z0_mm": g.z0 * 1e3,
+        }),
+        Kinematics::Rrr3(_) => json!({
+            "b_mm": controller::rrr3::B * 1e3, "l_mm": controller::rrr3::L * 1e3,
+            "r_mm": controller::rrr3::R * 1e3, "a_mm": controller::rrr3::A * 1e3,
+            "working_mode": "+++",
+        }),
+    };
+    let sensors: &[&str] = match kind {
+        controller::rig::RigKind::Mapaman => &["motor", "rocker", "strut", "imu"],
+        controller::rig::RigKind::Rrr3 => &["motor", "tablet"],
+    };
+    axum::Json(json!({
+        "rig": kind.name(),
+        "rate_hz": s.live.rate_hz(),
+        "simulated": s.live.plant() == "sim",
+        "axes": frame.axes.iter().map(|a| json!({"name": a.name, "unit": a.unit.name()})).collect::<Vec<_>>(),
+        "home": frame.axes.iter().zip(frame.home).map(|(a, h)| (a.name.to_string(), json!(a.unit.from_si(h)))).collect::<Map<_, _>>(),
+        "sensors": sensors,
+        "strategies": kind.strategies().iter().map(|s| s.name()).collect::<Vec<_>>(),
+        "sources": srcs,
+        "geometry": geometry,
+        "plant": plant,
+    }))
+}
+
+fn gains_doc(s: &AppState) -> Value {
+    let kind = s.kind();
+    let gains = *lock(&s.gains);
+    let mut values = Map::new();
+    let mut schema = Map::new();
+    for &st in kind.strategies() {
+        let g = gains[strategy_index(st)];
+        let (mut v, mut sc) = (Map::new(), Map::new());
+        for d in gain_defs(kind, st) {
+            v.insert(
+                d.name.into(),
+                crate::channels::num(g.get(kind, st, d.name).unwrap_or(f64::NAN)),
+            );
+            sc.insert(
+                d.name.into(),
+                json!({"unit": d.unit, "min": d.min, "max": d.max, "doc": d.doc}),
+            );
+        }
+        values.insert(st.name().into(), Value::Object(v));
+        schema.insert(st.name().into(), Value::Object(sc));
+    }
+    let active = s.live.status().map(|st| st.strategy.name());
+    json!({"active": active, "gains": values, "schema": schema})
+}
+
+#[utoipa::path(get, path = "/api/gains", responses((status = 200, description = "Gains of every strategy, with units and ranges", body = Object)))]
+/// Gains of every strategy.
+pub async fn get_gains(State(s): State<AppState>) -> axum::Json<Value> {
+    axum::Json(gains_doc(&s))
+}
+
+/// `PUT /api/gains`: `{"dual": {"kpo": 0.8}}`.
+#[derive(Deserialize, ToSchema)]
+#[schema(example = json!({"dual": {"kpo": 0.8}}))]
+pub struct PutGains(pub BTreeMap<String, BTreeMap<String, f64>>);
+
+#[utoipa::path(put, path = "/api/gains", request_body = PutGains,
+    responses((status = 200, description = "The gains after the change", body = Object),
+              (status = 422, description = "An unknown strategy or gain, or a value outside its range; nothing changed", body = Object)))]
+/// Changes a subset of the gains; they act on the next control tick.
+pub async fn put_gains(
+    State(s): State<AppState>,
+    Json(body): Json<PutGains>,
+) -> ApiResult<axum::Json<Value>> {
+    let kind = s.kind();
+    let mut next = *lock(&s.gains);
+    let mut changed: Vec<Strategy> = Vec::new();
+    for (sname, gains) in &body.0 {
+        let st = kind
+            .strategy(sname)
+            .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+        for (g, v) in gains {
+            next[strategy_index(st)]
+                .set(kind, st, g, *v)
+                .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
+        }
+        changed.push(st);
+    }
+    // All checked: now apply, strategy by strategy (each is one command on the next tick).
+    for st in &changed {
+        s.live
+            .send(Command::SetGains(*st, next[strategy_index(*st)]))
+            .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+        lock(&s.gains)[strategy_index(*st)] = next[strategy_index(*st)];
+    }
+    Ok(axum::Json(gains_doc(&s)))
+}
+
+#[utoipa::path(get, path = "/api/strategy", responses((status = 200, description = "The active strategy and the rig's strategies", body = Object)))]
+/// The active strategy.
+pub async fn get_strategy(State(s): State<AppState>) -> axum::Json<Value> {
+    let active = s.live.status().map(|st| st.strategy.name());
+    axum::Json(json!({
+        "strategy": active,
+        "available": s.kind().strategies().iter().map(|x| x.name()).collect::<Vec<_>>(),
+    }))
+}
+
+/// `PUT /api/strategy`.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PutStrategy {
+    /// A strategy of the rig (`single`, `dual`, `double-dual`).
+    pub strategy: String,
+}
+
+#[utoipa::path(put, path = "/api/strategy", request_body = PutStrategy,
+    responses((status = 200, description = "The strategy is switched (bumplessly while running)", body = Object),
+              (status = 422, description = "Not a strategy of this rig", body = Object)))]
+/// Switches strategy, bumplessly.
+pub async fn put_strategy(
+    State(s): State<AppState>,
+    Json(b): Json<PutStrategy>,
+) -> ApiResult<axum::Json<Value>> {
+    let st = s
+        .kind()
+        .strategy(&b.strategy)
+        .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+    let g = lock(&s.gains)[strategy_index(st)];
+    s.live
+        .send(Command::SetStrategy(st))
+        .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+    let _ = g;
+    Ok(axum::Json(json!({
+        "strategy": st.name(),
+        "available": s.kind().strategies().iter().map(|x| x.name()).collect::<Vec<_>>(),
+    })))
+}
+
+#[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = Object)))]
+/// Built-in and uploaded trajectories.
+pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+    let mut v = Vec::new();
+    for (name, desc) in builtins(&s) {
+        let (_, traj) = build_spec(s.kind(), &name).map_err(ApiError::internal)?;
+        v.push(json!({"name": name, "builtin": true, "duration_s": traj.duration(), "description": desc}));
+    }
+    for (name, u) in lock(&s.uploaded).iter() {
+        v.push(json!({"name": name, "builtin": false, "duration_s": u.plan.traj.duration(), "source": u.source}));
+    }
+    Ok(axum::Json(json!({"trajectories": v})))
+}
+
+#[utoipa::path(get, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "A trajectory name or spec")),
+    responses((status = 200, description = "The trajectory with a preview", body = Object),
+              (status = 404, description = "No such trajectory", body = Object),
+              (status = 422, description = "A spec that is invalid or unreachable", body = Object)))]
+/// One trajectory, with a preview.
+pub async fn get_trajectory(
+    State(s): State<AppState>,
+    Path(name): Path<String>,
+) -> ApiResult<axum::Json<Value>> {
+    let builtin = !lock(&s.uploaded).contains_key(&name);
+    let source = lock(&s.uploaded).get(&name).map_or("spec", |u| u.source);
+    let (_, plan) = resolve(&s, &name)?;
+    Ok(axum::Json(trajectory_doc(
+        &s, &name, &plan, builtin, source,
+    )))
+}
+
+/// `POST /api/trajectories` as JSON: a name and either a spec or CSV text.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PostTrajectory {
+    /// Name: letters, digits, `_` and `-`, at most 64.
+    pub name: String,
+    /// A spec as key/values, e.g. `{"kind": "sine", "axis": "roll_deg", "amplitude": 5}`.
+    #[schema(value_type = Option<Object>)]
+    pub spec: Option<Map<String, Value>>,
+    /// CSV text: `t_s` then the rig's task coordinates (degrees, millimetres).
+    pub csv: Option<String>,
+}
+
+/// `?name=` for a CSV upload with `Content-Type: text/csv`.
+#[derive(Deserialize)]
+pub struct NameQuery {
+    name: Option<String>,
+}
+
+fn check_name(name: &str) -> ApiResult<()> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if !ok {
+        return Err(ApiError::invalid(
+            "invalid_name",
+            "a trajectory name is 1 to 64 letters, digits, `_` or `-`",
+        ));
+    }
+    if BUILTIN.iter().any(|(k, _)| *k == name) || name == "file" {
+        return Err(ApiError::conflict(
+            "builtin",
+            format!("`{name}` is a built-in trajectory"),
+        ));
+    }
+    Ok(())
+}
+
+fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
+    let kind = m
+        .get("kind")
+        .and_then(Value::as_str)
+        .ok_or_else(|| ApiError::invalid("invalid_trajectory", "a spec needs a `kind` string"))?;
+    let mut params = Vec::new();
+    for (k, v) in m {
+        if k == "kind" {
+            continue;
+        }
+        let text = match v {
+            Value::String(s) => s.clone(),
+            Value::Number(n) => n.to_string(),
+            _ => {
+                return Err(ApiError::invalid(
+                    "invalid_trajectory",
+                    format!("spec parameter `{k}` must be a number or a string"),
+                ))
+            }
+        };
+        params.push((k.clone(), text));
+    }
+    Spec::from_params(kind, &params)
+        .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))
+}
+
+/// Builds, checks and stores an upload.
+fn add_trajectory(
+    s: &AppState,
+    name: &str,
+    spec: Option<Spec>,
+    csv: Option<&str>,
+) -> ApiResult<Value> {
+    check_name(name)?;
+    let kind = s.kind();
+    let frame = kind.frame();
+    let (traj, source, body) = match (spec, csv) {
+        (Some(spec), None) => {
+            if matches!(spec, Spec::File { .. }) {
+                return Err(ApiError::invalid(
+                    "invalid_trajectory",
+                    "upload the file's CSV text instead",
+                ));
+            }
+            let t = spec
+                .build(&frame)
+                .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
+            (t, "spec", json!({"spec": spec.to_string()}).to_string())
+        }
+        (None, Some(text)) => {
+            let rows = text.lines().count();
+            if rows > s.cfg.max_csv_rows + 1 {
+                return Err(ApiError::invalid(
+                    "too_many_rows",
+                    format!(
+                        "the CSV has {rows} lines; the limit is {}",
+                        s.cfg.max_csv_rows
+                    ),
+                ));
+            }
+            let t = trajectories::from_csv(text, &frame, name)
+                .map_err(|e| ApiError::invalid("invalid_csv", e.to_string()))?;
+            (t, "csv", json!({"csv": text}).to_string())
+        }
+        _ => {
+            return Err(ApiError::invalid(
+                "invalid_body",
+                "give exactly one of `spec` or `csv`",
+            ))
+        }
+    };
+    let mut traj = traj;
+    traj.name = name.to_string();
+    let plan = crate::experiment::plan(kind, &traj)
+        .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
+    s.store
+        .save_trajectory(kind.name(), name, &body)
+        .map_err(ApiError::internal)?;
+    let doc = trajectory_doc(s, name, &plan, false, source);
+    lock(&s.uploaded).insert(name.to_string(), Uploaded { plan, source });
+    Ok(doc)
+}
+
+/// Loads the stored uploads at start-up (skipping any that no longer check out).
+pub fn load_uploads(s: &AppState) {
+    let Ok(rows) = s.store.trajectories(s.kind().name()) else {
+        return;
+    };
+    for (name, body) in rows {
+        let Ok(v) = serde_json::from_str::<Value>(&body) else {
+            continue;
+        };
+        let r = if let Some(spec) = v["spec"].as_str() {
+            spec.parse::<Spec>()
+                .map_err(|e| e.to_string())
+                .and_then(|sp| add_trajectory(s, &name, Some(sp), None).map_err(|e| e.message))
+        } else if let Some(csv) = v["csv"].as_str() {
+            add_trajectory(s, &name, None, Some(csv)).map_err(|e| e.message)
+        } else {
+            continue;
+        };
+        if let Err(e) = r {
+            tracing::warn!("stored trajectory {name} no longer loads: {e}");
+        }
+    }
+}
+
+#[utoipa::path(post, path = "/api/trajectories", request_body(content = PostTrajectory, description = "JSON with a name and a spec or CSV text; or text/csv with ?name="),
+    responses((status = 201, description = "Stored; the trajectory with a preview", body = Object),
+              (status = 409, description = "The name is a built-in", body = Object),
+              (status = 422, description = "Invalid, or unreachable: the error names the time and axis", body = Object)))]
+/// Uploads a trajectory (checked against the workspace first).
+pub async fn post_trajectory(
+    State(s): State<AppState>,
+    q: Result<Query<NameQuery>, axum::extract::rejection::QueryRejection>,
+    headers: HeaderMap,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> ApiResult<Response> {
+    let body = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "body_too_large",
+                "the body is larger than the server's limit",
+            )
+        } else {
+            ApiError::bad_request(format!("cannot read the body: {}", e.body_text()))
+        }
+    })?;
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let doc = if ct.starts_with("text/csv") {
+        let name = q.name.ok_or_else(|| {
+            ApiError::invalid("invalid_name", "give the trajectory's name as ?name=")
+        })?;
+        let text = std::str::from_utf8(&body)
+            .map_err(|_| ApiError::bad_request("the CSV is not UTF-8 text"))?;
+        add_trajectory(&s, &name, None, Some(text))?
+    } else if ct.starts_with("application/json") {
+        let b: PostTrajectory = serde_json::from_slice(&body).map_err(|e| {
+            if e.is_syntax() || e.is_eof() {
+                ApiError::bad_request(format!("the body is not valid JSON: {e}"))
+            } else {
+                ApiError::invalid("invalid_body", format!("the body does not fit: {e}"))
+            }
+        })?;
+        let spec = b.spec.as_ref().map(spec_from_json).transpose()?;
+        add_trajectory(&s, &b.name, spec, b.csv.as_deref())?
+    } else {
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            "send application/json or text/csv",
+        ));
+    };
+    Ok((StatusCode::CREATED, axum::Json(doc)).into_response())
+}
+
+#[utoipa::path(delete, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "An uploaded trajectory's name")),
+    responses((status = 204, description = "Deleted"), (status = 404, description = "No such upload", body = Object), (status = 409, description = "A built-in", body = Object)))]
+/// Deletes an uploaded trajectory.
+pub async fn delete_trajectory(
+    State(s): State<AppState>,
+    Path(name): Path<String>,
+) -> ApiResult<StatusCode> {
+    if !lock(&s.uploaded).contains_key(&name) {
+        if builtins(&s).iter().any(|(n, _)| *n == name) {
+            return Err(ApiError::conflict(
+                "builtin",
+                format!("`{name}` is built in and cannot be deleted"),
+            ));
+        }
+        return Err(ApiError::not_found(format!(
+            "no uploaded trajectory `{name}`"
+        )));
+    }
+    s.store
+        .delete_trajectory(s.kind().name(), &name)
+        .map_err(ApiError::internal)?;
+    lock(&s.uploaded).remove(&name);
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// `POST /api/run`.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PostRun {
+    /// A trajectory name or spec.
+    pub trajectory: String,
+    /// Switch to this strategy first.
+    pub strategy: Option<String>,
+}
+
+fn require_idle(s: &AppState) -> ApiResult<()> {
+    match s.live.status().map(|st| st.state) {
+        Some(controller::live::State::Idle) => Ok(()),
+        Some(st) => Err(ApiError::conflict(
+            "not_idle",
+            format!(
+                "the rig is {}; a run starts only when it is idle",
+                st.name()
+            ),
+        )),
+        None => Err(ApiError::conflict(
+            "not_idle",
+            "the rig has not reported yet",
+        )),
+    }
+}
+
+#[utoipa::path(post, path = "/api/run", request_body = PostRun,
+    responses((status = 202, description = "The run starts on the next tick (after an approach move to its start)", body = Object),
+              (status = 409, description = "The rig is not idle", body = Object),
+              (status = 422, description = "Unknown strategy, or an invalid or unreachable trajectory", body = Object)))]
+/// Starts a live run.
+pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiResult<Response> {
+    let strategy = b
+        .strategy
+        .as_deref()
+        .map(|n| {
+            s.kind()
+                .strategy(n)
+                .map_err(|e| ApiError::invalid("unknown_strategy", e))
+        })
+        .transpose()?;
+    let (_, plan) = resolve(&s, &b.trajectory)?;
+    require_idle(&s)?;
+    if s.trials_pending.load(Ordering::Relaxed) > 0 && lock(&s.rig_trial).is_some() {
+        return Err(ApiError::conflict(
+            "not_idle",
+            "a trial is running on the rig",
+        ));
+    }
+    if let Some(st) = strategy {
+        s.live
+            .send(Command::SetStrategy(st))
+            .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
+    }
+    let id = s.next_run.fetch_add(1, Ordering::Relaxed);
+    lock(&s.run).trajectory = Some(b.trajectory.clone());
+    s.live
+        .send(Command::Start(Box::new(LiveRun { id, plan })))
+        .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
+    Ok((
+        StatusCode::ACCEPTED,
+        axum::Json(json!({"run_id": id, "trajectory": b.trajectory})),
+    )
+        .into_response())
+}
+
+async fn command(s: &AppState, c: Command) -> ApiResult<axum::Json<Value>> {
+    s.live
+        .send(c)
+        .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
+    // The loop takes it on its next tick; give it two before answering with the status.
+    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    Ok(axum::Json(s.status_json()))
+}
+
+#[utoipa::path(post, path = "/api/run/stop", responses((status = 200, description = "Stopping; the status", body = Object), (status = 409, description = "No run", body = Object)))]
+/// Stops the live run (the rig holds where it was).
+pub async fn run_stop(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+    running(&s)?;
+    command(&s, Command::Stop).await
+}
+
+#[utoipa::path(post, path = "/api/run/pause", responses((status = 200, description = "Paused; the status", body = Object), (status = 409, description = "Not running", body = Object)))]
+/// Pauses the live run.
+pub async fn run_pause(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+    running(&s)?;
+    command(&s, Command::Pause).await
+}
+
+#[utoipa::path(post, path = "/api/run/resume", responses((status = 200, description = "Resumed; the status", body = Object), (status = 409, description = "Not paused", body = Object)))]
+/// Resumes a paused run.
+pub async fn run_resume(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+    match s.live.status().map(|st| st.state) {
+        Some(controller::live::State::Paused) => command(&s, Command::Resume).await,
+        _ => Err(ApiError::conflict("not_paused", "the run is not paused")),
+    }
+}
+
+fn running(s: &AppState) -> ApiResult<()> {
+    match s.live.status().map(|st| st.state) {
+        Some(controller::live::State::Running | controller::live::State::Paused) => Ok(()),
+        _ => Err(ApiError::conflict("not_running", "there is no run")),
+    }
+}
+
+#[utoipa::path(post, path = "/api/estop", responses((status = 200, description = "E-stop latched (within two control ticks); the status. Open to viewers: anyone who sees danger may stop the rig", body = Object)))]
+/// Latches an emergency stop.
+pub async fn estop(State(s): State<AppState>) -> axum::Json<Value> {
+    s.live.estop();
+    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    axum::Json(s.status_json())
+}
+
+#[utoipa::path(post, path = "/api/reset", responses((status = 200, description = "Cleared; the rig holds where it is", body = Object), (status = 409, description = "Nothing to reset", body = Object)))]
+/// Clears a fault or an e-stop.
+pub async fn reset(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+    match s.live.status().map(|st| st.state) {
+        Some(controller::live::State::Fault | controller::live::State::Estop) => {
+            command(&s, Command::Reset).await
+        }
+        _ => Err(ApiError::conflict(
+            "not_stopped",
+            "reset clears only a fault or an e-stop",
+        )),
+    }
+}
+
+/// `POST /api/trials`.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PostTrial {
+    /// A trajectory name or spec (default: the rig's paper trajectory).
+    pub trajectory: Option<String>,
+    /// One strategy.
+    pub strategy: Option<String>,
+    /// Several strategies (default: every strategy of the rig, as `compare`).
+    pub strategies: Option<Vec<String>>,
+    /// Runs per strategy (default 5, at most 100).
+    pub repeats: Option<u32>,
+    /// Base seed (default 1).
+    pub seed: Option<u64>,
+    /// Plant parameters (`backlash_deg`) or gains (`dual.kpo`); gains only on the rig.
+    pub overrides: Option<BTreeMap<String, f64>>,
+    /// `sim` (default) or `rig`.
+    pub on: Option<String>,
+    /// Stored sample rate, Hz (default 100, at most the control rate).
+    pub sample_hz: Option<f64>,
+}
+
+#[utoipa::path(post, path = "/api/trials", request_body = PostTrial,
+    responses((status = 202, description = "Queued", body = Object),
+              (status = 422, description = "Invalid request; nothing queued", body = Object),
+              (status = 503, description = "The trial queue is full", body = Object)))]
+/// Queues a trial (one strategy, or a whole comparison).
+pub async fn post_trial(
+    State(s): State<AppState>,
+    Json(b): Json<PostTrial>,
+) -> ApiResult<Response> {
+    let kind = s.kind();
+    let on = match b.on.as_deref() {
+        None | Some("sim") => On::Sim,
+        Some("rig") => On::Rig,
+        Some(o) => {
+            return Err(ApiError::invalid(
+                "invalid_on",
+                format!("`on` is `sim` or `rig`, not `{o}`"),
+            ))
+        }
+    };
+    let repeats = b.repeats.unwrap_or(5);
+    if repeats == 0 || repeats > MAX_REPEATS {
+        return Err(ApiError::invalid(
+            "invalid_repeats",
+            format!("repeats must be between 1 and {MAX_REPEATS}"),
+        ));
+    }
+    let overrides: Vec<(String, f64)> = b
+        .overrides
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
+    if on == On::Rig {
+        if let Some((k, _)) = overrides
+            .iter()
+            .find(|(k, _)| controller::params::plant_param(k).is_some())
+        {
+            return Err(ApiError::invalid(
+                "invalid_override",
+                format!("`{k}` is a plant parameter; the live rig's plant cannot be overridden"),
+            ));
+        }
+    }
+    let rate = s.live.rate_hz();
+    let sample_hz = b.sample_hz.unwrap_or(100.0);
+    if !(sample_hz.is_finite() && sample_hz > 0.0 && sample_hz <= rate) {
+        return Err(ApiError::invalid(
+            "invalid_sample_hz",
+            format!("sample_hz must be in (0, {rate}]"),
+        ));
+    }
+    let name = b
+        .trajectory
+        .clone()
+        .unwrap_or_else(|| default_trajectory(kind).to_string());
+    let (spec, plan) = resolve(&s, &name)?;
+    let strategies = b.strategies.clone().unwrap_or_default();
+    let exp = Experiment::new(ExperimentInput {
+        kind,
+        traj: plan.traj.clone(),
+        spec,
+        strategy: b.strategy.as_deref(),
+        strategies: &strategies,
+        repeats,
+        seed: b.seed.unwrap_or(1),
+        rate_hz: rate,
+        overrides: &overrides,
+    })
+    .map_err(|e| ApiError::invalid("invalid_trial", e))?;
+    let pending = s.trials_pending.fetch_add(1, Ordering::Relaxed);
+    if pending >= s.cfg.max_queued_trials {
+        s.trials_pending.fetch_sub(1, Ordering::Relaxed);
+        return Err(ApiError::busy(format!(
+            "{pending} trials are queued or running; the limit is {}",
+            s.cfg.max_queued_trials
+        )));
+    }
+    let request = json!({
+        "trajectory": name,
+        "strategies": exp.strategies.iter().map(|(st, _)| st.name()).collect::<Vec<_>>(),
+        "repeats": repeats,
+        "seed": exp.seed,
+        "overrides": b.overrides.unwrap_or_default(),
+        "on": if on == On::Sim { "sim" } else { "rig" },
+        "sample_hz": sample_hz,
+    });
+    let id = match s.store.insert_trial(&request.to_string()) {
+        Ok(id) => id,
+        Err(e) => {
+            s.trials_pending.fetch_sub(1, Ordering::Relaxed);
+            return Err(ApiError::internal(e));
+        }
+    };
+    let job = Job {
+        id,
+        exp,
+        on,
+        sample_hz,
+    };
+    if lock(&s.trials).send(job).is_err() {
+        s.trials_pending.fetch_sub(1, Ordering::Relaxed);
+        let _ = s.store.fail(id, "the trial worker has stopped");
+        return Err(ApiError::internal("the trial worker has stopped"));
+    }
+    s.broadcast(json!({"type": "trial", "id": id, "state": "queued", "progress": 0.0}));
+    Ok((
+        StatusCode::ACCEPTED,
+        axum::Json(json!({"id": id, "state": "queued", "request": request})),
+    )
+        .into_response())
+}
+
+fn trial_doc(row: &crate::store::TrialRow) -> Value {
+    let mut doc = json!({
+        "id": row.id,
+        "created": row.created,
+        "state": row.state,
+        "progress": row.progress,
+        "request": serde_json::from_str::<Value>(&row.request).unwrap_or(Value::Null),
+    });
+    if let Some(r) = &row.result {
+        doc["result"] = serde_json::from_str::<Value>(r).unwrap_or(Value::Null);
+    }
+    if let Some(e) = &row.error {
+        doc["error"] = json!(e);
+    }
+    doc
+}
+
+#[utoipa::path(get, path = "/api/trials", responses((status = 200, description = "The newest 200 trials, newest first", body = Object)))]
+/// Stored trials.
+pub async fn list_trials(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+    let rows = s.store.trials(200).map_err(ApiError::internal)?;
+    Ok(axum::Json(
+        json!({"trials": rows.iter().map(trial_doc).collect::<Vec<_>>()}),
+    ))
+}
+
+#[utoipa::path(get, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),
+    responses((status = 200, description = "The trial: state, progress, request, and the result when done", body = Object),
+              (status = 404, description = "No such trial", body = Object)))]
+/// One trial.
+pub async fn get_trial(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<axum::Json<Value>> {
+    let row = s
+        .store
+        .trial(id)
+        .map_err(ApiError::internal)?
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    Ok(axum::Json(trial_doc(&row)))
+}
+
+#[utoipa::path(get, path = "/api/trials/{id}/samples.csv", params(("id" = i64, Path, description = "Trial id")),
+    responses((status = 200, description = "The recorded series: strategy, repeat, t_s, then the channels", content_type = "text/csv", body = String),
+              (status = 404, description = "No such trial", body = Object)))]
+/// A trial's recorded sample series.
+pub async fn trial_samples(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
+    if s.store.trial(id).map_err(ApiError::internal)?.is_none() {
+        return Err(ApiError::not_found(format!("no trial {id}")));
+    }
+    let mut body = crate::channels::csv_header(s.kind());
+    for chunk in s.store.samples(id).map_err(ApiError::internal)? {
+        body.push_str(&chunk);
+    }
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+}
+
+/// The gains a fresh console starts with.
+pub fn default_gains(kind: controller::rig::RigKind) -> [Gains; 3] {
+    [0, 1, 2].map(|i| Gains::default_for(kind, strategy_at(i)))
+}

@@ -1,0 +1,412 @@
+//! The router, its middleware (operator token, origins, request counts), the WebSocket, the
+//! OpenAPI document, the Prometheus exposition, and `serve`.
+
+use crate::api;
+use crate::error::ApiError;
+use crate::state::{hub, lock, AppState, Config, Counters, Inner, RunInfo, CLIENT_QUEUE};
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use controller::live::io::{RigIo, SimRig, UdpRig};
+use controller::live::{LiveConfig, LiveHandle};
+use controller::params::PlantParams;
+use futures_util::{SinkExt, StreamExt};
+use serde_json::json;
+use std::fmt::Write as _;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::broadcast;
+use utoipa::OpenApi;
+
+/// The OpenAPI 3 document of every route.
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "labconsole",
+        description = "Lab console for real-time robot control experiments. Units: degrees, millimetres, seconds. Errors: {\"error\": {\"code\", \"message\"}} with a 4xx. Mutating requests need `Authorization: Bearer TOKEN` when the server has an operator token (except POST /api/estop)."
+    ),
+    paths(
+        api::health,
+        api::status,
+        api::rig,
+        api::get_gains,
+        api::put_gains,
+        api::get_strategy,
+        api::put_strategy,
+        api::list_trajectories,
+        api::get_trajectory,
+        api::post_trajectory,
+        api::delete_trajectory,
+        api::post_run,
+        api::run_stop,
+        api::run_pause,
+        api::run_resume,
+        api::estop,
+        api::reset,
+        api::post_trial,
+        api::list_trials,
+        api::get_trial,
+        api::trial_samples,
+        openapi_json
+    ),
+    components(schemas(
+        api::PutGains,
+        api::PutStrategy,
+        api::PostTrajectory,
+        api::PostRun,
+        api::PostTrial
+    ))
+)]
+pub struct ApiDoc;
+
+#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "This document", body = Object)))]
+/// The OpenAPI document.
+pub async fn openapi_json() -> impl IntoResponse {
+    axum::Json(ApiDoc::openapi())
+}
+
+/// The application router over `state`.
+pub fn app(state: AppState) -> Router {
+    let api = Router::new()
+        .route("/api/health", get(api::health))
+        .route("/api/status", get(api::status))
+        .route("/api/rig", get(api::rig))
+        .route("/api/gains", get(api::get_gains).put(api::put_gains))
+        .route(
+            "/api/strategy",
+            get(api::get_strategy).put(api::put_strategy),
+        )
+        .route(
+            "/api/trajectories",
+            get(api::list_trajectories).post(api::post_trajectory),
+        )
+        .route(
+            "/api/trajectories/{name}",
+            get(api::get_trajectory).delete(api::delete_trajectory),
+        )
+        .route("/api/run", post(api::post_run))
+        .route("/api/run/stop", post(api::run_stop))
+        .route("/api/run/pause", post(api::run_pause))
+        .route("/api/run/resume", post(api::run_resume))
+        .route("/api/estop", post(api::estop))
+        .route("/api/reset", post(api::reset))
+        .route("/api/trials", get(api::list_trials).post(api::post_trial))
+        .route("/api/trials/{id}", get(api::get_trial))
+        .route("/api/trials/{id}/samples.csv", get(api::trial_samples))
+        .route("/api/openapi.json", get(openapi_json))
+        .route("/ws", get(ws))
+        .route("/metrics", get(metrics))
+        .fallback(fallback);
+    crate::web::routes(api)
+        .layer(axum::extract::DefaultBodyLimit::max(state.cfg.body_limit))
+        .layer(middleware::from_fn_with_state(state.clone(), guard))
+        .layer(middleware::from_fn_with_state(state.clone(), count))
+        .with_state(state)
+}
+
+async fn fallback(method: Method, uri: axum::http::Uri) -> Response {
+    if method == Method::GET || method == Method::HEAD {
+        crate::web::file(uri.path())
+    } else {
+        ApiError::new(
+            StatusCode::METHOD_NOT_ALLOWED,
+            "method_not_allowed",
+            "no such route for this method",
+        )
+        .into_response()
+    }
+}
+
+/// Whether a browser origin may talk to us: the same origin as the Host, or an allowed one.
+fn origin_allowed(state: &Inner, headers: &HeaderMap) -> bool {
+    let Some(origin) = headers.get(header::ORIGIN).and_then(|v| v.to_str().ok()) else {
+        return true; // not a browser (curl, scripts): the token decides
+    };
+    let host = headers
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    origin == format!("http://{host}")
+        || origin == format!("https://{host}")
+        || state.cfg.allow_origin.iter().any(|o| o == origin)
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// Operator token on mutating requests, origin checks, CORS for allowed origins.
+async fn guard(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    let method = req.method().clone();
+    let path = req.uri().path().to_string();
+    let origin = req.headers().get(header::ORIGIN).cloned();
+    let allowed = origin_allowed(&s, req.headers());
+    if !allowed {
+        return ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden_origin",
+            "this origin may not use the console",
+        )
+        .into_response();
+    }
+    if method == Method::OPTIONS {
+        let mut r = StatusCode::NO_CONTENT.into_response();
+        cors(&mut r, origin.as_ref());
+        return r;
+    }
+    let mutating = !matches!(method, Method::GET | Method::HEAD);
+    if mutating && path != "/api/estop" {
+        if let Some(token) = &s.cfg.operator_token {
+            let given = req
+                .headers()
+                .get(header::AUTHORIZATION)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.strip_prefix("Bearer "))
+                .unwrap_or("");
+            if !constant_time_eq(given.as_bytes(), token.as_bytes()) {
+                return ApiError::new(
+                    StatusCode::UNAUTHORIZED,
+                    "unauthorized",
+                    "this request needs the operator token: Authorization: Bearer TOKEN",
+                )
+                .into_response();
+            }
+        }
+    }
+    let mut r = next.run(req).await;
+    cors(&mut r, origin.as_ref());
+    r
+}
+
+fn cors(r: &mut Response, origin: Option<&HeaderValue>) {
+    if let Some(o) = origin {
+        let h = r.headers_mut();
+        h.insert(header::ACCESS_CONTROL_ALLOW_ORIGIN, o.clone());
+        h.insert(
+            header::ACCESS_CONTROL_ALLOW_HEADERS,
+            HeaderValue::from_static("authorization, content-type"),
+        );
+        h.insert(
+            header::ACCESS_CONTROL_ALLOW_METHODS,
+            HeaderValue::from_static("GET, POST, PUT, DELETE, OPTIONS"),
+        );
+        h.insert(header::VARY, HeaderValue::from_static("origin"));
+    }
+}
+
+/// Counts requests by method, route and status for `/metrics`.
+async fn count(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    let method = req.method().to_string();
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_string(), |m| m.as_str().to_string());
+    let r = next.run(req).await;
+    let key = (method, route, r.status().as_u16());
+    *lock(&s.counters.http).entry(key).or_insert(0) += 1;
+    r
+}
+
+/// `GET /ws`: telemetry and events.
+async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade) -> Response {
+    if !origin_allowed(&s, &headers) {
+        return ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden_origin",
+            "this origin may not open the console's WebSocket",
+        )
+        .into_response();
+    }
+    let rx = s.frames.subscribe();
+    up.max_message_size(4096)
+        .max_frame_size(4096)
+        .on_upgrade(move |socket| client(s, socket, rx))
+}
+
+async fn client(s: AppState, socket: WebSocket, mut rx: broadcast::Receiver<Arc<str>>) {
+    s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
+    let (mut tx, mut inbound) = socket.split();
+    let kind = s.kind();
+    let hello = json!({
+        "type": "hello",
+        "rig": kind.name(),
+        "rate_hz": s.live.rate_hz(),
+        "batch_hz": crate::state::BATCH_HZ,
+        "channels": crate::channels::hello_channels(kind),
+        "strategies": kind.strategies().iter().map(|x| x.name()).collect::<Vec<_>>(),
+        "axes": kind.frame().axes.iter().map(|a| json!({"name": a.name, "unit": a.unit.name()})).collect::<Vec<_>>(),
+        "status": s.status_json(),
+    });
+    let mut ok = tx
+        .send(Message::Text(hello.to_string().into()))
+        .await
+        .is_ok();
+    let mut ping = tokio::time::interval(Duration::from_secs(15));
+    let mut last_pong = tokio::time::Instant::now();
+    while ok {
+        tokio::select! {
+            f = rx.recv() => match f {
+                Ok(frame) => ok = tx.send(Message::Text(frame.to_string().into())).await.is_ok(),
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    s.counters.ws_dropped.fetch_add(n, Ordering::Relaxed);
+                    let m = json!({"type": "lagged", "missed": n}).to_string();
+                    ok = tx.send(Message::Text(m.into())).await.is_ok();
+                }
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
+            m = inbound.next() => match m {
+                Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => {}
+            },
+            _ = ping.tick() => {
+                if last_pong.elapsed() > Duration::from_secs(45) {
+                    break;
+                }
+                ok = tx.send(Message::Ping(Vec::new().into())).await.is_ok();
+            }
+        }
+    }
+    s.counters.ws_clients.fetch_sub(1, Ordering::Relaxed);
+}
+
+/// `GET /metrics`: Prometheus text exposition.
+async fn metrics(State(s): State<AppState>) -> Response {
+    let mut o = String::new();
+    let c = &s.counters;
+    if let Some(st) = s.live.status() {
+        let l = &st.loop_stats;
+        let _ = writeln!(o, "# HELP labconsole_loop_ticks_total Control ticks executed.\n# TYPE labconsole_loop_ticks_total counter\nlabconsole_loop_ticks_total {}", l.ticks);
+        let _ = writeln!(o, "# HELP labconsole_loop_overruns_total Control deadlines missed.\n# TYPE labconsole_loop_overruns_total counter\nlabconsole_loop_overruns_total {}", l.overruns);
+        let _ = writeln!(o, "# HELP labconsole_loop_period_us Control period over the last 10 s.\n# TYPE labconsole_loop_period_us gauge");
+        for (q, v) in [
+            ("0.5", l.period.p50),
+            ("0.99", l.period.p99),
+            ("1", l.period.max),
+        ] {
+            let _ = writeln!(o, "labconsole_loop_period_us{{quantile=\"{q}\"}} {v}");
+        }
+        let _ = writeln!(o, "# HELP labconsole_loop_exec_us Control tick execution time over the last 10 s.\n# TYPE labconsole_loop_exec_us gauge");
+        for (q, v) in [("0.5", l.exec.p50), ("0.99", l.exec.p99), ("1", l.exec.max)] {
+            let _ = writeln!(o, "labconsole_loop_exec_us{{quantile=\"{q}\"}} {v}");
+        }
+        let _ = writeln!(o, "# HELP labconsole_telemetry_dropped_total Telemetry samples the control thread dropped (ring full).\n# TYPE labconsole_telemetry_dropped_total counter\nlabconsole_telemetry_dropped_total {}", st.telemetry_dropped);
+    }
+    let _ = writeln!(o, "# HELP labconsole_ws_clients WebSocket clients connected.\n# TYPE labconsole_ws_clients gauge\nlabconsole_ws_clients {}", c.ws_clients.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_ws_dropped_frames_total Frames lagging clients lost.\n# TYPE labconsole_ws_dropped_frames_total counter\nlabconsole_ws_dropped_frames_total {}", c.ws_dropped.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_telemetry_batches_total Telemetry batches sent.\n# TYPE labconsole_telemetry_batches_total counter\nlabconsole_telemetry_batches_total {}", c.batches.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_trials_pending Trials queued or running.\n# TYPE labconsole_trials_pending gauge\nlabconsole_trials_pending {}", s.trials_pending.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_trials_total Trials finished.\n# TYPE labconsole_trials_total counter\nlabconsole_trials_total{{outcome=\"done\"}} {}\nlabconsole_trials_total{{outcome=\"failed\"}} {}", c.trials_done.load(Ordering::Relaxed), c.trials_failed.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_http_requests_total HTTP requests by method, route and status.\n# TYPE labconsole_http_requests_total counter");
+    for ((m, r, st), n) in lock(&c.http).iter() {
+        let _ = writeln!(
+            o,
+            "labconsole_http_requests_total{{method=\"{m}\",route=\"{r}\",status=\"{st}\"}} {n}"
+        );
+    }
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], o).into_response()
+}
+
+/// Opens the rig's I/O for a `--plant` spec.
+pub fn open_rig(cfg: &Config, params: PlantParams, seed: u64) -> Result<Box<dyn RigIo>, String> {
+    if cfg.plant == "sim" {
+        return Ok(Box::new(
+            SimRig::new(cfg.rig, params, seed, cfg.rate_hz).map_err(|e| e.to_string())?,
+        ));
+    }
+    let Some(rest) = cfg.plant.strip_prefix("udp://") else {
+        return Err(format!(
+            "--plant takes `sim` or `udp://HOST:PORT`, not `{}`",
+            cfg.plant
+        ));
+    };
+    use std::net::ToSocketAddrs;
+    let addr = rest
+        .to_socket_addrs()
+        .map_err(|e| format!("--plant {}: {e}", cfg.plant))?
+        .next()
+        .ok_or_else(|| format!("--plant {}: the host has no address", cfg.plant))?;
+    Ok(Box::new(UdpRig::connect(
+        cfg.rig,
+        addr,
+        Duration::from_secs(3),
+    )?))
+}
+
+/// Runs the console: the control thread (idle, holding home) from start-up, the hub, the trial
+/// worker and the HTTP server on `listener`, until `shutdown` resolves; then stops them all.
+pub async fn serve(
+    cfg: Config,
+    listener: tokio::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), String> {
+    let store = crate::store::Store::open(&cfg.db)?;
+    if store.aborted_on_open > 0 {
+        tracing::warn!(
+            "{} trials were unfinished when the server last stopped; marked aborted",
+            store.aborted_on_open
+        );
+    }
+    let io = open_rig(&cfg, PlantParams::for_rig(cfg.rig), 1)?;
+    let mut live_cfg = LiveConfig::for_rig(cfg.rig);
+    live_cfg.rate_hz = cfg.rate_hz;
+    live_cfg.gains = api::default_gains(cfg.rig);
+    let live = Arc::new(LiveHandle::spawn(live_cfg, io)?);
+    let (frames, _) = broadcast::channel(CLIENT_QUEUE);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let state = AppState(Arc::new(Inner {
+        gains: Mutex::new(api::default_gains(cfg.rig)),
+        cfg,
+        live: live.clone(),
+        store,
+        frames,
+        uploaded: Mutex::new(Default::default()),
+        run: Mutex::new(RunInfo::default()),
+        next_run: AtomicU64::new(1),
+        trials_pending: AtomicUsize::new(0),
+        trials: Mutex::new(tx),
+        rig_trial: Mutex::new(None),
+        counters: Counters::default(),
+        stopping: AtomicBool::new(false),
+    }));
+    api::load_uploads(&state);
+    let hub_thread = {
+        let s = state.clone();
+        std::thread::Builder::new()
+            .name("hub".into())
+            .spawn(move || hub(s))
+            .map_err(|e| e.to_string())?
+    };
+    let worker = {
+        let s = state.clone();
+        std::thread::Builder::new()
+            .name("trials".into())
+            .spawn(move || crate::trials::worker(s, rx))
+            .map_err(|e| e.to_string())?
+    };
+    // A small send buffer per connection: a client that stops reading fills it quickly, so its
+    // WebSocket falls behind in our bounded broadcast queue (and is told it lagged) instead of
+    // parking megabytes in the kernel; 100 clients cost at most 100 × 128 KiB.
+    use axum::serve::ListenerExt;
+    let listener = listener.tap_io(|tcp| {
+        let _ = tcp.set_nodelay(true);
+        let _ = socket2::SockRef::from(&*tcp).set_send_buffer_size(128 * 1024);
+    });
+    let r = axum::serve(listener, app(state.clone()))
+        .with_graceful_shutdown(shutdown)
+        .await
+        .map_err(|e| format!("the server failed: {e}"));
+    state.stopping.store(true, Ordering::SeqCst);
+    // Close the trial queue so the worker ends after its current trial step.
+    let (dead, _) = std::sync::mpsc::channel();
+    *lock(&state.trials) = dead;
+    let _ = hub_thread.join();
+    let _ = worker.join();
+    live.shutdown();
+    r
+}

@@ -1,0 +1,203 @@
+//! A validated experiment: rig, planned trajectory, strategies with their gains, plant
+//! parameters, repeats and seed. The command line and the REST API build it the same way, from
+//! the same names, so both refuse the same things with the same sentences.
+
+use controller::params::PlantParams;
+use controller::rig::{Kinematics, Plan, RigKind, Strategy};
+use controller::strategy::Gains;
+use controller::trial::{run_trial, Sample, TrialError, TrialResult, TrialSpec};
+use trajectories::{Spec, Trajectory};
+
+/// Largest number of repeats per strategy.
+pub const MAX_REPEATS: u32 = 100;
+
+/// What an experiment is made of, before validation. Names are the public ones.
+#[derive(Debug, Clone)]
+pub struct ExperimentInput<'a> {
+    /// The rig.
+    pub kind: RigKind,
+    /// The trajectory, already built (from a spec, a file or an upload).
+    pub traj: Trajectory,
+    /// Its spec, where it came from one (for the papers' reference values).
+    pub spec: Option<Spec>,
+    /// One strategy, or `None` for every strategy of the rig.
+    pub strategy: Option<&'a str>,
+    /// Several named strategies (takes precedence over `strategy` when not empty).
+    pub strategies: &'a [String],
+    /// Runs per strategy.
+    pub repeats: u32,
+    /// Base seed.
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Overrides: a plant parameter (`backlash_deg`), `STRATEGY.GAIN`, or (with one strategy)
+    /// a bare gain name.
+    pub overrides: &'a [(String, f64)],
+}
+
+/// A validated experiment.
+#[derive(Debug, Clone)]
+pub struct Experiment {
+    /// The rig.
+    pub kind: RigKind,
+    /// The trajectory's spec, where it has one.
+    pub spec: Option<Spec>,
+    /// The trajectory, checked and planned.
+    pub plan: Plan,
+    /// The strategies to run, with their gains.
+    pub strategies: Vec<(Strategy, Gains)>,
+    /// Plant parameters.
+    pub params: PlantParams,
+    /// Runs per strategy.
+    pub repeats: u32,
+    /// Base seed.
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+}
+
+/// The default trajectory of a rig.
+pub fn default_trajectory(kind: RigKind) -> &'static str {
+    match kind {
+        RigKind::Mapaman => "bicycle8",
+        RigKind::Rrr3 => "circle:radius_mm=80,speed_mm_s=21",
+    }
+}
+
+/// Parses and builds a trajectory spec for a rig.
+pub fn build_spec(kind: RigKind, text: &str) -> Result<(Spec, Trajectory), String> {
+    let spec: Spec = text
+        .parse()
+        .map_err(|e: trajectories::TrajectoryError| e.to_string())?;
+    let traj = spec.build(&kind.frame()).map_err(|e| e.to_string())?;
+    Ok((spec, traj))
+}
+
+/// Checks a trajectory against the rig and plans it.
+pub fn plan(kind: RigKind, traj: &Trajectory) -> Result<Plan, String> {
+    Kinematics::nominal(kind)
+        .plan(traj)
+        .map_err(|e| format!("trajectory {} is not feasible: {e}", traj.name))
+}
+
+impl Experiment {
+    /// Validates the input; every error is a sentence for the user, and nothing is built.
+    pub fn new(input: ExperimentInput<'_>) -> Result<Experiment, String> {
+        let kind = input.kind;
+        let strategies: Vec<Strategy> = if !input.strategies.is_empty() {
+            let mut v = Vec::new();
+            for s in input.strategies {
+                let s = kind.strategy(s)?;
+                if !v.contains(&s) {
+                    v.push(s);
+                }
+            }
+            v
+        } else {
+            match input.strategy {
+                Some(s) => vec![kind.strategy(s)?],
+                None => kind.strategies().to_vec(),
+            }
+        };
+        if input.repeats == 0 || input.repeats > MAX_REPEATS {
+            return Err(format!(
+                "repeats must be between 1 and {MAX_REPEATS}, not {}",
+                input.repeats
+            ));
+        }
+        if !(input.rate_hz.is_finite() && (100.0..=10_000.0).contains(&input.rate_hz)) {
+            return Err("the control rate must be between 100 and 10000 Hz".into());
+        }
+        let plan = plan(kind, &input.traj)?;
+        let mut params = PlantParams::for_rig(kind);
+        let mut gains: Vec<(Strategy, Gains)> = strategies
+            .iter()
+            .map(|&s| (s, Gains::default_for(kind, s)))
+            .collect();
+        for (key, v) in input.overrides {
+            let key = key.trim();
+            if let Some((sname, gname)) = key.split_once('.') {
+                let s = kind.strategy(sname)?;
+                let Some(entry) = gains.iter_mut().find(|(st, _)| *st == s) else {
+                    return Err(format!(
+                        "{key}: strategy {sname} is not part of this experiment"
+                    ));
+                };
+                entry.1.set(kind, s, gname, *v)?;
+            } else if controller::params::plant_param(key).is_some() {
+                params.set(key, *v)?;
+            } else if gains.len() == 1 {
+                let (s, g) = &mut gains[0];
+                g.set(kind, *s, key, *v)
+                    .map_err(|e| format!("{key}: not a plant parameter, and {e}"))?;
+            } else {
+                return Err(format!(
+                    "{key}: not a plant parameter; gains are set as STRATEGY.NAME"
+                ));
+            }
+        }
+        // The control rate must divide the physics rate.
+        controller::plant::Plant::new(kind, params, 0, input.rate_hz).map_err(|e| e.to_string())?;
+        Ok(Experiment {
+            kind,
+            spec: input.spec,
+            plan,
+            strategies: gains,
+            params,
+            repeats: input.repeats,
+            seed: input.seed,
+            rate_hz: input.rate_hz,
+        })
+    }
+
+    /// Runs every strategy in turn on up to `workers` threads. `progress(done, total)` counts
+    /// runs over all strategies; `record(strategy, repeat, sample)` sees every tick (return
+    /// false to cancel).
+    pub fn run(
+        &self,
+        workers: usize,
+        mut progress: impl FnMut(u32, u32),
+    ) -> Result<Vec<(Strategy, TrialResult)>, String> {
+        let total = self.repeats * self.strategies.len() as u32;
+        let mut out = Vec::new();
+        for (i, &(strategy, gains)) in self.strategies.iter().enumerate() {
+            let spec = self.trial_spec(strategy, gains);
+            let base = i as u32 * self.repeats;
+            let r = run_trial(&spec, &self.plan, workers, |done, _| {
+                progress(base + done, total)
+            })
+            .map_err(|e| format!("{} trial failed: {e}", strategy.name()))?;
+            out.push((strategy, r));
+        }
+        Ok(out)
+    }
+
+    /// The trial spec of one strategy.
+    pub fn trial_spec(&self, strategy: Strategy, gains: Gains) -> TrialSpec {
+        TrialSpec {
+            kind: self.kind,
+            strategy,
+            gains,
+            params: self.params,
+            rate_hz: self.rate_hz,
+            repeats: self.repeats,
+            seed: self.seed,
+        }
+    }
+
+    /// Runs one run of one strategy, recording its samples.
+    pub fn run_recorded(
+        &self,
+        strategy: Strategy,
+        gains: Gains,
+        run: u32,
+        each: impl FnMut(&Sample) -> bool,
+    ) -> Result<controller::trial::Metrics, TrialError> {
+        controller::trial::run_once(&self.trial_spec(strategy, gains), &self.plan, run, each)
+    }
+}
+
+/// Worker threads for trial runs: the machine's cores.
+pub fn workers() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}

@@ -1,0 +1,22 @@
+//! The lab console's server: REST and WebSocket over the live rig, the trial queue and store,
+//! and the wire formats (edge units) shared with the command line.
+//!
+//! Architecture invariant: serialization lives here, at the edge; `controller` and
+//! `trajectories` have plain structs in SI units. No handler ever waits on the control thread:
+//! they talk to it through its lock-free queues.
+
+#![warn(missing_docs)]
+
+pub mod api;
+pub mod app;
+pub mod channels;
+pub mod error;
+pub mod experiment;
+pub mod report;
+pub mod state;
+pub mod store;
+pub mod trials;
+pub mod web;
+
+pub use app::{app, serve};
+pub use state::Config;

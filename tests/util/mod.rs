@@ -1,0 +1,225 @@
+//! Shared helpers of the integration tests: the real `labconsole` binary started on port 0, and
+//! a small blocking HTTP/1.1 client (the server is real; the client needs no more than this).
+#![allow(dead_code)]
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// The operator token the test servers use.
+pub const TOKEN: &str = "test-token";
+
+/// A running server, stopped (SIGTERM, then kill) when dropped.
+pub struct Server {
+    pub child: Child,
+    pub addr: String,
+    pub db: PathBuf,
+    pub _dir: Option<tempfile::TempDir>,
+}
+
+impl Server {
+    /// Starts `labconsole serve` on a free port with a fresh store.
+    pub fn start(rig: &str) -> Server {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("trials.sqlite");
+        let mut s = Server::start_with(rig, &db, &[]);
+        s._dir = Some(dir);
+        s
+    }
+
+    /// Starts `labconsole serve` on a free port with the store at `db`.
+    pub fn start_with(rig: &str, db: &std::path::Path, extra: &[&str]) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_labconsole"))
+            .args([
+                "serve",
+                "--bind",
+                "127.0.0.1:0",
+                "--rig",
+                rig,
+                "--operator-token",
+                TOKEN,
+            ])
+            .arg("--db")
+            .arg(db)
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("the server starts");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let addr = line
+            .split("http://")
+            .nth(1)
+            .map(|s| s.trim().to_string())
+            .unwrap_or_else(|| panic!("no address in `{line}`"));
+        Server {
+            child,
+            addr,
+            db: db.to_path_buf(),
+            _dir: None,
+        }
+    }
+
+    /// Stops the server gracefully (SIGTERM) and waits.
+    pub fn stop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        for _ in 0..100 {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// A request; returns (status, headers lower-cased, body).
+    pub fn raw(
+        &self,
+        method: &str,
+        path: &str,
+        headers: &[(&str, &str)],
+        body: &[u8],
+    ) -> (u16, Vec<(String, String)>, Vec<u8>) {
+        let mut s = TcpStream::connect(&self.addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+        let mut req = format!(
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\nContent-Length: {}\r\n",
+            self.addr,
+            body.len()
+        );
+        for (k, v) in headers {
+            req.push_str(&format!("{k}: {v}\r\n"));
+        }
+        req.push_str("\r\n");
+        s.write_all(req.as_bytes()).unwrap();
+        s.write_all(body).unwrap();
+        let mut buf = Vec::new();
+        s.read_to_end(&mut buf).unwrap();
+        let split = buf
+            .windows(4)
+            .position(|w| w == b"\r\n\r\n")
+            .expect("a response head");
+        let head = String::from_utf8_lossy(&buf[..split]).to_string();
+        let mut lines = head.lines();
+        let status: u16 = lines
+            .next()
+            .unwrap()
+            .split_whitespace()
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap();
+        let hs: Vec<(String, String)> = lines
+            .filter_map(|l| l.split_once(':'))
+            .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
+            .collect();
+        let mut body = buf[split + 4..].to_vec();
+        if hs
+            .iter()
+            .any(|(k, v)| k == "transfer-encoding" && v.contains("chunked"))
+        {
+            body = dechunk(&body);
+        }
+        (status, hs, body)
+    }
+
+    /// A JSON request with the operator token; returns (status, JSON body or Null).
+    pub fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
+        self.call_as(method, path, body, Some(TOKEN))
+    }
+
+    /// A JSON request with an optional token.
+    pub fn call_as(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<Value>,
+        token: Option<&str>,
+    ) -> (u16, Value) {
+        let auth = token.map(|t| format!("Bearer {t}"));
+        let mut h: Vec<(&str, &str)> = Vec::new();
+        if let Some(a) = &auth {
+            h.push(("Authorization", a));
+        }
+        let bytes = match &body {
+            Some(b) => {
+                h.push(("Content-Type", "application/json"));
+                serde_json::to_vec(b).unwrap()
+            }
+            None => Vec::new(),
+        };
+        let (st, _, b) = self.raw(method, path, &h, &bytes);
+        (st, serde_json::from_slice(&b).unwrap_or(Value::Null))
+    }
+
+    /// GET a JSON document (expects 200).
+    pub fn get(&self, path: &str) -> Value {
+        let (st, v) = self.call("GET", path, None);
+        assert_eq!(st, 200, "GET {path}: {v}");
+        v
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn dechunk(b: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        let Some(end) = b[i..].windows(2).position(|w| w == b"\r\n") else {
+            break;
+        };
+        let n =
+            usize::from_str_radix(String::from_utf8_lossy(&b[i..i + end]).trim(), 16).unwrap_or(0);
+        i += end + 2;
+        if n == 0 {
+            break;
+        }
+        out.extend_from_slice(&b[i..i + n]);
+        i += n + 2;
+    }
+    out
+}
+
+/// Asserts the API's error shape and code.
+pub fn assert_error(status: u16, body: &Value, want_status: u16, code: &str) {
+    assert_eq!(status, want_status, "{body}");
+    assert_eq!(body["error"]["code"], code, "{body}");
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .is_some_and(|m| !m.is_empty()),
+        "{body}"
+    );
+}
+
+/// Polls a trial until it is done or failed.
+pub fn wait_trial(s: &Server, id: i64, secs: u64) -> Value {
+    let t0 = std::time::Instant::now();
+    loop {
+        let t = s.get(&format!("/api/trials/{id}"));
+        if t["state"] == "done" || t["state"] == "failed" {
+            return t;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(secs),
+            "trial {id} still {t}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
