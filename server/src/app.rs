@@ -59,10 +59,71 @@ use utoipa::OpenApi;
         api::PutStrategy,
         api::PostTrajectory,
         api::PostRun,
-        api::PostTrial
-    ))
+        api::PostTrial,
+        crate::error::ErrorBody,
+        crate::error::ErrorDetail
+    )),
+    modifiers(&ErrorResponses)
 )]
 pub struct ApiDoc;
+
+/// Adds the error responses every operation can give (in the one error shape): a malformed
+/// request (400), a foreign origin (403), an unknown resource (404), and for mutating requests a
+/// missing token (401), a conflict with the rig's state (409), an oversize body (413), a wrong
+/// content type (415), a body that does not fit (422), and a full queue (429).
+struct ErrorResponses;
+
+impl utoipa::Modify for ErrorResponses {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
+        let error = |what: &str| {
+            ResponseBuilder::new()
+                .description(what)
+                .content(
+                    "application/json",
+                    ContentBuilder::new()
+                        .schema(Some(Ref::from_schema_name("ErrorBody")))
+                        .build(),
+                )
+                .build()
+        };
+        for item in doc.paths.paths.values_mut() {
+            let ops = [
+                (&mut item.get, false),
+                (&mut item.put, true),
+                (&mut item.post, true),
+                (&mut item.delete, true),
+            ];
+            for (op, mutating) in ops {
+                let Some(op) = op.as_mut() else { continue };
+                let mut codes = vec![
+                    ("400", "A malformed request"),
+                    ("403", "A browser origin that may not use the console"),
+                    ("404", "No such resource"),
+                ];
+                if mutating {
+                    codes.extend([
+                        ("401", "The operator token is missing or wrong"),
+                        ("409", "Not possible in the rig's current state"),
+                        ("413", "The body is over the limit"),
+                        ("415", "The body is not of a supported content type"),
+                        (
+                            "422",
+                            "The body does not fit or its values are out of range",
+                        ),
+                        ("429", "A bounded queue is full; try again"),
+                    ]);
+                }
+                for (code, what) in codes {
+                    op.responses
+                        .responses
+                        .entry(code.to_string())
+                        .or_insert_with(|| error(what).into());
+                }
+            }
+        }
+    }
+}
 
 #[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "This document", body = Object)))]
 /// The OpenAPI document.

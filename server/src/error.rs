@@ -49,9 +49,9 @@ impl ApiError {
         Self::new(StatusCode::CONFLICT, code, message)
     }
 
-    /// 503 `busy` (a queue is full).
+    /// 429 `busy`: a bounded queue is full; try again later.
     pub fn busy(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::SERVICE_UNAVAILABLE, "busy", message)
+        Self::new(StatusCode::TOO_MANY_REQUESTS, "busy", message)
     }
 
     /// 500 `internal` (a bug or the store failed); the message says what.
@@ -65,6 +65,24 @@ impl IntoResponse for ApiError {
         let body = serde_json::json!({"error": {"code": self.code, "message": self.message}});
         (self.status, axum::Json(body)).into_response()
     }
+}
+
+/// The error body, for the OpenAPI document.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ErrorBody {
+    /// The error.
+    error: ErrorDetail,
+}
+
+/// Code and sentence.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ErrorDetail {
+    /// snake_case code.
+    code: String,
+    /// Human sentence.
+    message: String,
 }
 
 /// A JSON body whose every rejection is an [`ApiError`].

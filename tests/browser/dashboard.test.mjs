@@ -216,8 +216,14 @@ test('a run moves the plots; freeze keeps a copy; stop ends it', { timeout: 9000
   const b = await probe();
   assert.ok(b.tEnd > a.tEnd + 2, `the time axis moves (${a.tEnd} → ${b.tEnd})`);
   assert.ok(b.points >= a.points && b.points > 100, `the chart holds many points (${a.points} → ${b.points})`);
-  const moved = b.desired.some((v, i) => Number.isFinite(v) && Number.isFinite(a.desired[i]) && Math.abs(v - a.desired[i]) > 1e-4);
-  assert.ok(moved, `a desired value changes during the run (${JSON.stringify(a.desired)} → ${JSON.stringify(b.desired)})`);
+  // The desired trace follows the trajectory (which may dwell a few seconds at its start).
+  let c = b;
+  const moved = () => c.desired.some((v, i) => Number.isFinite(v) && Number.isFinite(a.desired[i]) && Math.abs(v - a.desired[i]) > 1e-3);
+  for (let k = 0; k < 20 && !moved(); k++) {
+    await sleep(500);
+    c = await probe();
+  }
+  assert.ok(moved(), `a desired value changes during the run (${JSON.stringify(a.desired)} → ${JSON.stringify(c.desired)})`);
   const progress = await page.$eval(tid('run-progress'), (p) => p.value);
   assert.ok(progress > 0, `the run progress bar moves (${progress})`);
 

@@ -1,0 +1,96 @@
+//! External clients against the real server on port 0: schemathesis (property-based, against
+//! the OpenAPI document), the REST automation example, and the dashboard in headless Chromium.
+//! `scripts/test` installs the tools these need (pinned versions).
+
+mod util;
+
+use std::process::Command;
+use util::{Server, TOKEN};
+
+fn need(tool: &str, what: &str) {
+    let ok = Command::new("sh")
+        .args(["-c", &format!("command -v {tool}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(ok, "`{tool}` is missing: {what} (scripts/test installs it)");
+}
+
+fn repo(path: &str) -> String {
+    format!("{}/{path}", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn schemathesis_finds_no_server_error_and_no_schema_violation() {
+    need("schemathesis", "pip install schemathesis==4.32.5");
+    let s = Server::start("mapaman");
+    let out = Command::new("schemathesis")
+        .args(["run", &format!("http://{}/api/openapi.json", s.addr)])
+        .args(["-H", &format!("Authorization: Bearer {TOKEN}")])
+        .args([
+            "--checks",
+            "not_a_server_error,response_schema_conformance,status_code_conformance,content_type_conformance",
+        ])
+        .args(["--max-examples", "30", "--seed", "1", "--request-timeout", "20"])
+        .env("SCHEMATHESIS_HOOKS", "")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "schemathesis found failures:\n{text}");
+    assert!(text.contains("passed"), "{text}");
+    // The control loop kept its deadlines under the fuzzing.
+    let st = s.get("/api/status");
+    let l = &st["loop"];
+    assert!(l["ticks"].as_u64().unwrap() > 1000, "{l}");
+}
+
+#[test]
+fn the_rest_example_runs_the_papers_experiment() {
+    need("python3", "Python 3 with only its standard library");
+    let s = Server::start("rrr3");
+    let out = Command::new("python3")
+        .arg(repo("examples/compare.py"))
+        .args(["--url", &format!("http://{}", s.addr), "--token", TOKEN])
+        .args([
+            "--trajectory",
+            "circle:radius_mm=40,speed_mm_s=42",
+            "--repeats",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("tablet") && text.contains("dual %"), "{text}");
+    assert!(text.contains("2 runs per strategy"), "{text}");
+}
+
+#[test]
+fn the_dashboard_in_headless_chromium() {
+    need("node", "Node.js");
+    need("chromium", "Debian's chromium package");
+    assert!(
+        std::path::Path::new(&repo("tests/browser/node_modules/playwright-core")).exists(),
+        "playwright-core is missing: npm ci --prefix tests/browser (scripts/test does)"
+    );
+    let s = Server::start("mapaman");
+    let out = Command::new("node")
+        .args(["--test", "--test-concurrency=1"])
+        .arg(repo("tests/browser/dashboard.test.mjs"))
+        .env("LABCONSOLE_URL", format!("http://{}", s.addr))
+        .env("LABCONSOLE_TOKEN", TOKEN)
+        .env("LABCONSOLE_SCREENSHOT", repo("docs/screenshot.png"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "browser tests failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("# pass"), "{text}");
+    assert!(text.contains("# fail 0"), "{text}");
+}
