@@ -163,6 +163,11 @@ function renderStatus(s, mark) {
     delete s.state;
     delete s.fault;
   }
+  // Just after our own switch, a status read before the switch took effect is stale.
+  if (strategyHold && s.strategy && s.strategy !== strategyHold.name) {
+    if (performance.now() < strategyHold.until) s = { ...s, strategy: strategyHold.name };
+    else strategyHold = null;
+  }
   S.status = { ...(S.status || {}), ...s };
   S.statusAt = performance.now();
   const st = S.status;
@@ -215,6 +220,8 @@ async function loadStatus() {
 // Strategy and gains
 
 let strategyPending = false;
+/** {name, until}: the strategy we just switched to, until the server confirms it. */
+let strategyHold = null;
 
 function fillStrategies(list) {
   const sel = $('strategy');
@@ -240,8 +247,7 @@ function fillStrategies(list) {
 /** The server's active strategy: badge, select (unless a change is in flight), gain tags. */
 function showStrategy(name) {
   $('status-strategy').textContent = name;
-  const sel = $('strategy');
-  if (!strategyPending && document.activeElement !== sel) sel.value = name;
+  if (!strategyPending) $('strategy').value = name;
   for (const g of document.querySelectorAll('.gain-group')) g.dataset.active = String(g.dataset.strategy === name);
 }
 
@@ -252,6 +258,7 @@ $('strategy').addEventListener('change', async (ev) => {
   try {
     const doc = await api('PUT', '/api/strategy', { strategy: name });
     strategyPending = false;
+    strategyHold = { name: doc.strategy, until: performance.now() + 1500 };
     renderStatus({ strategy: doc.strategy });
     setMsg('strategy-msg', '');
   } catch (e) {
@@ -283,7 +290,7 @@ function renderGains(doc) {
       if (document.activeElement !== input && input.getAttribute('aria-invalid') !== 'true') input.value = String(v);
     }
   }
-  if (doc.active) showStrategy(doc.active);
+  if (doc.active) renderStatus({ strategy: doc.active });
   else if (S.status && S.status.strategy) showStrategy(S.status.strategy);
   applyEnabled();
 }
@@ -1322,6 +1329,7 @@ function onFrame(m) {
       renderStatus({ state: m.state || 'fault', fault: m.fault || m.message || 'fault' });
       break;
     case 'strategy':
+      strategyHold = null; // the server's own word
       renderStatus({ strategy: m.strategy });
       break;
     case 'gains':

@@ -1,0 +1,165 @@
+//! Load benchmark of the server while a live run is going: REST latency under a steady request
+//! rate, WebSocket batches per second per client with many clients, and the control loop's
+//! overruns meanwhile. Everything on loopback, bounded in count and time.
+//!
+//! `cargo bench --bench load` (env `LOAD_CLIENTS` = 100, `LOAD_SECONDS` = 10, `LOAD_RPS` = 200).
+
+use futures_util::StreamExt;
+use serde_json::Value;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+fn env(name: &str, default: u64) -> u64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+async fn http(addr: &str, method: &str, path: &str, body: &str) -> (u16, String) {
+    let mut s = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nAuthorization: Bearer load\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    s.write_all(req.as_bytes()).await.expect("write");
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await.expect("read");
+    let text = String::from_utf8_lossy(&buf).to_string();
+    let status = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = text.split("\r\n\r\n").nth(1).unwrap_or("").to_string();
+    (status, body)
+}
+
+fn pct(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() {
+    let clients = env("LOAD_CLIENTS", 100) as usize;
+    let seconds = env("LOAD_SECONDS", 10);
+    let rps = env("LOAD_RPS", 200);
+    let dir = std::env::temp_dir().join(format!("labconsole-load-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let cfg = server::Config {
+        bind: "127.0.0.1:0".parse().expect("addr"),
+        rig: controller::rig::RigKind::Mapaman,
+        plant: "sim".into(),
+        rate_hz: 1000.0,
+        db: dir.join("load.sqlite"),
+        operator_token: Some("load".into()),
+        allow_origin: Vec::new(),
+        body_limit: 1 << 20,
+        max_queued_trials: 16,
+        max_csv_rows: 1_000_000,
+    };
+    let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
+    let addr = listener.local_addr().expect("addr").to_string();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(server::serve(cfg, listener, async {
+        let _ = stop_rx.await;
+    }));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (st, body) = http(&addr, "POST", "/api/run", r#"{"trajectory":"bicycle8"}"#).await;
+    assert_eq!(st, 202, "{body}");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (_, before) = http(&addr, "GET", "/api/status", "").await;
+    let before: Value = serde_json::from_str(&before).expect("status");
+
+    // WebSocket clients, counting telemetry batches.
+    let batches: Arc<Vec<AtomicU64>> = Arc::new((0..clients).map(|_| AtomicU64::new(0)).collect());
+    let lagged = Arc::new(AtomicU64::new(0));
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    let mut tasks = Vec::new();
+    for i in 0..clients {
+        let (url, batches, lagged) = (format!("ws://{addr}/ws"), batches.clone(), lagged.clone());
+        tasks.push(tokio::spawn(async move {
+            let (mut ws, _) = tokio_tungstenite::connect_async(url).await.expect("ws");
+            while Instant::now() < deadline {
+                let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await
+                else {
+                    break;
+                };
+                if let Ok(t) = m.to_text() {
+                    if t.starts_with("{\"channels\"") || t.contains("\"type\":\"telemetry\"") {
+                        batches[i].fetch_add(1, Ordering::Relaxed);
+                    } else if t.contains("\"type\":\"lagged\"") {
+                        lagged.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }));
+    }
+    // Steady REST load: GET /api/status at `rps`, and a PUT /api/gains every 10th request.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let start = Instant::now();
+    let mut lat = Vec::new();
+    let mut errors = 0;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rps as f64));
+    let mut k = 0u64;
+    while Instant::now() < deadline {
+        tick.tick().await;
+        k += 1;
+        let t0 = Instant::now();
+        let (st, _) = if k % 10 == 0 {
+            http(&addr, "PUT", "/api/gains", r#"{"dual":{"kpo":0.5}}"#).await
+        } else {
+            http(&addr, "GET", "/api/status", "").await
+        };
+        lat.push(t0.elapsed().as_secs_f64() * 1e3);
+        if st != 200 {
+            errors += 1;
+        }
+    }
+    let load_s = start.elapsed().as_secs_f64();
+    for t in tasks {
+        let _ = t.await;
+    }
+    let (_, after) = http(&addr, "GET", "/api/status", "").await;
+    let after: Value = serde_json::from_str(&after).expect("status");
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    let _ = std::fs::remove_dir_all(&dir);
+
+    lat.sort_by(f64::total_cmp);
+    let per_client: Vec<f64> = batches
+        .iter()
+        .map(|b| b.load(Ordering::Relaxed) as f64 / (seconds as f64))
+        .collect();
+    let mut pc = per_client.clone();
+    pc.sort_by(f64::total_cmp);
+    let ticks = after["loop"]["ticks"].as_u64().unwrap_or(0)
+        - before["loop"]["ticks"].as_u64().unwrap_or(0);
+    let overruns = after["loop"]["overruns"].as_u64().unwrap_or(0)
+        - before["loop"]["overruns"].as_u64().unwrap_or(0);
+    println!("load: {clients} WebSocket clients, {rps} REST requests/s for {load_s:.1} s, during a live bicycle8 run");
+    println!(
+        "REST latency ms: p50 {:.2}  p99 {:.2}  max {:.2}  ({} requests, {errors} not 200)",
+        pct(&lat, 0.5),
+        pct(&lat, 0.99),
+        pct(&lat, 1.0),
+        lat.len()
+    );
+    println!(
+        "WebSocket telemetry batches/s per client: min {:.1}  median {:.1}  max {:.1}  (lagged notices: {})",
+        pc.first().copied().unwrap_or(0.0),
+        pct(&pc, 0.5),
+        pc.last().copied().unwrap_or(0.0),
+        lagged.load(Ordering::Relaxed)
+    );
+    println!(
+        "control loop meanwhile: {ticks} ticks, {overruns} overruns; period us p50 {} p99 {} max {}; exec us p50 {} p99 {} max {}",
+        after["loop"]["period_us"]["p50"], after["loop"]["period_us"]["p99"], after["loop"]["period_us"]["max"],
+        after["loop"]["exec_us"]["p50"], after["loop"]["exec_us"]["p99"], after["loop"]["exec_us"]["max"],
+    );
+}
