@@ -111,7 +111,7 @@ async fn main() {
         tick.tick().await;
         k += 1;
         let t0 = Instant::now();
-        let (st, _) = if k % 10 == 0 {
+        let (st, _) = if k.is_multiple_of(10) {
             http(&addr, "PUT", "/api/gains", r#"{"dual":{"kpo":0.5}}"#).await
         } else {
             http(&addr, "GET", "/api/status", "").await
