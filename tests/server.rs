@@ -519,3 +519,40 @@ fn uploads_and_trials_survive_a_restart_and_unfinished_trials_are_aborted() {
     let (st, _) = s.call("DELETE", "/api/trajectories/gentle", None);
     assert_eq!(st, 204);
 }
+
+#[test]
+fn a_trial_on_the_live_rig_runs_in_real_time_repeat_after_repeat() {
+    let s = Server::start("rrr3");
+    let t0 = Instant::now();
+    let (st, v) = s.call(
+        "POST",
+        "/api/trials",
+        Some(json!({"trajectory": "sine:axis=x_mm,amplitude=5,freq_hz=1,cycles=1", "repeats": 2, "on": "rig"})),
+    );
+    assert_eq!(st, 202, "{v}");
+    let id = v["id"].as_i64().unwrap();
+    // While it runs, the rig is busy: a live run is refused.
+    std::thread::sleep(Duration::from_millis(300));
+    let (code, v) = s.call("POST", "/api/run", Some(json!({"trajectory": "sine"})));
+    assert_eq!(code, 409, "{v}");
+    let t = wait_trial(&s, id, 120);
+    let wall = t0.elapsed().as_secs_f64();
+    assert_eq!(t["state"], "done", "{t}");
+    // Two strategies x two repeats of a 1 s trajectory, in real time.
+    assert!(wall >= 4.0, "{wall} s is faster than real time");
+    let r = &t["result"];
+    assert_eq!(r["on"], "rig");
+    for st in ["single", "dual"] {
+        let rms = r["strategies"][st]["metrics"]["tablet"]["path_mm"]["rms"]
+            .as_f64()
+            .unwrap();
+        assert!(rms > 0.0 && rms < 5.0, "{st}: {rms}");
+    }
+    let (_, _, csv) = s.raw("GET", &format!("/api/trials/{id}/samples.csv"), &[], b"");
+    let csv = String::from_utf8(csv).unwrap();
+    assert!(
+        csv.lines().any(|l| l.starts_with("dual,1,")),
+        "no second dual repeat"
+    );
+    assert_eq!(s.get("/api/status")["state"], "idle");
+}
