@@ -762,7 +762,7 @@ function sourceLabel(s) {
 /** One telemetry batch into the ring, with the derived error channels. */
 function ingest(m) {
   const ts = m.t_s;
-  if (!scope.ring || !ts || !ts.length) return;
+  if (!scope.ring || !ts || !ts.length || ts.some((t) => t == null)) return;
   const ring = scope.ring;
   const last = ring.lastT;
   if (last != null && ts[0] < last - 0.01) {
@@ -921,6 +921,7 @@ setInterval(() => {
 
 const trial = {
   watching: null, // id whose progress the bar shows
+  watchedDone: false, // ...and it has finished
   open: null, // id shown in the results
   pollTimer: null,
   plots: [],
@@ -983,6 +984,7 @@ function showTrialProgress(id, state, progress) {
 /** Follows one trial's progress (polling, plus WebSocket events) and opens it when done. */
 function watchTrial(id) {
   trial.watching = id;
+  trial.watchedDone = false;
   clearTimeout(trial.pollTimer);
   showTrialProgress(id, 'queued', 0);
   const poll = async () => {
@@ -991,6 +993,7 @@ function watchTrial(id) {
       const doc = await api('GET', `/api/trials/${id}`);
       showTrialProgress(id, doc.state, doc.progress);
       if (FINISHED.has(doc.state)) {
+        trial.watchedDone = true;
         loadTrials();
         openTrial(id, doc);
         return;
@@ -1004,6 +1007,10 @@ function watchTrial(id) {
 }
 
 function onTrialEvent(m) {
+  // A trial started elsewhere (another screen, a script) is followed when ours is finished,
+  // so a projector's window shows the comparison the lab is running.
+  const idle = trial.watching == null || trial.watchedDone;
+  if (idle && m.id !== trial.watching && (m.state === 'queued' || m.state === 'running')) watchTrial(m.id);
   showTrialProgress(m.id, m.state, m.progress);
   if (FINISHED.has(m.state)) {
     clearTimeout(trial.listTimer);
@@ -1026,6 +1033,8 @@ async function loadTrials() {
     return;
   }
   const rows = (doc.trials || []).slice().sort((a, b) => b.id - a.id);
+  const active = rows.filter((t) => t.state === 'queued' || t.state === 'running').pop();
+  if (active && (trial.watching == null || trial.watchedDone) && active.id !== trial.watching) watchTrial(active.id);
   const tbody = $('trial-list').querySelector('tbody');
   tbody.replaceChildren(
     ...rows.slice(0, 100).map((t) => {

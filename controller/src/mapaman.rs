@@ -264,13 +264,28 @@ impl Geometry {
 
     /// Ball centres from measured crank (rocker) and strut angles (§2.4, leg side only).
     pub fn balls_from_links(&self, crank: [f64; 3], strut: [f64; 3]) -> [Vec3; 3] {
+        let cs = |a: f64| {
+            let (s, c) = a.sin_cos();
+            (c, s)
+        };
+        self.balls_from_cs(crank.map(cs), strut.map(cs))
+    }
+
+    /// Ball centres from the (cos, sin) of crank and strut angles.
+    fn balls_from_cs(&self, crank: [(f64, f64); 3], strut: [(f64, f64); 3]) -> [Vec3; 3] {
         [0, 1, 2].map(|i| {
             let leg = &self.legs[i];
             let u = self.u(i);
-            let radial = leg.l1 * crank[i].cos() + leg.e_v + leg.l2 * strut[i].cos();
-            let up = leg.l1 * crank[i].sin() + leg.e_z + leg.l2 * strut[i].sin();
+            let radial = leg.l1 * crank[i].0 + leg.e_v + leg.l2 * strut[i].0;
+            let up = leg.l1 * crank[i].1 + leg.e_z + leg.l2 * strut[i].1;
             u * (leg.r_b - radial) + Vec3::z() * (leg.h_a + up)
         })
+    }
+
+    /// [`Self::fk_links`] from the (cos, sin) of the readings, for callers that keep them
+    /// (encoder readings change by whole counts, so their trigonometry can be reused).
+    pub fn fk_links_cs(&self, crank: [(f64, f64); 3], strut: [(f64, f64); 3]) -> [f64; 3] {
+        self.fit(self.balls_from_cs(crank, strut))
     }
 
     /// Forward kinematics from rocker and strut angles, X_f = f(φ_f, γ_f) (paper eq. 3).
@@ -282,7 +297,11 @@ impl Geometry {
     /// The unit tests check it against an SVD-based Kabsch fit (agreement to 1e-7 rad for
     /// sub-degree reading errors, far below the encoders' 0.25° resolution).
     pub fn fk_links(&self, crank: [f64; 3], strut: [f64; 3]) -> [f64; 3] {
-        let s = self.balls_from_links(crank, strut);
+        self.fit(self.balls_from_links(crank, strut))
+    }
+
+    /// The planar least-squares fit of the platform onto three ball centres.
+    fn fit(&self, s: [Vec3; 3]) -> [f64; 3] {
         let c = (s[0] + s[1] + s[2]) / 3.0;
         let n = (s[1] - s[0]).cross(&(s[2] - s[0]));
         let n = n / n.norm();
@@ -343,6 +362,12 @@ impl Geometry {
     /// a crank then moves at θ̇_i = ŝ_i·Ṡ_i / (L₁ sin(γ_i − θ_i)) (§2.3). The tests check it
     /// against central differences of the inverse kinematics.
     fn jacobian_at(&self, x: [f64; 3], legs: &[LegSolution; 3]) -> Mat3 {
+        self.jacobians_at(x, legs).0
+    }
+
+    /// ∂θ/∂X and ∂γ/∂X (strut angles) at pose `x` whose legs are solved: the strut turns at
+    /// γ̇_i = n̂_i·(Ṡ_i − Ċ_i)/L₂, with n̂ = ∂ŝ/∂γ and Ċ_i the crank pin's velocity.
+    fn jacobians_at(&self, x: [f64; 3], legs: &[LegSolution; 3]) -> (Mat3, Mat3) {
         let (roll, pitch) = (x[0], x[1]);
         let (sr, cr) = roll.sin_cos();
         let (sp, cp) = pitch.sin_cos();
@@ -371,21 +396,36 @@ impl Geometry {
             )
         });
         let mut jac = Mat3::zeros();
+        let mut jg = Mat3::zeros();
         for (i, leg) in legs.iter().enumerate() {
             let (ct, st) = leg.crank_cs;
-            let l2 = self.legs[i].l2;
+            let (l1, l2) = (self.legs[i].l1, self.legs[i].l2);
             let (cg, sg) = (leg.strut_xz.0 / l2, leg.strut_xz.1 / l2);
             let v = -self.u(i);
             let s_hat = v * cg + Vec3::z() * sg;
+            let n_hat = v * (-sg) + Vec3::z() * cg;
+            let pin = v * (-st) + Vec3::z() * ct;
             // sin(γ − θ) = sin γ cos θ − cos γ sin θ.
-            let den = self.legs[i].l1 * (sg * ct - cg * st);
+            let den = l1 * (sg * ct - cg * st);
             let p = self.p_in_platform(i);
-            for k in 0..2 {
-                jac[(i, k)] = s_hat.dot(&(dc[k] + dr[k] * p)) / den;
+            for k in 0..3 {
+                let vs = if k < 2 { dc[k] + dr[k] * p } else { Vec3::z() };
+                jac[(i, k)] = s_hat.dot(&vs) / den;
+                jg[(i, k)] = n_hat.dot(&(vs - pin * (l1 * jac[(i, k)]))) / l2;
             }
-            jac[(i, 2)] = s_hat.z / den;
         }
-        jac
+        (jac, jg)
+    }
+
+    /// Inverse kinematics with both Jacobians, ∂θ/∂X and ∂γ/∂X (what the plant needs).
+    pub fn solve_both(&self, x: [f64; 3]) -> Result<(Joints, Mat3, Mat3), KinError> {
+        let legs = self.ik_legs(x)?;
+        let joints = Joints {
+            crank: legs.map(|l| l.theta),
+            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
+        };
+        let (j, g) = self.jacobians_at(x, &legs);
+        Ok((joints, j, g))
     }
 }
 
@@ -599,6 +639,22 @@ mod tests {
                 fd.set_column(k, &d);
             }
             prop_assert!((j - fd).amax() < 1e-6, "{} vs {}", j, fd);
+        }
+
+        #[test]
+        fn strut_jacobian_matches_central_differences(r in -15.0..15.0f64, p in -10.0..10.0f64,
+                                                      h in -0.02..0.02f64) {
+            let g = Geometry::default();
+            let x = [r * DEG, p * DEG, g.z0 + h];
+            let (_, _, jg) = g.solve_both(x).unwrap();
+            for k in 0..3 {
+                let step = if k == 2 { 1e-7 } else { 1e-6 };
+                let (mut xp, mut xm) = (x, x);
+                xp[k] += step;
+                xm[k] -= step;
+                let d = (v3(g.ik(xp).unwrap().strut) - v3(g.ik(xm).unwrap().strut)) / (2.0 * step);
+                prop_assert!((jg.column(k) - d).amax() < 1e-6, "{} vs {}", jg, d);
+            }
         }
 
         #[test]

@@ -5,8 +5,10 @@
 //! voltages held over each controller period. Per physics step: backlash torque; the exact
 //! current update (removes the 0.11 ms electrical stiffness); motor and link accelerations; Coulomb
 //! friction by implicit projection (true stick, unconditionally stable); positions from the new
-//! rates. The mechanism's configuration-dependent terms (mass matrix M(q), gravity g(q)) and the
-//! true pose are refreshed once per controller period: in 1 ms the cranks move at most 0.06°.
+//! rates. The true pose is refreshed once per controller period (in 1 ms the cranks move at most
+//! 0.06°): on MaPaMan-I exactly every [`EXACT_EVERY`] periods (chord Newton on the rig's own IK,
+//! with both Jacobians), to first order in between; the mass matrix M(q) and gravity g(q) are
+//! refreshed with each exact solve. A test bounds the first-order error (2.5e-6 rad measured).
 //! Velocity product (Coriolis) terms are neglected: at the bicycle's peak rates they are about
 //! M·q̇² ≈ 0.01 N·m against 0.78 N·m of gravity.
 //!
@@ -24,6 +26,10 @@ use rand_chacha::ChaCha8Rng;
 /// Residual of the plant's pose solve, rad of crank angle (1/2000 of a 0.25° encoder count;
 /// the residual is corrected every tick, so it never accumulates).
 const POSE_TOL: f64 = 2e-6;
+
+/// The MaPaMan plant solves its pose exactly every this many control ticks, and in between
+/// moves it to first order with the Jacobians of the last solve (see `refresh`).
+const EXACT_EVERY: u32 = 8;
 
 /// One drive's state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -78,8 +84,14 @@ pub struct Plant {
     w: Vec3,
     pose: [f64; 3],
     strut: [f64; 3],
-    /// MaPaMan joints at `pose` (crank and strut), from the last refresh.
-    joints: mapaman::Joints,
+    /// ∂γ/∂q, strut angles with respect to the cranks, at the last exact solve (MaPaMan).
+    strut_q: Mat3,
+    /// Link angles at the last refresh.
+    q_ref: Vec3,
+    /// Refreshes since the last exact pose solve.
+    since_exact: u32,
+    /// Exact pose solve every this many refreshes ([`EXACT_EVERY`]; 1 in a test).
+    exact_every: u32,
     imu_angles: [f64; 3],
     /// IMU lag filter coefficient per tick.
     imu_alpha: f64,
@@ -216,10 +228,10 @@ impl Plant {
             w: Vec3::zeros(),
             pose: home,
             strut: [0.0; 3],
-            joints: mapaman::Joints {
-                crank: [0.0; 3],
-                strut: [0.0; 3],
-            },
+            strut_q: Mat3::zeros(),
+            q_ref: v3(theta_home),
+            since_exact: EXACT_EVERY,
+            exact_every: EXACT_EVERY,
             imu_angles: [0.0; 3],
             imu_alpha: 1.0 - (-dt / s.imu_lag.max(1e-9)).exp(),
             jinv: Mat3::identity(),
@@ -245,7 +257,6 @@ impl Plant {
         if let Kinematics::Mapaman(g) = &plant.kin {
             let (x, _) = g.fk_crank(theta_home, home)?;
             plant.pose = x;
-            plant.joints = g.ik(x)?;
             plant.jinv = g.jacobian(x)?.try_inverse().ok_or(PlantError::Diverged)?;
         }
         plant.refresh()?;
@@ -258,6 +269,7 @@ impl Plant {
             plant.drive[k].q_m = theta_home[k] * p.drive.n;
             plant.q[k] = theta_home[k] - sag;
         }
+        plant.since_exact = plant.exact_every;
         plant.refresh()?;
         plant.imu_lag = plant.imu_angles;
         Ok(plant)
@@ -289,31 +301,52 @@ impl Plant {
         let lp = &self.p.link;
         let (jxq, m_x, j_l) = match &self.kin {
             Kinematics::Mapaman(g) => {
-                // Chord Newton on IK(x) = q, from the joints of the last refresh and its
-                // Jacobian; usually one IK per tick. Then the Jacobian at the new pose.
-                let mut x = self.pose;
-                let mut joints = self.joints;
-                let mut jac = None;
+                let dq = self.q - self.q_ref;
+                self.q_ref = self.q;
+                if self.since_exact + 1 < self.exact_every {
+                    // Between exact solves: first order in the joints' motion since the last
+                    // refresh (≤ 0.06° per tick; the error is second order, ~1e-6 rad, and the
+                    // next exact solve removes it). Mass matrix and gravity are held.
+                    self.since_exact += 1;
+                    let dx = self.jinv * dq;
+                    let ds = self.strut_q * dq;
+                    self.pose = [
+                        self.pose[0] + dx.x,
+                        self.pose[1] + dx.y,
+                        self.pose[2] + dx.z,
+                    ];
+                    for k in 0..3 {
+                        self.strut[k] += ds[k];
+                    }
+                    self.imu_angles[0] = self.pose[0];
+                    self.imu_angles[1] = self.pose[1];
+                    return self.check_finite();
+                }
+                self.since_exact = 0;
+                // Exact: chord Newton on IK(x) = q from the predicted pose, then both
+                // Jacobians at the solution.
+                let mut x = [
+                    self.pose[0] + (self.jinv * dq).x,
+                    self.pose[1] + (self.jinv * dq).y,
+                    self.pose[2] + (self.jinv * dq).z,
+                ];
+                let (mut joints, mut j, mut jg) = g.solve_both(x)?;
                 for _ in 0..8 {
                     let r = v3(joints.crank) - self.q;
                     if r.amax() < POSE_TOL {
                         break;
                     }
-                    let dx = self.jinv * r;
+                    let dx = j.try_inverse().ok_or(PlantError::Diverged)? * r;
                     x = [x[0] - dx.x, x[1] - dx.y, x[2] - dx.z];
-                    let (j, m) = g.solve(x)?;
-                    joints = j;
-                    jac = Some(m);
+                    (joints, j, jg) = g.solve_both(x)?;
                 }
                 self.pose = x;
-                self.joints = joints;
                 self.strut = joints.strut;
-                if let Some(j) = jac {
-                    let (sr, cr) = x[0].sin_cos();
-                    let (sp, cp) = x[1].sin_cos();
-                    self.imu_angles = [x[0], x[1], (sp * sr).atan2(cr + cp)];
-                    self.jinv = j.try_inverse().ok_or(PlantError::Diverged)?;
-                }
+                let (sr, cr) = x[0].sin_cos();
+                let (sp, cp) = x[1].sin_cos();
+                self.imu_angles = [x[0], x[1], (sp * sr).atan2(cr + cp)];
+                self.jinv = j.try_inverse().ok_or(PlantError::Diverged)?;
+                self.strut_q = jg * self.jinv;
                 (self.jinv, Vec3::new(lp.i_xx, lp.i_yy, lp.m_p), lp.j_l)
             }
             Kinematics::Rrr3(g) => {
@@ -333,12 +366,23 @@ impl Plant {
             Kinematics::Mapaman(_) => jxq.row(2).transpose() * (lp.m_p * lp.g),
             Kinematics::Rrr3(_) => Vec3::zeros(),
         };
-        if !(self.q.iter().chain(self.w.iter()).all(|v| v.is_finite())
-            && self.minv.iter().all(|v| v.is_finite()))
-        {
-            return Err(PlantError::Diverged);
+        self.check_finite()
+    }
+
+    /// Quarantine: a non-finite state stops the plant instead of propagating.
+    fn check_finite(&self) -> Result<(), PlantError> {
+        let finite = self.q.iter().chain(self.w.iter()).all(|v| v.is_finite())
+            && self.minv.iter().all(|v| v.is_finite())
+            && self
+                .pose
+                .iter()
+                .chain(self.strut.iter())
+                .all(|v| v.is_finite());
+        if finite {
+            Ok(())
+        } else {
+            Err(PlantError::Diverged)
         }
-        Ok(())
     }
 
     /// Advances one controller period with motor voltages `u` (V), held constant; each is
@@ -363,12 +407,17 @@ impl Plant {
         let back_gain = d.eta / d.n;
         let h_jm = h / d.j_m;
         let half_gap = 0.5 * d.backlash;
+        // The state in locals for the inner loop (kept in registers), written back after it.
+        let mut drive = self.drive;
+        let (mut q, mut w) = (self.q, self.w);
+        let minv_h = self.minv * h;
+        let (grav, decay) = (self.grav, self.decay);
         for _ in 0..self.substeps {
             let mut tau_g = Vec3::zeros();
             for k in 0..3 {
-                let dr = &mut self.drive[k];
-                let delta = dr.q_m * inv_n - self.q[k];
-                let delta_dot = dr.w_m * inv_n - self.w[k];
+                let dr = &mut drive[k];
+                let delta = dr.q_m * inv_n - q[k];
+                let delta_dot = dr.w_m * inv_n - w[k];
                 let tg = if delta > half_gap {
                     (d.k_g * (delta - half_gap) + d.c_g * delta_dot).max(0.0)
                 } else if delta < -half_gap {
@@ -377,9 +426,9 @@ impl Plant {
                     0.0
                 };
                 let i_inf = (u[k] - d.k_t * dr.w_m) * inv_r;
-                dr.i = i_inf + (dr.i - i_inf) * self.decay;
+                dr.i = i_inf + (dr.i - i_inf) * decay;
                 let tgm = tg
-                    * if tg * self.w[k] >= 0.0 {
+                    * if tg * w[k] >= 0.0 {
                         drive_gain
                     } else {
                         back_gain
@@ -389,13 +438,16 @@ impl Plant {
                 dr.q_m += h * dr.w_m;
                 tau_g[k] = tg;
             }
-            let f = tau_g - self.w * lp.b_l - self.grav;
-            let wt = self.w + self.minv * f * h;
+            let f = tau_g - w * lp.b_l - grav;
+            let wt = w + minv_h * f;
             for k in 0..3 {
-                self.w[k] = coulomb(wt[k], dw_l[k]);
+                w[k] = coulomb(wt[k], dw_l[k]);
             }
-            self.q += self.w * h;
+            q += w * h;
         }
+        self.drive = drive;
+        self.q = q;
+        self.w = w;
         self.tick += 1;
         self.refresh()
     }
@@ -539,6 +591,65 @@ mod tests {
             );
         }
         assert!(got[0] > 0.0);
+    }
+
+    /// The first-order pose updates between exact solves stay within 1e-5 rad of roll and pitch
+    /// (measured 2.5e-6), 1e-6 m of heave and 5e-5 rad of strut angle (measured 1.9e-5; the
+    /// encoders' count is 4.4e-3 rad) of the exact pose of the same link angles.
+    #[test]
+    fn linear_pose_updates_track_the_exact_solution() {
+        let p = PlantParams::for_rig(RigKind::Mapaman);
+        let mut plant = Plant::new(RigKind::Mapaman, p, 1, 1000.0).unwrap();
+        let Kinematics::Mapaman(g) = *plant.kinematics() else {
+            unreachable!()
+        };
+        let (mut worst_angle, mut worst_heave, mut worst_strut) = (0f64, 0f64, 0f64);
+        let mut linear_ticks = 0;
+        // Closed loop on the bicycle ride (up to ≈ 55°/s at the cranks).
+        let spec: trajectories::Spec = "bicycle8:duration_s=30".parse().unwrap();
+        let tr = spec.build(&RigKind::Mapaman.frame()).unwrap();
+        let plan = Kinematics::nominal(RigKind::Mapaman).plan(&tr).unwrap();
+        let s = crate::rig::Strategy::Single;
+        let mut ctl = crate::strategy::Controller::new(
+            RigKind::Mapaman,
+            s,
+            crate::strategy::Gains::default_for(RigKind::Mapaman, s),
+            1000.0,
+            p.drive.v_max,
+        );
+        for k in 0..30_000 {
+            let (x_d, th_d) = plan.setpoint(k as f64 * 1e-3);
+            let frame = plant.sense();
+            let u = ctl.tick(x_d, th_d, &frame).unwrap().u;
+            plant.step(u).unwrap();
+            if plant.since_exact > 0 {
+                linear_ticks += 1;
+            }
+            let tr = plant.truth();
+            // Newton to 1e-12 from the plant's own pose.
+            let mut x = tr.pose;
+            for _ in 0..10 {
+                let (j, jac) = g.solve(x).unwrap();
+                let r = v3(j.crank) - v3(tr.link);
+                if r.amax() < 1e-12 {
+                    break;
+                }
+                let dx = jac.try_inverse().unwrap() * r;
+                x = [x[0] - dx.x, x[1] - dx.y, x[2] - dx.z];
+            }
+            let strut = g.ik(x).unwrap().strut;
+            worst_angle = worst_angle
+                .max((tr.pose[0] - x[0]).abs())
+                .max((tr.pose[1] - x[1]).abs());
+            worst_heave = worst_heave.max((tr.pose[2] - x[2]).abs());
+            for j in 0..3 {
+                worst_strut = worst_strut.max((plant.strut[j] - strut[j]).abs());
+            }
+        }
+        assert!(linear_ticks > 20_000, "{linear_ticks}");
+        assert!(worst_angle < 1e-5, "{worst_angle}");
+        assert!(worst_heave < 1e-6, "{worst_heave}");
+        assert!(worst_strut < 5e-5, "{worst_strut}");
     }
 
     #[test]

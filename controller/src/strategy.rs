@@ -390,6 +390,33 @@ pub struct Controller {
     /// Transfer offset added to the command, decaying with [`BUMPLESS_TAU_S`].
     offset: [f64; 3],
     offset_decay: f64,
+    /// sin/cos of the last rocker and strut readings.
+    trig: [TrigMemo; 6],
+}
+
+/// The cosine and sine of the last angle seen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TrigMemo {
+    angle: f64,
+    cs: (f64, f64),
+}
+
+impl TrigMemo {
+    const NEW: TrigMemo = TrigMemo {
+        angle: 0.0,
+        cs: (1.0, 0.0),
+    };
+
+    #[inline]
+    fn update(&mut self, a: f64) {
+        if a.to_bits() != self.angle.to_bits() {
+            let (s, c) = a.sin_cos();
+            *self = TrigMemo {
+                angle: a,
+                cs: (c, s),
+            };
+        }
+    }
 }
 
 /// Time constant with which a bumpless-transfer offset fades, s.
@@ -417,6 +444,7 @@ impl Controller {
             transfer_pending: false,
             offset: [0.0; 3],
             offset_decay: (-1.0 / (rate_hz * BUMPLESS_TAU_S)).exp(),
+            trig: [TrigMemo::NEW; 6],
         }
     }
 
@@ -548,7 +576,14 @@ impl Controller {
                     (Some(r), Some(st)) => (r, st),
                     _ => return Err(KinError::NonFinite),
                 };
-                let x_fb = geo.fk_links(rocker, strut);
+                // Encoder readings move by whole counts: reuse their sin/cos until they change.
+                for k in 0..3 {
+                    self.trig[k].update(rocker[k]);
+                    self.trig[3 + k].update(strut[k]);
+                }
+                let t = &self.trig;
+                let x_fb =
+                    geo.fk_links_cs([t[0].cs, t[1].cs, t[2].cs], [t[3].cs, t[4].cs, t[5].cs]);
                 out.x_fb = Some(x_fb);
                 out.theta_cmd = match self.strategy {
                     Strategy::Single => theta_d,

@@ -64,16 +64,20 @@ async function until(fn, ms, what) {
 async function ensureIdle() {
   await rest('POST', '/api/run/stop');
   await rest('POST', '/api/reset');
+  let last = null;
   await until(
     async () => {
       const s = (await rest('GET', '/api/status')).json;
+      last = s;
       if (s && (s.state === 'estop' || s.state === 'fault')) await rest('POST', '/api/reset');
       if (s && (s.state === 'running' || s.state === 'paused')) await rest('POST', '/api/run/stop');
       return s && s.state === 'idle';
     },
     20000,
     'the rig to be idle',
-  );
+  ).catch((e) => {
+    throw new Error(`${e.message}; the server says state ${last && last.state}, fault: ${last && last.fault}`);
+  });
 }
 
 // ---------------------------------------------------------------------------------------
