@@ -23,7 +23,10 @@ fn repo(path: &str) -> String {
 fn schemathesis_finds_no_server_error_and_no_schema_violation() {
     need("schemathesis", "pip install schemathesis==4.32.5");
     let s = Server::start("mapaman");
+    // schemathesis keeps a cache in its working directory: give it a scratch one.
+    let scratch = tempfile::tempdir().unwrap();
     let out = Command::new("schemathesis")
+        .current_dir(scratch.path())
         .args(["run", &format!("http://{}/api/openapi.json", s.addr)])
         .args(["-H", &format!("Authorization: Bearer {TOKEN}")])
         .args([
