@@ -7,6 +7,13 @@ mod util;
 use std::process::Command;
 use util::{Server, TOKEN};
 
+/// The external clients run one at a time: each is CPU-hungry, and the machine has 2 cores.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn need(tool: &str, what: &str) {
     let ok = Command::new("sh")
         .args(["-c", &format!("command -v {tool}")])
@@ -21,6 +28,7 @@ fn repo(path: &str) -> String {
 
 #[test]
 fn schemathesis_finds_no_server_error_and_no_schema_violation() {
+    let _one = serial();
     need("schemathesis", "pip install schemathesis==4.32.5");
     let s = Server::start("mapaman");
     // schemathesis keeps a cache in its working directory: give it a scratch one.
@@ -48,6 +56,7 @@ fn schemathesis_finds_no_server_error_and_no_schema_violation() {
 
 #[test]
 fn the_rest_example_runs_the_papers_experiment() {
+    let _one = serial();
     need("python3", "Python 3 with only its standard library");
     let s = Server::start("rrr3");
     let out = Command::new("python3")
@@ -73,6 +82,7 @@ fn the_rest_example_runs_the_papers_experiment() {
 
 #[test]
 fn the_dashboard_in_headless_chromium() {
+    let _one = serial();
     need("node", "Node.js");
     need("chromium", "Debian's chromium package");
     assert!(
@@ -85,7 +95,17 @@ fn the_dashboard_in_headless_chromium() {
         .arg(repo("tests/browser/dashboard.test.mjs"))
         .env("LABCONSOLE_URL", format!("http://{}", s.addr))
         .env("LABCONSOLE_TOKEN", TOKEN)
-        .env("LABCONSOLE_SCREENSHOT", repo("docs/screenshot.png"))
+        // The README's screenshot is refreshed only on request
+        // (LABCONSOLE_SCREENSHOT=docs/screenshot.png), so a test run leaves the tree clean.
+        .env(
+            "LABCONSOLE_SCREENSHOT",
+            std::env::var("LABCONSOLE_SCREENSHOT").unwrap_or_else(|_| {
+                std::env::temp_dir()
+                    .join("labconsole-dashboard.png")
+                    .display()
+                    .to_string()
+            }),
+        )
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);

@@ -290,6 +290,11 @@ impl Plant {
         &self.p
     }
 
+    /// Control period, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
     /// Rig time, s.
     pub fn time(&self) -> f64 {
         self.tick as f64 * self.dt

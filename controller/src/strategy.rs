@@ -133,9 +133,9 @@ const KDO: GainDef = GainDef {
 const CUTOFF: GainDef = GainDef {
     name: "deriv_cutoff_hz",
     unit: "Hz",
-    doc: "derivative low-pass cut-off",
+    doc: "derivative low-pass cut-off (below the Nyquist rate of the 1 kHz loop)",
     min: 1.0,
-    max: 5000.0,
+    max: 400.0,
     field: |g| &mut g.deriv_cutoff_hz,
 };
 
@@ -468,6 +468,10 @@ impl Controller {
     pub fn restart_from(&mut self, theta_cmd: [f64; 3]) {
         self.task_i = Integral::default();
         self.joint_i = Integral::default();
+        // The desired joints of before the stop no longer describe the rig: a delayed sample
+        // must not be compared with them.
+        self.history = [(f64::NEG_INFINITY, [0.0; 3]); HISTORY];
+        self.e_tablet = [0.0; 3];
         self.outer.reset();
         self.inner = InnerPd::default();
         self.offset = [0.0; 3];

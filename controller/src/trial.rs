@@ -587,7 +587,7 @@ mod tests {
         let rate = 10_000.0;
         p.physics_hz = 100_000.0;
         let mut g = Gains::default_for(kind, Strategy::Single);
-        g.deriv_cutoff_hz = 5000.0;
+        g.deriv_cutoff_hz = 400.0;
         let mut plant = Plant::new(kind, p, 1, rate).unwrap();
         let mut ctl = Controller::new(kind, Strategy::Single, g, rate, p.drive.v_max);
         let home = plant.truth().link;

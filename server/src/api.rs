@@ -61,8 +61,9 @@ pub fn resolve(state: &AppState, name: &str) -> ApiResult<(Option<Spec>, Plan)> 
         ));
     }
     let (spec, traj) = build_spec(state.kind(), name).map_err(|e| {
-        if lock(&state.uploaded).is_empty() && !name.contains(':') && name.parse::<Spec>().is_err()
-        {
+        // A bare name that is no trajectory kind is a missing resource; a spec that does not
+        // build is an invalid one.
+        if !name.contains(':') && name.parse::<Spec>().is_err() {
             ApiError::not_found(format!("no trajectory `{name}`: {e}"))
         } else {
             ApiError::invalid("invalid_trajectory", e)
@@ -268,11 +269,9 @@ pub async fn put_strategy(
         .kind()
         .strategy(&b.strategy)
         .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
-    let g = lock(&s.gains)[strategy_index(st)];
     s.live
         .send(Command::SetStrategy(st))
         .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
-    let _ = g;
     Ok(axum::Json(json!({
         "strategy": st.name(),
         "available": s.kind().strategies().iter().map(|x| x.name()).collect::<Vec<_>>(),
@@ -607,9 +606,23 @@ async fn command(s: &AppState, c: Command) -> ApiResult<axum::Json<Value>> {
     s.live
         .send(c)
         .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
-    // The loop takes it on its next tick; give it two before answering with the status.
-    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
-    Ok(axum::Json(s.status_json()))
+    Ok(axum::Json(settled_status(s).await))
+}
+
+/// The status once the control loop has published a snapshot taken after the command was sent
+/// (snapshots come every 20 ticks), so the answer shows the command's effect; at most 200 ms.
+async fn settled_status(s: &AppState) -> Value {
+    let sent = s.live.status().map_or(0.0, |st| st.rig_time_s);
+    for _ in 0..40 {
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        if s.live
+            .status()
+            .is_some_and(|st| st.rig_time_s > sent + 0.002)
+        {
+            break;
+        }
+    }
+    s.status_json()
 }
 
 #[utoipa::path(post, path = "/api/run/stop", responses((status = 200, description = "Stopping; the status", body = Object), (status = 409, description = "No run", body = Object)))]
@@ -646,8 +659,7 @@ fn running(s: &AppState) -> ApiResult<()> {
 /// Latches an emergency stop.
 pub async fn estop(State(s): State<AppState>) -> axum::Json<Value> {
     s.live.estop();
-    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
-    axum::Json(s.status_json())
+    axum::Json(settled_status(&s).await)
 }
 
 #[utoipa::path(post, path = "/api/reset", responses((status = 200, description = "Cleared; the rig holds where it is", body = Object), (status = 409, description = "Nothing to reset", body = Object)))]

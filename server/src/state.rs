@@ -186,6 +186,7 @@ fn status_doc(inner: &Inner, st: &Status, run: &RunInfo) -> Value {
         "rig_time_s": channels::num(st.rig_time_s),
         "loop": crate::report::loop_json(st),
         "telemetry_dropped": st.telemetry_dropped,
+        "auth_required": inner.cfg.operator_token.is_some(),
     })
 }
 

@@ -70,6 +70,10 @@ pub fn worker(state: AppState, rx: std::sync::mpsc::Receiver<Job>) {
                     Err(e) => tracing::error!("trial {id}: {e}"),
                 }
             }
+            Err(_) if state.stopping.load(Ordering::Relaxed) => {
+                // Stopped with the server: the same as a trial the server died under.
+                let _ = state.store.set_state(id, "aborted", 0.0);
+            }
             Err(e) => {
                 let _ = state.store.fail(id, &e);
                 state.counters.trials_failed.fetch_add(1, Ordering::Relaxed);

@@ -27,6 +27,11 @@ pub trait RigIo: Send {
     fn truth(&self) -> Option<Truth> {
         None
     }
+    /// After the rig itself failed: start over at home if it can (a simulation can, by
+    /// rebuilding its plant outside the hot path of a tick; hardware cannot).
+    fn recover(&mut self) -> Result<(), Fault> {
+        Err(Fault::NonFiniteOutput)
+    }
     /// A short description (`sim`, `udp://127.0.0.1:9000`).
     fn describe(&self) -> String;
 }
@@ -34,6 +39,7 @@ pub trait RigIo: Send {
 /// The in-process simulated plant, stepped one control period per command.
 pub struct SimRig {
     plant: Plant,
+    seed: u64,
     last: [f64; 3],
     fresh: bool,
 }
@@ -48,6 +54,7 @@ impl SimRig {
     ) -> Result<Self, PlantError> {
         Ok(SimRig {
             plant: Plant::new(kind, params, seed, rate_hz)?,
+            seed,
             last: [0.0; 3],
             fresh: true,
         })
@@ -89,6 +96,16 @@ impl RigIo for SimRig {
 
     fn truth(&self) -> Option<Truth> {
         Some(self.plant.truth())
+    }
+
+    fn recover(&mut self) -> Result<(), Fault> {
+        // Rebuilds the plant in place from its own parameters. A plant is fixed-size state with
+        // nothing on the heap, so this neither allocates nor frees.
+        let p = *self.plant.params();
+        let rate = 1.0 / self.plant.dt();
+        self.plant = Plant::new(self.plant.kind(), p, self.seed, rate).map_err(Fault::Plant)?;
+        self.fresh = true;
+        Ok(())
     }
 
     fn describe(&self) -> String {

@@ -760,6 +760,14 @@ impl LoopCore {
             Command::Reset => match self.state {
                 State::Fault | State::Estop => {
                     self.shared.estop.store(false, Ordering::SeqCst);
+                    if matches!(self.fault, Some(Fault::Plant(_))) {
+                        // A simulation that broke down is re-homed; a real rig cannot be.
+                        if self.io.recover().is_ok() {
+                            self.frame = None;
+                            self.prev_motor = None;
+                            self.rate = [0.0; 3];
+                        }
+                    }
                     // Hold where the rig is, but inside its range: a joint beyond a limit may
                     // travel back (with the overshoot as slack) and no further.
                     let at = self
@@ -834,9 +842,11 @@ impl LoopCore {
             }
         }
         if let Some(prev) = self.prev_motor {
+            // Periods since the previous frame (more than one after an overrun).
+            let elapsed = (self.tick - self.last_fresh_tick).max(1) as f64 * self.dt;
             for k in 0..3 {
                 let jump = f.motor[k] - prev[k];
-                if jump.abs() > lim.jump {
+                if jump.abs() > lim.jump * elapsed / self.dt {
                     return Err(Fault::Implausible {
                         sensor: SensorKind::Motor,
                         joint: k,
@@ -845,7 +855,7 @@ impl LoopCore {
                 }
                 // Rate from the motor encoder, low-passed at ≈ 50 Hz.
                 let a = 1.0 - (-2.0 * std::f64::consts::PI * 50.0 * self.dt).exp();
-                self.rate[k] += a * (jump / self.dt - self.rate[k]);
+                self.rate[k] += a * (jump / elapsed - self.rate[k]);
                 if self.rate[k].abs() > lim.rate {
                     return Err(Fault::RateLimit {
                         joint: k,

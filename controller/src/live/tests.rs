@@ -390,3 +390,48 @@ fn a_plan_for_the_other_rig_is_refused() {
     assert!(events(&ep).contains(&Event::Rejected(Rejection::WrongRig)));
     assert_eq!(c.state(), State::Idle);
 }
+
+/// Regression (found by the dashboard's tests): on the 3-RRR, e-stop and reset after a stopped
+/// run must leave the rig idle, not in a fault that no reset clears.
+#[test]
+fn rrr3_reset_after_estop_after_a_stopped_run_stays_idle() {
+    let k = RigKind::Rrr3;
+    let (mut c, ep) = core(k, sim(k));
+    start(&ep, k, "circle:radius_mm=40,speed_mm_s=42", 1);
+    ticks(&mut c, 10_000);
+    ep.send(Command::Stop).unwrap();
+    ticks(&mut c, 2000);
+    assert_eq!(c.state(), State::Idle, "{:?}", c.status().fault);
+    ep.estop();
+    ticks(&mut c, 100);
+    assert_eq!(c.state(), State::Estop);
+    ep.send(Command::Reset).unwrap();
+    ticks(&mut c, 3000);
+    assert_eq!(
+        c.state(),
+        State::Idle,
+        "{:?}",
+        c.status().fault.map(|f| f.to_string())
+    );
+}
+
+/// Regression (found under CPU load): after an overrun the readings moved over several periods;
+/// the rate check must divide by the time that passed, not by one period.
+#[test]
+fn overruns_do_not_look_like_rate_spikes() {
+    let k = RigKind::Mapaman;
+    let (mut c, ep) = core(k, sim(k));
+    start(&ep, k, "bicycle8:duration_s=20", 1);
+    ticks(&mut c, 6000);
+    for _ in 0..50 {
+        assert!(c.tick(15));
+        ticks(&mut c, 20);
+    }
+    assert_eq!(
+        c.state(),
+        State::Running,
+        "{:?}",
+        c.status().fault.map(|f| f.to_string())
+    );
+    assert_eq!(c.status().loop_stats.overruns, 750);
+}
