@@ -261,3 +261,43 @@ fn csv_trajectories_run_and_bad_rows_are_named() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 3") && err.contains("y_mm"), "{err}");
 }
+
+#[test]
+fn serve_refuses_bad_options_before_starting() {
+    let dir = tempfile::tempdir().unwrap();
+    let unknown = dir.path().join("unknown.toml");
+    std::fs::write(&unknown, "rig = \"mapaman\"\nwarp = 9\n").unwrap();
+    let bad_rate = dir.path().join("rate.toml");
+    std::fs::write(&bad_rate, "rate-hz = 3000\n").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--bind".into(), "localhost-ish".into()], "--bind"),
+        (vec!["--rig".into(), "hexapod".into()], "unknown rig"),
+        (vec!["--plant".into(), "serial".into()], "--plant"),
+        (vec!["--rate-hz".into(), "7".into()], "--rate-hz"),
+        (
+            vec!["--allow-origin".into(), "evil.example".into()],
+            "--allow-origin",
+        ),
+        (
+            vec!["--config".into(), "/no/such.toml".into()],
+            "cannot read",
+        ),
+        (
+            vec!["--config".into(), unknown.display().to_string()],
+            "warp",
+        ),
+        (
+            vec!["--config".into(), bad_rate.display().to_string()],
+            "divide",
+        ),
+    ];
+    for (args, needle) in cases {
+        let mut a = vec!["serve".to_string()];
+        a.extend(args.iter().cloned());
+        let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+        let out = labconsole(&refs);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: `{err}` lacks `{needle}`");
+    }
+}

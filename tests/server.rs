@@ -556,3 +556,48 @@ fn a_trial_on_the_live_rig_runs_in_real_time_repeat_after_repeat() {
     );
     assert_eq!(s.get("/api/status")["state"], "idle");
 }
+
+#[test]
+fn options_come_from_a_config_file_and_the_command_line_wins() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("console.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "rig = \"rrr3\"\nrate-hz = 500\ndb = \"{}\"\n",
+            dir.path().join("c.sqlite").display()
+        ),
+    )
+    .unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
+        .args([
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--rate-hz",
+            "1000",
+            "--config",
+        ])
+        .arg(&cfg)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let s = Server {
+        child,
+        addr: line.split("http://").nth(1).unwrap().trim().to_string(),
+        db: dir.path().join("c.sqlite"),
+        _dir: None,
+    };
+    let st = s.get("/api/status");
+    assert_eq!(st["rig"], "rrr3", "from the file");
+    assert_eq!(st["loop"]["rate_hz"], 1000.0, "the command line wins");
+    assert_eq!(st["auth_required"], false);
+    assert!(s.db.exists(), "the store from the file");
+}
