@@ -65,8 +65,9 @@ fn check(kind: RigKind, spec: &str) {
         .unwrap();
     let ep = Arc::new(ep);
     let done = Arc::new(AtomicBool::new(false));
+    let sent = Arc::new(AtomicU64::new(0));
     let feeder = {
-        let (ep, done) = (ep.clone(), done.clone());
+        let (ep, done, sent) = (ep.clone(), done.clone(), sent.clone());
         std::thread::spawn(move || {
             let mut k = 0u64;
             let (mut tel, mut ev) = (Vec::new(), Vec::new());
@@ -92,7 +93,9 @@ fn check(kind: RigKind, spec: &str) {
                     10 => Command::SetStrategy(s),
                     _ => Command::SetGains(s, g),
                 };
-                let _ = ep.send(c);
+                if ep.send(c).is_ok() {
+                    sent.fetch_add(1, Ordering::Relaxed);
+                }
                 ep.drain_telemetry(&mut tel);
                 ep.drain_events(&mut ev);
                 let _ = ep.status();
@@ -110,10 +113,15 @@ fn check(kind: RigKind, spec: &str) {
         core.tick(0);
     }
     let (a0, f0) = (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst));
-    for _ in 0..20_000 {
+    // At least 20 000 ticks, and as many more as it takes for 300 commands to have flowed
+    // (the feeder's pace depends on the machine's load).
+    let mut n = 0u64;
+    while n < 20_000 || sent.load(Ordering::Relaxed) < 300 {
         WATCHED.with(|w| w.set(true));
         assert!(core.tick(0));
         WATCHED.with(|w| w.set(false));
+        n += 1;
+        assert!(n < 5_000_000, "the feeder never got its commands through");
     }
     let (a1, f1) = (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst));
     done.store(true, Ordering::Relaxed);
