@@ -5,7 +5,7 @@
 use controller::params::PlantParams;
 use controller::rig::{Kinematics, Plan, RigKind, Strategy};
 use controller::strategy::Gains;
-use controller::trial::{run_trial, Sample, TrialError, TrialResult, TrialSpec};
+use controller::trial::{run_trial, TrialResult, TrialSpec};
 use trajectories::{Spec, Trajectory};
 
 /// Largest number of repeats per strategy.
@@ -183,17 +183,6 @@ impl Experiment {
             repeats: self.repeats,
             seed: self.seed,
         }
-    }
-
-    /// Runs one run of one strategy, recording its samples.
-    pub fn run_recorded(
-        &self,
-        strategy: Strategy,
-        gains: Gains,
-        run: u32,
-        each: impl FnMut(&Sample) -> bool,
-    ) -> Result<controller::trial::Metrics, TrialError> {
-        controller::trial::run_once(&self.trial_spec(strategy, gains), &self.plan, run, each)
     }
 }
 

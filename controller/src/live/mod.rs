@@ -546,6 +546,8 @@ pub struct LoopCore {
     x_seed: [f64; 3],
     /// Per joint, how far beyond its range a joint may be while it returns after a reset.
     limit_slack: [f64; 3],
+    /// Coefficient of the rate estimate's 50 Hz low-pass (computed once, not per tick).
+    rate_alpha: f64,
 }
 
 impl LoopCore {
@@ -604,6 +606,7 @@ impl LoopCore {
             last_out: ControlOutput::default(),
             x_seed: home,
             limit_slack: [0.0; 3],
+            rate_alpha: 1.0 - (-2.0 * std::f64::consts::PI * 50.0 / cfg.rate_hz).exp(),
             cfg,
         })
     }
@@ -854,8 +857,7 @@ impl LoopCore {
                     });
                 }
                 // Rate from the motor encoder, low-passed at ≈ 50 Hz.
-                let a = 1.0 - (-2.0 * std::f64::consts::PI * 50.0 * self.dt).exp();
-                self.rate[k] += a * (jump / elapsed - self.rate[k]);
+                self.rate[k] += self.rate_alpha * (jump / elapsed - self.rate[k]);
                 if self.rate[k].abs() > lim.rate {
                     return Err(Fault::RateLimit {
                         joint: k,
