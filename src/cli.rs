@@ -104,6 +104,9 @@ pub struct RunArgs {
     /// Print one JSON document instead of tables.
     #[arg(long)]
     pub json: bool,
+    /// Inject a sensor fault (repeatable): `KIND:sensor=rocker,joint=1,at_s=2,duration_s=0.5`.
+    #[arg(long = "inject", value_name = "SPEC")]
+    pub inject: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -126,6 +129,9 @@ pub struct EmulateArgs {
     /// Stop after this many seconds (default: run until killed).
     #[arg(long = "duration-s")]
     pub duration_s: Option<f64>,
+    /// Inject a sensor or link fault (repeatable): `loss:p=0.2,at_s=1`, `restart:at_s=2`.
+    #[arg(long = "inject", value_name = "SPEC")]
+    pub inject: Vec<String>,
 }
 
 #[derive(Args, Debug, Clone)]

@@ -2,10 +2,9 @@
 
 use crate::cli::{parse_set, run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::live::emulator;
+use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig, UdpRig};
-use controller::live::{
-    strategy_index, Command, Event, LiveConfig, LiveHandle, LiveRun, RunOutcome,
-};
+use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RunOutcome};
 use controller::params::PlantParams;
 use controller::rig::RigKind;
 use controller::trial::TrialResult;
@@ -68,9 +67,15 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     let mut cfg = LiveConfig::for_rig(exp.kind);
     cfg.rate_hz = exp.rate_hz;
     cfg.strategy = strategy;
-    cfg.gains[strategy_index(strategy)] = gains;
+    cfg.gains[strategy] = gains;
     cfg.v_max = exp.params.drive.v_max;
+    let injections = parse_injections(&a.inject, exp.kind, false)?;
     let handle = LiveHandle::spawn(cfg, io).map_err(CliError::Failed)?;
+    for spec in injections {
+        handle
+            .send(Command::Inject(spec))
+            .map_err(|_| CliError::Failed("the control thread did not take a fault".into()))?;
+    }
     let t0 = Instant::now();
     let run = Box::new(LiveRun {
         id: 1,
@@ -152,6 +157,32 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     }
 }
 
+/// Parses `--inject` specs for rig `kind`; link kinds only where `link` (the emulator).
+fn parse_injections(
+    specs: &[String],
+    kind: RigKind,
+    link: bool,
+) -> Result<Vec<InjectSpec>, CliError> {
+    if specs.len() > MAX_INJECTED {
+        return Err(usage(format!("at most {MAX_INJECTED} --inject faults")));
+    }
+    specs
+        .iter()
+        .map(|s| {
+            let spec = InjectSpec::parse(s).map_err(|e| usage(format!("--inject {s}: {e}")))?;
+            spec.check_rig(kind)
+                .map_err(|e| usage(format!("--inject {s}: {e}")))?;
+            if spec.kind.is_link() && !link {
+                return Err(usage(format!(
+                    "--inject {s}: link faults ({}) are injected by `labconsole emulate`",
+                    spec.kind.name()
+                )));
+            }
+            Ok(spec)
+        })
+        .collect()
+}
+
 /// `labconsole emulate`: the simulated plant behind the rig protocol, until killed.
 pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
     let kind = RigKind::from_name(&a.rig)
@@ -181,7 +212,8 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
     );
     let t0 = Instant::now();
     let until = a.duration_s.map(Duration::from_secs_f64);
-    let stats = emulator::serve(socket, kind, params, a.seed, a.rate_hz, || {
+    let injections = parse_injections(&a.inject, kind, true)?;
+    let stats = emulator::serve(socket, kind, params, a.seed, a.rate_hz, &injections, || {
         until.is_some_and(|u| t0.elapsed() >= u)
     })
     .map_err(CliError::Failed)?;

@@ -72,7 +72,9 @@ fn a_short_live_run_on_the_simulated_rig_completes_in_real_time() {
     assert!((2.0..6.0).contains(&wall), "{wall} s");
     let l = &doc["loop"];
     assert_eq!(l["rate_hz"], 1000.0);
-    assert!(l["ticks"].as_u64().unwrap() >= 1900, "{l}");
+    // Every period ran or was counted as missed (a loaded test machine may stall the thread).
+    let accounted = l["ticks"].as_u64().unwrap() + l["missed"].as_u64().unwrap();
+    assert!(accounted >= 1900, "{l}");
     assert!(l["period_us"]["p50"].as_f64().unwrap() > 900.0, "{l}");
     let rms = doc["strategies"]["dual"]["metrics"]["truth"]["path_mm"]["rms"]
         .as_f64()

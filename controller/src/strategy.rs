@@ -82,6 +82,46 @@ impl Gains {
     }
 }
 
+/// Gains of every strategy of a rig, indexed by [`Strategy`] (`set[Strategy::Dual]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GainSet {
+    single: Gains,
+    dual: Gains,
+    double_dual: Gains,
+}
+
+impl GainSet {
+    /// The defaults of every strategy of `kind` ([`Gains::default_for`]).
+    pub fn defaults(kind: RigKind) -> GainSet {
+        GainSet {
+            single: Gains::default_for(kind, Strategy::Single),
+            dual: Gains::default_for(kind, Strategy::Dual),
+            double_dual: Gains::default_for(kind, Strategy::DoubleDual),
+        }
+    }
+}
+
+impl std::ops::Index<Strategy> for GainSet {
+    type Output = Gains;
+    fn index(&self, s: Strategy) -> &Gains {
+        match s {
+            Strategy::Single => &self.single,
+            Strategy::Dual => &self.dual,
+            Strategy::DoubleDual => &self.double_dual,
+        }
+    }
+}
+
+impl std::ops::IndexMut<Strategy> for GainSet {
+    fn index_mut(&mut self, s: Strategy) -> &mut Gains {
+        match s {
+            Strategy::Single => &mut self.single,
+            Strategy::Dual => &mut self.dual,
+            Strategy::DoubleDual => &mut self.double_dual,
+        }
+    }
+}
+
 /// One overridable gain, addressed as `strategy.name`.
 pub struct GainDef {
     /// Gain name (`kp`, `kd`, `kpo`, `kdo`, `kp_roll`, `ki_heave`, ...).

@@ -1,17 +1,22 @@
 //! The control loop's per-tick work never allocates or frees: a counting global allocator
-//! watches 20 000 ticks while another thread keeps commands, gain changes, runs, e-stops and
-//! resets flowing and drains telemetry, events and status.
+//! watches 20 000 ticks (the in-process plant) or 3 000 paced ticks (the UDP rig and the
+//! emulator) while another thread keeps commands, gain changes, runs, injected faults, e-stops
+//! and resets flowing and drains telemetry, events, status and the statistics; missed periods
+//! and the timing record are on the watched path too.
 
 // A global allocator is an `unsafe` trait; this test binary is its only user.
 #![allow(unsafe_code)]
 
-use controller::live::io::SimRig;
+use controller::live::emulator;
+use controller::live::inject::InjectSpec;
+use controller::live::io::{RigIo, SimRig, UdpRig};
 use controller::live::{Command, LiveConfig, LiveRun, LoopCore};
 use controller::params::PlantParams;
 use controller::rig::{Kinematics, RigKind};
-use controller::strategy::Gains;
+use controller::strategy::{GainSet, Gains};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -56,9 +61,30 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn check(kind: RigKind, spec: &str) {
-    let io = SimRig::new(kind, PlantParams::for_rig(kind), 1, 1000.0).unwrap();
-    let (mut core, ep) = LoopCore::detached(LiveConfig::for_rig(kind), Box::new(io)).unwrap();
+fn check(kind: RigKind, spec: &str, udp: bool) {
+    let io: Box<dyn RigIo> = if udp {
+        // The emulator in a thread of its own (its allocations are not the control thread's).
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = socket.local_addr().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let st = stop.clone();
+        std::thread::spawn(move || {
+            let _ = emulator::serve(
+                socket,
+                kind,
+                PlantParams::for_rig(kind),
+                1,
+                1000.0,
+                &[],
+                || st.load(Ordering::Relaxed),
+            );
+        });
+        std::mem::forget(stop);
+        Box::new(UdpRig::connect(kind, addr, std::time::Duration::from_secs(3)).unwrap())
+    } else {
+        Box::new(SimRig::new(kind, PlantParams::for_rig(kind), 1, 1000.0).unwrap())
+    };
+    let (mut core, ep) = LoopCore::detached(LiveConfig::for_rig(kind), io).unwrap();
     let s: trajectories::Spec = spec.parse().unwrap();
     let plan = Kinematics::nominal(kind)
         .plan(&s.build(&kind.frame()).unwrap())
@@ -73,28 +99,40 @@ fn check(kind: RigKind, spec: &str) {
             let (mut tel, mut ev) = (Vec::new(), Vec::new());
             let (mut events, mut samples) = (0usize, 0usize);
             let strategies = kind.strategies();
+            let stuck = InjectSpec::parse("stuck:sensor=motor,joint=2,duration_s=0.2").unwrap();
             while !done.load(Ordering::Relaxed) {
                 k += 1;
                 let s = strategies[(k as usize) % strategies.len()];
                 let mut g = Gains::default_for(kind, s);
                 g.kp *= 1.0 + 0.01 * (k % 7) as f64;
-                let c = match k % 12 {
-                    0 => Command::Start(Box::new(LiveRun {
+                let c = match k % 16 {
+                    0 => Some(Command::Start(Box::new(LiveRun {
                         id: k,
                         plan: plan.clone(),
-                    })),
-                    3 => Command::Pause,
-                    4 => Command::Resume,
-                    7 => Command::Stop,
+                    }))),
+                    3 => Some(Command::Pause),
+                    4 => Some(Command::Resume),
+                    5 => Some(Command::Inject(stuck)),
+                    6 => Some(Command::ClearInjected),
+                    7 => Some(Command::Stop),
                     9 => {
                         ep.estop();
-                        Command::Reset
+                        None
                     }
-                    10 => Command::SetStrategy(s),
-                    _ => Command::SetGains(s, g),
+                    10 => Some(Command::SetStrategy(s)),
+                    11 => Some(Command::SetAllGains(Box::new(GainSet::defaults(kind)))),
+                    12 => {
+                        if ep.reset().is_ok() {
+                            sent.fetch_add(1, Ordering::Relaxed);
+                        }
+                        None
+                    }
+                    _ => Some(Command::SetGains(s, g)),
                 };
-                if ep.send(c).is_ok() {
-                    sent.fetch_add(1, Ordering::Relaxed);
+                if let Some(c) = c {
+                    if ep.send(c).is_ok() {
+                        sent.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
                 ep.drain_telemetry(&mut tel);
                 ep.drain_events(&mut ev);
@@ -111,15 +149,25 @@ fn check(kind: RigKind, spec: &str) {
     // Warm up outside the watch (first-touch of lazily built state, if any).
     for _ in 0..100 {
         core.tick(0);
+        if udp {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
     }
     let (a0, f0) = (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst));
-    // At least 20 000 ticks, and as many more as it takes for 300 commands to have flowed
-    // (the feeder's pace depends on the machine's load).
+    // At least 20 000 ticks (3 000 paced ticks over UDP), and as many more as it takes for
+    // 300 commands to have flowed (the feeder's pace depends on the machine's load). Every
+    // 500th tick comes after missed periods, and every tick's timing goes to the statistics.
+    let min = if udp { 3_000 } else { 20_000 };
     let mut n = 0u64;
-    while n < 20_000 || sent.load(Ordering::Relaxed) < 300 {
+    while n < min || sent.load(Ordering::Relaxed) < 300 {
+        let skipped = if n % 500 == 499 { 3 } else { 0 };
         WATCHED.with(|w| w.set(true));
-        assert!(core.tick(0));
+        assert!(core.tick(skipped));
+        core.record_time(1_000_000 + 1_000 * (n % 700), 5_000);
         WATCHED.with(|w| w.set(false));
+        if udp {
+            std::thread::sleep(std::time::Duration::from_micros(900));
+        }
         n += 1;
         assert!(n < 5_000_000, "the feeder never got its commands through");
     }
@@ -131,15 +179,20 @@ fn check(kind: RigKind, spec: &str) {
     // The traffic really flowed: commands answered by events, telemetry drained.
     assert!(events > 50, "{events} events");
     assert!(samples > 1000, "{samples} samples");
-    assert!(core.status().rig_time_s > 20.0);
+    assert!(core.status().rig_time_s > 3.0);
 }
 
 #[test]
 fn control_ticks_never_allocate_mapaman() {
-    check(RigKind::Mapaman, "bicycle8:duration_s=10");
+    check(RigKind::Mapaman, "bicycle8:duration_s=10", false);
 }
 
 #[test]
 fn control_ticks_never_allocate_rrr3() {
-    check(RigKind::Rrr3, "circle:radius_mm=40,speed_mm_s=42");
+    check(RigKind::Rrr3, "circle:radius_mm=40,speed_mm_s=42", false);
+}
+
+#[test]
+fn control_ticks_never_allocate_over_udp() {
+    check(RigKind::Mapaman, "bicycle8:duration_s=10", true);
 }

@@ -3,16 +3,16 @@
 
 use crate::error::{ApiError, Json, Path};
 use crate::experiment::{build_spec, default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
-use crate::state::{lock, strategy_at, AppState, Uploaded};
+use crate::state::{lock, AppState, Uploaded};
 use crate::trials::{Job, On};
 use axum::body::Bytes;
 use axum::extract::{Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
-use controller::live::{strategy_index, Command, LiveRun};
+use controller::live::{Command, LiveRun};
 use controller::params::PLANT_PARAMS;
-use controller::rig::{Kinematics, Plan, Strategy};
-use controller::strategy::{gain_defs, Gains};
+use controller::rig::{Kinematics, Plan};
+use controller::strategy::gain_defs;
 use controller::trial::sources;
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
@@ -177,7 +177,7 @@ fn gains_doc(s: &AppState) -> Value {
     let mut values = Map::new();
     let mut schema = Map::new();
     for &st in kind.strategies() {
-        let g = gains[strategy_index(st)];
+        let g = gains[st];
         let (mut v, mut sc) = (Map::new(), Map::new());
         for d in gain_defs(kind, st) {
             v.insert(
@@ -216,25 +216,36 @@ pub async fn put_gains(
     Json(body): Json<PutGains>,
 ) -> ApiResult<axum::Json<Value>> {
     let kind = s.kind();
-    let mut next = *lock(&s.gains);
-    let mut changed: Vec<Strategy> = Vec::new();
-    for (sname, gains) in &body.0 {
-        let st = kind
-            .strategy(sname)
-            .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
-        for (g, v) in gains {
-            next[strategy_index(st)]
-                .set(kind, st, g, *v)
-                .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
+    if let Some(st) = s.live.status() {
+        if matches!(
+            st.state,
+            controller::live::State::Fault | controller::live::State::Estop
+        ) {
+            return Err(ApiError::conflict(
+                "stopped",
+                "gains cannot change in fault or e-stop; reset first",
+            ));
         }
-        changed.push(st);
     }
-    // All checked: now apply, strategy by strategy (each is one command on the next tick).
-    for st in &changed {
+    {
+        // One lock across read, validate, send and write: concurrent PUTs cannot lose updates,
+        // and all strategies' changes reach the control thread as one command or not at all.
+        let mut current = lock(&s.gains);
+        let mut next = *current;
+        for (sname, gains) in &body.0 {
+            let st = kind
+                .strategy(sname)
+                .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+            for (g, v) in gains {
+                next[st]
+                    .set(kind, st, g, *v)
+                    .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
+            }
+        }
         s.live
-            .send(Command::SetGains(*st, next[strategy_index(*st)]))
+            .send(Command::SetAllGains(Box::new(next)))
             .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
-        lock(&s.gains)[strategy_index(*st)] = next[strategy_index(*st)];
+        *current = next;
     }
     Ok(axum::Json(gains_doc(&s)))
 }
@@ -667,7 +678,10 @@ pub async fn estop(State(s): State<AppState>) -> axum::Json<Value> {
 pub async fn reset(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
     match s.live.status().map(|st| st.state) {
         Some(controller::live::State::Fault | controller::live::State::Estop) => {
-            command(&s, Command::Reset).await
+            s.live.reset().map_err(|_| {
+                ApiError::busy("the control thread's command queue is full; try again")
+            })?;
+            Ok(axum::Json(settled_status(&s).await))
         }
         _ => Err(ApiError::conflict(
             "not_stopped",
@@ -869,6 +883,6 @@ pub async fn trial_samples(State(s): State<AppState>, Path(id): Path<i64>) -> Ap
 }
 
 /// The gains a fresh console starts with.
-pub fn default_gains(kind: controller::rig::RigKind) -> [Gains; 3] {
-    [0, 1, 2].map(|i| Gains::default_for(kind, strategy_at(i)))
+pub fn default_gains(kind: controller::rig::RigKind) -> controller::strategy::GainSet {
+    controller::strategy::GainSet::defaults(kind)
 }

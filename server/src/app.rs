@@ -48,6 +48,9 @@ use utoipa::OpenApi;
         api::run_resume,
         api::estop,
         api::reset,
+        crate::faults::list_faults,
+        crate::faults::post_fault,
+        crate::faults::clear_faults,
         api::post_trial,
         api::list_trials,
         api::get_trial,
@@ -60,6 +63,7 @@ use utoipa::OpenApi;
         api::PostTrajectory,
         api::PostRun,
         api::PostTrial,
+        crate::faults::PostFault,
         crate::error::ErrorBody,
         crate::error::ErrorDetail
     )),
@@ -154,6 +158,12 @@ pub fn app(state: AppState) -> Router {
         .route("/api/run/stop", post(api::run_stop))
         .route("/api/run/pause", post(api::run_pause))
         .route("/api/run/resume", post(api::run_resume))
+        .route(
+            "/api/faults",
+            get(crate::faults::list_faults)
+                .post(crate::faults::post_fault)
+                .delete(crate::faults::clear_faults),
+        )
         .route("/api/estop", post(api::estop))
         .route("/api/reset", post(api::reset))
         .route("/api/trials", get(api::list_trials).post(api::post_trial))
@@ -165,6 +175,10 @@ pub fn app(state: AppState) -> Router {
         .fallback(fallback);
     crate::web::routes(api)
         .layer(axum::extract::DefaultBodyLimit::max(state.cfg.body_limit))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            crate::faults::control_alive,
+        ))
         .layer(middleware::from_fn_with_state(state.clone(), guard))
         .layer(middleware::from_fn_with_state(state.clone(), count))
         .with_state(state)
@@ -434,6 +448,7 @@ pub async fn serve(
         rig_trial: Mutex::new(None),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),
+        injected: Mutex::new(Vec::new()),
     }));
     api::load_uploads(&state);
     let hub_thread = {

@@ -12,6 +12,7 @@ pub mod app;
 pub mod channels;
 pub mod error;
 pub mod experiment;
+pub mod faults;
 pub mod report;
 pub mod state;
 pub mod store;

@@ -160,8 +160,10 @@ pub fn loop_json(st: &controller::live::Status) -> Value {
     let l = &st.loop_stats;
     json!({
         "rate_hz": st.rate_hz,
+        "alive": st.alive,
         "ticks": l.ticks,
         "overruns": l.overruns,
+        "missed": l.missed,
         "period_us": percentiles_json(&l.period),
         "exec_us": percentiles_json(&l.exec),
         "telemetry_dropped": st.telemetry_dropped,

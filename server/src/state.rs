@@ -10,7 +10,7 @@ use crate::channels;
 use crate::store::Store;
 use controller::live::{Event, LiveHandle, RunOutcome, Status, Telemetry};
 use controller::rig::{Plan, RigKind, Strategy};
-use controller::strategy::Gains;
+use controller::strategy::GainSet;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -116,7 +116,7 @@ pub struct Inner {
     /// Uploaded trajectories by name.
     pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
     /// Gains of every strategy, as last accepted (the control thread has the same).
-    pub gains: Mutex<[Gains; 3]>,
+    pub gains: Mutex<GainSet>,
     /// The live run.
     pub run: Mutex<RunInfo>,
     /// Next live run id.
@@ -131,6 +131,8 @@ pub struct Inner {
     pub counters: Counters,
     /// Set when the server stops.
     pub stopping: AtomicBool,
+    /// Faults injected over REST (as requested, with their rig times).
+    pub injected: Mutex<Vec<serde_json::Value>>,
 }
 
 /// Shared state: an `Arc` of [`Inner`]. Locks inside are std Mutexes held for a copy or a short
@@ -190,13 +192,26 @@ fn status_doc(inner: &Inner, st: &Status, run: &RunInfo) -> Value {
     })
 }
 
-fn event_frame(e: &Event) -> Option<Value> {
+fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Option<Value> {
     Some(match e {
         Event::State { state, fault } => {
             json!({"type": "state", "state": state.name(), "fault": fault.map(|f| f.to_string())})
         }
         Event::Strategy(s) => json!({"type": "strategy", "strategy": s.name()}),
-        Event::Gains(s) => json!({"type": "gains", "strategy": s.name()}),
+        Event::Gains(s, g) => {
+            let kind = match s {
+                Strategy::DoubleDual => controller::rig::RigKind::Mapaman,
+                _ => rig,
+            };
+            let values: serde_json::Map<String, Value> = controller::strategy::gain_defs(kind, *s)
+                .iter()
+                .map(|d| {
+                    let v = g.get(kind, *s, d.name).unwrap_or(f64::NAN);
+                    (d.name.to_string(), channels::num(v))
+                })
+                .collect();
+            json!({"type": "gains", "strategy": s.name(), "gains": values})
+        }
         Event::RunStarted { id } => json!({"type": "run", "run_id": id, "event": "started"}),
         Event::RunEnded {
             id, outcome, fault, ..
@@ -212,11 +227,6 @@ fn event_frame(e: &Event) -> Option<Value> {
         }),
         Event::Rejected(r) => json!({"type": "rejected", "message": r.to_string()}),
     })
-}
-
-/// Strategy of an index (the inverse of `strategy_index`).
-pub fn strategy_at(i: usize) -> Strategy {
-    [Strategy::Single, Strategy::Dual, Strategy::DoubleDual][i.min(2)]
 }
 
 /// The hub thread's body: runs until `stopping`.
@@ -275,7 +285,7 @@ pub fn hub(state: AppState) {
                 }
                 _ => {}
             }
-            if let Some(f) = event_frame(e) {
+            if let Some(f) = event_frame(e, kind) {
                 state.broadcast(f);
             }
         }

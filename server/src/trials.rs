@@ -7,7 +7,7 @@
 use crate::channels;
 use crate::experiment::{workers, Experiment};
 use crate::state::{lock, AppState, HubMsg};
-use controller::live::{strategy_index, Command, LiveRun, RunOutcome, State};
+use controller::live::{Command, LiveRun, RunOutcome, State};
 use controller::trial::{run_trial_recorded, Metrics, TrialResult};
 use serde_json::json;
 use std::sync::atomic::Ordering;
@@ -148,7 +148,7 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
         let mut runs = Vec::new();
         for r in 0..exp.repeats {
             wait_idle(state)?;
-            lock(&state.gains)[strategy_index(strategy)] = gains;
+            lock(&state.gains)[strategy] = gains;
             send(state, Command::SetGains(strategy, gains))?;
             send(state, Command::SetStrategy(strategy))?;
             let run_id = state.next_run.fetch_add(1, Ordering::Relaxed);

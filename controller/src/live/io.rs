@@ -1,8 +1,11 @@
 //! The rig's I/O behind one trait: the in-process simulated plant, or a rig over UDP speaking
 //! the rig protocol (docs/rig-protocol.md). Both are non-blocking and allocation-free per tick.
 
-use super::protocol::{self, Header, Kind, Packet, SeqTracker, FLAG_HOLD, MAX_LEN};
-use super::Fault;
+use super::inject::{InjectSpec, Injector};
+use super::protocol::{
+    self, Header, Kind, Packet, SeqTracker, FLAG_HOLD, FLAG_RIG_HOLDING, MAX_LEN,
+};
+use super::safety::Fault;
 use crate::params::PlantParams;
 use crate::plant::{Plant, PlantError, Truth};
 use crate::rig::RigKind;
@@ -34,6 +37,75 @@ pub trait RigIo: Send {
     }
     /// A short description (`sim`, `udp://127.0.0.1:9000`).
     fn describe(&self) -> String;
+    /// What the rig says of the link: whether it holds on its own, and how many of the
+    /// console's commands it has not acknowledged. A rig without a link has nothing to say.
+    fn link(&self) -> LinkStatus {
+        LinkStatus::default()
+    }
+    /// Forget the sequence tracking (after a reset): the next frame is accepted.
+    fn resync(&mut self) {}
+    /// Adds a sensor fault (Err: this rig cannot, or the table is full).
+    fn inject(&mut self, _spec: InjectSpec) -> Result<(), InjectSpec> {
+        Err(_spec)
+    }
+    /// Clears every injected fault.
+    fn clear_injected(&mut self) {}
+    /// Datagrams or frames rejected so far.
+    fn rejected(&self) -> u64 {
+        0
+    }
+}
+
+/// What a rig reports of its link to the console.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LinkStatus {
+    /// The newest frame says the rig holds on its own (it has no fresh command).
+    pub rig_holding: bool,
+    /// Commands sent since the newest one the rig acknowledged (0 without acknowledgements).
+    pub unacked: u32,
+}
+
+/// A drive's own position hold, as servo amplifiers have: a PD on the drive's motor position
+/// at the link, engaged where the motor is when the hold starts. Used by the simulated rigs
+/// when the console asks them to hold, or when commands stop coming.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DriveHold {
+    at: Option<[f64; 3]>,
+    prev: Option<[f64; 3]>,
+    integral: [f64; 3],
+}
+
+/// Gains of the drive hold: a PID on the motor position (V/rad, V/(rad·s), V·s/rad at the
+/// link). The integral takes up the load (gravity) within about a tenth of a second; it acts
+/// on the motor side of the gearhead, so the backlash cannot make it hunt.
+const DRIVE_HOLD_KP: f64 = 70.0;
+const DRIVE_HOLD_KI: f64 = 700.0;
+const DRIVE_HOLD_KD: f64 = 0.1;
+/// Clamp of the integral term, V.
+const DRIVE_HOLD_I_MAX: f64 = 6.0;
+
+impl DriveHold {
+    /// The hold's voltages for the motor position `motor` (rad at the link), period `dt`.
+    pub fn volts(&mut self, motor: [f64; 3], dt: f64) -> [f64; 3] {
+        if self.at.is_none() {
+            self.integral = [0.0; 3];
+        }
+        let at = *self.at.get_or_insert(motor);
+        let prev = self.prev.unwrap_or(motor);
+        self.prev = Some(motor);
+        [0, 1, 2].map(|k| {
+            let e = at[k] - motor[k];
+            self.integral[k] = (self.integral[k] + DRIVE_HOLD_KI * e * dt)
+                .clamp(-DRIVE_HOLD_I_MAX, DRIVE_HOLD_I_MAX);
+            DRIVE_HOLD_KP * e + self.integral[k] - DRIVE_HOLD_KD * (motor[k] - prev[k]) / dt
+        })
+    }
+
+    /// Releases the hold (the console commands again).
+    pub fn release(&mut self, motor: [f64; 3]) {
+        self.at = None;
+        self.prev = Some(motor);
+    }
 }
 
 /// The in-process simulated plant, stepped one control period per command.
@@ -42,6 +114,8 @@ pub struct SimRig {
     seed: u64,
     last: [f64; 3],
     fresh: bool,
+    drive: DriveHold,
+    injector: Injector,
 }
 
 impl SimRig {
@@ -57,6 +131,8 @@ impl SimRig {
             seed,
             last: [0.0; 3],
             fresh: true,
+            drive: DriveHold::default(),
+            injector: Injector::default(),
         })
     }
 
@@ -76,13 +152,26 @@ impl RigIo for SimRig {
             return Ok(None);
         }
         self.fresh = false;
-        Ok(Some(self.plant.sense()))
+        let f = self.plant.sense();
+        Ok(if self.injector.is_empty() {
+            Some(f)
+        } else {
+            self.injector.apply(f)
+        })
     }
 
-    fn command(&mut self, volts: [f64; 3], _hold: bool) -> Result<(), Fault> {
-        // The controller computes the hold itself for the simulated rig.
-        self.last = volts;
-        self.plant.step(volts).map_err(Fault::Plant)?;
+    fn command(&mut self, volts: [f64; 3], hold: bool) -> Result<(), Fault> {
+        // Like a drive: with the hold flag it holds the motors where they are on its own
+        // encoders, whatever the voltages; so do non-finite voltages.
+        let motor = self.plant.truth().motor;
+        let u = if hold || !volts.iter().all(|v| v.is_finite()) {
+            self.drive.volts(motor, self.plant.dt())
+        } else {
+            self.drive.release(motor);
+            volts
+        };
+        self.last = u;
+        self.plant.step(u).map_err(Fault::Plant)?;
         self.fresh = true;
         Ok(())
     }
@@ -111,7 +200,21 @@ impl RigIo for SimRig {
     fn describe(&self) -> String {
         "sim".into()
     }
+
+    fn inject(&mut self, spec: InjectSpec) -> Result<(), InjectSpec> {
+        if spec.kind.is_link() || spec.check_rig(self.kind()).is_err() {
+            return Err(spec);
+        }
+        self.injector.add(spec)
+    }
+
+    fn clear_injected(&mut self) {
+        self.injector.clear();
+    }
 }
+
+/// Most datagrams read in one tick: a flood cannot hold the control thread.
+pub const DATAGRAMS_PER_TICK: usize = 16;
 
 /// A rig over UDP.
 pub struct UdpRig {
@@ -119,9 +222,13 @@ pub struct UdpRig {
     addr: SocketAddr,
     socket: UdpSocket,
     seq: u32,
+    boot: u32,
     rx: SeqTracker,
     start: Instant,
     buf: [u8; MAX_LEN],
+    link: LinkStatus,
+    acked: bool,
+    injector: Injector,
     /// Datagrams dropped as malformed, foreign or stale.
     pub rejected: u64,
 }
@@ -147,9 +254,13 @@ impl UdpRig {
             addr,
             socket,
             seq: 0,
+            boot: boot_id(),
             rx: SeqTracker::default(),
             start: Instant::now(),
             buf: [0; MAX_LEN],
+            link: LinkStatus::default(),
+            acked: false,
+            injector: Injector::default(),
             rejected: 0,
         };
         let deadline = Instant::now() + timeout;
@@ -166,6 +277,13 @@ impl UdpRig {
                             "the rig at {addr} is a {}, not a {}",
                             header.rig.name(),
                             kind.name()
+                        ))
+                    }
+                    Err(protocol::ProtoError::Version(v)) => {
+                        return Err(format!(
+                            "the rig at {addr} speaks rig protocol version {v}; this console \
+                             speaks {}",
+                            protocol::VERSION
                         ))
                     }
                     _ => rig.rejected += 1,
@@ -200,6 +318,7 @@ impl UdpRig {
             seq: self.seq,
             ack: self.rx.last(),
             t_us: self.start.elapsed().as_micros() as u64,
+            boot: self.boot,
         }
     }
 
@@ -214,6 +333,15 @@ impl UdpRig {
     }
 }
 
+/// A boot (session) id for this process's link: different on every start.
+pub fn boot_id() -> u32 {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let x = t ^ (u64::from(std::process::id()) << 32);
+    ((x >> 32) ^ x) as u32 | 1
+}
+
 impl RigIo for UdpRig {
     fn kind(&self) -> RigKind {
         self.kind
@@ -222,12 +350,17 @@ impl RigIo for UdpRig {
     fn poll(&mut self) -> Result<Option<SensorFrame>, Fault> {
         let mut newest = None;
         let mut b = [0u8; MAX_LEN + 1];
-        loop {
+        for _ in 0..DATAGRAMS_PER_TICK {
             match self.socket.recv(&mut b) {
                 Ok(n) => match protocol::decode(&b[..n]) {
                     Ok(Packet::Sensors { header, frame })
-                        if header.rig == self.kind && self.rx.accept(header.seq) =>
+                        if header.rig == self.kind && self.rx.accept(header.boot, header.seq) =>
                     {
+                        self.link.rig_holding = header.flags & FLAG_RIG_HOLDING != 0;
+                        if header.ack != 0 {
+                            self.acked = true;
+                            self.link.unacked = self.seq.wrapping_sub(header.ack);
+                        }
                         newest = Some(frame);
                     }
                     Ok(Packet::Heartbeat { .. }) => {}
@@ -239,7 +372,13 @@ impl RigIo for UdpRig {
                 Err(e) => return Err(Fault::Io(e.kind())),
             }
         }
-        Ok(newest)
+        if !self.acked {
+            self.link.unacked = 0;
+        }
+        Ok(match newest {
+            Some(f) if !self.injector.is_empty() => self.injector.apply(f),
+            f => f,
+        })
     }
 
     fn command(&mut self, volts: [f64; 3], hold: bool) -> Result<(), Fault> {
@@ -261,5 +400,30 @@ impl RigIo for UdpRig {
 
     fn describe(&self) -> String {
         format!("udp://{}", self.addr)
+    }
+
+    fn link(&self) -> LinkStatus {
+        self.link
+    }
+
+    fn resync(&mut self) {
+        self.rx.resync();
+        self.acked = false;
+        self.link = LinkStatus::default();
+    }
+
+    fn inject(&mut self, spec: InjectSpec) -> Result<(), InjectSpec> {
+        if spec.kind.is_link() || spec.check_rig(self.kind).is_err() {
+            return Err(spec);
+        }
+        self.injector.add(spec)
+    }
+
+    fn clear_injected(&mut self) {
+        self.injector.clear();
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rejected
     }
 }

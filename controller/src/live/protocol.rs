@@ -1,4 +1,4 @@
-//! The rig wire protocol, version 1 (docs/rig-protocol.md): UDP datagrams, little-endian,
+//! The rig wire protocol, version 2 (docs/rig-protocol.md): UDP datagrams, little-endian,
 //! fixed layouts, a sequence number per sender. Encoding and decoding work on caller-provided
 //! byte buffers and never allocate, so the control thread can use them.
 
@@ -8,9 +8,9 @@ use crate::sensors::{SensorFrame, Timed};
 /// Magic bytes at the start of every datagram.
 pub const MAGIC: [u8; 4] = *b"LCRG";
 /// Protocol version.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Header length, bytes.
-pub const HEADER_LEN: usize = 24;
+pub const HEADER_LEN: usize = 28;
 /// Command datagram length, bytes.
 pub const COMMAND_LEN: usize = HEADER_LEN + 24;
 /// Sensors datagram length, bytes.
@@ -49,6 +49,9 @@ pub struct Header {
     pub ack: u32,
     /// Sender's clock, µs.
     pub t_us: u64,
+    /// Sender's boot (session) id: a new value each time the sender starts, so that the other
+    /// side resynchronises its sequence tracking when a rig reboots.
+    pub boot: u32,
 }
 
 /// A decoded datagram.
@@ -116,6 +119,7 @@ fn put_header(buf: &mut [u8], h: &Header) {
     buf[8..12].copy_from_slice(&h.seq.to_le_bytes());
     buf[12..16].copy_from_slice(&h.ack.to_le_bytes());
     buf[16..24].copy_from_slice(&h.t_us.to_le_bytes());
+    buf[24..28].copy_from_slice(&h.boot.to_le_bytes());
 }
 
 fn put_f64s(buf: &mut [u8], at: usize, v: &[f64]) -> usize {
@@ -245,6 +249,7 @@ pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
         seq: get_u32(buf, 8),
         ack: get_u32(buf, 12),
         t_us: u64::from_le_bytes(t),
+        boot: get_u32(buf, 24),
     };
     let want = match kind {
         Kind::Command => COMMAND_LEN,
@@ -293,32 +298,43 @@ pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
     })
 }
 
-/// Accepts only sequence numbers newer than the last accepted one (wrap-around aware: a
-/// difference in (0, 2³¹) counts as newer), so stale and duplicated datagrams are dropped.
+/// How far ahead of the last accepted sequence number a datagram may be (at 1 kHz, 256 ms of
+/// consecutive loss; longer gaps trip the watchdog first).
+pub const SEQ_WINDOW: u32 = 256;
+
+/// Accepts sequence numbers in a small forward window after the last accepted one (wrap-around
+/// aware), so stale, duplicated and wild datagrams are dropped without moving the window. A new
+/// boot id, or [`SeqTracker::resync`], starts over: the next datagram is accepted whatever its
+/// number.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SeqTracker {
-    last: Option<u32>,
+    last: Option<(u32, u32)>,
 }
 
 impl SeqTracker {
-    /// Whether `seq` is newer than everything accepted so far; if so it becomes the last.
-    pub fn accept(&mut self, seq: u32) -> bool {
-        let newer = match self.last {
-            None => true,
-            Some(l) => {
+    /// Whether `seq` of boot `boot` is new and inside the window; if so it becomes the last.
+    pub fn accept(&mut self, boot: u32, seq: u32) -> bool {
+        let ok = match self.last {
+            Some((b, l)) if b == boot => {
                 let d = seq.wrapping_sub(l);
-                d != 0 && d < 1 << 31
+                d != 0 && d <= SEQ_WINDOW
             }
+            _ => true,
         };
-        if newer {
-            self.last = Some(seq);
+        if ok {
+            self.last = Some((boot, seq));
         }
-        newer
+        ok
+    }
+
+    /// Forgets the last number: the next datagram is accepted.
+    pub fn resync(&mut self) {
+        self.last = None;
     }
 
     /// The last accepted sequence number (0 before any).
     pub fn last(&self) -> u32 {
-        self.last.unwrap_or(0)
+        self.last.map_or(0, |l| l.1)
     }
 }
 
@@ -334,6 +350,7 @@ mod tests {
             seq,
             ack: 77,
             t_us: 1_234_567,
+            boot: 0xB007,
         }
     }
 
@@ -415,8 +432,8 @@ mod tests {
         b[0] = b'X';
         assert_eq!(decode(&b[..n]), Err(ProtoError::Magic));
         let mut b = buf;
-        b[4] = 2;
-        assert_eq!(decode(&b[..n]), Err(ProtoError::Version(2)));
+        b[4] = 1;
+        assert_eq!(decode(&b[..n]), Err(ProtoError::Version(1)));
         let mut b = buf;
         b[5] = 9;
         assert_eq!(decode(&b[..n]), Err(ProtoError::Kind(9)));
@@ -435,19 +452,36 @@ mod tests {
     }
 
     #[test]
-    fn stale_and_duplicate_sequence_numbers_are_dropped() {
+    fn stale_duplicate_and_wild_sequence_numbers_are_dropped() {
         let mut s = SeqTracker::default();
-        assert!(s.accept(10));
-        assert!(!s.accept(10));
-        assert!(!s.accept(9));
-        assert!(s.accept(12));
-        assert!(!s.accept(11));
+        assert!(s.accept(1, 10));
+        assert!(!s.accept(1, 10));
+        assert!(!s.accept(1, 9));
+        assert!(s.accept(1, 12));
+        assert!(!s.accept(1, 11));
+        // One wild datagram far ahead is dropped and does not blind the tracker.
+        assert!(!s.accept(1, 12 + SEQ_WINDOW + 1));
+        assert!(!s.accept(1, 1 << 30));
+        assert!(s.accept(1, 13));
         // Wrap-around.
         let mut s = SeqTracker::default();
-        assert!(s.accept(u32::MAX - 1));
-        assert!(s.accept(u32::MAX));
-        assert!(s.accept(0));
-        assert!(s.accept(1));
-        assert!(!s.accept(u32::MAX));
+        assert!(s.accept(1, u32::MAX - 1));
+        assert!(s.accept(1, u32::MAX));
+        assert!(s.accept(1, 0));
+        assert!(s.accept(1, 1));
+        assert!(!s.accept(1, u32::MAX));
+    }
+
+    #[test]
+    fn a_reboot_or_a_resync_starts_over() {
+        let mut s = SeqTracker::default();
+        assert!(s.accept(1, 5000));
+        // The rig rebooted: a new boot id, numbers from 1 again.
+        assert!(s.accept(2, 1));
+        assert!(s.accept(2, 2));
+        // After a reset the console resynchronises: any number is accepted once.
+        s.resync();
+        assert!(s.accept(2, 100_000));
+        assert_eq!(s.last(), 100_000);
     }
 }

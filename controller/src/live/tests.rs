@@ -2,18 +2,22 @@
 
 use super::io::{RigIo, SimRig};
 use super::*;
+use crate::params::PlantParams;
 use crate::plant::Truth;
+use crate::rig::{Kinematics, Plan, RigKind, Strategy};
+use crate::sensors::SensorFrame;
+use crate::strategy::Gains;
 use crate::trial::Source;
 
-fn sim(kind: RigKind) -> Box<dyn RigIo> {
+pub(super) fn sim(kind: RigKind) -> Box<dyn RigIo> {
     Box::new(SimRig::new(kind, PlantParams::for_rig(kind), 1, 1000.0).unwrap())
 }
 
-fn core(kind: RigKind, io: Box<dyn RigIo>) -> (LoopCore, Endpoint) {
+pub(super) fn core(kind: RigKind, io: Box<dyn RigIo>) -> (LoopCore, Endpoint) {
     LoopCore::detached(LiveConfig::for_rig(kind), io).unwrap()
 }
 
-fn plan(kind: RigKind, spec: &str) -> Plan {
+pub(super) fn plan(kind: RigKind, spec: &str) -> Plan {
     let s: trajectories::Spec = spec.parse().unwrap();
     Kinematics::nominal(kind)
         .plan(&s.build(&kind.frame()).unwrap())
@@ -28,13 +32,13 @@ fn start(ep: &Endpoint, kind: RigKind, spec: &str, id: u64) {
     .unwrap();
 }
 
-fn ticks(c: &mut LoopCore, n: usize) {
+pub(super) fn ticks(c: &mut LoopCore, n: usize) {
     for _ in 0..n {
         assert!(c.tick(0));
     }
 }
 
-fn events(ep: &Endpoint) -> Vec<Event> {
+pub(super) fn events(ep: &Endpoint) -> Vec<Event> {
     let mut v = Vec::new();
     ep.drain_events(&mut v);
     v
@@ -96,7 +100,7 @@ fn state_machine_transitions() {
     assert_eq!(c.state(), State::Idle);
     // Reset, resume, stop and pause need other states.
     for cmd in [
-        Command::Reset,
+        Command::Reset { estops_seen: 0 },
         Command::Resume,
         Command::Stop,
         Command::Pause,
@@ -207,7 +211,7 @@ fn estop_latches_within_two_ticks_and_only_reset_clears_it() {
     assert_eq!(c.last_output().theta_cmd, held);
     // Drain the queued strategy commands, then reset.
     ticks(&mut c, 20);
-    ep.send(Command::Reset).unwrap();
+    ep.reset().unwrap();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Idle);
     assert!(events(&ep).iter().any(|e| matches!(
@@ -256,7 +260,7 @@ fn following_error_and_joint_limit_trip_into_a_safe_hold() {
         c.status().fault
     );
     // Reset holds where the rig is, inside its range: the joint travels back and stays idle.
-    ep.send(Command::Reset).unwrap();
+    ep.reset().unwrap();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Idle);
     ticks(&mut c, 2000);
@@ -379,7 +383,7 @@ fn gains_take_effect_on_the_next_tick() {
             "{before:?} -> {after:?}"
         );
     }
-    assert!(events(&ep).contains(&Event::Gains(Strategy::Dual)));
+    assert!(events(&ep).contains(&Event::Gains(Strategy::Dual, g)));
 }
 
 #[test]
@@ -405,7 +409,7 @@ fn rrr3_reset_after_estop_after_a_stopped_run_stays_idle() {
     ep.estop();
     ticks(&mut c, 100);
     assert_eq!(c.state(), State::Estop);
-    ep.send(Command::Reset).unwrap();
+    ep.reset().unwrap();
     ticks(&mut c, 3000);
     assert_eq!(
         c.state(),
@@ -433,5 +437,5 @@ fn overruns_do_not_look_like_rate_spikes() {
         "{:?}",
         c.status().fault.map(|f| f.to_string())
     );
-    assert_eq!(c.status().loop_stats.overruns, 750);
+    assert_eq!(c.status().loop_stats.missed, 750);
 }

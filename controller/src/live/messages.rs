@@ -1,0 +1,243 @@
+//! What crosses the control thread's boundary: the state, the commands in, the events,
+//! status snapshots and telemetry out. All `Copy` or boxed by the sender, so the thread never
+//! allocates to handle them.
+
+use super::inject::InjectSpec;
+use super::os;
+use super::safety::Fault;
+use super::stats::LoopSnapshot;
+use crate::rig::{Plan, Strategy};
+use crate::strategy::{GainSet, Gains};
+use crate::trial::MetricsAcc;
+use std::fmt;
+
+/// The control thread's state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum State {
+    /// Holding position, ready for a run.
+    Idle,
+    /// Following a trajectory (or the approach move to its start).
+    Running,
+    /// A run is paused: holding its current setpoint, its clock stopped.
+    Paused,
+    /// A fault tripped: safe hold, latched until reset.
+    Fault,
+    /// Emergency stop: safe hold, latched until reset.
+    Estop,
+}
+
+impl State {
+    /// The public name.
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Idle => "idle",
+            State::Running => "running",
+            State::Paused => "paused",
+            State::Fault => "fault",
+            State::Estop => "estop",
+        }
+    }
+}
+
+/// A run handed to the control thread.
+#[derive(Debug, Clone)]
+pub struct LiveRun {
+    /// Caller's id, echoed in events.
+    pub id: u64,
+    /// The checked, planned trajectory.
+    pub plan: Plan,
+}
+
+/// Inputs to the control thread: a closed set.
+#[derive(Debug)]
+pub enum Command {
+    /// Start a run (idle only): an approach move to its start, then the trajectory.
+    Start(Box<LiveRun>),
+    /// Stop the run; hold where it was.
+    Stop,
+    /// Pause the run.
+    Pause,
+    /// Resume a paused run.
+    Resume,
+    /// Switch strategy, bumplessly.
+    SetStrategy(Strategy),
+    /// Replace one strategy's gains (they act on the next tick if it is active).
+    SetGains(Strategy, Gains),
+    /// Replace every strategy's gains at once.
+    SetAllGains(Box<GainSet>),
+    /// Leave `fault` or `estop`, holding where the rig is. Built by
+    /// [`Endpoint::reset`](super::Endpoint::reset): `estops_seen` is the number of e-stop
+    /// requests made before the reset was; a reset never clears a later one.
+    Reset {
+        /// E-stop requests counted when the reset was issued.
+        estops_seen: u64,
+    },
+    /// Inject a fault into the rig's readings or link (rig seconds from now).
+    Inject(InjectSpec),
+    /// Clear every injected fault.
+    ClearInjected,
+    /// End the thread (after a hold command).
+    Shutdown,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunOutcome {
+    /// The trajectory completed.
+    Completed,
+    /// Stopped by a command.
+    Stopped,
+    /// A fault or e-stop ended it.
+    Faulted,
+}
+
+/// Why a command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    /// Start needs `idle`.
+    NotIdle,
+    /// Stop or pause needs a run.
+    NotRunning,
+    /// Resume needs `paused`.
+    NotPaused,
+    /// Reset needs `fault` or `estop`.
+    NotStopped,
+    /// The strategy is not one of this rig's.
+    UnknownStrategy,
+    /// The run's plan is for another rig.
+    WrongRig,
+    /// Gains and strategy do not change in `fault` or `estop`.
+    Stopped,
+    /// An e-stop was requested after the reset was issued: it stands.
+    EstopPending,
+    /// The rig is still returning into range or waiting for a fresh frame after a reset.
+    NotReady,
+    /// This rig cannot take that fault injection (or the table of injections is full).
+    Inject,
+}
+
+impl fmt::Display for Rejection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Rejection::NotIdle => "a run can start only when the rig is idle",
+            Rejection::NotRunning => "there is no run to stop or pause",
+            Rejection::NotPaused => "the run is not paused",
+            Rejection::NotStopped => "reset clears only a fault or an e-stop",
+            Rejection::UnknownStrategy => "this rig has no such strategy",
+            Rejection::WrongRig => "the trajectory was planned for another rig",
+            Rejection::Stopped => "gains and strategy cannot change in fault or e-stop",
+            Rejection::EstopPending => "an e-stop was requested after the reset; it stands",
+            Rejection::NotReady => {
+                "the rig is returning into range or waiting for fresh sensor data after a reset"
+            }
+            Rejection::Inject => "this rig cannot take that fault injection now",
+        })
+    }
+}
+
+/// What the control thread reports, as its own frames.
+// `RunEnded` carries the run's metric accumulators by value: boxing them would allocate on the
+// control thread.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// The state changed (with the fault while `fault` or `estop`).
+    State {
+        /// New state.
+        state: State,
+        /// The fault.
+        fault: Option<Fault>,
+    },
+    /// The active strategy changed.
+    Strategy(Strategy),
+    /// A strategy's gains changed (the new values).
+    Gains(Strategy, Gains),
+    /// A run started (its approach move first).
+    RunStarted {
+        /// Its id.
+        id: u64,
+    },
+    /// A run ended; its metrics up to the end.
+    RunEnded {
+        /// Its id.
+        id: u64,
+        /// How.
+        outcome: RunOutcome,
+        /// Trajectory time reached, s.
+        t_s: f64,
+        /// Metrics accumulated so far (call `finish`).
+        metrics: MetricsAcc,
+        /// The fault that ended it.
+        fault: Option<Fault>,
+    },
+    /// A command was refused.
+    Rejected(Rejection),
+}
+
+/// A status snapshot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Status {
+    /// State.
+    pub state: State,
+    /// The latched fault in `fault` or `estop`.
+    pub fault: Option<Fault>,
+    /// Active strategy.
+    pub strategy: Strategy,
+    /// The run in progress.
+    pub run_id: Option<u64>,
+    /// Its trajectory time, s (negative during the approach move).
+    pub t_s: f64,
+    /// Its progress, 0..1.
+    pub progress: f64,
+    /// Rig time since the thread started, s.
+    pub rig_time_s: f64,
+    /// Loop statistics.
+    pub loop_stats: LoopSnapshot,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Telemetry samples dropped because the ring was full.
+    pub telemetry_dropped: u64,
+    /// Events dropped because their queue was full.
+    pub events_dropped: u64,
+    /// What the real-time setup obtained.
+    pub rt: os::RtSetup,
+    /// Whether the control thread is alive (false once it stopped for any reason).
+    pub alive: bool,
+    /// Sensor datagrams or frames rejected (malformed, foreign, stale).
+    pub rejected: u64,
+}
+
+/// One tick of telemetry. SI units; NaN where the rig has no such signal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Telemetry {
+    /// Tick since start.
+    pub tick: u64,
+    /// Rig time, s.
+    pub t_s: f64,
+    /// Trajectory time of the run, s (NaN when no run).
+    pub run_t_s: f64,
+    /// State.
+    pub state: State,
+    /// Desired task pose.
+    pub x_d: [f64; 3],
+    /// Desired joints.
+    pub theta_d: [f64; 3],
+    /// Command to the inner loop.
+    pub theta_cmd: [f64; 3],
+    /// Motor encoders (at the link).
+    pub motor: [f64; 3],
+    /// Rocker encoders.
+    pub rocker: [f64; 3],
+    /// Strut encoders.
+    pub strut: [f64; 3],
+    /// Pose from the link-side sensors (FK or tablet).
+    pub x_fb: [f64; 3],
+    /// IMU roll, pitch, yaw (latest).
+    pub imu: [f64; 3],
+    /// Tablet x, y (latest).
+    pub tablet: [f64; 2],
+    /// True pose (simulation).
+    pub truth: [f64; 3],
+    /// Motor voltages.
+    pub u: [f64; 3],
+}

@@ -1,0 +1,771 @@
+//! Safety: the faults, the limits, the checks every fresh sensor frame must pass, and the hold.
+//!
+//! A motion controller trusts no reading. Each frame is checked before use (docs/SAFETY.md lists
+//! every check, its threshold and how fast it trips):
+//!
+//! - **values**: every reading finite; rig time finite and advancing; IMU and tablet samples not
+//!   from the future and not older than [`Limits::stale_s`];
+//! - **plausibility**: no encoder moves further in one period than the mechanism can;
+//! - **limits**: joint range (with a recovery slack after a reset), joint rate;
+//! - **a frozen world**: effort with no motor motion (stall, or a frozen motor encoder), the
+//!   motor side and the link side disagreeing by more than the backlash can explain, the IMU or
+//!   the tablet disagreeing with the forward kinematics of the encoders.
+//!
+//! The tick checks the following error (command vs link) itself, since it needs the setpoint.
+//! Everything here is fixed-size state: no allocation, no locks.
+
+use crate::plant::PlantError;
+use crate::rig::{Kinematics, RigKind};
+use crate::sensors::SensorFrame;
+use crate::strategy::{Gains, InnerPd};
+use crate::KinError;
+use std::fmt;
+
+/// Which sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SensorKind {
+    /// Motor encoders.
+    Motor,
+    /// Rocker encoders.
+    Rocker,
+    /// Strut encoders.
+    Strut,
+    /// IMU.
+    Imu,
+    /// Tablet.
+    Tablet,
+}
+
+impl SensorKind {
+    /// The name in prose.
+    pub fn name(self) -> &'static str {
+        match self {
+            SensorKind::Motor => "motor encoder",
+            SensorKind::Rocker => "rocker encoder",
+            SensorKind::Strut => "strut encoder",
+            SensorKind::Imu => "IMU",
+            SensorKind::Tablet => "tablet",
+        }
+    }
+
+    /// The name on the wire (`motor`, `rocker`, `strut`, `imu`, `tablet`).
+    pub fn key(self) -> &'static str {
+        match self {
+            SensorKind::Motor => "motor",
+            SensorKind::Rocker => "rocker",
+            SensorKind::Strut => "strut",
+            SensorKind::Imu => "imu",
+            SensorKind::Tablet => "tablet",
+        }
+    }
+
+    /// Parses a wire name.
+    pub fn parse(s: &str) -> Option<SensorKind> {
+        [
+            SensorKind::Motor,
+            SensorKind::Rocker,
+            SensorKind::Strut,
+            SensorKind::Imu,
+            SensorKind::Tablet,
+        ]
+        .into_iter()
+        .find(|k| k.key() == s)
+    }
+
+    /// Whether rig `kind` has this sensor.
+    pub fn on(self, kind: RigKind) -> bool {
+        match self {
+            SensorKind::Motor => true,
+            SensorKind::Rocker | SensorKind::Strut | SensorKind::Imu => kind == RigKind::Mapaman,
+            SensorKind::Tablet => kind == RigKind::Rrr3,
+        }
+    }
+}
+
+/// Why the loop stopped. `Copy` and allocation-free; [`fmt::Display`] gives the sentence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fault {
+    /// An emergency stop was requested.
+    EStop,
+    /// A reading is NaN or infinite.
+    NonFinite {
+        /// Which sensor.
+        sensor: SensorKind,
+        /// 0-based joint or axis.
+        index: usize,
+    },
+    /// A reading jumped further in one tick than the mechanism can move.
+    Implausible {
+        /// Which sensor.
+        sensor: SensorKind,
+        /// 0-based joint.
+        joint: usize,
+        /// The jump, rad.
+        jump: f64,
+    },
+    /// A joint left its range.
+    JointLimit {
+        /// 0-based joint.
+        joint: usize,
+        /// Its angle, rad.
+        angle: f64,
+        /// The range, rad.
+        lo: f64,
+        /// The range, rad.
+        hi: f64,
+    },
+    /// A joint moved faster than its limit.
+    RateLimit {
+        /// 0-based joint.
+        joint: usize,
+        /// Its rate, rad/s.
+        rate: f64,
+        /// The limit, rad/s.
+        limit: f64,
+    },
+    /// The link-side reading is too far from the desired joint angle.
+    FollowingError {
+        /// 0-based joint.
+        joint: usize,
+        /// The error, rad.
+        error: f64,
+        /// The limit, rad.
+        limit: f64,
+    },
+    /// Effort with no motor-encoder motion: a stalled joint or a frozen motor encoder.
+    Stall {
+        /// 0-based joint.
+        joint: usize,
+        /// How long, ms.
+        ms: f64,
+    },
+    /// An encoder's reading stood still while its joint was commanded to move.
+    Frozen {
+        /// Which encoder.
+        sensor: SensorKind,
+        /// 0-based joint.
+        joint: usize,
+        /// How far the joint was commanded meanwhile, rad.
+        commanded: f64,
+        /// For how long, ms.
+        ms: f64,
+    },
+    /// Two sensors of one joint (or of the pose) disagree by more than the mechanism explains.
+    Disagree {
+        /// The sensor compared with the motor encoders (rocker) or with the encoders' forward
+        /// kinematics (IMU, tablet).
+        sensor: SensorKind,
+        /// 0-based joint or axis.
+        index: usize,
+        /// The difference, rad or m.
+        diff: f64,
+    },
+    /// A sensor's newest sample is too old (it stopped delivering), or from the future.
+    Stale {
+        /// Which sensor.
+        sensor: SensorKind,
+        /// Its age, ms (negative: from the future).
+        age_ms: f64,
+    },
+    /// The rig's clock is not a finite time, or went backwards, or jumped.
+    RigClock {
+        /// The frame's time, s.
+        t: f64,
+        /// The previous frame's, s.
+        prev: f64,
+    },
+    /// No fresh sensor frame for too long.
+    Watchdog {
+        /// How long, ms.
+        ms: f64,
+    },
+    /// The rig says it holds on its own while the console commands it: commands do not arrive.
+    RigHolding {
+        /// How long, ms.
+        ms: f64,
+    },
+    /// The rig acknowledges no recent command: the console→rig link is lost.
+    LinkOut {
+        /// Commands sent since the last one the rig acknowledged.
+        unacked: u32,
+    },
+    /// Too many consecutive control periods were missed.
+    Overrun {
+        /// Consecutive periods missed.
+        missed: u64,
+    },
+    /// The controller's kinematics failed.
+    Control(KinError),
+    /// The simulated plant could not go on.
+    Plant(PlantError),
+    /// The controller computed a non-finite voltage.
+    NonFiniteOutput,
+    /// The rig link failed.
+    Io(std::io::ErrorKind),
+    /// The control thread itself failed (a bug): it commanded the hold and stopped.
+    LoopDown,
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let deg = |r: f64| r.to_degrees();
+        match *self {
+            Fault::EStop => write!(f, "Emergency stop requested; reset to resume."),
+            Fault::NonFinite { sensor, index } => write!(
+                f,
+                "The {} of {} {} read a non-finite value.",
+                sensor.name(),
+                if matches!(sensor, SensorKind::Imu | SensorKind::Tablet) {
+                    "axis"
+                } else {
+                    "joint"
+                },
+                index + 1
+            ),
+            Fault::Implausible {
+                sensor,
+                joint,
+                jump,
+            } => write!(
+                f,
+                "The {} of joint {} jumped {:.1}° in one tick, more than the mechanism can move.",
+                sensor.name(),
+                joint + 1,
+                deg(jump)
+            ),
+            Fault::JointLimit {
+                joint,
+                angle,
+                lo,
+                hi,
+            } => write!(
+                f,
+                "Joint {} reached {:.1}°, outside its range [{:.1}°, {:.1}°].",
+                joint + 1,
+                deg(angle),
+                deg(lo),
+                deg(hi)
+            ),
+            Fault::RateLimit { joint, rate, limit } => write!(
+                f,
+                "Joint {} moved at {:.0}°/s, above its limit of {:.0}°/s.",
+                joint + 1,
+                deg(rate),
+                deg(limit)
+            ),
+            Fault::FollowingError {
+                joint,
+                error,
+                limit,
+            } => write!(
+                f,
+                "Following error on joint {}: {:.2}° between command and link, limit {:.2}°.",
+                joint + 1,
+                deg(error),
+                deg(limit)
+            ),
+            Fault::Stall { joint, ms } => write!(
+                f,
+                "Joint {} stalled: effort for {ms:.0} ms and its motor encoder did not move \
+                 (a blocked joint or a frozen motor encoder).",
+                joint + 1
+            ),
+            Fault::Frozen {
+                sensor,
+                joint,
+                commanded,
+                ms,
+            } => write!(
+                f,
+                "The {} of joint {} has not changed for {ms:.0} ms while the joint was \
+                 commanded {:.1}°: a frozen encoder.",
+                sensor.name(),
+                joint + 1,
+                deg(commanded)
+            ),
+            Fault::Disagree {
+                sensor: SensorKind::Tablet,
+                index,
+                diff,
+            } => write!(
+                f,
+                "The tablet's {} disagrees with the motor encoders' kinematics by {:.1} mm.",
+                if index == 0 { "x" } else { "y" },
+                diff * 1e3
+            ),
+            Fault::Disagree {
+                sensor: SensorKind::Imu,
+                index,
+                diff,
+            } => write!(
+                f,
+                "The IMU's {} disagrees with the encoders' kinematics by {:.1}°.",
+                if index == 0 { "roll" } else { "pitch" },
+                deg(diff)
+            ),
+            Fault::Disagree {
+                sensor,
+                index,
+                diff,
+            } => write!(
+                f,
+                "The {} and the motor encoder of joint {} disagree by {:.1}°, more than the \
+                 backlash explains.",
+                sensor.name(),
+                index + 1,
+                deg(diff)
+            ),
+            Fault::Stale { sensor, age_ms } if age_ms < 0.0 => write!(
+                f,
+                "The {} sent a sample {:.0} ms from the future.",
+                sensor.name(),
+                -age_ms
+            ),
+            Fault::Stale { sensor, age_ms } => write!(
+                f,
+                "The {} delivered no fresh sample for {age_ms:.0} ms.",
+                sensor.name()
+            ),
+            Fault::RigClock { t, prev } => write!(
+                f,
+                "The rig's clock is not usable: a frame stamped {t} s after one stamped {prev} s."
+            ),
+            Fault::Watchdog { ms } => write!(f, "No sensor data from the rig for {ms:.0} ms."),
+            Fault::RigHolding { ms } => write!(
+                f,
+                "The rig has held on its own for {ms:.0} ms while commanded: the console's \
+                 commands do not reach it."
+            ),
+            Fault::LinkOut { unacked } => write!(
+                f,
+                "The rig acknowledged none of the last {unacked} commands: the link to the rig \
+                 is lost."
+            ),
+            Fault::Overrun { missed } => {
+                write!(f, "The control loop missed {missed} consecutive periods.")
+            }
+            Fault::Control(e) => write!(f, "The controller's kinematics failed: {e}."),
+            Fault::Plant(e) => write!(f, "The simulated rig stopped: {e}."),
+            Fault::NonFiniteOutput => write!(f, "The controller computed a non-finite voltage."),
+            Fault::Io(k) => write!(f, "The rig link failed: {k}."),
+            Fault::LoopDown => write!(
+                f,
+                "The control thread stopped after an internal error; the rig was told to hold. \
+                 Restart the console."
+            ),
+        }
+    }
+}
+
+impl Fault {
+    /// Whether the fault makes the motor encoders unusable for a hold.
+    pub fn implicates_motor(&self) -> bool {
+        matches!(
+            self,
+            Fault::NonFinite {
+                sensor: SensorKind::Motor,
+                ..
+            } | Fault::Implausible {
+                sensor: SensorKind::Motor,
+                ..
+            } | Fault::Stall { .. }
+                | Fault::Frozen {
+                    sensor: SensorKind::Motor,
+                    ..
+                }
+                | Fault::Disagree {
+                    sensor: SensorKind::Rocker,
+                    ..
+                }
+                | Fault::RigClock { .. }
+        )
+    }
+}
+
+/// Safety limits. Thresholds in SI; docs/SAFETY.md gives each with its reason.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Joint ranges, rad: (low, high) per joint.
+    pub joint: [(f64, f64); 3],
+    /// Joint rate limit, rad/s (link side).
+    pub rate: f64,
+    /// Following-error limit, rad.
+    pub following: f64,
+    /// Largest plausible change of a reading in one tick, rad.
+    pub jump: f64,
+    /// Watchdog: longest time without a fresh sensor frame, s.
+    pub watchdog_s: f64,
+    /// Stall: effort at or above this fraction of the amplifier limit ...
+    pub stall_effort: f64,
+    /// ... for this long, s ...
+    pub stall_s: f64,
+    /// ... with less motor-encoder motion than this, rad.
+    pub stall_motion: f64,
+    /// Frozen encoder: a reading that has not changed while the joint was commanded this far
+    /// (motor encoder; rad) ...
+    pub frozen_motor: f64,
+    /// ... or this far (rocker encoder, whose link may rest while the motor crosses the
+    /// backlash; rad).
+    pub frozen_rocker: f64,
+    /// Largest motor-vs-rocker difference, rad (backlash plus deflection plus margin).
+    pub disagree: f64,
+    /// Largest IMU-vs-FK roll/pitch difference, rad.
+    pub disagree_imu: f64,
+    /// Largest tablet-vs-FK position difference, m.
+    pub disagree_tablet: f64,
+    /// How long a disagreement must last before it trips, s (filters single noisy samples).
+    pub disagree_s: f64,
+    /// Oldest acceptable IMU or tablet sample, s.
+    pub stale_s: f64,
+    /// Longest the rig may report holding on its own while commanded, s.
+    pub rig_holding_s: f64,
+    /// Most commands the rig may leave unacknowledged, as time, s.
+    pub unacked_s: f64,
+    /// Longest run of consecutive missed periods before a fault, s (ten watchdogs: a loaded
+    /// machine without real-time scheduling stalls for tens of milliseconds; the rig's own
+    /// command timeout holds the motors meanwhile).
+    pub max_missed_s: f64,
+}
+
+impl Limits {
+    /// Defaults for a rig: its joint ranges around home, 3 rad/s, 5° following error, 0.1 rad
+    /// per tick, 50 ms watchdog, and the frozen-world checks (docs/SAFETY.md).
+    pub fn for_rig(kind: RigKind) -> Limits {
+        let home = Kinematics::nominal(kind)
+            .ik(Kinematics::nominal(kind).home())
+            .unwrap_or([0.0; 3]);
+        let span = match kind {
+            RigKind::Mapaman => 45f64.to_radians(),
+            RigKind::Rrr3 => 90f64.to_radians(),
+        };
+        Limits {
+            joint: home.map(|h| (h - span, h + span)),
+            rate: 3.0,
+            following: 5f64.to_radians(),
+            jump: 0.1,
+            watchdog_s: 0.05,
+            stall_effort: 0.6,
+            stall_s: 0.15,
+            stall_motion: 0.2f64.to_radians(),
+            frozen_motor: 1f64.to_radians(),
+            frozen_rocker: 2.5f64.to_radians(),
+            disagree: 3f64.to_radians(),
+            disagree_imu: 6f64.to_radians(),
+            disagree_tablet: 0.015,
+            disagree_s: 0.02,
+            stale_s: 0.25,
+            rig_holding_s: 0.05,
+            unacked_s: 0.1,
+            max_missed_s: 0.5,
+        }
+    }
+}
+
+/// The fixed gains of the safe hold: the rig's default inner PD, never the operator's.
+pub fn hold_gains(kind: RigKind) -> Gains {
+    Gains::default_for(kind, crate::rig::Strategy::Single)
+}
+
+/// The safe hold: where to hold (motor position at the link), or nothing (0 V and the rig's
+/// own hold) when the motor readings are not to be trusted.
+#[derive(Debug, Clone, Copy)]
+pub struct SafeHold {
+    /// The position held, or `None` for 0 V.
+    pub at: Option<[f64; 3]>,
+    pd: InnerPd,
+    gains: Gains,
+}
+
+impl SafeHold {
+    /// A hold with the rig's fixed hold gains, at nothing yet.
+    pub fn new(kind: RigKind) -> SafeHold {
+        SafeHold {
+            at: None,
+            pd: InnerPd::default(),
+            gains: hold_gains(kind),
+        }
+    }
+
+    /// Holds from now on at `at` (or at 0 V).
+    pub fn engage(&mut self, at: Option<[f64; 3]>) {
+        self.at = at.filter(|a| a.iter().all(|v| v.is_finite()));
+        self.pd = InnerPd::default();
+    }
+
+    /// The hold's voltages for this frame (0 V when there is nothing to hold at, or the motor
+    /// readings are not finite).
+    pub fn volts(&mut self, frame: Option<&SensorFrame>, dt: f64, v_max: f64) -> [f64; 3] {
+        let (Some(at), Some(f)) = (self.at, frame) else {
+            return [0.0; 3];
+        };
+        if !f.motor.iter().all(|v| v.is_finite()) {
+            return [0.0; 3];
+        }
+        let e = [0, 1, 2].map(|k| at[k] - f.motor[k]);
+        self.pd.update(e, &self.gains, dt, 1.0, v_max)
+    }
+}
+
+/// A timed sample's time and values.
+type TimedRef<'a> = (f64, &'a [f64]);
+
+/// The stateful checks of every fresh frame.
+#[derive(Debug, Clone)]
+pub struct Checker {
+    lim: Limits,
+    kind: RigKind,
+    dt: f64,
+    v_max: f64,
+    rate_alpha: f64,
+    prev: Option<(f64, [f64; 3])>,
+    rate: [f64; 3],
+    /// Per joint: since when (rig s) effort has been high, and the motor position then.
+    stall: [Option<(f64, f64)>; 3],
+    /// Per encoder (motor 0..3, rocker 3..6): since when (rig s) the reading has stood still,
+    /// the reading, and the desired joint angle then.
+    still: [Option<(f64, f64, f64)>; 6],
+    /// Since when (rig s) each cross-check has been failing: rocker (3), IMU (2), tablet (2).
+    disagree_since: [Option<f64>; 7],
+    /// Per joint, how far beyond its range a joint may be while it returns after a reset.
+    pub slack: [f64; 3],
+}
+
+impl Checker {
+    /// Checks for rig `kind` at period `dt`.
+    pub fn new(kind: RigKind, lim: Limits, dt: f64, v_max: f64) -> Checker {
+        Checker {
+            lim,
+            kind,
+            dt,
+            v_max,
+            rate_alpha: 1.0 - (-2.0 * std::f64::consts::PI * 50.0 * dt).exp(),
+            prev: None,
+            rate: [0.0; 3],
+            stall: [None; 3],
+            still: [None; 6],
+            disagree_since: [None; 7],
+            slack: [0.0; 3],
+        }
+    }
+
+    /// Forgets the history (after a reset): the next frame is the first.
+    pub fn restart(&mut self) {
+        self.prev = None;
+        self.rate = [0.0; 3];
+        self.stall = [None; 3];
+        self.still = [None; 6];
+        self.disagree_since = [None; 7];
+    }
+
+    /// The previous accepted frame's time, s.
+    pub fn last_t(&self) -> Option<f64> {
+        self.prev.map(|p| p.0)
+    }
+
+    /// Values and times of a frame: finite readings, an advancing clock, fresh samples.
+    /// `Ok(false)`: the frame is not new (its time did not advance) and is to be ignored.
+    pub fn values(&self, f: &SensorFrame) -> Result<bool, Fault> {
+        let prev_t = self.prev.map_or(f64::NEG_INFINITY, |p| p.0);
+        if !f.t.is_finite() || f.t < 0.0 || (self.prev.is_some() && f.t > prev_t + 1.0) {
+            return Err(Fault::RigClock {
+                t: f.t,
+                prev: prev_t,
+            });
+        }
+        if f.t <= prev_t {
+            return Ok(false);
+        }
+        let groups: [(SensorKind, Option<[f64; 3]>); 3] = [
+            (SensorKind::Motor, Some(f.motor)),
+            (SensorKind::Rocker, f.rocker),
+            (SensorKind::Strut, f.strut),
+        ];
+        for (sensor, v) in groups {
+            if sensor.on(self.kind) && v.is_none() {
+                // A rig that stops sending a sensor it has: as good as a dropout.
+                return Err(Fault::Stale {
+                    sensor,
+                    age_ms: self.lim.stale_s * 1e3,
+                });
+            }
+            if let Some(index) = v.and_then(|v| v.iter().position(|x| !x.is_finite())) {
+                return Err(Fault::NonFinite { sensor, index });
+            }
+        }
+        let timed: [(SensorKind, Option<TimedRef>); 2] = [
+            (SensorKind::Imu, f.imu.as_ref().map(|i| (i.t, &i.value[..]))),
+            (
+                SensorKind::Tablet,
+                f.tablet.as_ref().map(|t| (t.t, &t.value[..])),
+            ),
+        ];
+        for (sensor, s) in timed {
+            let Some((t, v)) = s else { continue };
+            if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+                return Err(Fault::NonFinite { sensor, index });
+            }
+            let age = f.t - t;
+            if !age.is_finite() || age > self.lim.stale_s || age < -self.dt {
+                return Err(Fault::Stale {
+                    sensor,
+                    age_ms: if age.is_finite() {
+                        age * 1e3
+                    } else {
+                        f64::INFINITY
+                    },
+                });
+            }
+        }
+        Ok(true)
+    }
+
+    /// Plausibility, rate and range of a frame that passed [`Self::values`]; then it becomes
+    /// the previous frame.
+    pub fn motion(&mut self, f: &SensorFrame) -> Result<(), Fault> {
+        let lim = self.lim;
+        let prev = self.prev;
+        self.prev = Some((f.t, f.motor));
+        if let Some((pt, pm)) = prev {
+            let elapsed = (f.t - pt).max(self.dt);
+            let periods = (elapsed / self.dt).round().max(1.0);
+            for k in 0..3 {
+                let jump = f.motor[k] - pm[k];
+                if jump.abs() > lim.jump * periods {
+                    return Err(Fault::Implausible {
+                        sensor: SensorKind::Motor,
+                        joint: k,
+                        jump,
+                    });
+                }
+                // Rate from the motor encoder, low-passed at ≈ 50 Hz.
+                self.rate[k] += self.rate_alpha * (jump / elapsed - self.rate[k]);
+                if self.rate[k].abs() > lim.rate {
+                    return Err(Fault::RateLimit {
+                        joint: k,
+                        rate: self.rate[k],
+                        limit: lim.rate,
+                    });
+                }
+            }
+        }
+        let link = f.rocker.unwrap_or(f.motor);
+        for k in 0..3 {
+            let (lo, hi) = lim.joint[k];
+            if link[k] >= lo && link[k] <= hi {
+                self.slack[k] = 0.0;
+            }
+            let slack = self.slack[k];
+            if link[k] < lo - slack || link[k] > hi + slack {
+                return Err(Fault::JointLimit {
+                    joint: k,
+                    angle: link[k],
+                    lo,
+                    hi,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The frozen-world checks, after the control law: `theta_d` the desired joints, `u` the
+    /// voltages it computed, `x_fb`
+    /// the forward kinematics of the link-side encoders (MaPaMan-I), `x_motor` the forward
+    /// kinematics of the motor encoders (3-RRR, for the tablet).
+    pub fn frozen(
+        &mut self,
+        f: &SensorFrame,
+        theta_d: [f64; 3],
+        u: [f64; 3],
+        x_fb: Option<[f64; 3]>,
+        x_motor: Option<[f64; 3]>,
+    ) -> Result<(), Fault> {
+        let lim = self.lim;
+        let t = f.t;
+        // Frozen encoders: quantised readings of a moving joint change; a reading that stands
+        // still to the bit while the joint is commanded to move is not being read.
+        let encoders = [
+            (SensorKind::Motor, Some(f.motor)),
+            (SensorKind::Rocker, f.rocker),
+        ];
+        for (e, (sensor, reading)) in encoders.into_iter().enumerate() {
+            let Some(reading) = reading else { continue };
+            let limit = if sensor == SensorKind::Motor {
+                lim.frozen_motor
+            } else {
+                lim.frozen_rocker
+            };
+            for k in 0..3 {
+                let slot = &mut self.still[3 * e + k];
+                match *slot {
+                    Some((since, r, d0)) if r.to_bits() == reading[k].to_bits() => {
+                        let commanded = theta_d[k] - d0;
+                        if commanded.abs() > limit {
+                            return Err(Fault::Frozen {
+                                sensor,
+                                joint: k,
+                                commanded,
+                                ms: (t - since) * 1e3,
+                            });
+                        }
+                    }
+                    _ => *slot = Some((t, reading[k], theta_d[k])),
+                }
+            }
+        }
+        for k in 0..3 {
+            if u[k].abs() >= lim.stall_effort * self.v_max {
+                let (since, at) = *self.stall[k].get_or_insert((t, f.motor[k]));
+                if (f.motor[k] - at).abs() > lim.stall_motion {
+                    self.stall[k] = Some((t, f.motor[k]));
+                } else if t - since >= lim.stall_s {
+                    return Err(Fault::Stall {
+                        joint: k,
+                        ms: (t - since) * 1e3,
+                    });
+                }
+            } else {
+                self.stall[k] = None;
+            }
+        }
+        let mut diffs = [0.0f64; 7];
+        let mut limits = [f64::INFINITY; 7];
+        if let Some(r) = f.rocker {
+            for k in 0..3 {
+                diffs[k] = r[k] - f.motor[k];
+                limits[k] = lim.disagree;
+            }
+        }
+        if let (Some(i), Some(x)) = (f.imu, x_fb) {
+            for k in 0..2 {
+                diffs[3 + k] = i.value[k] - x[k];
+                limits[3 + k] = lim.disagree_imu;
+            }
+        }
+        if let (Some(tab), Some(x)) = (f.tablet, x_motor) {
+            for k in 0..2 {
+                diffs[5 + k] = tab.value[k] - x[k];
+                limits[5 + k] = lim.disagree_tablet;
+            }
+        }
+        for c in 0..7 {
+            if diffs[c].abs() > limits[c] {
+                let since = *self.disagree_since[c].get_or_insert(t);
+                if t - since >= lim.disagree_s {
+                    let (sensor, index) = match c {
+                        0..=2 => (SensorKind::Rocker, c),
+                        3 | 4 => (SensorKind::Imu, c - 3),
+                        _ => (SensorKind::Tablet, c - 5),
+                    };
+                    return Err(Fault::Disagree {
+                        sensor,
+                        index,
+                        diff: diffs[c],
+                    });
+                }
+            } else {
+                self.disagree_since[c] = None;
+            }
+        }
+        Ok(())
+    }
+}
