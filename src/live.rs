@@ -105,6 +105,13 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
             break Some(e);
         }
         events.clear();
+        if !handle.alive() {
+            let why = handle.status().and_then(|s| s.fault).map_or_else(
+                || "the control thread stopped".to_string(),
+                |f| f.to_string(),
+            );
+            return Err(CliError::Failed(why));
+        }
         if t0.elapsed() > limit {
             break None;
         }
@@ -172,6 +179,11 @@ fn parse_injections(
             let spec = InjectSpec::parse(s).map_err(|e| usage(format!("--inject {s}: {e}")))?;
             spec.check_rig(kind)
                 .map_err(|e| usage(format!("--inject {s}: {e}")))?;
+            if spec.kind == controller::live::inject::InjectKind::Panic && link {
+                return Err(usage(format!(
+                    "--inject {s}: the panic fault is for the console's in-process plant"
+                )));
+            }
             if spec.kind.is_link() && !link {
                 return Err(usage(format!(
                     "--inject {s}: link faults ({}) are injected by `labconsole emulate`",

@@ -2,9 +2,8 @@
 //! [`LoopCore::tick`]). It owns the state machine, the controller, the safety checks and the
 //! control thread's ends of the rings; it never allocates, frees, locks or blocks.
 
-use super::inject::InjectSpec;
 use super::io::RigIo;
-use super::messages::{Command, Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};
+use super::messages::{Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};
 use super::os;
 use super::safety::{Checker, Fault, Limits, SafeHold};
 use super::stats::{LoopCounters, LoopSnapshot, TickTime};
@@ -12,7 +11,7 @@ use super::thread::{Rings, Shared};
 use crate::params::PlantParams;
 use crate::rig::{Kinematics, RigKind, Strategy};
 use crate::sensors::SensorFrame;
-use crate::strategy::{ControlOutput, Controller, GainSet, Gains};
+use crate::strategy::{ControlOutput, Controller, GainSet};
 use crate::trial::MetricsAcc;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -60,7 +59,7 @@ impl LiveConfig {
 /// A joint-space move with cubic time scaling: the approach to a run's start, or the return of
 /// joints into their range after a reset.
 #[derive(Debug, Clone, Copy)]
-struct Ramp {
+pub(super) struct Ramp {
     from: [f64; 3],
     to: [f64; 3],
     duration: f64,
@@ -69,7 +68,7 @@ struct Ramp {
 
 impl Ramp {
     /// From `from` to `to` at most [`APPROACH_SPEED`] on average; none for a short distance.
-    fn between(from: [f64; 3], to: [f64; 3]) -> Option<Ramp> {
+    pub(super) fn between(from: [f64; 3], to: [f64; 3]) -> Option<Ramp> {
         let dist = (0..3).map(|k| (to[k] - from[k]).abs()).fold(0.0, f64::max);
         (dist > 0.2f64.to_radians()).then(|| Ramp {
             from,
@@ -96,56 +95,59 @@ const STATUS_EVERY: u64 = 20;
 /// Commands handled per tick at most (the rest wait for the next tick).
 const COMMANDS_PER_TICK: usize = 8;
 /// How far inside its range a joint is held after a reset, rad.
-const RANGE_MARGIN: f64 = 0.5 * std::f64::consts::PI / 180.0;
+pub(super) const RANGE_MARGIN: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// How much further out a joint beyond its range may sag while it returns (the load taken
 /// over from the drive's hold by the inner PD: its gravity droop), rad.
-const RETURN_SLACK: f64 = 2.0 * std::f64::consts::PI / 180.0;
+pub(super) const RETURN_SLACK: f64 = 2.0 * std::f64::consts::PI / 180.0;
 
 /// Everything the control thread owns; [`LoopCore::tick`] is one period's work.
 pub struct LoopCore {
     pub(super) cfg: LiveConfig,
-    io: Box<dyn RigIo>,
-    rings: Rings,
+    pub(super) io: Box<dyn RigIo>,
+    pub(super) rings: Rings,
     pub(super) shared: Arc<Shared>,
-    kin: Kinematics,
-    ctl: Controller,
-    gains: GainSet,
-    dt: f64,
-    state: State,
-    fault: Option<Fault>,
-    run: Option<Box<LiveRun>>,
-    run_t: f64,
-    approach: Option<Ramp>,
+    pub(super) kin: Kinematics,
+    pub(super) ctl: Controller,
+    pub(super) gains: GainSet,
+    pub(super) dt: f64,
+    pub(super) state: State,
+    pub(super) fault: Option<Fault>,
+    pub(super) run: Option<Box<LiveRun>>,
+    pub(super) run_t: f64,
+    pub(super) approach: Option<Ramp>,
     /// After a reset: joints returning into their range.
-    recovery: Option<Ramp>,
+    pub(super) recovery: Option<Ramp>,
     /// After a reset: hold until a fresh frame has passed every check.
-    awaiting_fresh: bool,
+    pub(super) awaiting_fresh: bool,
     /// Setpoint held while idle or paused: (pose, joints).
-    hold: ([f64; 3], [f64; 3]),
-    safe: SafeHold,
+    pub(super) hold: ([f64; 3], [f64; 3]),
+    pub(super) safe: SafeHold,
     /// The newest frame that passed every check.
     pub(super) frame: Option<SensorFrame>,
     /// The newest frame with finite motor readings (for the safe hold).
-    hold_frame: Option<SensorFrame>,
-    last_fresh_tick: u64,
-    checker: Checker,
-    metrics: MetricsAcc,
+    pub(super) hold_frame: Option<SensorFrame>,
+    /// Polls of the rig so far (ticks executed; missed periods poll nothing).
+    pub(super) polls: u64,
+    /// The poll that brought the newest fresh frame.
+    pub(super) last_fresh_poll: u64,
+    pub(super) checker: Checker,
+    pub(super) metrics: MetricsAcc,
     /// Ticks since start, executed or skipped.
-    tick: u64,
+    pub(super) tick: u64,
     /// Loop counters (ticks, overruns, missed periods).
     pub counters: LoopCounters,
-    estops_seen: u64,
+    pub(super) estops_seen: u64,
     /// Since when (tick) the rig has reported holding while commanded.
-    rig_holding_since: Option<u64>,
-    sent_hold: bool,
-    status_due: bool,
-    telemetry_dropped: u64,
-    events_dropped: u64,
-    deferred_trash: [Option<Box<LiveRun>>; 4],
+    pub(super) rig_holding_since: Option<u64>,
+    pub(super) sent_hold: bool,
+    pub(super) status_due: bool,
+    pub(super) telemetry_dropped: u64,
+    pub(super) events_dropped: u64,
+    pub(super) deferred_trash: [Option<Box<LiveRun>>; 4],
     /// What the real-time setup obtained.
     pub rt: os::RtSetup,
-    last_out: ControlOutput,
-    x_seed: [f64; 3],
+    pub(super) last_out: ControlOutput,
+    pub(super) x_seed: [f64; 3],
 }
 
 impl LoopCore {
@@ -208,7 +210,8 @@ impl LoopCore {
             hold: (home, theta_home),
             frame: None,
             hold_frame: None,
-            last_fresh_tick: 0,
+            polls: 0,
+            last_fresh_poll: 0,
             tick: 0,
             estops_seen: 0,
             rig_holding_since: None,
@@ -300,6 +303,7 @@ impl LoopCore {
 
     /// Polls the rig and checks a fresh frame. Returns whether a fresh frame passed.
     fn sense(&mut self) -> bool {
+        self.polls += 1;
         let polled = match self.io.poll() {
             Ok(f) => f,
             Err(f) => {
@@ -315,7 +319,7 @@ impl LoopCore {
                     if f.motor.iter().all(|v| v.is_finite()) {
                         self.hold_frame = Some(f);
                     }
-                    self.last_fresh_tick = self.tick;
+                    self.last_fresh_poll = self.polls;
                     if self.awaiting_fresh {
                         self.allow_return_into_range(&f);
                     }
@@ -331,12 +335,14 @@ impl LoopCore {
                     }
                 }
                 Err(fault) => {
-                    self.last_fresh_tick = self.tick;
+                    self.last_fresh_poll = self.polls;
                     self.trip(fault, Some(&f));
                 }
             }
         }
-        let silent = (self.tick - self.last_fresh_tick) as f64 * self.dt;
+        // Silence counts the loop's own polls: after the loop itself stalled (missed periods,
+        // their own fault), the rig gets its first poll before it counts as silent.
+        let silent = (self.polls - self.last_fresh_poll) as f64 * self.dt;
         if silent > self.cfg.limits.watchdog_s {
             self.trip(Fault::Watchdog { ms: silent * 1e3 }, None);
         }
@@ -559,181 +565,16 @@ impl LoopCore {
         }
     }
 
-    // --- Commands -------------------------------------------------------------------------
-
-    fn handle(&mut self, c: Command) -> bool {
-        match c {
-            Command::Start(run) => self.start(run),
-            Command::Stop => self.stop(),
-            Command::Pause => match self.state {
-                State::Running => {
-                    self.hold = (self.x_seed, self.last_out.theta_d);
-                    self.set_state(State::Paused);
-                }
-                _ => self.reject(Rejection::NotRunning),
-            },
-            Command::Resume => match self.state {
-                State::Paused => self.set_state(State::Running),
-                _ => self.reject(Rejection::NotPaused),
-            },
-            Command::SetStrategy(s) => self.set_strategy(s),
-            Command::SetGains(s, g) => self.set_gains(s, g),
-            Command::SetAllGains(set) => {
-                if self.safe_state() {
-                    self.reject(Rejection::Stopped);
-                } else {
-                    for &s in self.cfg.kind.strategies() {
-                        self.gains[s] = set[s];
-                        self.emit(Event::Gains(s, set[s]));
-                    }
-                    let s = self.ctl.strategy();
-                    self.ctl.set_gains(self.gains[s]);
-                }
-                self.shelve(set);
-            }
-            Command::Reset { estops_seen } => self.reset(estops_seen),
-            Command::Inject(spec) => self.inject(spec),
-            Command::ClearInjected => self.io.clear_injected(),
-            Command::Shutdown => return false,
-        }
-        true
-    }
-
-    fn start(&mut self, run: Box<LiveRun>) {
-        if self.state != State::Idle {
-            self.reject(Rejection::NotIdle);
-            self.discard(run);
-        } else if self.awaiting_fresh || self.recovery.is_some() {
-            self.reject(Rejection::NotReady);
-            self.discard(run);
-        } else if run.plan.joints.is_empty() || run.plan.kind != self.cfg.kind {
-            self.reject(Rejection::WrongRig);
-            self.discard(run);
-        } else {
-            self.approach = Ramp::between(self.hold.1, run.plan.joints[0]);
-            self.metrics = MetricsAcc::new(self.cfg.kind);
-            self.run_t = 0.0;
-            let id = run.id;
-            self.run = Some(run);
-            self.set_state(State::Running);
-            self.emit(Event::RunStarted { id });
-        }
-    }
-
-    fn stop(&mut self) {
-        match self.state {
-            State::Running | State::Paused => {
-                self.hold = (self.x_seed, self.last_out.theta_d);
-                self.end_run(RunOutcome::Stopped);
-                self.set_state(State::Idle);
-            }
-            _ => self.reject(Rejection::NotRunning),
-        }
-    }
-
-    fn set_strategy(&mut self, s: Strategy) {
-        if self.safe_state() {
-            self.reject(Rejection::Stopped);
-        } else if self.cfg.kind.strategies().contains(&s) {
-            self.ctl.set_strategy(s, self.gains[s]);
-            self.emit(Event::Strategy(s));
-        } else {
-            self.reject(Rejection::UnknownStrategy);
-        }
-    }
-
-    fn set_gains(&mut self, s: Strategy, g: Gains) {
-        if self.safe_state() {
-            self.reject(Rejection::Stopped);
-        } else if self.cfg.kind.strategies().contains(&s) {
-            self.gains[s] = g;
-            if self.ctl.strategy() == s {
-                self.ctl.set_gains(g);
-            }
-            self.emit(Event::Gains(s, g));
-        } else {
-            self.reject(Rejection::UnknownStrategy);
-        }
-    }
-
-    /// Leaves `fault` or `estop` unless an e-stop was requested after the reset was issued;
-    /// the loop then holds (0 V, the rig's own hold) until a fresh frame passes every check.
-    fn reset(&mut self, estops_seen: u64) {
-        if !self.safe_state() {
-            self.reject(Rejection::NotStopped);
-            return;
-        }
-        if self.shared.estop_requests.load(Ordering::SeqCst) > estops_seen {
-            self.reject(Rejection::EstopPending);
-            return;
-        }
-        if matches!(self.fault, Some(Fault::Plant(_))) {
-            // A simulation that broke down is re-homed; a real rig cannot be.
-            let _ = self.io.recover();
-        }
-        self.io.resync();
-        self.checker.restart();
-        self.frame = None;
-        self.awaiting_fresh = true;
-        self.recovery = None;
-        self.fault = None;
-        self.last_fresh_tick = self.tick;
-        self.set_state(State::Idle);
-    }
-
-    /// After a reset, before the range check of the first fresh frame: a joint beyond its range
-    /// may travel back (with its overshoot as slack) and no further.
-    fn allow_return_into_range(&mut self, f: &SensorFrame) {
-        let link = f.rocker.unwrap_or(f.motor);
-        for k in 0..3 {
-            let (lo, hi) = self.cfg.limits.joint[k];
-            let beyond = (lo - link[k]).max(link[k] - hi).max(0.0);
-            self.checker.slack[k] = if beyond > 0.0 {
-                beyond + RETURN_SLACK
-            } else {
-                0.0
-            };
-        }
-    }
-
-    /// The first fresh frame after a reset passed every check: hold where the rig is, and ramp
-    /// any joint outside its range back in (the following error is measured against the ramp).
-    fn resume_after_reset(&mut self, f: &SensorFrame) {
-        self.awaiting_fresh = false;
-        let at = f.rocker.unwrap_or(f.motor);
-        let mut target = at;
-        for k in 0..3 {
-            let (lo, hi) = self.cfg.limits.joint[k];
-            target[k] = at[k].clamp(lo + RANGE_MARGIN, hi - RANGE_MARGIN);
-        }
-        self.recovery = Ramp::between(at, target);
-        // Seed the forward kinematics from where the rig is seen to be (the tablet), not from
-        // the setpoint before the fault, which may be far away.
-        if let Some(t) = f.tablet {
-            self.x_seed = [t.value[0], t.value[1], 0.0];
-        }
-        let x = self.fk(at);
-        self.hold = (x, if self.recovery.is_some() { at } else { target });
-        self.x_seed = x;
-        self.ctl.restart_from(f.motor);
-    }
-
-    fn inject(&mut self, spec: InjectSpec) {
-        if self.io.inject(spec).is_err() {
-            self.reject(Rejection::Inject);
-        }
-    }
-
     // --- State and faults -----------------------------------------------------------------
 
-    fn safe_state(&self) -> bool {
+    pub(super) fn safe_state(&self) -> bool {
         matches!(self.state, State::Fault | State::Estop)
     }
 
     /// Latches a fault or an e-stop: the run ends; the safe hold engages where the rig is (the
     /// newest usable motor reading, `candidate` included), or at 0 V when the motor readings
     /// are what failed.
-    fn trip(&mut self, f: Fault, candidate: Option<&SensorFrame>) {
+    pub(super) fn trip(&mut self, f: Fault, candidate: Option<&SensorFrame>) {
         if self.safe_state() {
             if f == Fault::EStop && self.state == State::Fault {
                 self.fault = Some(f);
@@ -761,7 +602,7 @@ impl LoopCore {
         });
     }
 
-    fn set_state(&mut self, s: State) {
+    pub(super) fn set_state(&mut self, s: State) {
         if s != self.state {
             self.state = s;
             let fault = if self.safe_state() { self.fault } else { None };
@@ -770,17 +611,17 @@ impl LoopCore {
         }
     }
 
-    fn emit(&mut self, e: Event) {
+    pub(super) fn emit(&mut self, e: Event) {
         if self.rings.events.push(e).is_err() {
             self.events_dropped += 1;
         }
     }
 
-    fn reject(&mut self, r: Rejection) {
+    pub(super) fn reject(&mut self, r: Rejection) {
         self.emit(Event::Rejected(r));
     }
 
-    fn end_run(&mut self, outcome: RunOutcome) {
+    pub(super) fn end_run(&mut self, outcome: RunOutcome) {
         if let Some(run) = self.run.take() {
             let ev = Event::RunEnded {
                 id: run.id,
@@ -796,7 +637,7 @@ impl LoopCore {
     }
 
     /// Hands a heap object back to the non-real-time side instead of freeing it here.
-    fn discard(&mut self, run: Box<LiveRun>) {
+    pub(super) fn discard(&mut self, run: Box<LiveRun>) {
         let Err(rtrb::PushError::Full(run)) = self.rings.trash.push(run) else {
             return;
         };
@@ -811,7 +652,7 @@ impl LoopCore {
     }
 
     /// A gain set handed over by the command is freed off this thread too.
-    fn shelve(&mut self, set: Box<GainSet>) {
+    pub(super) fn shelve(&mut self, set: Box<GainSet>) {
         if let Err(rtrb::PushError::Full(set)) = self.rings.spent.push(set) {
             std::mem::forget(set);
         }
@@ -830,7 +671,7 @@ impl LoopCore {
 
     /// Forward kinematics of joint angles with the nominal geometry (seeded from the last
     /// pose); the last pose if it fails.
-    fn fk(&self, theta: [f64; 3]) -> [f64; 3] {
+    pub(super) fn fk(&self, theta: [f64; 3]) -> [f64; 3] {
         let r = match &self.kin {
             Kinematics::Mapaman(g) => g.fk_crank(theta, self.x_seed).map(|r| r.0),
             Kinematics::Rrr3(g) => g.fk(theta, self.x_seed).map(|r| r.0),

@@ -32,6 +32,9 @@ pub enum InjectKind {
     Reorder(f64),
     /// Link: the rig reboots: a new boot id, its sequence numbers start again.
     Restart,
+    /// The control thread itself fails (the in-process plant's driver panics): proves the
+    /// panic guard (the hold, `loop.alive` false, 503 `control_down`). Ends the console's loop.
+    Panic,
 }
 
 impl InjectKind {
@@ -49,6 +52,7 @@ impl InjectKind {
             InjectKind::Duplicate(_) => "duplicate",
             InjectKind::Reorder(_) => "reorder",
             InjectKind::Restart => "restart",
+            InjectKind::Panic => "panic",
         }
     }
 
@@ -66,7 +70,7 @@ impl InjectKind {
 }
 
 /// Every kind's name, sensor kinds first.
-pub const KINDS: [&str; 11] = [
+pub const KINDS: [&str; 12] = [
     "stuck",
     "dropout",
     "nan",
@@ -78,6 +82,7 @@ pub const KINDS: [&str; 11] = [
     "duplicate",
     "reorder",
     "restart",
+    "panic",
 ];
 
 /// One injected fault. Times are rig seconds from when it is handed over.
@@ -163,6 +168,7 @@ impl InjectSpec {
             "duplicate" => (InjectKind::Duplicate(p()?), &["p"]),
             "reorder" => (InjectKind::Reorder(p()?), &["p"]),
             "restart" => (InjectKind::Restart, &[]),
+            "panic" => (InjectKind::Panic, &[]),
             other => {
                 return Err(format!(
                     "unknown fault {other:?}; the kinds are {}",
@@ -170,7 +176,8 @@ impl InjectSpec {
                 ))
             }
         };
-        let common: &[&str] = if k.is_link() {
+        let sensorless = k.is_link() || k == InjectKind::Panic;
+        let common: &[&str] = if sensorless {
             &["at_s", "duration_s"]
         } else {
             &["sensor", "joint", "at_s", "duration_s"]
@@ -181,7 +188,7 @@ impl InjectSpec {
         {
             return Err(format!("fault {kind} takes no parameter {key:?}"));
         }
-        let sensor = if k.is_link() {
+        let sensor = if sensorless {
             None
         } else {
             let s = get("sensor").ok_or_else(|| {
@@ -199,7 +206,7 @@ impl InjectSpec {
                 }
                 j as usize - 1
             }
-            None if k.is_link() => 0,
+            None if sensorless => 0,
             None => return Err(format!("fault {kind} needs joint=1..3")),
         };
         if sensor == Some(SensorKind::Tablet) && joint > 1 {
@@ -330,6 +337,14 @@ impl Injector {
             }
         }
         l
+    }
+
+    /// Whether an injected [`InjectKind::Panic`] is due at rig time `t`.
+    pub fn panic_due(&self, t: f64) -> bool {
+        self.table
+            .iter()
+            .flatten()
+            .any(|a| a.spec.kind == InjectKind::Panic && t >= a.start && t < a.end)
     }
 
     /// Applies the sensor faults active at the frame's time. `None`: the frame is lost.

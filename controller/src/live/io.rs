@@ -153,11 +153,14 @@ impl RigIo for SimRig {
         }
         self.fresh = false;
         let f = self.plant.sense();
-        Ok(if self.injector.is_empty() {
-            Some(f)
-        } else {
-            self.injector.apply(f)
-        })
+        if self.injector.is_empty() {
+            return Ok(Some(f));
+        }
+        if self.injector.panic_due(f.t) {
+            // Injected on purpose: a driver bug, for the panic guard's sake.
+            panic!("injected fault: the simulated rig's driver failed");
+        }
+        Ok(self.injector.apply(f))
     }
 
     fn command(&mut self, volts: [f64; 3], hold: bool) -> Result<(), Fault> {
@@ -413,7 +416,10 @@ impl RigIo for UdpRig {
     }
 
     fn inject(&mut self, spec: InjectSpec) -> Result<(), InjectSpec> {
-        if spec.kind.is_link() || spec.check_rig(self.kind).is_err() {
+        if spec.kind.is_link()
+            || spec.kind == super::inject::InjectKind::Panic
+            || spec.check_rig(self.kind).is_err()
+        {
             return Err(spec);
         }
         self.injector.add(spec)

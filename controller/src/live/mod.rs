@@ -21,6 +21,7 @@
 //! guard and the [`Endpoint`]), [`io`] (the rigs), [`inject`] (fault injection), [`protocol`],
 //! [`emulator`], [`stats`], [`os`].
 
+mod commands;
 mod core;
 pub mod emulator;
 pub mod inject;

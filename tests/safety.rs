@@ -1,0 +1,407 @@
+//! The console's safety from the outside, against the real binary: a fake rig over UDP that
+//! misbehaves (non-finite sample times, a frozen clock, a sequence jump, a reboot), the emulator
+//! with a second client and with link faults, fault injection over REST with its reactions and
+//! clean resets, and the panic guard (`loop.alive`, 503 `control_down`).
+
+mod util;
+
+use controller::live::protocol::{self, Header, Kind, Packet, FLAG_HOLD, MAX_LEN};
+use controller::params::PlantParams;
+use controller::plant::Plant;
+use controller::rig::RigKind;
+use controller::sensors::SensorFrame;
+use serde_json::{json, Value};
+use std::net::{SocketAddr, UdpSocket};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use util::{assert_error, Server};
+
+/// What the fake rig does to frame `n` (header and frame), after building it honestly.
+type Script = Box<dyn FnMut(u64, &mut Header, &mut SensorFrame) + Send>;
+
+/// A fake 3-RRR rig over UDP: a real simulated plant (no gravity: at rest it stays put), whose
+/// frames a script tampers with. Stops when dropped.
+struct FakeRig {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+}
+
+impl Drop for FakeRig {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+}
+
+fn fake_rig(mut script: Script) -> FakeRig {
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket.set_nonblocking(true).unwrap();
+    let addr = socket.local_addr().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let st = stop.clone();
+    std::thread::spawn(move || {
+        let kind = RigKind::Rrr3;
+        let mut plant = Plant::new(kind, PlantParams::for_rig(kind), 1, 1000.0).unwrap();
+        let mut console: Option<SocketAddr> = None;
+        let (mut rbuf, mut sbuf) = ([0u8; MAX_LEN + 1], [0u8; MAX_LEN]);
+        let (mut n, mut ack) = (0u64, 0u32);
+        let t0 = Instant::now();
+        while !st.load(Ordering::SeqCst) {
+            while let Ok((len, from)) = socket.recv_from(&mut rbuf) {
+                if let Ok(Packet::Command { header, .. }) = protocol::decode(&rbuf[..len]) {
+                    console = Some(from);
+                    ack = header.seq;
+                }
+            }
+            if let Some(to) = console {
+                n += 1;
+                let mut frame = plant.sense();
+                let mut h = Header {
+                    kind: Kind::Sensors,
+                    rig: kind,
+                    flags: 0,
+                    seq: n as u32,
+                    ack,
+                    t_us: (frame.t * 1e6) as u64,
+                    boot: 7,
+                };
+                script(n, &mut h, &mut frame);
+                let len = protocol::encode_sensors(&mut sbuf, &h, &frame);
+                let _ = socket.send_to(&sbuf[..len], to);
+                let _ = plant.step([0.0; 3]);
+            }
+            // About 1 kHz on absolute time.
+            let next = Duration::from_micros(1000 * (n + 1));
+            if let Some(d) = next.checked_sub(t0.elapsed()) {
+                std::thread::sleep(d.min(Duration::from_millis(2)));
+            }
+        }
+    });
+    FakeRig { addr, stop }
+}
+
+fn console_on(rig: &FakeRig) -> Server {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.sqlite");
+    let plant = format!("udp://{}", rig.addr);
+    let mut s = Server::start_with("rrr3", &db, &["--plant", &plant]);
+    s._dir = Some(dir);
+    s
+}
+
+/// Polls `/api/status` until `pred` holds, at most `secs`; the last status.
+fn wait_status(s: &Server, secs: f64, pred: impl Fn(&Value) -> bool) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let st = s.get("/api/status");
+        if pred(&st) || t0.elapsed().as_secs_f64() > secs {
+            return st;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn faulted(st: &Value) -> bool {
+    st["state"] == "fault"
+}
+
+/// Regression: a non-finite sample time killed the control thread while the console kept
+/// saying `running`. Now it is a fault with a sentence; the loop stays alive; a reset after
+/// the rig recovers brings it back.
+#[test]
+fn a_non_finite_sample_time_faults_and_the_loop_lives() {
+    let rig = fake_rig(Box::new(|n, _h, f| {
+        if (300..400).contains(&n) {
+            if let Some(t) = f.tablet.as_mut() {
+                t.t = f64::NAN;
+            }
+        }
+    }));
+    let s = console_on(&rig);
+    let st = wait_status(&s, 5.0, faulted);
+    assert_eq!(st["state"], "fault", "{st}");
+    assert_eq!(st["loop"]["alive"], true, "{st}");
+    let why = st["fault"].as_str().unwrap();
+    assert!(why.contains("tablet"), "{why}");
+    std::thread::sleep(Duration::from_millis(200));
+    let (code, _) = s.call("POST", "/api/reset", None);
+    assert_eq!(code, 200);
+    let st = wait_status(&s, 2.0, |st| st["state"] == "idle");
+    assert_eq!(st["state"], "idle", "{st}");
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(s.get("/api/status")["state"], "idle");
+}
+
+/// Regression: frames whose clock stood still were taken as fresh forever.
+#[test]
+fn a_frozen_rig_clock_trips_the_watchdog() {
+    let rig = fake_rig(Box::new(|n, h, _f| {
+        if n > 300 {
+            h.t_us = 300_000;
+        }
+    }));
+    let s = console_on(&rig);
+    let st = wait_status(&s, 5.0, faulted);
+    let why = st["fault"].as_str().unwrap_or_default();
+    assert!(why.contains("No sensor data"), "{st}");
+}
+
+/// Regression: one wild sequence number, or a rig that reboots, blinded the console.
+#[test]
+fn a_sequence_jump_and_a_reboot_do_not_blind_the_console() {
+    let rig = fake_rig(Box::new(|n, h, _f| {
+        if n == 300 {
+            h.seq = h.seq.wrapping_add(1 << 30);
+        }
+        if n >= 600 {
+            // Rebooted: a new boot id, numbers from 1 again.
+            h.boot = 8;
+            h.seq = (n - 599) as u32;
+        }
+    }));
+    let s = console_on(&rig);
+    std::thread::sleep(Duration::from_millis(1500));
+    let st = s.get("/api/status");
+    assert_eq!(st["state"], "idle", "{st}");
+    assert!(st["loop"]["ticks"].as_u64().unwrap() > 1000, "{st}");
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_labconsole"))
+}
+
+struct Child(std::process::Child);
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn emulator(args: &[&str]) -> (Child, SocketAddr) {
+    let mut child = bin()
+        .args(["emulate", "--listen", "127.0.0.1:0", "--rig", "mapaman"])
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stderr.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let addr = line
+        .split("udp://")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    (Child(child), addr)
+}
+
+/// Sends hold commands from `socket` to `to` for `ms`; how many sensor frames came back.
+fn converse(socket: &UdpSocket, to: SocketAddr, ms: u64, seq: &mut u32) -> usize {
+    socket.set_nonblocking(true).unwrap();
+    let (mut b, mut rb) = ([0u8; MAX_LEN], [0u8; MAX_LEN + 1]);
+    let mut frames = 0;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(ms) {
+        *seq += 1;
+        let h = Header {
+            kind: Kind::Command,
+            rig: RigKind::Mapaman,
+            flags: FLAG_HOLD,
+            seq: *seq,
+            ack: 0,
+            t_us: 0,
+            boot: 3,
+        };
+        let n = protocol::encode_command(&mut b, &h, [0.0; 3]);
+        let _ = socket.send_to(&b[..n], to);
+        while let Ok(n) = socket.recv(&mut rb) {
+            if matches!(protocol::decode(&rb[..n]), Ok(Packet::Sensors { .. })) {
+                frames += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    frames
+}
+
+/// Regression: `labconsole emulate` obeyed whoever sent the last datagram.
+#[test]
+fn the_emulator_serves_one_client_until_it_is_silent() {
+    let (_emu, addr) = emulator(&[]);
+    let a = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let b = UdpSocket::bind("127.0.0.1:0").unwrap();
+    a.connect(addr).unwrap();
+    let (mut sa, mut sb) = (0, 0);
+    assert!(converse(&a, addr, 200, &mut sa) > 50);
+    // While A speaks, B is ignored.
+    let handle = {
+        let a = a.try_clone().unwrap();
+        std::thread::spawn(move || converse(&a, addr, 400, &mut sa))
+    };
+    std::thread::sleep(Duration::from_millis(50));
+    let got_b = converse(&b, addr, 250, &mut sb);
+    let got_a = handle.join().unwrap();
+    assert_eq!(got_b, 0, "the second client was served");
+    assert!(got_a > 200, "{got_a}");
+    // A went silent: after the command timeout, B is served.
+    std::thread::sleep(Duration::from_millis(150));
+    assert!(converse(&b, addr, 200, &mut sb) > 50);
+}
+
+/// Link faults injected by the emulator, and the console's reaction during a real run.
+#[test]
+fn link_faults_from_the_emulator() {
+    let cases: &[(&str, bool, &str)] = &[
+        // Loss of a third of the frames, duplicates, reordering, a reboot: the run completes.
+        ("loss:p=0.3,at_s=0.5", true, ""),
+        ("duplicate:p=0.5,at_s=0.5", true, ""),
+        ("reorder:p=0.3,at_s=0.5", true, ""),
+        ("restart:at_s=1.5", true, ""),
+        // A link that stops for longer than the watchdog: a fault, named.
+        ("loss:p=1,at_s=1.5,duration_s=0.2", false, "No sensor data"),
+    ];
+    let threads: Vec<_> = cases
+        .iter()
+        .map(|&(spec, completes, why)| {
+            std::thread::spawn(move || {
+                let (_emu, addr) = emulator(&["--inject", spec]);
+                let out = bin()
+                    .args(["run", "--rig", "mapaman", "--plant"])
+                    .arg(format!("udp://{addr}"))
+                    .args([
+                        "--trajectory",
+                        "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=2",
+                        "--json",
+                    ])
+                    .output()
+                    .unwrap();
+                let err = String::from_utf8_lossy(&out.stderr).to_string();
+                assert_eq!(out.status.success(), completes, "{spec}: {err}");
+                if !completes {
+                    assert!(err.contains(why), "{spec}: {err}");
+                }
+            })
+        })
+        .collect();
+    for t in threads {
+        t.join().unwrap();
+    }
+}
+
+/// Every sensor fault kind over REST trips its documented check, names sensor and joint, and
+/// a reset after `DELETE /api/faults` brings the console back.
+#[test]
+fn rest_fault_injection_trips_and_resets() {
+    let s = Server::start("mapaman");
+    let cases: &[(Value, &str)] = &[
+        (
+            json!({"fault": "nan", "sensor": "rocker", "joint": 1}),
+            "rocker encoder of joint 1",
+        ),
+        (json!({"fault": "nan", "sensor": "imu", "joint": 2}), "IMU"),
+        (
+            json!({"fault": "jump", "sensor": "motor", "joint": 3, "size_deg": 10}),
+            "jumped",
+        ),
+        (
+            json!({"fault": "dropout", "sensor": "motor", "joint": 1}),
+            "No sensor data",
+        ),
+        (
+            json!({"fault": "dropout", "sensor": "imu", "joint": 1}),
+            "IMU delivered no fresh",
+        ),
+        (
+            json!({"fault": "bias", "sensor": "rocker", "joint": 2, "offset_deg": 4}),
+            "disagree",
+        ),
+        (
+            json!({"fault": "noise", "sensor": "motor", "joint": 2, "sigma_deg": 20}),
+            "joint 2",
+        ),
+    ];
+    for (body, want) in cases {
+        let (code, doc) = s.call("POST", "/api/faults", Some(body.clone()));
+        assert_eq!(code, 201, "{body}: {doc}");
+        assert_eq!(s.get("/api/faults")["faults"].as_array().unwrap().len(), 1);
+        let st = wait_status(&s, 2.0, faulted);
+        let why = st["fault"].as_str().unwrap_or_default();
+        assert!(why.contains(want), "{body}: {st}");
+        let (code, _) = s.call("DELETE", "/api/faults", None);
+        assert_eq!(code, 200);
+        std::thread::sleep(Duration::from_millis(100));
+        let (code, doc) = s.call("POST", "/api/reset", None);
+        assert_eq!(code, 200, "{doc}");
+        let st = wait_status(&s, 2.0, |st| st["state"] == "idle");
+        assert_eq!(st["state"], "idle", "{body}: {st}");
+        std::thread::sleep(Duration::from_millis(200));
+        assert_eq!(s.get("/api/status")["state"], "idle", "{body}");
+    }
+    // Bad requests change nothing.
+    for bad in [
+        json!({"fault": "melt", "sensor": "motor", "joint": 1}),
+        json!({"fault": "stuck", "sensor": "tablet", "joint": 1}),
+        json!({"fault": "stuck", "sensor": "motor", "joint": 4}),
+        json!({"fault": "stuck", "sensor": "motor", "joint": 1, "at_s": -1}),
+        json!({"fault": "stuck", "sensor": "motor", "joint": 1, "p": 0.5}),
+        json!({"fault": "loss", "p": 0.5}),
+        json!({"fault": "stuck", "sensor": ["motor"], "joint": 1}),
+        json!({"sensor": "motor", "joint": 1}),
+    ] {
+        let (code, doc) = s.call("POST", "/api/faults", Some(bad.clone()));
+        assert_error(code, &doc, 422, "invalid_fault");
+    }
+    assert!(s.get("/api/faults")["faults"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+    let (code, doc) = s.call_as(
+        "POST",
+        "/api/faults",
+        Some(json!({"fault": "nan", "sensor": "motor", "joint": 1})),
+        None,
+    );
+    assert_error(code, &doc, 401, "unauthorized");
+    assert_eq!(s.get("/api/status")["state"], "idle");
+}
+
+/// The panic guard end to end: the loop dies, the rig is held, the status says so, every
+/// mutation answers 503 `control_down`.
+#[test]
+fn a_dead_control_thread_is_reported_and_refuses_mutations() {
+    let s = Server::start("rrr3");
+    let (code, doc) = s.call("POST", "/api/faults", Some(json!({"fault": "panic"})));
+    assert_eq!(code, 201, "{doc}");
+    let st = wait_status(&s, 3.0, |st| st["loop"]["alive"] == false);
+    assert_eq!(st["loop"]["alive"], false, "{st}");
+    assert_eq!(st["state"], "fault");
+    assert!(st["fault"]
+        .as_str()
+        .unwrap()
+        .contains("control thread stopped"));
+    for (m, p, b) in [
+        ("PUT", "/api/gains", Some(json!({"dual": {"kp": 50}}))),
+        ("PUT", "/api/strategy", Some(json!({"strategy": "single"}))),
+        ("POST", "/api/reset", None),
+        ("POST", "/api/estop", None),
+        (
+            "POST",
+            "/api/run",
+            Some(json!({"trajectory": "circle:radius_mm=40,speed_mm_s=21"})),
+        ),
+    ] {
+        let (code, doc) = s.call(m, p, b);
+        assert_error(code, &doc, 503, "control_down");
+    }
+    // Reads still work.
+    assert_eq!(s.get("/api/health")["status"], "ok");
+}
