@@ -108,21 +108,20 @@ impl Trajectory {
     }
 
     /// The pose at time `t` (s), linearly interpolated and held at both ends.
+    ///
+    /// Total: any `t` gives a pose. Times before the start (negative, `-inf`) give the first
+    /// sample, times at or after the end (`+inf`, `1e300`) the last; **NaN counts as the start**
+    /// (a time that means nothing must not move the setpoint). A trajectory built by hand with
+    /// no samples gives the origin; one with a sample period that is not a positive finite
+    /// number holds its first sample. See [`grid_position`].
     pub fn at(&self, t: f64) -> [f64; 3] {
-        let n = self.samples.len();
-        if n == 0 {
+        if self.samples.is_empty() {
             return [0.0; 3];
         }
-        if t.is_nan() || t <= 0.0 {
-            return self.samples[0];
+        let (i, f) = grid_position(self.samples.len(), self.dt, t);
+        if f == 0.0 {
+            return self.samples[i];
         }
-        let x = t / self.dt;
-        let k = x.floor();
-        let i = k as usize;
-        if i + 1 >= n {
-            return self.samples[n - 1];
-        }
-        let f = x - k;
         let (a, b) = (self.samples[i], self.samples[i + 1]);
         [
             a[0] + f * (b[0] - a[0]),
@@ -131,10 +130,50 @@ impl Trajectory {
         ]
     }
 
-    /// Whether `t` lies in the metrics window.
+    /// `t` saturated onto the trajectory's time line `[0, duration]`, NaN as 0: the time that
+    /// [`Trajectory::at`] and [`Trajectory::in_measure`] actually use.
+    pub fn clamp_time(&self, t: f64) -> f64 {
+        if t.is_nan() {
+            0.0
+        } else {
+            t.clamp(0.0, self.duration().max(0.0))
+        }
+    }
+
+    /// Whether `t` lies in the metrics window, with `t` saturated as in
+    /// [`Trajectory::clamp_time`] (NaN is the start, `+inf` the end).
     pub fn in_measure(&self, t: f64) -> bool {
+        let t = self.clamp_time(t);
         t >= self.measure.0 && t <= self.measure.1
     }
+}
+
+/// Where time `t` (s) falls on a grid of `n` samples `dt` apart from 0: `(i, f)` with the point
+/// `f` of the way from sample `i` to sample `i + 1`, `0 ≤ f < 1`, and `i + 1 < n` whenever
+/// `f > 0`. Saturates: `t ≤ 0`, `-inf` and **NaN** give `(0, 0)`; `t` at or beyond the last
+/// sample, `+inf` included, gives `(n − 1, 0)`; `n < 2` or a `dt` that is not a positive finite
+/// number gives `(0, 0)`. Never panics, so a time from a malformed sensor datagram cannot
+/// index out of bounds. Does not allocate.
+pub fn grid_position(n: usize, dt: f64, t: f64) -> (usize, f64) {
+    if n < 2 || !(dt > 0.0 && dt.is_finite()) {
+        return (0, 0.0);
+    }
+    let x = t / dt;
+    // `!(x > 0)` catches NaN as well as the start and before.
+    if !(x > 0.0) {
+        return (0, 0.0);
+    }
+    let last = n - 1;
+    if x >= last as f64 {
+        return (last, 0.0);
+    }
+    let k = x.floor();
+    // 0 <= k < last, so the cast is exact and in range.
+    let i = (k as usize).min(last);
+    if i >= last {
+        return (last, 0.0);
+    }
+    (i, x - k)
 }
 
 /// Why a trajectory could not be made. Every message is a sentence for a user.
@@ -204,6 +243,102 @@ mod tests {
         assert_eq!(tr.at(0.75), [1.5, 3.0, 4.5]);
         assert_eq!(tr.at(5.0), [2.0, 4.0, 6.0]);
         assert_eq!(tr.at(f64::NAN), [0.0; 3]);
+    }
+
+    /// A malformed sensor datagram can carry any time at all: every lookup saturates to the
+    /// ends instead of indexing out of bounds (NaN counts as the start).
+    #[test]
+    fn time_lookups_saturate_for_any_time() {
+        let tr = line();
+        let start = [0.0; 3];
+        let end = [2.0, 4.0, 6.0];
+        for t in [
+            f64::NAN,
+            -f64::NAN,
+            f64::NEG_INFINITY,
+            -1e300,
+            f64::MIN,
+            -0.0,
+            0.0,
+        ] {
+            assert_eq!(tr.at(t), start, "{t}");
+        }
+        for t in [
+            1.0,
+            1.0 + 1e-12,
+            1e6,
+            1e19,
+            1.8446744073709552e19,
+            1e300,
+            f64::MAX,
+            f64::INFINITY,
+        ] {
+            assert_eq!(tr.at(t), end, "{t}");
+        }
+        // The metrics window (0, 1] of the whole line: the saturated time decides.
+        let mut window = tr.clone();
+        window.measure = (0.25, 0.75);
+        assert!(!window.in_measure(f64::NAN));
+        assert!(!window.in_measure(f64::INFINITY));
+        assert!(window.in_measure(0.5));
+        assert!(
+            tr.in_measure(f64::NAN),
+            "NaN is the start, inside a window from 0"
+        );
+        assert!(
+            tr.in_measure(f64::INFINITY),
+            "inf is the end, inside a window to the end"
+        );
+        assert!(tr.in_measure(-5.0));
+        // A single sample (or none, for a trajectory built by hand) is held at any time.
+        let one = Trajectory {
+            samples: vec![[1.0, 2.0, 3.0]],
+            ..tr.clone()
+        };
+        for t in [f64::NAN, f64::INFINITY, -1.0, 0.0, 0.3, 1e300] {
+            assert_eq!(one.at(t), [1.0, 2.0, 3.0]);
+        }
+        let none = Trajectory {
+            samples: vec![],
+            ..tr.clone()
+        };
+        assert_eq!(none.at(f64::INFINITY), [0.0; 3]);
+        // A bad sample period built by hand holds the start rather than dividing by zero.
+        for dt in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let odd = Trajectory { dt, ..tr.clone() };
+            for t in [f64::NAN, 0.5, f64::INFINITY] {
+                let p = odd.at(t);
+                assert!(p == start || p == end, "dt {dt}, t {t}: {p:?}");
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config {
+            cases: 1000,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x7e57_0001),
+            failure_persistence: None,
+            ..proptest::test_runner::Config::default()
+        })]
+
+        /// Any bit pattern as a time (NaN, infinities, subnormals, huge) gives a pose inside
+        /// the samples' bounds, the one at the saturated time.
+        #[test]
+        fn at_is_total_and_bounded(bits in proptest::prelude::any::<u64>(), scale in -3i32..3) {
+            let tr = line();
+            let t = f64::from_bits(bits);
+            let t2 = t * 10f64.powi(-300 * scale.signum());
+            for t in [t, t2] {
+                let p = tr.at(t);
+                proptest::prop_assert_eq!(p, tr.at(tr.clamp_time(t)));
+                for (i, hi) in [2.0, 4.0, 6.0].into_iter().enumerate() {
+                    proptest::prop_assert!(p[i] >= 0.0 && p[i] <= hi, "{} -> {:?}", t, p);
+                }
+                let (k, f) = grid_position(tr.samples.len(), tr.dt, t);
+                proptest::prop_assert!(k < tr.samples.len() && (0.0..1.0).contains(&f));
+                proptest::prop_assert!(f == 0.0 || k + 1 < tr.samples.len());
+            }
+        }
     }
 
     #[test]
