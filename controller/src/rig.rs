@@ -268,23 +268,21 @@ pub struct Plan {
 impl Plan {
     /// Desired task pose and joint targets at time `t` (s), linearly interpolated between
     /// samples (exact at the samples), held at both ends. Does not allocate.
+    ///
+    /// Total, as [`Trajectory::at`]: times before the start (and NaN) give the first sample,
+    /// times at or after the end (`+inf` included) the last; a plan without joints gives zero
+    /// joints. Never indexes out of bounds, whatever time a malformed datagram carries.
     pub fn setpoint(&self, t: f64) -> ([f64; 3], [f64; 3]) {
-        let n = self.joints.len();
-        let x = t / self.traj.dt;
-        if n == 0 || x.is_nan() || x <= 0.0 {
-            return (
-                self.traj.at(0.0),
-                self.joints.first().copied().unwrap_or_default(),
-            );
+        let x = self.traj.at(t);
+        let (i, f) = trajectories::grid_position(self.joints.len(), self.traj.dt, t);
+        let Some(&a) = self.joints.get(i) else {
+            return (x, [0.0; 3]);
+        };
+        if f == 0.0 {
+            return (x, a);
         }
-        let k = x.floor();
-        let i = k as usize;
-        if i + 1 >= n {
-            return (self.traj.at(t), self.joints[n - 1]);
-        }
-        let f = x - k;
-        let (a, b) = (self.joints[i], self.joints[i + 1]);
-        (self.traj.at(t), [0, 1, 2].map(|j| a[j] + f * (b[j] - a[j])))
+        let b = self.joints.get(i + 1).copied().unwrap_or(a);
+        (x, [0, 1, 2].map(|j| a[j] + f * (b[j] - a[j])))
     }
 }
 
@@ -317,6 +315,42 @@ mod tests {
             );
             assert!(k.plan(&tr).is_ok());
         }
+    }
+
+    /// A sample time from a malformed datagram (NaN, ±inf, huge) must not index out of bounds:
+    /// the setpoint saturates to the plan's ends, NaN to the start.
+    #[test]
+    fn setpoint_saturates_for_any_time() {
+        let k = Kinematics::nominal(RigKind::Mapaman);
+        let plan = k
+            .plan(&build(
+                RigKind::Mapaman,
+                "sine:axis=roll_deg,amplitude=5,freq_hz=1,cycles=1",
+            ))
+            .unwrap();
+        let n = plan.joints.len();
+        let start = (plan.traj.samples[0], plan.joints[0]);
+        let end = (plan.traj.samples[n - 1], plan.joints[n - 1]);
+        for t in [f64::NAN, f64::NEG_INFINITY, -1e300, -1.0, 0.0] {
+            assert_eq!(plan.setpoint(t), start, "{t}");
+        }
+        for t in [
+            plan.traj.duration(),
+            1e6,
+            1e19,
+            1e300,
+            f64::MAX,
+            f64::INFINITY,
+        ] {
+            assert_eq!(plan.setpoint(t), end, "{t}");
+        }
+        // A plan built by hand with fewer joints than samples, or none, still answers.
+        let mut short = plan.clone();
+        short.joints.truncate(10);
+        assert_eq!(short.setpoint(f64::INFINITY).1, plan.joints[9]);
+        assert_eq!(short.setpoint(0.5).1, plan.joints[9]);
+        short.joints.clear();
+        assert_eq!(short.setpoint(f64::INFINITY).1, [0.0; 3]);
     }
 
     #[test]
