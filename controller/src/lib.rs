@@ -6,6 +6,7 @@
 
 #![warn(missing_docs)]
 
+pub mod limits;
 pub mod live;
 pub mod mapaman;
 pub mod math;

@@ -1,6 +1,6 @@
 //! The two rigs behind one enum: names, task axes, strategies, nominal kinematics.
 
-use crate::{mapaman, rrr3, KinError};
+use crate::{limits, mapaman, rrr3, KinError};
 use trajectories::{Axis, TaskFrame, Trajectory, Unit};
 
 /// Which rig.
@@ -209,6 +209,16 @@ impl Kinematics {
     /// Checks every sample of a trajectory and plans it: the error names the first offending
     /// time and axis; the plan carries the joint targets of every sample, so that no control
     /// tick has to solve the inverse kinematics of the desired pose again.
+    ///
+    /// Besides the workspace (every pose reachable, away from singularities, no branch flip),
+    /// the planned joints are checked against the live loop's limits ([`crate::limits`]), so
+    /// that a plan the loop would fault on is refused before it starts: the joint ranges, the
+    /// joint rate limit, and an estimate of the following error
+    /// ([`crate::limits::FollowingEstimate`]) against the following-error limit. Rates and
+    /// accelerations are central differences over ±10 ms ([`MOTION_WINDOW_S`]), the inner
+    /// loop's time scale, with the trajectory held at rest before its start and after its end
+    /// (as the loop holds it); so a sharp step counts as the fast move it is, while the corners
+    /// of a linearly interpolated CSV file do not count as spikes.
     pub fn plan(&self, tr: &Trajectory) -> Result<Plan, PathError> {
         let mut joints = Vec::with_capacity(tr.samples.len());
         let frame = self.kind().frame();
@@ -246,12 +256,88 @@ impl Kinematics {
             prev = Some(th);
             joints.push(th);
         }
+        check_motion(self.kind(), tr, &joints)?;
         Ok(Plan {
             kind: self.kind(),
             traj: tr.clone(),
             joints,
         })
     }
+}
+
+/// Half-width of the window over which [`Kinematics::plan`] takes a plan's joint rates and
+/// accelerations, s.
+pub const MOTION_WINDOW_S: f64 = 0.010;
+
+/// Checks planned joints against the live loop's joint ranges, rate limit and (estimated)
+/// following-error limit; the error names the first offending time and joint.
+fn check_motion(kind: RigKind, tr: &Trajectory, joints: &[[f64; 3]]) -> Result<(), PathError> {
+    let n = joints.len();
+    if n == 0 {
+        return Ok(());
+    }
+    let dt = tr.dt;
+    let ranges = limits::joint_ranges(kind);
+    let estimate = limits::FollowingEstimate::for_rig(kind);
+    let h = ((MOTION_WINDOW_S / dt).round() as usize).max(1);
+    let deg = |r: f64| r.to_degrees();
+    for k in 0..n {
+        let t_s = k as f64 * dt;
+        let (before, now, after) = (
+            joints[k.saturating_sub(h)],
+            joints[k],
+            joints[(k + h).min(n - 1)],
+        );
+        for j in 0..3 {
+            let joint = format!("joint {}", j + 1);
+            let (lo, hi) = ranges[j];
+            if now[j] < lo || now[j] > hi {
+                return Err(PathError {
+                    t_s,
+                    axis: joint,
+                    reason: format!(
+                        "the joint would reach {:.1}°, outside its range [{:.1}°, {:.1}°]",
+                        deg(now[j]),
+                        deg(lo),
+                        deg(hi)
+                    ),
+                });
+            }
+            let rate = (after[j] - before[j]) / (2.0 * h as f64 * dt);
+            let accel = (after[j] - 2.0 * now[j] + before[j]) / (h as f64 * dt).powi(2);
+            if rate.abs() > limits::JOINT_RATE {
+                return Err(PathError {
+                    t_s,
+                    axis: joint,
+                    reason: format!(
+                        "the joint would move at {:.0}°/s, above the rate limit of {:.0}°/s; \
+                         slow the motion down (for a step: a smaller amplitude or a longer \
+                         rise_s)",
+                        deg(rate.abs()),
+                        deg(limits::JOINT_RATE)
+                    ),
+                });
+            }
+            let error = estimate.error(rate, accel);
+            if error > limits::FOLLOWING_ERROR {
+                return Err(PathError {
+                    t_s,
+                    axis: joint,
+                    reason: format!(
+                        "moving at {:.0}°/s and accelerating at {:.0}°/s², the joint would lag \
+                         its target by an estimated {:.1}°, above the following-error limit of \
+                         {:.1}°; slow the motion down (for a step: a smaller amplitude or a \
+                         longer rise_s)",
+                        deg(rate.abs()),
+                        deg(accel.abs()),
+                        deg(error),
+                        deg(limits::FOLLOWING_ERROR)
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A checked trajectory with the joint targets of its samples.
@@ -360,7 +446,10 @@ mod tests {
         let e = k.plan(&tr).unwrap_err();
         assert!(e.t_s > 0.0 && e.axis.contains("x_mm"), "{e}");
         let k = Kinematics::nominal(RigKind::Mapaman);
-        let tr = build(RigKind::Mapaman, "step:axis=heave_mm,amplitude=35,hold_s=1");
+        let tr = build(
+            RigKind::Mapaman,
+            "step:axis=heave_mm,amplitude=35,hold_s=1,rise_s=0",
+        );
         let e = k.plan(&tr).unwrap_err();
         assert!((e.t_s - 0.5).abs() < 0.002, "{e}");
         assert!(e.reason.contains("heave_mm"), "{e}");
@@ -374,6 +463,98 @@ mod tests {
             "sine:axis=pitch_deg,amplitude=16,freq_hz=0.5",
         );
         assert!(k.plan(&tr).unwrap_err().to_string().contains("pitch_deg"));
+    }
+
+    #[test]
+    fn the_readme_trajectories_and_the_default_step_pass_the_motion_checks() {
+        let k = Kinematics::nominal(RigKind::Mapaman);
+        for seed in [0, 1, 3, 7, 11, 42, 1234] {
+            let tr = build(RigKind::Mapaman, &format!("bicycle8:seed={seed}"));
+            if let Err(e) = k.plan(&tr) {
+                panic!("bicycle8 seed {seed}: {e}");
+            }
+        }
+        for kind in RigKind::ALL {
+            let k = Kinematics::nominal(kind);
+            for axis in kind.frame().axes {
+                for spec in [
+                    format!("step:axis={}", axis.name),
+                    format!("sine:axis={}", axis.name),
+                    format!("sine:axis={},amplitude=8,freq_hz=0.3,cycles=4", axis.name),
+                ] {
+                    let tr = build(kind, &spec);
+                    if let Err(e) = k.plan(&tr) {
+                        panic!("{kind:?} {spec}: {e}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn too_sharp_steps_are_refused_before_they_start() {
+        let k = Kinematics::nominal(RigKind::Mapaman);
+        // The sharp step of one sample: far above the rate limit, named at its edge.
+        let e = k
+            .plan(&build(RigKind::Mapaman, "step:rise_s=0"))
+            .unwrap_err();
+        assert_eq!(e.axis, "joint 2", "{e}");
+        assert!((e.t_s - 0.49).abs() < 0.002, "{e}");
+        assert!(e.reason.contains("above the rate limit of 172°/s"), "{e}");
+        assert!(
+            e.to_string().starts_with("at t = 0.490 s (joint 2): "),
+            "{e}"
+        );
+        // Below the rate limit but too fast to follow within 5°.
+        let e = k
+            .plan(&build(RigKind::Mapaman, "step:amplitude=5,rise_s=0.1"))
+            .unwrap_err();
+        assert!(e.reason.contains("following-error limit of 5.0°"), "{e}");
+        assert!((0.5..0.6).contains(&e.t_s), "{e}");
+        // The same step, slower, is fine; so is a small sharp one.
+        assert!(k
+            .plan(&build(RigKind::Mapaman, "step:amplitude=5,rise_s=0.2"))
+            .is_ok());
+        assert!(k
+            .plan(&build(RigKind::Mapaman, "step:amplitude=0.5,rise_s=0"))
+            .is_ok());
+        let k = Kinematics::nominal(RigKind::Rrr3);
+        let e = k.plan(&build(RigKind::Rrr3, "step:rise_s=0")).unwrap_err();
+        assert!(e.reason.contains("following-error limit"), "{e}");
+    }
+
+    #[test]
+    fn motion_checks_name_the_joint_and_what_was_exceeded() {
+        let kind = RigKind::Rrr3;
+        let tr = build(kind, "sine:axis=x_mm,amplitude=1,freq_hz=0.1,cycles=1");
+        let k = Kinematics::nominal(kind);
+        let plan = k.plan(&tr).unwrap();
+        // Joint 3 drifts slowly (10°/s) beyond its range: 100° from home after 10 s.
+        let (_, hi) = limits::joint_ranges(kind)[2];
+        let mut joints = plan.joints.clone();
+        for (i, j) in joints.iter_mut().enumerate() {
+            j[2] += i as f64 * tr.dt * 10f64.to_radians();
+        }
+        let e = check_motion(kind, &tr, &joints).unwrap_err();
+        assert_eq!(e.axis, "joint 3");
+        assert!(e.reason.contains("outside its range"), "{e}");
+        assert!(joints[(e.t_s / tr.dt).round() as usize][2] > hi);
+        assert!(joints[(e.t_s / tr.dt).round() as usize - 1][2] <= hi);
+        // Joint 1 jumps 0.1 rad at 0.5 s: 5 rad/s over the ±10 ms window, above the rate limit,
+        // seen as soon as the window reaches the jump.
+        let mut joints = plan.joints.clone();
+        for j in joints.iter_mut().skip(500) {
+            j[0] += 0.1;
+        }
+        let e = check_motion(kind, &tr, &joints).unwrap_err();
+        assert_eq!(e.axis, "joint 1");
+        assert!((e.t_s - 0.49).abs() < 1e-9, "{e}");
+        assert!(
+            e.reason.contains("286°/s, above the rate limit of 172°/s"),
+            "{e}"
+        );
+        // The plan itself passes.
+        assert_eq!(check_motion(kind, &tr, &plan.joints), Ok(()));
     }
 
     #[test]

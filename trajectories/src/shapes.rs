@@ -151,26 +151,50 @@ pub(crate) fn sine(
 /// Time at home before a step, s.
 pub(crate) const STEP_LEAD_S: f64 = 0.5;
 
-/// A step on one axis: home for 0.5 s, `home + A` for `hold_s`, then home again for `hold_s`.
-/// The edges fall on whole samples. Metrics over the whole trajectory.
+/// Quintic (minimum-jerk) time scaling `s = 10u³ − 15u⁴ + 6u⁵`, clamped to `[0, 1]` outside
+/// `u ∈ [0, 1]`: zero rate and zero acceleration at both ends, bounded jerk (peak rate
+/// `1.875/T`, peak acceleration `5.77/T²`, peak jerk `60/T³` for a transition of `T`).
+/// NaN counts as 0.
+pub(crate) fn quintic(u: f64) -> f64 {
+    let u = if u.is_nan() { 0.0 } else { u.clamp(0.0, 1.0) };
+    u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+}
+
+/// A step on one axis: home for 0.5 s, then up by `amplitude`, held, and back home. Each edge
+/// is a minimum-jerk transition of `rise_s` ([`quintic`]); `rise_s = 0` gives the sharp step
+/// of one sample. The up edge starts at 0.5 s, the down edge `hold_s` later, and the
+/// trajectory ends `hold_s` after that, at home (so a step lasts `0.5 + 2·hold_s` s whatever
+/// its rise). The caller guarantees `0 ≤ rise_s ≤ hold_s`. Edges fall on whole samples.
+/// Metrics over the whole trajectory.
 pub(crate) fn step(
     frame: &TaskFrame,
     axis: usize,
     amplitude: f64,
     hold_s: f64,
+    rise_s: f64,
     name: String,
 ) -> Trajectory {
     let lead = (STEP_LEAD_S / SAMPLE_DT).round() as usize;
     let hold = ((hold_s / SAMPLE_DT).round() as usize).max(1);
-    let mut up = frame.home;
-    up[axis] += amplitude;
+    let rise = ((rise_s / SAMPLE_DT).round() as usize).min(hold);
+    // How far up the edge starting at sample `from` is at sample `k`: 0 before, 1 after.
+    let edge = |k: usize, from: usize| -> f64 {
+        if k < from {
+            0.0
+        } else if rise == 0 {
+            1.0
+        } else {
+            quintic((k - from) as f64 / rise as f64)
+        }
+    };
     let samples: Vec<[f64; 3]> = (0..=lead + 2 * hold)
         .map(|k| {
-            if (lead..lead + hold).contains(&k) {
-                up
-            } else {
-                frame.home
+            let mut p = frame.home;
+            let up = edge(k, lead) - edge(k, lead + hold);
+            if up != 0.0 {
+                p[axis] += amplitude * up;
             }
+            p
         })
         .collect();
     let end = (samples.len() - 1) as f64 * SAMPLE_DT;
@@ -346,9 +370,9 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn step_holds_then_returns_home() {
+    fn sharp_step_holds_then_returns_home() {
         let frame = mapaman();
-        let tr = step(&frame, 2, 0.005, 2.0, "st".into());
+        let tr = step(&frame, 2, 0.005, 2.0, 0.0, "st".into());
         assert_eq!(tr.samples.len(), 4501);
         assert!((tr.duration() - 4.5).abs() < 1e-12);
         assert_eq!(tr.samples[499], frame.home);
@@ -356,5 +380,52 @@ pub(crate) mod tests {
         assert_eq!(tr.samples[2499], [0.0, 0.0, 0.225]);
         assert_eq!(tr.samples[2500], frame.home);
         assert_at_rest(&tr, frame.home, frame.home, 0.0);
+    }
+
+    #[test]
+    fn smooth_step_rises_with_bounded_rate_and_acceleration() {
+        let frame = mapaman();
+        let (a, rise) = (0.1, 0.25);
+        let tr = step(&frame, 0, a, 2.0, rise, "st".into());
+        assert_eq!(
+            tr.samples.len(),
+            4501,
+            "the rise does not change the duration"
+        );
+        assert_eq!(tr.samples[500], frame.home);
+        assert!(
+            (tr.samples[625][0] - 0.05).abs() < 1e-12,
+            "half-way at half the rise"
+        );
+        assert_eq!(tr.samples[750][0], a);
+        assert_eq!(tr.samples[2500][0], a);
+        assert!((tr.samples[2625][0] - 0.05).abs() < 1e-12);
+        assert_eq!(tr.samples[2750], frame.home);
+        assert_at_rest(&tr, frame.home, frame.home, 0.0);
+        // Peak rate 1.875 A/T and peak acceleration 5.77 A/T² (10/√3 A/T²).
+        let v: Vec<f64> = tr
+            .samples
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]) / tr.dt)
+            .collect();
+        let peak_v = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!((peak_v / (1.875 * a / rise) - 1.0).abs() < 1e-3, "{peak_v}");
+        let peak_a = v
+            .windows(2)
+            .map(|w| ((w[1] - w[0]) / tr.dt).abs())
+            .fold(0.0, f64::max);
+        let want = 10.0 / 3f64.sqrt() * a / (rise * rise);
+        assert!((peak_a / want - 1.0).abs() < 1e-2, "{peak_a} vs {want}");
+        // The other axes stay at home.
+        assert!(tr.samples.iter().all(|p| p[1] == 0.0 && p[2] == 0.22));
+    }
+
+    #[test]
+    fn quintic_has_the_right_ends() {
+        assert_eq!(quintic(f64::NAN), 0.0);
+        assert_eq!(quintic(-1.0), 0.0);
+        assert_eq!(quintic(0.5), 0.5);
+        assert_eq!(quintic(1.0), 1.0);
+        assert_eq!(quintic(7.0), 1.0);
     }
 }

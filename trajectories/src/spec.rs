@@ -31,7 +31,8 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
     (
         "step",
-        "any rig: a step on one axis, held, then back home (axis, amplitude, hold_s)",
+        "any rig: a step on one axis with minimum-jerk edges, held, then back home \
+         (axis, amplitude, hold_s, rise_s)",
     ),
 ];
 
@@ -51,6 +52,12 @@ const SINE_FREQ_HZ: f64 = 0.2;
 const SINE_CYCLES: f64 = 3.0;
 const STEP_AMPLITUDE: f64 = 5.0;
 const STEP_HOLD_S: f64 = 2.0;
+/// Default rise (and fall) time of a step's minimum-jerk edges, s: short against the 2 s hold
+/// and the papers' step tests, long enough that the default step keeps inside the rigs' rate
+/// and following-error limits on every strategy (`controller/tests/step_default.rs`).
+const STEP_RISE_S: f64 = 0.3;
+/// Longest rise of a step's edges, s.
+const MAX_RISE_S: f64 = 10.0;
 /// Largest |amplitude| of a sine or step, in the axis' edge unit.
 const MAX_AMPLITUDE: f64 = 1000.0;
 
@@ -94,6 +101,8 @@ pub enum Spec {
         cycles: f64,
     },
     /// A step on one axis: home for 0.5 s, `home + amplitude` for `hold_s`, home for `hold_s`.
+    /// Each edge is a minimum-jerk (quintic) transition of `rise_s` that starts where the sharp
+    /// step's edge would be: still a step response test, but one the rig can follow.
     Step {
         /// Axis name, e.g. `heave_mm`; empty means the rig's first axis (the default).
         axis: String,
@@ -101,6 +110,9 @@ pub enum Spec {
         amplitude: f64,
         /// Time held up and then back at home, s, in (0, 600]. Default 2.
         hold_s: f64,
+        /// Duration of each edge, s, in [0, 10] and at most `hold_s`; 0 is the sharp step of
+        /// one sample. Default 0.3.
+        rise_s: f64,
     },
     /// A CSV trajectory file (format in [`crate::from_csv`]).
     File {
@@ -136,7 +148,7 @@ impl Kind {
             Kind::Bicycle8 => &["seed", "duration_s"],
             Kind::Circle => &["radius_mm", "speed_mm_s", "approach_s", "dwell_s"],
             Kind::Sine => &["axis", "amplitude", "freq_hz", "cycles"],
-            Kind::Step => &["axis", "amplitude", "hold_s"],
+            Kind::Step => &["axis", "amplitude", "hold_s", "rise_s"],
             Kind::File => &["path"],
         }
     }
@@ -198,6 +210,7 @@ impl Spec {
                 axis: axis_param(&given)?,
                 amplitude: number(&given, "amplitude", STEP_AMPLITUDE)?,
                 hold_s: number(&given, "hold_s", STEP_HOLD_S)?,
+                rise_s: number(&given, "rise_s", STEP_RISE_S)?,
             },
             Kind::File => Spec::File {
                 path: lookup(&given, "path").unwrap_or_default().to_string(),
@@ -257,12 +270,14 @@ impl Spec {
                 axis,
                 amplitude,
                 hold_s,
+                rise_s,
             } => {
                 if !axis.is_empty() {
                     put("axis", axis.clone());
                 }
                 put("amplitude", amplitude.to_string());
                 put("hold_s", hold_s.to_string());
+                put("rise_s", rise_s.to_string());
             }
             Spec::File { path } => put("path", path.clone()),
         }
@@ -335,10 +350,23 @@ impl Spec {
                 axis,
                 amplitude,
                 hold_s,
+                rise_s,
             } => {
                 check_axis_name(axis)?;
                 check_amplitude(*amplitude)?;
-                within("hold_s", *hold_s, Lower::Open(0.0), 600.0, "s")
+                within("hold_s", *hold_s, Lower::Open(0.0), 600.0, "s")?;
+                within("rise_s", *rise_s, Lower::Closed(0.0), MAX_RISE_S, "s")?;
+                if rise_s <= hold_s {
+                    Ok(())
+                } else {
+                    Err(param(
+                        "rise_s",
+                        format!(
+                            "{rise_s} s is longer than hold_s ({hold_s} s); an edge must end \
+                             before the next one starts"
+                        ),
+                    ))
+                }
             }
             Spec::File { path } => {
                 if path.is_empty() {
@@ -404,10 +432,11 @@ impl Spec {
                 axis,
                 amplitude,
                 hold_s,
+                rise_s,
             } => {
                 let i = axis_index(frame, axis)?;
                 let amplitude = frame.axes[i].unit.to_si(*amplitude);
-                Ok(shapes::step(frame, i, amplitude, *hold_s, name))
+                Ok(shapes::step(frame, i, amplitude, *hold_s, *rise_s, name))
             }
             Spec::File { path } => from_csv(&read_file(path)?, frame, &name),
         }
@@ -481,6 +510,7 @@ impl fmt::Display for Spec {
                 (Spec::Sine { .. }, "cycles") => !is_default(SINE_CYCLES),
                 (Spec::Step { .. }, "amplitude") => !is_default(STEP_AMPLITUDE),
                 (Spec::Step { .. }, "hold_s") => !is_default(STEP_HOLD_S),
+                (Spec::Step { .. }, "rise_s") => !is_default(STEP_RISE_S),
                 _ => true,
             }
         });
@@ -740,7 +770,8 @@ mod tests {
             Spec::Step {
                 axis: String::new(),
                 amplitude: 5.0,
-                hold_s: 2.0
+                hold_s: 2.0,
+                rise_s: 0.3
             }
         );
     }
@@ -838,6 +869,10 @@ mod tests {
             ("step:hold_s=0", "hold_s"),
             ("step:hold_s=601", "hold_s"),
             ("step:freq_hz=1", "freq_hz"),
+            ("step:rise_s=-0.1", "rise_s"),
+            ("step:rise_s=10.5,hold_s=20", "rise_s"),
+            ("step:rise_s=1.5,hold_s=1", "rise_s"),
+            ("step:rise_s=nan", "rise_s"),
         ] {
             check_param_error(s, key);
         }
@@ -907,7 +942,7 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "trajectory parameter `radius_mm`: is not a parameter of `step`; its parameters \
-             are axis, amplitude, hold_s"
+             are axis, amplitude, hold_s, rise_s"
         );
         // kind() and params() invert from_params, defaults included.
         for s in [
@@ -945,6 +980,8 @@ mod tests {
                 "sine:amplitude=-3,cycles=2.5",
             ),
             ("step:hold_s=1,axis=heave_mm", "step:axis=heave_mm,hold_s=1"),
+            ("step:rise_s=0.3,hold_s=2", "step"),
+            ("step:rise_s=0,amplitude=2", "step:amplitude=2,rise_s=0"),
             ("step", "step"),
             ("file:x,y.csv", "file:x,y.csv"),
         ] {
@@ -1066,6 +1103,19 @@ mod tests {
                 axis: String::new(),
                 amplitude: f64::NEG_INFINITY,
                 hold_s: 1.0,
+                rise_s: 0.0,
+            },
+            Spec::Step {
+                axis: String::new(),
+                amplitude: 1.0,
+                hold_s: 1.0,
+                rise_s: 1.5,
+            },
+            Spec::Step {
+                axis: String::new(),
+                amplitude: 1.0,
+                hold_s: 1.0,
+                rise_s: f64::NAN,
             },
             Spec::File {
                 path: String::new(),
@@ -1085,7 +1135,9 @@ mod tests {
             ("sine:cycles=5e-324,freq_hz=20", mapaman()),
             ("sine:cycles=0.001,freq_hz=20", mapaman()),
             ("sine:amplitude=-1000,freq_hz=20,cycles=100", rrr3()),
-            ("step:hold_s=5e-324,amplitude=1000", mapaman()),
+            ("step:hold_s=5e-324,amplitude=1000,rise_s=0", mapaman()),
+            ("step:hold_s=0.0015,rise_s=0.0015,amplitude=1000", mapaman()),
+            ("step:hold_s=600,rise_s=10", rrr3()),
             ("circle:radius_mm=5e-324", rrr3()),
             ("circle:approach_s=5e-324,dwell_s=0", rrr3()),
             (
@@ -1233,13 +1285,14 @@ mod tests {
                     freq_hz,
                     cycles
                 }),
-            (axis, -1000.0f64..=1000.0, 1e-3f64..=600.0).prop_map(|(axis, amplitude, hold_s)| {
-                Spec::Step {
+            (axis, -1000.0f64..=1000.0, 1e-3f64..=600.0, 0.0f64..=1.0).prop_map(
+                |(axis, amplitude, hold_s, f)| Spec::Step {
                     axis,
                     amplitude,
                     hold_s,
+                    rise_s: (f * hold_s).min(10.0),
                 }
-            }),
+            ),
             "[^\\s][ -~]{0,30}".prop_map(|path| Spec::File { path }),
         ]
     }
