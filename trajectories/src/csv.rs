@@ -208,12 +208,28 @@ fn csv_error(line: usize, message: String) -> TrajectoryError {
     TrajectoryError::Csv { line, message }
 }
 
-/// `s`, cut to [`QUOTE_CHARS`] characters (with `...`) so that messages stay readable.
+/// `s` as it is quoted in an error message: control characters escaped (`\0`, `\n`,
+/// `\u{1b}`), so that user text can neither split the message nor send escape sequences to a
+/// terminal, then cut to [`QUOTE_CHARS`] characters (with `...`) so that messages stay
+/// readable.
 pub(crate) fn quote(s: &str) -> String {
-    match s.char_indices().nth(QUOTE_CHARS) {
-        Some((cut, _)) => format!("{}...", &s[..cut]),
-        None => s.to_string(),
+    let mut out = String::new();
+    let mut shown = 0;
+    for c in s.chars() {
+        if shown >= QUOTE_CHARS {
+            out.push_str("...");
+            break;
+        }
+        if c.is_control() {
+            let escaped = c.escape_debug();
+            shown += escaped.len();
+            out.extend(escaped);
+        } else {
+            shown += 1;
+            out.push(c);
+        }
     }
+    out
 }
 
 /// Writes `tr` as CSV for `frame` in the format [`from_csv`] reads: the header, then every
@@ -435,6 +451,26 @@ mod tests {
         );
     }
 
+    /// Found by the property tests (and the fuzz targets): a header or a value with a control
+    /// character was echoed raw into the error message, so an ESC sequence reached the
+    /// user's terminal and a NUL or line break split the message.
+    #[test]
+    fn errors_escape_control_characters() {
+        assert_eq!(quote("a\u{1b}[31mb\0c\r\n"), "a\\u{1b}[31mb\\0c\\r\\n");
+        assert_eq!(quote("tab\there é"), "tab\\there é");
+        let e = from_csv("\0", &mapaman(), "x").unwrap_err().to_string();
+        assert!(e.ends_with("found `\\0`"), "{e}");
+        let e = from_csv(&format!("{HEADER}0,\u{1b}[2J,0,220\n"), &mapaman(), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`\\u{1b}[2J` is not a number"), "{e}");
+        assert!(!e.chars().any(char::is_control));
+        // Cut after the escaping, still on a char boundary.
+        let long = "\u{7}".repeat(100);
+        assert!(quote(&long).ends_with("..."));
+        assert!(quote(&long).chars().count() <= QUOTE_CHARS + 3);
+    }
+
     #[test]
     fn quote_cuts_long_text_on_a_char_boundary() {
         assert_eq!(quote("abc"), "abc");
@@ -454,11 +490,49 @@ mod tests {
         ]
     }
 
+    /// The CSV parser's contract on any text, as the fuzz target `csv_parse` checks it: a
+    /// `Csv` error on a line of the text whose message is one sentence (no control
+    /// characters, bounded length), or a trajectory of finite samples that survives
+    /// `to_csv` → `from_csv`.
+    fn check_contract(text: &str, frame: &crate::TaskFrame) -> Result<(), TestCaseError> {
+        match from_csv(text, frame, "x") {
+            Err(e) => {
+                let TrajectoryError::Csv { line, message } = &e else {
+                    return Err(TestCaseError::fail(format!("not a CSV error: {e:?}")));
+                };
+                prop_assert!(*line >= 1 && *line <= text.lines().count().max(1));
+                prop_assert!(!message.is_empty());
+                let s = e.to_string();
+                prop_assert!(!s.chars().any(char::is_control), "{:?}", s);
+                prop_assert!(s.chars().count() < 400, "{:?}", s);
+            }
+            Ok(tr) => {
+                prop_assert!(tr.samples.len() >= 2);
+                prop_assert!(tr.samples.iter().flatten().all(|v| v.is_finite()));
+                prop_assert!(tr.measure.0 <= tr.measure.1);
+                prop_assert!(tr.measure.1 <= tr.duration() + 1e-9);
+                let back = from_csv(&to_csv(&tr, frame, 1), frame, "x");
+                prop_assert!(back.is_ok(), "{:?}", back);
+                let back = back.unwrap();
+                prop_assert_eq!(back.samples.len(), tr.samples.len());
+                for (a, b) in tr.samples.iter().zip(&back.samples) {
+                    for i in 0..3 {
+                        prop_assert!((a[i] - b[i]).abs() <= 1e-9 * a[i].abs().max(1.0));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
     proptest! {
+        #![proptest_config(crate::test_frames::proptest_config(512, 0xc5f_0001))]
+
         #[test]
         fn arbitrary_text_never_panics(text in "(?s).{0,400}") {
-            let _ = from_csv(&text, &mapaman(), "x");
-            let _ = from_csv(&format!("{HEADER}{text}"), &mapaman(), "x");
+            check_contract(&text, &mapaman())?;
+            check_contract(&format!("{HEADER}{text}"), &mapaman())?;
+            check_contract(&format!("t_s,x_mm,y_mm,alpha_deg\n{text}"), &rrr3())?;
         }
 
         #[test]
@@ -470,10 +544,7 @@ mod tests {
                 text.push_str(&row.join(","));
                 text.push('\n');
             }
-            if let Ok(tr) = from_csv(&text, &mapaman(), "x") {
-                prop_assert!(tr.samples.len() >= 2);
-                prop_assert!(tr.samples.iter().flatten().all(|v| v.is_finite()));
-            }
+            check_contract(&text, &mapaman())?;
         }
 
         #[test]

@@ -314,12 +314,7 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::test_runner::Config {
-            cases: 1000,
-            rng_seed: proptest::test_runner::RngSeed::Fixed(0x7e57_0001),
-            failure_persistence: None,
-            ..proptest::test_runner::Config::default()
-        })]
+        #![proptest_config(crate::test_frames::proptest_config(1000, 0x7e57_0001))]
 
         /// Any bit pattern as a time (NaN, infinities, subnormals, huge) gives a pose inside
         /// the samples' bounds, the one at the saturated time.

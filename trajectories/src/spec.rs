@@ -1297,12 +1297,89 @@ mod tests {
         ]
     }
 
+    /// An error is one sentence: no control characters, bounded length.
+    fn check_error(e: &TrajectoryError) -> Result<(), TestCaseError> {
+        let s = e.to_string();
+        prop_assert!(!s.is_empty());
+        prop_assert!(!s.chars().any(char::is_control), "{:?}", s);
+        prop_assert!(s.chars().count() < 400, "{:?}", s);
+        Ok(())
+    }
+
+    /// How long a spec's trajectory is, s (None for a file).
+    fn duration(spec: &Spec) -> Option<f64> {
+        Some(match spec {
+            Spec::Bicycle8 { duration_s, .. } => *duration_s,
+            Spec::Circle {
+                radius_mm,
+                speed_mm_s,
+                approach_s,
+                dwell_s,
+            } => approach_s + 2.0 * dwell_s + 2.0 * std::f64::consts::PI * radius_mm / speed_mm_s,
+            Spec::Sine {
+                freq_hz, cycles, ..
+            } => cycles / freq_hz,
+            Spec::Step { hold_s, .. } => 0.5 + 2.0 * hold_s,
+            Spec::File { .. } => return None,
+        })
+    }
+
+    /// The spec parser's contract, as the fuzz target `spec_parse` checks it: an error is a
+    /// sentence; a spec validates and round-trips through its text and its parameters; one
+    /// of at most `max_s` builds on both rigs' frames into finite samples starting at home.
+    fn check_contract(
+        parsed: Result<Spec, TrajectoryError>,
+        max_s: f64,
+    ) -> Result<(), TestCaseError> {
+        let spec = match parsed {
+            Ok(spec) => spec,
+            Err(e) => return check_error(&e),
+        };
+        prop_assert_eq!(spec.validate(), Ok(()));
+        let canonical = spec.to_string();
+        prop_assert_eq!(canonical.parse::<Spec>(), Ok(spec.clone()));
+        prop_assert_eq!(
+            Spec::from_params(spec.kind(), &spec.params()),
+            Ok(spec.clone())
+        );
+        if !duration(&spec).is_some_and(|d| d <= max_s) {
+            return Ok(());
+        }
+        for frame in [mapaman(), rrr3()] {
+            match spec.build(&frame) {
+                Err(e) => check_error(&e)?,
+                Ok(tr) => {
+                    prop_assert_eq!(&tr.name, &canonical);
+                    prop_assert!(tr.samples.len() >= 2);
+                    prop_assert!(tr.samples.iter().flatten().all(|v| v.is_finite()));
+                    prop_assert!(tr.measure.0 <= tr.measure.1);
+                    prop_assert!(tr.measure.1 <= tr.duration() + 1e-9);
+                    prop_assert_eq!(tr.samples[0], frame.home);
+                }
+            }
+        }
+        Ok(())
+    }
+
     proptest! {
+        #![proptest_config(crate::test_frames::proptest_config(512, 0x5bec_0001))]
+
         #[test]
         fn arbitrary_text_never_panics(s in "(?s).{0,200}") {
-            if let Ok(spec) = s.parse::<Spec>() {
-                prop_assert_eq!(spec.to_string().parse::<Spec>(), Ok(spec));
-            }
+            check_contract(s.parse::<Spec>(), 30.0)?;
+        }
+
+        #[test]
+        fn arbitrary_params_never_panic(
+            kind in prop::sample::select(vec!["bicycle8", "circle", "sine", "step", "file", "x"]),
+            params in prop::collection::vec(("(?s).{0,12}", "(?s).{0,12}"), 0..4)
+        ) {
+            check_contract(Spec::from_params(kind, &params), 30.0)?;
+        }
+
+        #[test]
+        fn near_miss_specs_build_within_bounds(s in spec_text()) {
+            check_contract(s.parse::<Spec>(), 20.0)?;
         }
 
         #[test]

@@ -45,3 +45,14 @@ pub(crate) fn rrr3() -> TaskFrame {
         home: [0.0, 0.0, 0.0],
     }
 }
+
+/// The property tests' configuration: `cases` cases from a fixed seed, so that every run of
+/// the test command checks the same inputs; no failure files written.
+pub(crate) fn proptest_config(cases: u32, seed: u64) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(seed),
+        failure_persistence: None,
+        ..proptest::test_runner::Config::default()
+    }
+}
