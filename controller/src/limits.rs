@@ -39,21 +39,24 @@ pub fn joint_ranges(kind: RigKind) -> [(f64, f64); 3] {
 
 /// How a planned trajectory's following error is estimated before it runs (see
 /// [`FollowingEstimate::error`]). The constants come from the inner loop every strategy
-/// shares (inner PD K_p = 70 V/rad, K_d = 0.10 V·s/rad, MODELS.md §4.2) and were checked
-/// against the simulated rigs on the live loop (`controller/tests/step_default.rs`,
-/// `rig::tests`): the estimate is above the largest following error seen.
+/// shares (inner PD K_p = 70 V/rad, K_d = 0.10 V·s/rad, MODELS.md §4.2) and from what the
+/// simulated rigs show on the live loop; the estimate is above the largest following error
+/// seen for the default step, bicycle8, the circles and the sines under every strategy
+/// (ARCHITECTURE.md, "Plan checks").
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowingEstimate {
-    /// Velocity lag, s: the inner loop's ramp error per unit rate. The motor's back-EMF damping
-    /// (≈ 1.09 N·m·s/rad at the output) over the loop's stiffness K_p·k_V (70 V/rad ×
-    /// 0.496 N·m/V ≈ 34.7 N·m/rad) is 0.031 s; doubled for the outer loops, friction and the
-    /// transient, which lags the steady ramp.
+    /// Velocity lag, s: the inner loop's ramp error per unit rate, the motor's back-EMF
+    /// damping (≈ 1.09 N·m·s/rad at the output) over the loop's stiffness K_p·k_V
+    /// (70 V/rad × 0.496 N·m/V ≈ 34.7 N·m/rad): 0.031 s.
     pub lag_s: f64,
     /// Acceleration lag, s²: the equivalent inertia (≈ 9.8e-3 kg·m², MODELS.md §4.2) over the
-    /// loop stiffness is 2.8e-4 s²; doubled for the same reasons.
+    /// same stiffness: 2.8e-4 s².
     pub lag_s2: f64,
-    /// Error present even at rest, rad: half the 1° backlash plus MaPaMan-I's gravity droop
-    /// through the inner loop (0.78 N·m / 34.7 N·m/rad ≈ 1.3°), rounded up to 2°.
+    /// Error present even at rest, rad. MaPaMan-I: half the 1° backlash plus the gravity
+    /// droop through the inner loop (0.78 N·m / 34.7 N·m/rad ≈ 1.3°), about 2° under the
+    /// single loop; 2.5° with a margin. 3-RRR: the dual loop's integral correction of the
+    /// mechanism errors, which the loop's check (motor encoder against the desired joint)
+    /// sees, up to 2.7° on the 80 mm circle at 42 mm/s; 3°.
     pub at_rest: f64,
 }
 

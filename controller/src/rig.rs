@@ -474,6 +474,37 @@ mod tests {
                 panic!("bicycle8 seed {seed}: {e}");
             }
         }
+        // The sines the CLI, server and live tests run.
+        for (kind, spec) in [
+            (
+                RigKind::Mapaman,
+                "sine:axis=roll_deg,amplitude=10,freq_hz=0.5,cycles=2",
+            ),
+            (
+                RigKind::Mapaman,
+                "sine:axis=roll_deg,amplitude=5,freq_hz=0.5,cycles=10",
+            ),
+            (
+                RigKind::Mapaman,
+                "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=2",
+            ),
+            (
+                RigKind::Rrr3,
+                "sine:axis=x_mm,amplitude=10,freq_hz=1,cycles=2",
+            ),
+            (
+                RigKind::Rrr3,
+                "sine:axis=y_mm,amplitude=5,freq_hz=1,cycles=1",
+            ),
+            (
+                RigKind::Rrr3,
+                "sine:axis=x_mm,amplitude=5,freq_hz=1,cycles=1",
+            ),
+        ] {
+            if let Err(e) = Kinematics::nominal(kind).plan(&build(kind, spec)) {
+                panic!("{kind:?} {spec}: {e}");
+            }
+        }
         for kind in RigKind::ALL {
             let k = Kinematics::nominal(kind);
             for axis in kind.frame().axes {
