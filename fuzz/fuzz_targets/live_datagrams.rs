@@ -93,7 +93,11 @@ fuzz_target!(|data: &[u8]| {
             State::Idle | State::Running | State::Paused | State::Fault | State::Estop
         ));
         if state == State::Fault {
-            let sentence = core.status().fault.map(|f| f.to_string()).unwrap_or_default();
+            let sentence = core
+                .status()
+                .fault
+                .map(|f| f.to_string())
+                .unwrap_or_default();
             assert!(sentence.ends_with('.'), "{sentence}");
             if !reset {
                 reset = true;

@@ -65,7 +65,10 @@ fuzz_target!(|data: &[u8]| {
     assert_eq!(spec.validate(), Ok(()));
     let canonical = spec.to_string();
     assert_eq!(canonical.parse::<Spec>().as_ref(), Ok(&spec), "{canonical}");
-    assert_eq!(Spec::from_params(spec.kind(), &spec.params()).as_ref(), Ok(&spec));
+    assert_eq!(
+        Spec::from_params(spec.kind(), &spec.params()).as_ref(),
+        Ok(&spec)
+    );
     let Some(d) = duration(&spec) else {
         return;
     };
@@ -79,10 +82,15 @@ fuzz_target!(|data: &[u8]| {
             Ok(tr) => {
                 assert_eq!(tr.name, canonical);
                 assert!(tr.samples.len() >= 2);
-                assert!(tr.samples.iter().flatten().all(|v| v.is_finite()), "{canonical}");
+                assert!(
+                    tr.samples.iter().flatten().all(|v| v.is_finite()),
+                    "{canonical}"
+                );
                 assert!(tr.measure.0 <= tr.measure.1 && tr.measure.1 <= tr.duration() + 1e-9);
                 assert_eq!(tr.samples[0], frame.home, "{canonical} starts at home");
-                let _ = Kinematics::nominal(kind).plan(&tr).map_err(|e| e.to_string());
+                let _ = Kinematics::nominal(kind)
+                    .plan(&tr)
+                    .map_err(|e| e.to_string());
             }
         }
     }

@@ -159,8 +159,8 @@ pub fn grid_position(n: usize, dt: f64, t: f64) -> (usize, f64) {
         return (0, 0.0);
     }
     let x = t / dt;
-    // `!(x > 0)` catches NaN as well as the start and before.
-    if !(x > 0.0) {
+    // NaN, the start and before.
+    if x.is_nan() || x <= 0.0 {
         return (0, 0.0);
     }
     let last = n - 1;
