@@ -917,6 +917,31 @@ mod tests {
             .contains("known kinds: bicycle8, circle, sine, step, file"));
     }
 
+    /// Found by the property tests (`arbitrary_text_never_panics`,
+    /// `arbitrary_params_never_panic`): user text with control characters was echoed raw into
+    /// the error message.
+    #[test]
+    fn errors_escape_control_characters_in_user_text() {
+        let e = "A\0\u{a1}".parse::<Spec>().unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown trajectory kind `A\\0\u{a1}`; known kinds: bicycle8, circle, sine, step, file"
+        );
+        let e = Spec::from_params("bicycle8", &[("\0".into(), "1".into())])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("trajectory parameter `\\0`: is not a parameter"),
+            "{e}"
+        );
+        let e = "circle:radius_mm=\u{1b}[2J"
+            .parse::<Spec>()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`\\u{1b}[2J` is not a number"), "{e}");
+        assert!(!e.chars().any(char::is_control));
+    }
+
     #[test]
     fn from_params_is_the_rest_entry_point() {
         let p = |kv: &[(&str, &str)]| -> Vec<(String, String)> {
