@@ -93,14 +93,16 @@ fn header() -> impl Strategy<Value = Header> {
         any::<u32>(),
         any::<u32>(),
         any::<u64>(),
+        any::<u32>(),
     )
-        .prop_map(|(kind, rig, flags, seq, ack, t_us)| Header {
+        .prop_map(|(kind, rig, flags, seq, ack, t_us, boot)| Header {
             kind,
             rig,
             flags,
             seq,
             ack,
             t_us,
+            boot,
         })
 }
 

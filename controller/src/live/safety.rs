@@ -15,7 +15,7 @@
 //! Everything here is fixed-size state: no allocation, no locks.
 
 use crate::plant::PlantError;
-use crate::rig::{Kinematics, RigKind};
+use crate::rig::RigKind;
 use crate::sensors::SensorFrame;
 use crate::strategy::{Gains, InnerPd};
 use crate::KinError;
@@ -428,22 +428,17 @@ pub struct Limits {
 }
 
 impl Limits {
-    /// Defaults for a rig: its joint ranges around home, 3 rad/s, 5° following error, 0.1 rad
-    /// per tick, 50 ms watchdog, and the frozen-world checks (docs/SAFETY.md).
+    /// Defaults for a rig: the joint ranges, rate, following-error, jump and watchdog limits that
+    /// plans are checked against too ([`crate::limits`]), and the frozen-world checks
+    /// (docs/SAFETY.md).
     pub fn for_rig(kind: RigKind) -> Limits {
-        let home = Kinematics::nominal(kind)
-            .ik(Kinematics::nominal(kind).home())
-            .unwrap_or([0.0; 3]);
-        let span = match kind {
-            RigKind::Mapaman => 45f64.to_radians(),
-            RigKind::Rrr3 => 90f64.to_radians(),
-        };
+        use crate::limits;
         Limits {
-            joint: home.map(|h| (h - span, h + span)),
-            rate: 3.0,
-            following: 5f64.to_radians(),
-            jump: 0.1,
-            watchdog_s: 0.05,
+            joint: limits::joint_ranges(kind),
+            rate: limits::JOINT_RATE,
+            following: limits::FOLLOWING_ERROR,
+            jump: limits::READING_JUMP,
+            watchdog_s: limits::WATCHDOG_S,
             stall_effort: 0.6,
             stall_s: 0.15,
             stall_motion: 0.2f64.to_radians(),
