@@ -62,6 +62,9 @@ async fn main() {
         body_limit: 1 << 20,
         max_queued_trials: 16,
         max_csv_rows: 1_000_000,
+        allow_host: Vec::new(),
+        tls: None,
+        limits: server::limits::Limits::default(),
     };
     let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
     let addr = listener.local_addr().expect("addr").to_string();

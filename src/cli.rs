@@ -28,6 +28,8 @@ struct Cli {
     command: Option<Command>,
 }
 
+// Parsed once per process: the size of `Serve`'s options does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Start the console: control thread, HTTP server and dashboard (the default command).
@@ -67,10 +69,41 @@ pub struct ServeArgs {
         hide_env_values = true
     )]
     pub operator_token: Option<String>,
+    /// The operator token read from a file (its first line, trimmed): not visible in `ps`.
+    #[arg(long = "operator-token-file", value_name = "PATH")]
+    pub operator_token_file: Option<String>,
     /// Extra browser origin allowed to open WebSockets and call the API (repeatable).
     #[arg(long = "allow-origin")]
     #[serde(default)]
     pub allow_origin: Vec<String>,
+    /// Extra host name the `Host` header may give besides the bind address, localhost,
+    /// 127.0.0.1 and [::1] (repeatable; DNS-rebinding defence).
+    #[arg(long = "allow-host", value_name = "NAME")]
+    #[serde(default)]
+    pub allow_host: Vec<String>,
+    /// TLS certificate chain (PEM): serve HTTPS and WSS (with --tls-key).
+    #[arg(long = "tls-cert", value_name = "PEM")]
+    pub tls_cert: Option<String>,
+    /// TLS private key (PEM), with --tls-cert.
+    #[arg(long = "tls-key", value_name = "PEM")]
+    pub tls_key: Option<String>,
+    /// Most WebSocket clients at once; further upgrades get a 503 [default: 256].
+    #[arg(long = "max-ws-clients", value_name = "N")]
+    pub max_ws_clients: Option<usize>,
+    /// Most open HTTP connections (WebSockets apart); more are refused [default: 1024].
+    #[arg(long = "max-connections", value_name = "N")]
+    pub max_connections: Option<usize>,
+    /// Mutating requests per second per client address, also the burst; 0 turns it off
+    /// (the e-stop is never limited) [default: 100].
+    #[arg(long = "mutation-rate-limit", value_name = "N")]
+    pub mutation_rate_limit: Option<u32>,
+    /// Seconds a request head may take to arrive [default: 10] (for tests).
+    #[arg(long = "header-read-timeout-s", hide = true)]
+    pub header_read_timeout_s: Option<f64>,
+    /// Seconds a WebSocket send may stay blocked before the client is closed [default: 5]
+    /// (for tests).
+    #[arg(long = "ws-send-timeout-s", hide = true)]
+    pub ws_send_timeout_s: Option<f64>,
     /// Read these options from a TOML file (keys as the options, e.g. `rate-hz = 500`);
     /// options on the command line win.
     #[arg(long)]

@@ -24,11 +24,24 @@ fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
         rate_hz: a.rate_hz.or(file.rate_hz),
         db: a.db.clone().or(file.db),
         operator_token: a.operator_token.clone().or(file.operator_token),
+        operator_token_file: a.operator_token_file.clone().or(file.operator_token_file),
         allow_origin: if a.allow_origin.is_empty() {
             file.allow_origin
         } else {
             a.allow_origin.clone()
         },
+        allow_host: if a.allow_host.is_empty() {
+            file.allow_host
+        } else {
+            a.allow_host.clone()
+        },
+        tls_cert: a.tls_cert.clone().or(file.tls_cert),
+        tls_key: a.tls_key.clone().or(file.tls_key),
+        max_ws_clients: a.max_ws_clients.or(file.max_ws_clients),
+        max_connections: a.max_connections.or(file.max_connections),
+        mutation_rate_limit: a.mutation_rate_limit.or(file.mutation_rate_limit),
+        header_read_timeout_s: a.header_read_timeout_s.or(file.header_read_timeout_s),
+        ws_send_timeout_s: a.ws_send_timeout_s.or(file.ws_send_timeout_s),
         config: None,
     })
 }
@@ -36,6 +49,7 @@ fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
 /// Validates the merged options; returns the config and whether a token was generated.
 pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
     let m = merged(a)?;
+    let limits = limits(&m)?;
     let bind_text = m.bind.unwrap_or_else(|| "127.0.0.1:8080".into());
     let bind: SocketAddr = bind_text.parse().map_err(|_| {
         usage(format!(
@@ -70,7 +84,34 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             )));
         }
     }
+    for h in &m.allow_host {
+        if server::security::split_host(h.trim()).is_none_or(|(_, port)| port.is_some()) {
+            return Err(usage(format!(
+                "--allow-host takes a host name without a port, like demo.example, not `{h}`"
+            )));
+        }
+    }
     let mut token = m.operator_token.filter(|t| !t.is_empty());
+    if let Some(path) = &m.operator_token_file {
+        if token.is_some() {
+            return Err(usage(
+                "give the operator token with --operator-token or --operator-token-file, not both",
+            ));
+        }
+        token = Some(token_file(path)?);
+    }
+    let tls = match (m.tls_cert, m.tls_key) {
+        (Some(cert), Some(key)) => {
+            let t = server::state::TlsFiles {
+                cert: cert.into(),
+                key: key.into(),
+            };
+            server::net::tls_acceptor(&t.cert, &t.key).map_err(usage)?;
+            Some(t)
+        }
+        (None, None) => None,
+        _ => return Err(usage("--tls-cert and --tls-key go together")),
+    };
     let mut generated = false;
     if token.is_none() && !bind.ip().is_loopback() {
         let mut rng = rand::rng();
@@ -93,9 +134,66 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             body_limit: 1 << 20,
             max_queued_trials: 16,
             max_csv_rows: trajectories::MAX_CSV_ROWS,
+            allow_host: m.allow_host,
+            tls,
+            limits,
         },
         generated,
     ))
+}
+
+/// The operator token from a file: its first line, trimmed; empty or unreadable is a usage
+/// error.
+fn token_file(path: &str) -> Result<String, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| usage(format!("--operator-token-file {path}: cannot read it: {e}")))?;
+    let token = text.lines().next().unwrap_or("").trim();
+    if token.is_empty() {
+        return Err(usage(format!(
+            "--operator-token-file {path}: its first line is empty; write the token there"
+        )));
+    }
+    Ok(token.to_string())
+}
+
+/// The limits from the options, over the defaults.
+fn limits(m: &ServeArgs) -> Result<server::limits::Limits, CliError> {
+    let mut l = server::limits::Limits::default();
+    if let Some(n) = m.max_ws_clients {
+        if !(1..=100_000).contains(&n) {
+            return Err(usage("--max-ws-clients must be between 1 and 100000"));
+        }
+        l.max_ws_clients = n;
+    }
+    if let Some(n) = m.max_connections {
+        if !(1..=1_000_000).contains(&n) {
+            return Err(usage("--max-connections must be between 1 and 1000000"));
+        }
+        l.max_connections = n;
+    }
+    if let Some(n) = m.mutation_rate_limit {
+        l.mutation_rate_limit = n;
+    }
+    let secs = |v: Option<f64>, name: &str, default: std::time::Duration| match v {
+        None => Ok(default),
+        Some(s) if s.is_finite() && (0.1..=3600.0).contains(&s) => {
+            Ok(std::time::Duration::from_secs_f64(s))
+        }
+        Some(_) => Err(usage(format!(
+            "{name} must be between 0.1 and 3600 seconds"
+        ))),
+    };
+    l.header_read_timeout = secs(
+        m.header_read_timeout_s,
+        "--header-read-timeout-s",
+        l.header_read_timeout,
+    )?;
+    l.ws_send_timeout = secs(
+        m.ws_send_timeout_s,
+        "--ws-send-timeout-s",
+        l.ws_send_timeout,
+    )?;
+    Ok(l)
 }
 
 /// Runs the console until Ctrl-C or SIGTERM.
@@ -118,8 +216,17 @@ pub fn serve(a: &ServeArgs) -> Result<ExitCode, CliError> {
         let addr = listener
             .local_addr()
             .map_err(|e| CliError::Failed(e.to_string()))?;
+        if cfg.tls.is_none() && !addr.ip().is_loopback() {
+            eprintln!(
+                "labconsole: WARNING: listening on {addr}, beyond this machine, without TLS: \
+                 the operator token and all traffic cross the network in clear text. Serve \
+                 HTTPS with --tls-cert and --tls-key, or put a TLS reverse proxy in front \
+                 (docs/SECURITY.md)."
+            );
+        }
+        let scheme = if cfg.tls.is_some() { "https" } else { "http" };
         println!(
-            "labconsole: {} on {} at http://{addr}",
+            "labconsole: {} on {} at {scheme}://{addr}",
             cfg.rig.name(),
             cfg.plant
         );

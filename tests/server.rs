@@ -366,7 +366,14 @@ async fn websocket_hello_telemetry_events_and_origin() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_that_stops_reading_is_told_it_lagged() {
-    let s = Server::start("mapaman");
+    // Its sends block for longer than the default 5 s after which a stalled client is closed
+    // (tests/security.rs): here it is kept, to see the lag notice.
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start_with(
+        "mapaman",
+        &dir.path().join("db.sqlite"),
+        &["--ws-send-timeout-s", "60"],
+    );
     let sock = tokio::net::TcpSocket::new_v4().unwrap();
     sock.set_recv_buffer_size(4096).unwrap();
     let stream = sock.connect(s.addr.parse().unwrap()).await.unwrap();

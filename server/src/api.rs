@@ -1,13 +1,13 @@
 //! REST handlers under `/api`. Every request is validated at this edge; a refused request
 //! changes nothing.
 
+use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json, Path};
-use crate::experiment::{build_spec, default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
-use crate::state::{lock, strategy_at, AppState, Uploaded};
+use crate::experiment::{default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
+use crate::state::{lock, strategy_at, AppState};
 use crate::trials::{Job, On};
-use axum::body::Bytes;
-use axum::extract::{Query, State};
-use axum::http::{header, HeaderMap, StatusCode};
+use axum::extract::State;
+use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use controller::live::{strategy_index, Command, LiveRun};
 use controller::params::PLANT_PARAMS;
@@ -18,96 +18,9 @@ use serde::Deserialize;
 use serde_json::{json, Map, Value};
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
-use trajectories::{Spec, BUILTIN};
 use utoipa::ToSchema;
 
 type ApiResult<T> = Result<T, ApiError>;
-
-/// The built-in trajectories of a rig: (name, description).
-fn builtins(state: &AppState) -> Vec<(String, String)> {
-    let kind = state.kind();
-    let desc = |k: &str| {
-        BUILTIN
-            .iter()
-            .find(|(n, _)| *n == k)
-            .map_or(String::new(), |(_, d)| d.to_string())
-    };
-    let mut v = Vec::new();
-    match kind {
-        controller::rig::RigKind::Mapaman => v.push(("bicycle8".to_string(), desc("bicycle8"))),
-        controller::rig::RigKind::Rrr3 => {
-            for (r, s) in [(80, 21), (40, 21), (80, 42), (40, 42)] {
-                v.push((
-                    format!("circle:radius_mm={r},speed_mm_s={s}"),
-                    desc("circle"),
-                ));
-            }
-        }
-    }
-    v.push(("sine".to_string(), desc("sine")));
-    v.push(("step".to_string(), desc("step")));
-    v
-}
-
-/// Resolves a trajectory name: an uploaded one, or a spec (`bicycle8`, `sine:axis=...`).
-pub fn resolve(state: &AppState, name: &str) -> ApiResult<(Option<Spec>, Plan)> {
-    if let Some(u) = lock(&state.uploaded).get(name) {
-        return Ok((None, u.plan.clone()));
-    }
-    if name.starts_with("file:") {
-        return Err(ApiError::invalid(
-            "invalid_trajectory",
-            "the server does not read files; upload the CSV with POST /api/trajectories",
-        ));
-    }
-    let (spec, traj) = build_spec(state.kind(), name).map_err(|e| {
-        // A bare name that is no trajectory kind is a missing resource; a spec that does not
-        // build is an invalid one.
-        if !name.contains(':') && name.parse::<Spec>().is_err() {
-            ApiError::not_found(format!("no trajectory `{name}`: {e}"))
-        } else {
-            ApiError::invalid("invalid_trajectory", e)
-        }
-    })?;
-    let plan = crate::experiment::plan(state.kind(), &traj)
-        .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
-    Ok((Some(spec), plan))
-}
-
-/// A trajectory document with a preview of at most 1000 points, edge units.
-fn trajectory_doc(state: &AppState, name: &str, plan: &Plan, builtin: bool, source: &str) -> Value {
-    let frame = state.kind().frame();
-    let tr = &plan.traj;
-    let step = (tr.samples.len() / 1000).max(1);
-    let mut preview = Map::new();
-    let idx: Vec<usize> = (0..tr.samples.len()).step_by(step).collect();
-    preview.insert(
-        "t_s".into(),
-        Value::Array(
-            idx.iter()
-                .map(|&k| crate::channels::num(k as f64 * tr.dt))
-                .collect(),
-        ),
-    );
-    for (a, axis) in frame.axes.iter().enumerate() {
-        preview.insert(
-            axis.name.into(),
-            Value::Array(
-                idx.iter()
-                    .map(|&k| crate::channels::num(axis.unit.from_si(tr.samples[k][a])))
-                    .collect(),
-            ),
-        );
-    }
-    json!({
-        "name": name,
-        "builtin": builtin,
-        "source": source,
-        "duration_s": tr.duration(),
-        "measure_s": [tr.measure.0, tr.measure.1],
-        "preview": preview,
-    })
-}
 
 #[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = Object)))]
 /// Liveness.
@@ -278,269 +191,12 @@ pub async fn put_strategy(
     })))
 }
 
-#[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = Object)))]
-/// Built-in and uploaded trajectories.
-pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
-    let mut v = Vec::new();
-    for (name, desc) in builtins(&s) {
-        let (_, traj) = build_spec(s.kind(), &name).map_err(ApiError::internal)?;
-        v.push(json!({"name": name, "builtin": true, "duration_s": traj.duration(), "description": desc}));
-    }
-    for (name, u) in lock(&s.uploaded).iter() {
-        v.push(json!({"name": name, "builtin": false, "duration_s": u.plan.traj.duration(), "source": u.source}));
-    }
-    Ok(axum::Json(json!({"trajectories": v})))
-}
-
-#[utoipa::path(get, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "A trajectory name or spec")),
-    responses((status = 200, description = "The trajectory with a preview", body = Object),
-              (status = 404, description = "No such trajectory", body = Object),
-              (status = 422, description = "A spec that is invalid or unreachable", body = Object)))]
-/// One trajectory, with a preview.
-pub async fn get_trajectory(
-    State(s): State<AppState>,
-    Path(name): Path<String>,
-) -> ApiResult<axum::Json<Value>> {
-    let builtin = !lock(&s.uploaded).contains_key(&name);
-    let source = lock(&s.uploaded).get(&name).map_or("spec", |u| u.source);
-    let (_, plan) = resolve(&s, &name)?;
-    Ok(axum::Json(trajectory_doc(
-        &s, &name, &plan, builtin, source,
-    )))
-}
-
-/// `POST /api/trajectories` as JSON: a name and either a spec or CSV text.
-#[derive(Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct PostTrajectory {
-    /// Name: letters, digits, `_` and `-`, at most 64.
-    pub name: String,
-    /// A spec as key/values, e.g. `{"kind": "sine", "axis": "roll_deg", "amplitude": 5}`.
-    #[schema(value_type = Option<Object>)]
-    pub spec: Option<Map<String, Value>>,
-    /// CSV text: `t_s` then the rig's task coordinates (degrees, millimetres).
-    pub csv: Option<String>,
-}
-
-/// `?name=` for a CSV upload with `Content-Type: text/csv`.
-#[derive(Deserialize)]
-pub struct NameQuery {
-    name: Option<String>,
-}
-
-fn check_name(name: &str) -> ApiResult<()> {
-    let ok = !name.is_empty()
-        && name.len() <= 64
-        && name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-    if !ok {
-        return Err(ApiError::invalid(
-            "invalid_name",
-            "a trajectory name is 1 to 64 letters, digits, `_` or `-`",
-        ));
-    }
-    if BUILTIN.iter().any(|(k, _)| *k == name) || name == "file" {
-        return Err(ApiError::conflict(
-            "builtin",
-            format!("`{name}` is a built-in trajectory"),
-        ));
-    }
-    Ok(())
-}
-
-fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
-    let kind = m
-        .get("kind")
-        .and_then(Value::as_str)
-        .ok_or_else(|| ApiError::invalid("invalid_trajectory", "a spec needs a `kind` string"))?;
-    let mut params = Vec::new();
-    for (k, v) in m {
-        if k == "kind" {
-            continue;
-        }
-        let text = match v {
-            Value::String(s) => s.clone(),
-            Value::Number(n) => n.to_string(),
-            _ => {
-                return Err(ApiError::invalid(
-                    "invalid_trajectory",
-                    format!("spec parameter `{k}` must be a number or a string"),
-                ))
-            }
-        };
-        params.push((k.clone(), text));
-    }
-    Spec::from_params(kind, &params)
-        .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))
-}
-
-/// Builds, checks and stores an upload.
-fn add_trajectory(
-    s: &AppState,
-    name: &str,
-    spec: Option<Spec>,
-    csv: Option<&str>,
-) -> ApiResult<Value> {
-    check_name(name)?;
-    let kind = s.kind();
-    let frame = kind.frame();
-    let (traj, source, body) = match (spec, csv) {
-        (Some(spec), None) => {
-            if matches!(spec, Spec::File { .. }) {
-                return Err(ApiError::invalid(
-                    "invalid_trajectory",
-                    "upload the file's CSV text instead",
-                ));
-            }
-            let t = spec
-                .build(&frame)
-                .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
-            (t, "spec", json!({"spec": spec.to_string()}).to_string())
-        }
-        (None, Some(text)) => {
-            let rows = text.lines().count();
-            if rows > s.cfg.max_csv_rows + 1 {
-                return Err(ApiError::invalid(
-                    "too_many_rows",
-                    format!(
-                        "the CSV has {rows} lines; the limit is {}",
-                        s.cfg.max_csv_rows
-                    ),
-                ));
-            }
-            let t = trajectories::from_csv(text, &frame, name)
-                .map_err(|e| ApiError::invalid("invalid_csv", e.to_string()))?;
-            (t, "csv", json!({"csv": text}).to_string())
-        }
-        _ => {
-            return Err(ApiError::invalid(
-                "invalid_body",
-                "give exactly one of `spec` or `csv`",
-            ))
-        }
-    };
-    let mut traj = traj;
-    traj.name = name.to_string();
-    let plan = crate::experiment::plan(kind, &traj)
-        .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
-    s.store
-        .save_trajectory(kind.name(), name, &body)
-        .map_err(ApiError::internal)?;
-    let doc = trajectory_doc(s, name, &plan, false, source);
-    lock(&s.uploaded).insert(name.to_string(), Uploaded { plan, source });
-    Ok(doc)
-}
-
-/// Loads the stored uploads at start-up (skipping any that no longer check out).
-pub fn load_uploads(s: &AppState) {
-    let Ok(rows) = s.store.trajectories(s.kind().name()) else {
-        return;
-    };
-    for (name, body) in rows {
-        let Ok(v) = serde_json::from_str::<Value>(&body) else {
-            continue;
-        };
-        let r = if let Some(spec) = v["spec"].as_str() {
-            spec.parse::<Spec>()
-                .map_err(|e| e.to_string())
-                .and_then(|sp| add_trajectory(s, &name, Some(sp), None).map_err(|e| e.message))
-        } else if let Some(csv) = v["csv"].as_str() {
-            add_trajectory(s, &name, None, Some(csv)).map_err(|e| e.message)
-        } else {
-            continue;
-        };
-        if let Err(e) = r {
-            tracing::warn!("stored trajectory {name} no longer loads: {e}");
-        }
-    }
-}
-
-#[utoipa::path(post, path = "/api/trajectories", request_body(content = PostTrajectory, description = "JSON with a name and a spec or CSV text; or text/csv with ?name="),
-    responses((status = 201, description = "Stored; the trajectory with a preview", body = Object),
-              (status = 409, description = "The name is a built-in", body = Object),
-              (status = 422, description = "Invalid, or unreachable: the error names the time and axis", body = Object)))]
-/// Uploads a trajectory (checked against the workspace first).
-pub async fn post_trajectory(
-    State(s): State<AppState>,
-    q: Result<Query<NameQuery>, axum::extract::rejection::QueryRejection>,
-    headers: HeaderMap,
-    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
-) -> ApiResult<Response> {
-    let body = body.map_err(|e| {
-        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::new(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                "body_too_large",
-                "the body is larger than the server's limit",
-            )
-        } else {
-            ApiError::bad_request(format!("cannot read the body: {}", e.body_text()))
-        }
-    })?;
-    let ct = headers
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("");
-    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
-    let doc = if ct.starts_with("text/csv") {
-        let name = q.name.ok_or_else(|| {
-            ApiError::invalid("invalid_name", "give the trajectory's name as ?name=")
-        })?;
-        let text = std::str::from_utf8(&body)
-            .map_err(|_| ApiError::bad_request("the CSV is not UTF-8 text"))?;
-        add_trajectory(&s, &name, None, Some(text))?
-    } else if ct.starts_with("application/json") {
-        let b: PostTrajectory = serde_json::from_slice(&body).map_err(|e| {
-            if e.is_syntax() || e.is_eof() {
-                ApiError::bad_request(format!("the body is not valid JSON: {e}"))
-            } else {
-                ApiError::invalid("invalid_body", format!("the body does not fit: {e}"))
-            }
-        })?;
-        let spec = b.spec.as_ref().map(spec_from_json).transpose()?;
-        add_trajectory(&s, &b.name, spec, b.csv.as_deref())?
-    } else {
-        return Err(ApiError::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported_media_type",
-            "send application/json or text/csv",
-        ));
-    };
-    Ok((StatusCode::CREATED, axum::Json(doc)).into_response())
-}
-
-#[utoipa::path(delete, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "An uploaded trajectory's name")),
-    responses((status = 204, description = "Deleted"), (status = 404, description = "No such upload", body = Object), (status = 409, description = "A built-in", body = Object)))]
-/// Deletes an uploaded trajectory.
-pub async fn delete_trajectory(
-    State(s): State<AppState>,
-    Path(name): Path<String>,
-) -> ApiResult<StatusCode> {
-    if !lock(&s.uploaded).contains_key(&name) {
-        if builtins(&s).iter().any(|(n, _)| *n == name) {
-            return Err(ApiError::conflict(
-                "builtin",
-                format!("`{name}` is built in and cannot be deleted"),
-            ));
-        }
-        return Err(ApiError::not_found(format!(
-            "no uploaded trajectory `{name}`"
-        )));
-    }
-    s.store
-        .delete_trajectory(s.kind().name(), &name)
-        .map_err(ApiError::internal)?;
-    lock(&s.uploaded).remove(&name);
-    Ok(StatusCode::NO_CONTENT)
-}
-
 /// `POST /api/run`.
 #[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PostRun {
-    /// A trajectory name or spec.
-    pub trajectory: String,
+    /// A trajectory: an upload's name, or a spec as text or as an object.
+    pub trajectory: TrajectoryRef,
     /// Switch to this strategy first.
     pub strategy: Option<String>,
 }
@@ -577,7 +233,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
                 .map_err(|e| ApiError::invalid("unknown_strategy", e))
         })
         .transpose()?;
-    let (_, plan) = resolve(&s, &b.trajectory)?;
+    let (_, plan, name) = resolve(&s, &b.trajectory).await?;
     require_idle(&s)?;
     if s.trials_pending.load(Ordering::Relaxed) > 0 && lock(&s.rig_trial).is_some() {
         return Err(ApiError::conflict(
@@ -591,13 +247,14 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
             .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
     }
     let id = s.next_run.fetch_add(1, Ordering::Relaxed);
-    lock(&s.run).trajectory = Some(b.trajectory.clone());
+    lock(&s.run).trajectory = Some(name.clone());
+    let plan = Plan::clone(&plan);
     s.live
         .send(Command::Start(Box::new(LiveRun { id, plan })))
         .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
     Ok((
         StatusCode::ACCEPTED,
-        axum::Json(json!({"run_id": id, "trajectory": b.trajectory})),
+        axum::Json(json!({"run_id": id, "trajectory": name})),
     )
         .into_response())
 }
@@ -680,8 +337,9 @@ pub async fn reset(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
 #[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PostTrial {
-    /// A trajectory name or spec (default: the rig's paper trajectory).
-    pub trajectory: Option<String>,
+    /// A trajectory: an upload's name, or a spec as text or as an object (default: the rig's
+    /// paper trajectory).
+    pub trajectory: Option<TrajectoryRef>,
     /// One strategy.
     pub strategy: Option<String>,
     /// Several strategies (default: every strategy of the rig, as `compare`).
@@ -750,24 +408,32 @@ pub async fn post_trial(
             format!("sample_hz must be in (0, {rate}]"),
         ));
     }
-    let name = b
+    let named = b
         .trajectory
         .clone()
-        .unwrap_or_else(|| default_trajectory(kind).to_string());
-    let (spec, plan) = resolve(&s, &name)?;
+        .unwrap_or_else(|| TrajectoryRef::Name(default_trajectory(kind).to_string()));
+    let (spec, plan, name) = resolve(&s, &named).await?;
     let strategies = b.strategies.clone().unwrap_or_default();
-    let exp = Experiment::new(ExperimentInput {
-        kind,
-        traj: plan.traj.clone(),
-        spec,
-        strategy: b.strategy.as_deref(),
-        strategies: &strategies,
-        repeats,
-        seed: b.seed.unwrap_or(1),
-        rate_hz: rate,
-        overrides: &overrides,
-    })
-    .map_err(|e| ApiError::invalid("invalid_trial", e))?;
+    let strategy = b.strategy.clone();
+    let seed = b.seed.unwrap_or(1);
+    // Experiment::new plans the trajectory again: off the async workers as well.
+    let exp = s
+        .builds
+        .run(move || {
+            Experiment::new(ExperimentInput {
+                kind,
+                traj: plan.traj.clone(),
+                spec,
+                strategy: strategy.as_deref(),
+                strategies: &strategies,
+                repeats,
+                seed,
+                rate_hz: rate,
+                overrides: &overrides,
+            })
+            .map_err(|e| ApiError::invalid("invalid_trial", e))
+        })
+        .await?;
     let pending = s.trials_pending.fetch_add(1, Ordering::Relaxed);
     if pending >= s.cfg.max_queued_trials {
         s.trials_pending.fetch_sub(1, Ordering::Relaxed);

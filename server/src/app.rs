@@ -2,11 +2,12 @@
 //! OpenAPI document, the Prometheus exposition, and `serve`.
 
 use crate::api;
+use crate::catalog;
 use crate::error::ApiError;
 use crate::state::{hub, lock, AppState, Config, Counters, Inner, RunInfo, CLIENT_QUEUE};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{MatchedPath, Request, State};
-use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
+use axum::http::{header, HeaderMap, Method, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -38,10 +39,10 @@ use utoipa::OpenApi;
         api::put_gains,
         api::get_strategy,
         api::put_strategy,
-        api::list_trajectories,
-        api::get_trajectory,
-        api::post_trajectory,
-        api::delete_trajectory,
+        catalog::list_trajectories,
+        catalog::get_trajectory,
+        catalog::post_trajectory,
+        catalog::delete_trajectory,
         api::post_run,
         api::run_stop,
         api::run_pause,
@@ -57,7 +58,7 @@ use utoipa::OpenApi;
     components(schemas(
         api::PutGains,
         api::PutStrategy,
-        api::PostTrajectory,
+        catalog::PostTrajectory,
         api::PostRun,
         api::PostTrial,
         crate::error::ErrorBody,
@@ -68,9 +69,10 @@ use utoipa::OpenApi;
 pub struct ApiDoc;
 
 /// Adds the error responses every operation can give (in the one error shape): a malformed
-/// request (400), a foreign origin (403), an unknown resource (404), and for mutating requests a
-/// missing token (401), a conflict with the rig's state (409), an oversize body (413), a wrong
-/// content type (415), a body that does not fit (422), and a full queue (429).
+/// request (400), a foreign origin (403), an unknown resource (404), a foreign Host (421), a
+/// limit reached (503), and for mutating requests a missing token (401), a conflict with the
+/// rig's state (409), an oversize body (413), a wrong content type (415), a body that does not
+/// fit (422), and a full queue or the rate limit (429).
 struct ErrorResponses;
 
 impl utoipa::Modify for ErrorResponses {
@@ -100,6 +102,11 @@ impl utoipa::Modify for ErrorResponses {
                     ("400", "A malformed request"),
                     ("403", "A browser origin that may not use the console"),
                     ("404", "No such resource"),
+                    ("421", "The Host is not one of the server's names (DNS rebinding)"),
+                    (
+                        "503",
+                        "A limit of the server is reached (trajectory builds, connections); try again",
+                    ),
                 ];
                 if mutating {
                     codes.extend([
@@ -111,7 +118,10 @@ impl utoipa::Modify for ErrorResponses {
                             "422",
                             "The body does not fit or its values are out of range",
                         ),
-                        ("429", "A bounded queue is full; try again"),
+                        (
+                            "429",
+                            "A bounded queue is full, or too many changes from this address (see Retry-After); try again",
+                        ),
                     ]);
                 }
                 for (code, what) in codes {
@@ -144,11 +154,11 @@ pub fn app(state: AppState) -> Router {
         )
         .route(
             "/api/trajectories",
-            get(api::list_trajectories).post(api::post_trajectory),
+            get(catalog::list_trajectories).post(catalog::post_trajectory),
         )
         .route(
             "/api/trajectories/{name}",
-            get(api::get_trajectory).delete(api::delete_trajectory),
+            get(catalog::get_trajectory).delete(catalog::delete_trajectory),
         )
         .route("/api/run", post(api::post_run))
         .route("/api/run/stop", post(api::run_stop))
@@ -162,107 +172,60 @@ pub fn app(state: AppState) -> Router {
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(metrics))
-        .fallback(fallback);
-    crate::web::routes(api)
+        .fallback(fallback)
+        .method_not_allowed_fallback(method_not_allowed);
+    let router = crate::web::routes(api)
         .layer(axum::extract::DefaultBodyLimit::max(state.cfg.body_limit))
-        .layer(middleware::from_fn_with_state(state.clone(), guard))
-        .layer(middleware::from_fn_with_state(state.clone(), count))
-        .with_state(state)
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            crate::security::guard,
+        ))
+        .layer(middleware::from_fn_with_state(state.clone(), count));
+    crate::security::headers(router).with_state(state)
 }
 
+/// An unknown path: a dashboard file, or a 404 in the error shape (whatever the method).
 async fn fallback(method: Method, uri: axum::http::Uri) -> Response {
     if method == Method::GET || method == Method::HEAD {
         crate::web::file(uri.path())
     } else {
-        ApiError::new(
-            StatusCode::METHOD_NOT_ALLOWED,
-            "method_not_allowed",
-            "no such route for this method",
-        )
-        .into_response()
+        ApiError::not_found(format!("no route {}", uri.path())).into_response()
     }
 }
 
-/// Whether a browser origin may talk to us: the same origin as the Host, or an allowed one.
-fn origin_allowed(state: &Inner, headers: &HeaderMap) -> bool {
-    let Some(origin) = headers.get(header::ORIGIN).and_then(|v| v.to_str().ok()) else {
-        return true; // not a browser (curl, scripts): the token decides
+/// A known path with a method it does not take: 405 in the error shape.
+async fn method_not_allowed(method: Method) -> Response {
+    let m = if metric_method(&method) == "other" {
+        "this method"
+    } else {
+        method.as_str()
     };
-    let host = headers
-        .get(header::HOST)
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("");
-    origin == format!("http://{host}")
-        || origin == format!("https://{host}")
-        || state.cfg.allow_origin.iter().any(|o| o == origin)
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        format!("this path does not take {m}"),
+    )
+    .into_response()
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
-/// Operator token on mutating requests, origin checks, CORS for allowed origins.
-async fn guard(State(s): State<AppState>, req: Request, next: Next) -> Response {
-    let method = req.method().clone();
-    let path = req.uri().path().to_string();
-    let origin = req.headers().get(header::ORIGIN).cloned();
-    let allowed = origin_allowed(&s, req.headers());
-    if !allowed {
-        return ApiError::new(
-            StatusCode::FORBIDDEN,
-            "forbidden_origin",
-            "this origin may not use the console",
-        )
-        .into_response();
-    }
-    if method == Method::OPTIONS {
-        let mut r = StatusCode::NO_CONTENT.into_response();
-        cors(&mut r, origin.as_ref());
-        return r;
-    }
-    let mutating = !matches!(method, Method::GET | Method::HEAD);
-    if mutating && path != "/api/estop" {
-        if let Some(token) = &s.cfg.operator_token {
-            let given = req
-                .headers()
-                .get(header::AUTHORIZATION)
-                .and_then(|v| v.to_str().ok())
-                .and_then(|v| v.strip_prefix("Bearer "))
-                .unwrap_or("");
-            if !constant_time_eq(given.as_bytes(), token.as_bytes()) {
-                return ApiError::new(
-                    StatusCode::UNAUTHORIZED,
-                    "unauthorized",
-                    "this request needs the operator token: Authorization: Bearer TOKEN",
-                )
-                .into_response();
-            }
-        }
-    }
-    let mut r = next.run(req).await;
-    cors(&mut r, origin.as_ref());
-    r
-}
-
-fn cors(r: &mut Response, origin: Option<&HeaderValue>) {
-    if let Some(o) = origin {
-        let h = r.headers_mut();
-        h.insert(header::ACCESS_CONTROL_ALLOW_ORIGIN, o.clone());
-        h.insert(
-            header::ACCESS_CONTROL_ALLOW_HEADERS,
-            HeaderValue::from_static("authorization, content-type"),
-        );
-        h.insert(
-            header::ACCESS_CONTROL_ALLOW_METHODS,
-            HeaderValue::from_static("GET, POST, PUT, DELETE, OPTIONS"),
-        );
-        h.insert(header::VARY, HeaderValue::from_static("origin"));
+/// A method as a metric label: the standard ones by name, every other as `other`, so a client
+/// cannot grow the series without bound.
+fn metric_method(m: &Method) -> &'static str {
+    match *m {
+        Method::GET => "GET",
+        Method::HEAD => "HEAD",
+        Method::POST => "POST",
+        Method::PUT => "PUT",
+        Method::DELETE => "DELETE",
+        Method::OPTIONS => "OPTIONS",
+        Method::PATCH => "PATCH",
+        _ => "other",
     }
 }
 
 /// Counts requests by method, route and status for `/metrics`.
 async fn count(State(s): State<AppState>, req: Request, next: Next) -> Response {
-    let method = req.method().to_string();
+    let method = metric_method(req.method()).to_string();
     let route = req
         .extensions()
         .get::<MatchedPath>()
@@ -275,7 +238,7 @@ async fn count(State(s): State<AppState>, req: Request, next: Next) -> Response 
 
 /// `GET /ws`: telemetry and events.
 async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade) -> Response {
-    if !origin_allowed(&s, &headers) {
+    if !s.access.origin_allowed(&headers) {
         return ApiError::new(
             StatusCode::FORBIDDEN,
             "forbidden_origin",
@@ -283,14 +246,41 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
         )
         .into_response();
     }
+    let Ok(slot) = s.ws_slots.clone().try_acquire_owned() else {
+        return ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too_many_clients",
+            format!(
+                "the console has {} WebSocket clients, its limit; try again later",
+                s.cfg.limits.max_ws_clients
+            ),
+        )
+        .into_response();
+    };
     let rx = s.frames.subscribe();
     up.max_message_size(4096)
         .max_frame_size(4096)
-        .on_upgrade(move |socket| client(s, socket, rx))
+        .on_upgrade(move |socket| client(s, socket, rx, slot))
 }
 
-async fn client(s: AppState, socket: WebSocket, mut rx: broadcast::Receiver<Arc<str>>) {
+/// Sends one message; false when the client is gone or its send has been blocked for the
+/// timeout (a reader that stalled: it is closed, so it parks nothing and holds no slot).
+async fn send(
+    tx: &mut futures_util::stream::SplitSink<WebSocket, Message>,
+    m: Message,
+    timeout: Duration,
+) -> bool {
+    matches!(tokio::time::timeout(timeout, tx.send(m)).await, Ok(Ok(())))
+}
+
+async fn client(
+    s: AppState,
+    socket: WebSocket,
+    mut rx: broadcast::Receiver<Arc<str>>,
+    _slot: tokio::sync::OwnedSemaphorePermit,
+) {
     s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
+    let t = s.cfg.limits.ws_send_timeout;
     let (mut tx, mut inbound) = socket.split();
     let kind = s.kind();
     let hello = json!({
@@ -303,20 +293,17 @@ async fn client(s: AppState, socket: WebSocket, mut rx: broadcast::Receiver<Arc<
         "axes": kind.frame().axes.iter().map(|a| json!({"name": a.name, "unit": a.unit.name()})).collect::<Vec<_>>(),
         "status": s.status_json(),
     });
-    let mut ok = tx
-        .send(Message::Text(hello.to_string().into()))
-        .await
-        .is_ok();
+    let mut ok = send(&mut tx, Message::Text(hello.to_string().into()), t).await;
     let mut ping = tokio::time::interval(Duration::from_secs(15));
     let mut last_pong = tokio::time::Instant::now();
     while ok {
         tokio::select! {
             f = rx.recv() => match f {
-                Ok(frame) => ok = tx.send(Message::Text(frame.to_string().into())).await.is_ok(),
+                Ok(frame) => ok = send(&mut tx, Message::Text(frame.to_string().into()), t).await,
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     s.counters.ws_dropped.fetch_add(n, Ordering::Relaxed);
                     let m = json!({"type": "lagged", "missed": n}).to_string();
-                    ok = tx.send(Message::Text(m.into())).await.is_ok();
+                    ok = send(&mut tx, Message::Text(m.into()), t).await;
                 }
                 Err(broadcast::error::RecvError::Closed) => break,
             },
@@ -329,7 +316,7 @@ async fn client(s: AppState, socket: WebSocket, mut rx: broadcast::Receiver<Arc<
                 if last_pong.elapsed() > Duration::from_secs(45) {
                     break;
                 }
-                ok = tx.send(Message::Ping(Vec::new().into())).await.is_ok();
+                ok = send(&mut tx, Message::Ping(Vec::new().into()), t).await;
             }
         }
     }
@@ -406,6 +393,13 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), String> {
+    let tls = match &cfg.tls {
+        Some(t) => Some(crate::net::tls_acceptor(&t.cert, &t.key)?),
+        None => None,
+    };
+    let local = listener
+        .local_addr()
+        .map_err(|e| format!("the listener has no address: {e}"))?;
     let store = crate::store::Store::open(&cfg.db)?;
     if store.aborted_on_open > 0 {
         tracing::warn!(
@@ -422,7 +416,6 @@ pub async fn serve(
     let (tx, rx) = std::sync::mpsc::channel();
     let state = AppState(Arc::new(Inner {
         gains: Mutex::new(api::default_gains(cfg.rig)),
-        cfg,
         live: live.clone(),
         store,
         frames,
@@ -434,8 +427,18 @@ pub async fn serve(
         rig_trial: Mutex::new(None),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),
+        access: crate::security::Access::new(
+            local,
+            &cfg.allow_host,
+            &cfg.allow_origin,
+            cfg.operator_token.as_deref(),
+        ),
+        ws_slots: Arc::new(tokio::sync::Semaphore::new(cfg.limits.max_ws_clients)),
+        rate: crate::limits::RateLimit::new(cfg.limits.mutation_rate_limit),
+        builds: crate::limits::Builds::new(&cfg.limits),
+        cfg,
     }));
-    api::load_uploads(&state);
+    catalog::load_uploads(&state);
     let hub_thread = {
         let s = state.clone();
         std::thread::Builder::new()
@@ -450,18 +453,8 @@ pub async fn serve(
             .spawn(move || crate::trials::worker(s, rx))
             .map_err(|e| e.to_string())?
     };
-    // A small send buffer per connection: a client that stops reading fills it quickly, so its
-    // WebSocket falls behind in our bounded broadcast queue (and is told it lagged) instead of
-    // parking megabytes in the kernel; 100 clients cost at most 100 × 128 KiB.
-    use axum::serve::ListenerExt;
-    let listener = listener.tap_io(|tcp| {
-        let _ = tcp.set_nodelay(true);
-        let _ = socket2::SockRef::from(&*tcp).set_send_buffer_size(128 * 1024);
-    });
-    let r = axum::serve(listener, app(state.clone()))
-        .with_graceful_shutdown(shutdown)
-        .await
-        .map_err(|e| format!("the server failed: {e}"));
+    let limits = state.cfg.limits.clone();
+    crate::net::serve(listener, app(state.clone()), tls, &limits, shutdown).await;
     state.stopping.store(true, Ordering::SeqCst);
     // Close the trial queue so the worker ends after its current trial step.
     let (dead, _) = std::sync::mpsc::channel();
@@ -469,5 +462,5 @@ pub async fn serve(
     let _ = hub_thread.join();
     let _ = worker.join();
     live.shutdown();
-    r
+    Ok(())
 }

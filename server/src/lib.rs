@@ -9,10 +9,14 @@
 
 pub mod api;
 pub mod app;
+pub mod catalog;
 pub mod channels;
 pub mod error;
 pub mod experiment;
+pub mod limits;
+pub mod net;
 pub mod report;
+pub mod security;
 pub mod state;
 pub mod store;
 pub mod trials;

@@ -43,6 +43,21 @@ pub struct Config {
     pub max_queued_trials: usize,
     /// Largest number of CSV rows in an uploaded trajectory.
     pub max_csv_rows: usize,
+    /// Host names a request may name besides the bind address and the loopback names.
+    pub allow_host: Vec<String>,
+    /// TLS certificate chain and private key (PEM): serve HTTPS and WSS.
+    pub tls: Option<TlsFiles>,
+    /// Connection, client, rate and build limits.
+    pub limits: crate::limits::Limits,
+}
+
+/// The PEM files of `--tls-cert` and `--tls-key`.
+#[derive(Debug, Clone)]
+pub struct TlsFiles {
+    /// Certificate chain.
+    pub cert: PathBuf,
+    /// Private key.
+    pub key: PathBuf,
 }
 
 /// Telemetry batches per second to WebSocket clients.
@@ -54,7 +69,7 @@ pub const CLIENT_QUEUE: usize = 128;
 #[derive(Debug, Clone)]
 pub struct Uploaded {
     /// Its plan.
-    pub plan: Plan,
+    pub plan: Arc<Plan>,
     /// Where it came from: `spec` or `csv`.
     pub source: &'static str,
 }
@@ -131,6 +146,14 @@ pub struct Inner {
     pub counters: Counters,
     /// Set when the server stops.
     pub stopping: AtomicBool,
+    /// Host, origin and token rules.
+    pub access: crate::security::Access,
+    /// WebSocket slots (`--max-ws-clients`).
+    pub ws_slots: Arc<tokio::sync::Semaphore>,
+    /// The per-address limit of mutating requests.
+    pub rate: crate::limits::RateLimit,
+    /// The pool and cache of heavy trajectory builds.
+    pub builds: crate::limits::Builds,
 }
 
 /// Shared state: an `Arc` of [`Inner`]. Locks inside are std Mutexes held for a copy or a short
