@@ -32,16 +32,16 @@ impl Server {
 
     /// Starts `labconsole serve` on a free port with the store at `db`.
     pub fn start_with(rig: &str, db: &std::path::Path, extra: &[&str]) -> Server {
+        let mut args = vec!["--operator-token", TOKEN];
+        args.extend_from_slice(extra);
+        Server::start_args(rig, db, &args)
+    }
+
+    /// Starts `labconsole serve` on a free port with the store at `db` and exactly these extra
+    /// options (no operator token unless they give one).
+    pub fn start_args(rig: &str, db: &std::path::Path, extra: &[&str]) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_labconsole"))
-            .args([
-                "serve",
-                "--bind",
-                "127.0.0.1:0",
-                "--rig",
-                rig,
-                "--operator-token",
-                TOKEN,
-            ])
+            .args(["serve", "--bind", "127.0.0.1:0", "--rig", rig])
             .arg("--db")
             .arg(db)
             .args(extra)
@@ -56,7 +56,7 @@ impl Server {
             .read_line(&mut line)
             .unwrap();
         let addr = line
-            .split("http://")
+            .split("://")
             .nth(1)
             .map(|s| s.trim().to_string())
             .unwrap_or_else(|| panic!("no address in `{line}`"));
@@ -91,47 +91,29 @@ impl Server {
         headers: &[(&str, &str)],
         body: &[u8],
     ) -> (u16, Vec<(String, String)>, Vec<u8>) {
-        let mut s = TcpStream::connect(&self.addr).unwrap();
-        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
         let mut req = format!(
             "{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\nContent-Length: {}\r\n",
             self.addr,
             body.len()
-        );
+        )
+        .into_bytes();
         for (k, v) in headers {
-            req.push_str(&format!("{k}: {v}\r\n"));
+            req.extend_from_slice(format!("{k}: {v}\r\n").as_bytes());
         }
-        req.push_str("\r\n");
-        s.write_all(req.as_bytes()).unwrap();
-        s.write_all(body).unwrap();
+        req.extend_from_slice(b"\r\n");
+        req.extend_from_slice(body);
+        self.exchange(&req)
+    }
+
+    /// Sends these bytes as they are (a whole request, `Connection: close`) and reads the
+    /// response; returns (status, headers lower-cased, body).
+    pub fn exchange(&self, req: &[u8]) -> (u16, Vec<(String, String)>, Vec<u8>) {
+        let mut s = TcpStream::connect(&self.addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+        s.write_all(req).unwrap();
         let mut buf = Vec::new();
         s.read_to_end(&mut buf).unwrap();
-        let split = buf
-            .windows(4)
-            .position(|w| w == b"\r\n\r\n")
-            .expect("a response head");
-        let head = String::from_utf8_lossy(&buf[..split]).to_string();
-        let mut lines = head.lines();
-        let status: u16 = lines
-            .next()
-            .unwrap()
-            .split_whitespace()
-            .nth(1)
-            .unwrap()
-            .parse()
-            .unwrap();
-        let hs: Vec<(String, String)> = lines
-            .filter_map(|l| l.split_once(':'))
-            .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
-            .collect();
-        let mut body = buf[split + 4..].to_vec();
-        if hs
-            .iter()
-            .any(|(k, v)| k == "transfer-encoding" && v.contains("chunked"))
-        {
-            body = dechunk(&body);
-        }
-        (status, hs, body)
+        parse_response(&buf)
     }
 
     /// A JSON request with the operator token; returns (status, JSON body or Null).
@@ -175,6 +157,36 @@ impl Drop for Server {
     fn drop(&mut self) {
         self.stop();
     }
+}
+
+/// Parses an HTTP/1.1 response: (status, headers lower-cased, body, de-chunked).
+pub fn parse_response(buf: &[u8]) -> (u16, Vec<(String, String)>, Vec<u8>) {
+    let split = buf
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a response head");
+    let head = String::from_utf8_lossy(&buf[..split]).to_string();
+    let mut lines = head.lines();
+    let status: u16 = lines
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let hs: Vec<(String, String)> = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
+        .collect();
+    let mut body = buf[split + 4..].to_vec();
+    if hs
+        .iter()
+        .any(|(k, v)| k == "transfer-encoding" && v.contains("chunked"))
+    {
+        body = dechunk(&body);
+    }
+    (status, hs, body)
 }
 
 fn dechunk(b: &[u8]) -> Vec<u8> {
