@@ -382,6 +382,8 @@ async fn websocket_clients_are_capped_and_health_stays_fast() {
         assert_error(*st, body, 503, "too_many_clients");
     }
     assert_eq!(tokio::task::block_in_place(|| ws_clients(&s)), 256);
+    // /api/health keeps answering while the 256 clients take telemetry.
+    tokio::time::sleep(Duration::from_secs(1)).await;
     done.notify_waiters();
     while tasks.join_next().await.is_some() {}
     stop.store(true, Ordering::Relaxed);
@@ -785,4 +787,35 @@ fn a_non_loopback_bind_without_tls_warns() {
         err.contains("WARNING") && err.contains("--tls-cert"),
         "{err}"
     );
+}
+
+#[test]
+fn bad_network_options_are_usage_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.pem");
+    std::fs::write(&junk, "not a certificate\n").unwrap();
+    let junk = junk.to_str().unwrap();
+    for (args, names) in [
+        (vec!["--allow-host", "demo.example:80"], "--allow-host"),
+        (vec!["--allow-host", "a b"], "--allow-host"),
+        (vec!["--tls-cert", junk], "--tls-key"),
+        (vec!["--tls-cert", junk, "--tls-key", junk], "--tls-cert"),
+        (vec!["--max-ws-clients", "0"], "--max-ws-clients"),
+        (vec!["--max-connections", "0"], "--max-connections"),
+        (
+            vec!["--operator-token", "x", "--operator-token-file", junk],
+            "--operator-token-file",
+        ),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
+            .args(["serve", "--bind", "127.0.0.1:0"])
+            .args(&args)
+            .arg("--db")
+            .arg(dir.path().join("x.sqlite"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(names), "{args:?}: {err}");
+    }
 }
