@@ -274,8 +274,65 @@ fn slow_headers_are_cut_off() {
     let mut buf = Vec::new();
     let _ = c.read_to_end(&mut buf);
     assert!(t0.elapsed() < Duration::from_secs(3), "{:?}", t0.elapsed());
+    // An idle keep-alive connection is closed too, once its answer is out.
+    let mut c = TcpStream::connect(&s.addr).unwrap();
+    c.set_read_timeout(Some(Duration::from_secs(6))).unwrap();
+    c.write_all(format!("GET /api/health HTTP/1.1\r\nHost: {}\r\n\r\n", s.addr).as_bytes())
+        .unwrap();
+    let mut buf = [0u8; 4096];
+    let n = c.read(&mut buf).unwrap();
+    assert!(String::from_utf8_lossy(&buf[..n]).starts_with("HTTP/1.1 200"));
+    let t0 = Instant::now();
+    let mut rest = Vec::new();
+    let _ = c.read_to_end(&mut rest);
+    assert!(
+        t0.elapsed() < Duration::from_secs(3),
+        "an idle keep-alive stayed {:?}",
+        t0.elapsed()
+    );
     // A normal request still works.
     assert_eq!(s.get("/api/health")["status"], "ok");
+}
+
+#[test]
+fn network_options_come_from_the_config_file_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "from-the-file\n").unwrap();
+    let cfg = dir.path().join("console.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "allow-host = [\"demo.example\"]\nmutation-rate-limit = 3\nmax-ws-clients = 1\noperator-token-file = {:?}\n",
+            token.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    let s = Server::start_args(
+        "mapaman",
+        &dir.path().join("db.sqlite"),
+        &["--config", cfg.to_str().unwrap()],
+    );
+    let (st, _, v) = send(
+        &s.addr,
+        "GET /api/status HTTP/1.1\r\nHost: demo.example\r\nConnection: close\r\n\r\n",
+    );
+    assert_eq!(st, 200, "{v}");
+    let put = || {
+        s.raw(
+            "PUT",
+            "/api/strategy",
+            &[
+                ("Authorization", "Bearer from-the-file"),
+                ("Content-Type", "application/json"),
+            ],
+            b"{\"strategy\":\"dual\"}",
+        )
+        .0
+    };
+    let codes: Vec<u16> = (0..10).map(|_| put()).collect();
+    assert_eq!(&codes[..3], &[200, 200, 200], "{codes:?}");
+    assert!(codes[3..].contains(&429), "{codes:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
