@@ -333,6 +333,15 @@ fn network_options_come_from_the_config_file_too() {
     let codes: Vec<u16> = (0..10).map(|_| put()).collect();
     assert_eq!(&codes[..3], &[200, 200, 200], "{codes:?}");
     assert!(codes[3..].contains(&429), "{codes:?}");
+    let url = format!("ws://{}/ws", s.addr);
+    let _one = tokio_tungstenite::tungstenite::connect(&url).unwrap();
+    match tokio_tungstenite::tungstenite::connect(&url) {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
+        other => panic!(
+            "a second WebSocket with max-ws-clients = 1: {:?}",
+            other.map(|_| ())
+        ),
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
