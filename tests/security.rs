@@ -9,7 +9,7 @@ use futures_util::StreamExt;
 use serde_json::{json, Value};
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use util::{assert_error, parse_response, Server, TOKEN};
@@ -35,8 +35,12 @@ fn p99(mut v: Vec<f64>) -> f64 {
     v[((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1]
 }
 
-/// Probes `GET /api/health` every 20 ms until `stop`; returns the latencies in ms.
-fn probe_health(addr: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<f64>> {
+/// Probes `GET /api/health` every 10 ms until `stop`; returns the latencies in ms.
+fn probe_health(
+    addr: String,
+    stop: Arc<AtomicBool>,
+    count: Arc<AtomicUsize>,
+) -> std::thread::JoinHandle<Vec<f64>> {
     std::thread::spawn(move || {
         let mut lat = Vec::new();
         while !stop.load(Ordering::Relaxed) {
@@ -46,7 +50,8 @@ fn probe_health(addr: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<
             let (st, _, _) = send(&addr, &req);
             assert_eq!(st, 200);
             lat.push(t0.elapsed().as_secs_f64() * 1e3);
-            std::thread::sleep(Duration::from_millis(20));
+            count.fetch_add(1, Ordering::Relaxed);
+            std::thread::sleep(Duration::from_millis(10));
         }
         lat
     })
@@ -401,7 +406,8 @@ async fn a_stalled_websocket_reader_is_closed_and_others_keep_receiving() {
 async fn websocket_clients_are_capped_and_health_stays_fast() {
     let s = Server::start("mapaman");
     let stop = Arc::new(AtomicBool::new(false));
-    let probe = probe_health(s.addr.clone(), stop.clone());
+    let probes = Arc::new(AtomicUsize::new(0));
+    let probe = probe_health(s.addr.clone(), stop.clone(), probes.clone());
     let url = format!("ws://{}/ws", s.addr);
     let gate = Arc::new(tokio::sync::Semaphore::new(32));
     let done = Arc::new(tokio::sync::Notify::new());
@@ -448,13 +454,17 @@ async fn websocket_clients_are_capped_and_health_stays_fast() {
         assert_error(*st, body, 503, "too_many_clients");
     }
     assert_eq!(tokio::task::block_in_place(|| ws_clients(&s)), 256);
-    // /api/health keeps answering while the 256 clients take telemetry.
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // /api/health keeps answering while the 256 clients take telemetry (and long enough for
+    // the p99 of at least 100 probes not to be their maximum).
+    let hold = Instant::now();
+    while probes.load(Ordering::Relaxed) < 150 && hold.elapsed() < Duration::from_secs(15) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     done.notify_waiters();
     while tasks.join_next().await.is_some() {}
     stop.store(true, Ordering::Relaxed);
     let lat = probe.join().unwrap();
-    assert!(lat.len() > 10, "{} probes", lat.len());
+    assert!(lat.len() >= 100, "{} probes", lat.len());
     let n = lat.len();
     let p = p99(lat);
     eprintln!("1000 upgrades: /api/health p99 {p:.1} ms over {n} probes");
@@ -516,7 +526,8 @@ fn connections_are_capped() {
 fn heavy_builds_run_off_the_async_workers_and_are_cached() {
     let s = Server::start("mapaman");
     let stop = Arc::new(AtomicBool::new(false));
-    let probe = probe_health(s.addr.clone(), stop.clone());
+    let probes = Arc::new(AtomicUsize::new(0));
+    let probe = probe_health(s.addr.clone(), stop.clone(), probes.clone());
     std::thread::sleep(Duration::from_millis(200));
     let t0 = Instant::now();
     let answers: Vec<(u16, Value, Duration)> = std::thread::scope(|sc| {

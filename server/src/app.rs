@@ -276,7 +276,7 @@ async fn send(
 async fn client(
     s: AppState,
     socket: WebSocket,
-    mut rx: broadcast::Receiver<Arc<str>>,
+    mut rx: broadcast::Receiver<crate::state::Frame>,
     _slot: tokio::sync::OwnedSemaphorePermit,
 ) {
     s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
@@ -299,7 +299,7 @@ async fn client(
     while ok {
         tokio::select! {
             f = rx.recv() => match f {
-                Ok(frame) => ok = send(&mut tx, Message::Text(frame.to_string().into()), t).await,
+                Ok(frame) => ok = send(&mut tx, Message::Text(frame), t).await,
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     s.counters.ws_dropped.fetch_add(n, Ordering::Relaxed);
                     let m = json!({"type": "lagged", "missed": n}).to_string();

@@ -60,6 +60,9 @@ pub struct TlsFiles {
     pub key: PathBuf,
 }
 
+/// A WebSocket text frame, built once and shared by every client (reference-counted bytes).
+pub type Frame = axum::extract::ws::Utf8Bytes;
+
 /// Telemetry batches per second to WebSocket clients.
 pub const BATCH_HZ: f64 = 50.0;
 /// Frames a WebSocket client may fall behind before it loses the oldest.
@@ -126,8 +129,8 @@ pub struct Inner {
     pub live: Arc<LiveHandle>,
     /// The trial store.
     pub store: Store,
-    /// Frames to WebSocket clients.
-    pub frames: broadcast::Sender<Arc<str>>,
+    /// Frames to WebSocket clients (shared bytes: a client's send copies nothing).
+    pub frames: broadcast::Sender<Frame>,
     /// Uploaded trajectories by name.
     pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
     /// Gains of every strategy, as last accepted (the control thread has the same).
@@ -191,7 +194,7 @@ impl Inner {
 
     /// Sends a frame to every WebSocket client.
     pub fn broadcast(&self, frame: Value) {
-        let _ = self.frames.send(Arc::from(frame.to_string()));
+        let _ = self.frames.send(Frame::from(frame.to_string()));
     }
 }
 
@@ -262,7 +265,7 @@ pub fn hub(state: AppState) {
             if state.frames.receiver_count() > 0 {
                 let _ = state
                     .frames
-                    .send(Arc::from(channels::batch(kind, seq, &tel)));
+                    .send(Frame::from(channels::batch(kind, seq, &tel)));
             }
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
             if let Some(l) = &listener {
