@@ -1,5 +1,6 @@
-//! The router, its middleware (operator token, origins, request counts), the WebSocket, the
-//! OpenAPI document, the Prometheus exposition, and `serve`.
+//! The router (its access middleware and headers are in `security`), request counts, the
+//! WebSocket, the OpenAPI document, the Prometheus exposition, and `serve` (its connection loop
+//! is in `net`).
 
 use crate::api;
 use crate::catalog;
