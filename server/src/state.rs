@@ -43,7 +43,25 @@ pub struct Config {
     pub max_queued_trials: usize,
     /// Largest number of CSV rows in an uploaded trajectory.
     pub max_csv_rows: usize,
+    /// Host names a request may name besides the bind address and the loopback names.
+    pub allow_host: Vec<String>,
+    /// TLS certificate chain and private key (PEM): serve HTTPS and WSS.
+    pub tls: Option<TlsFiles>,
+    /// Connection, client, rate and build limits.
+    pub limits: crate::limits::Limits,
 }
+
+/// The PEM files of `--tls-cert` and `--tls-key`.
+#[derive(Debug, Clone)]
+pub struct TlsFiles {
+    /// Certificate chain.
+    pub cert: PathBuf,
+    /// Private key.
+    pub key: PathBuf,
+}
+
+/// A WebSocket text frame, built once and shared by every client (reference-counted bytes).
+pub type Frame = axum::extract::ws::Utf8Bytes;
 
 /// Telemetry batches per second to WebSocket clients.
 pub const BATCH_HZ: f64 = 50.0;
@@ -54,7 +72,7 @@ pub const CLIENT_QUEUE: usize = 128;
 #[derive(Debug, Clone)]
 pub struct Uploaded {
     /// Its plan.
-    pub plan: Plan,
+    pub plan: Arc<Plan>,
     /// Where it came from: `spec` or `csv`.
     pub source: &'static str,
 }
@@ -111,8 +129,8 @@ pub struct Inner {
     pub live: Arc<LiveHandle>,
     /// The trial store.
     pub store: Store,
-    /// Frames to WebSocket clients.
-    pub frames: broadcast::Sender<Arc<str>>,
+    /// Frames to WebSocket clients (shared bytes: a client's send copies nothing).
+    pub frames: broadcast::Sender<Frame>,
     /// Uploaded trajectories by name.
     pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
     /// Gains of every strategy, as last accepted (the control thread has the same).
@@ -133,6 +151,14 @@ pub struct Inner {
     pub stopping: AtomicBool,
     /// Faults injected over REST (as requested, with their rig times).
     pub injected: Mutex<Vec<serde_json::Value>>,
+    /// Host, origin and token rules.
+    pub access: crate::security::Access,
+    /// WebSocket slots (`--max-ws-clients`).
+    pub ws_slots: Arc<tokio::sync::Semaphore>,
+    /// The per-address limit of mutating requests.
+    pub rate: crate::limits::RateLimit,
+    /// The pool and cache of heavy trajectory builds.
+    pub builds: crate::limits::Builds,
 }
 
 /// Shared state: an `Arc` of [`Inner`]. Locks inside are std Mutexes held for a copy or a short
@@ -170,7 +196,7 @@ impl Inner {
 
     /// Sends a frame to every WebSocket client.
     pub fn broadcast(&self, frame: Value) {
-        let _ = self.frames.send(Arc::from(frame.to_string()));
+        let _ = self.frames.send(Frame::from(frame.to_string()));
     }
 }
 
@@ -249,7 +275,7 @@ pub fn hub(state: AppState) {
             if state.frames.receiver_count() > 0 {
                 let _ = state
                     .frames
-                    .send(Arc::from(channels::batch(kind, seq, &tel)));
+                    .send(Frame::from(channels::batch(kind, seq, &tel)));
             }
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
             if let Some(l) = &listener {
