@@ -1,6 +1,8 @@
 //! Load benchmark of the server while a live run is going: REST latency under a steady request
 //! rate, WebSocket batches per second per client with many clients, and the control loop's
-//! overruns meanwhile. Everything on loopback, bounded in count and time.
+//! overruns meanwhile, beside a bare loop measured in the same run (a thread doing nothing but
+//! `clock_nanosleep` at the same rate and priority: the floor this machine allows). Everything
+//! on loopback, bounded in count and time.
 //!
 //! `cargo bench --bench load` (env `LOAD_CLIENTS` = 100, `LOAD_SECONDS` = 10, `LOAD_RPS` = 200).
 
@@ -35,6 +37,51 @@ async fn http(addr: &str, method: &str, path: &str, body: &str) -> (u16, String)
         .unwrap_or(0);
     let body = text.split("\r\n\r\n").nth(1).unwrap_or("").to_string();
     (status, body)
+}
+
+/// What the bare loop measured: ticks, overruns (> 1.5 periods), missed periods, periods (µs).
+struct Bare {
+    ticks: u64,
+    overruns: u64,
+    missed: u64,
+    periods_us: Vec<f64>,
+}
+
+/// A thread that only sleeps to absolute deadlines at `rate_hz`, at the control thread's
+/// priority, for `seconds`: the scheduling floor of this machine, measured beside the console.
+fn bare_loop(rate_hz: f64, seconds: f64) -> std::thread::JoinHandle<Bare> {
+    std::thread::spawn(move || {
+        use controller::live::os;
+        let _ = os::setup_realtime(80, None);
+        let period = (1e9 / rate_hz) as u64;
+        let late = period + period / 2;
+        let end = os::now_ns() + (seconds * 1e9) as u64;
+        let mut b = Bare {
+            ticks: 0,
+            overruns: 0,
+            missed: 0,
+            periods_us: Vec::with_capacity((rate_hz * seconds) as usize + 16),
+        };
+        let mut next = os::now_ns() + period;
+        let mut last: Option<u64> = None;
+        while next < end {
+            os::sleep_until(next);
+            let now = os::now_ns();
+            let missed = now.saturating_sub(next) / period;
+            b.missed += missed;
+            next += (missed + 1) * period;
+            if let Some(l) = last {
+                let p = now - l;
+                if p > late {
+                    b.overruns += 1;
+                }
+                b.periods_us.push(p as f64 * 1e-3);
+            }
+            last = Some(now);
+            b.ticks += 1;
+        }
+        b
+    })
 }
 
 fn pct(sorted: &[f64], q: f64) -> f64 {
@@ -105,6 +152,12 @@ async fn main() {
     }
     // Steady REST load: GET /api/status at `rps`, and a PUT /api/gains every 10th request.
     tokio::time::sleep(Duration::from_secs(1)).await;
+    let bare = bare_loop(
+        1000.0,
+        deadline
+            .saturating_duration_since(Instant::now())
+            .as_secs_f64(),
+    );
     let start = Instant::now();
     let mut lat = Vec::new();
     let mut errors = 0;
@@ -128,6 +181,8 @@ async fn main() {
     for t in tasks {
         let _ = t.await;
     }
+    let mut bare = bare.join().expect("the bare loop");
+    bare.periods_us.sort_by(f64::total_cmp);
     let (_, after) = http(&addr, "GET", "/api/status", "").await;
     let after: Value = serde_json::from_str(&after).expect("status");
     let _ = stop_tx.send(());
@@ -145,6 +200,8 @@ async fn main() {
         - before["loop"]["ticks"].as_u64().unwrap_or(0);
     let overruns = after["loop"]["overruns"].as_u64().unwrap_or(0)
         - before["loop"]["overruns"].as_u64().unwrap_or(0);
+    let missed = after["loop"]["missed"].as_u64().unwrap_or(0)
+        - before["loop"]["missed"].as_u64().unwrap_or(0);
     println!("load: {clients} WebSocket clients, {rps} REST requests/s for {load_s:.1} s, during a live bicycle8 run");
     println!(
         "REST latency ms: p50 {:.2}  p99 {:.2}  max {:.2}  ({} requests, {errors} not 200)",
@@ -161,8 +218,17 @@ async fn main() {
         lagged.load(Ordering::Relaxed)
     );
     println!(
-        "control loop meanwhile: {ticks} ticks, {overruns} overruns; period us p50 {} p99 {} max {}; exec us p50 {} p99 {} max {}",
+        "control loop meanwhile: {ticks} ticks, {overruns} overruns, {missed} missed periods; period us p50 {} p99 {} max {} (last 10 s); exec us p50 {} p99 {} max {}",
         after["loop"]["period_us"]["p50"], after["loop"]["period_us"]["p99"], after["loop"]["period_us"]["max"],
         after["loop"]["exec_us"]["p50"], after["loop"]["exec_us"]["p99"], after["loop"]["exec_us"]["max"],
+    );
+    println!(
+        "bare loop (clock_nanosleep only, same rate and priority, same window): {} ticks, {} overruns, {} missed periods; period us p50 {:.1} p99 {:.1} max {:.1}",
+        bare.ticks,
+        bare.overruns,
+        bare.missed,
+        pct(&bare.periods_us, 0.5),
+        pct(&bare.periods_us, 0.99),
+        pct(&bare.periods_us, 1.0),
     );
 }

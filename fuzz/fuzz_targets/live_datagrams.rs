@@ -6,7 +6,9 @@
 //! fault, if any, reads as a sentence. A fault is reset once, to exercise the reset path.
 //!
 //! Input: a first byte choosing the rig (bit 0) and the strategy (bits 1-2), then datagrams
-//! of the sensors length (164 bytes) one after the other, one per tick.
+//! of the sensors length (168 bytes, protocol v2) one after the other, one per tick. Besides
+//! not panicking, the loop stays in its safety envelope: every voltage it commands is finite and
+//! within the amplifier's limit (`controller/tests/loop_props.rs` also checks the `HOLD` flag).
 
 #![no_main]
 
@@ -35,7 +37,7 @@ impl RigIo for Interleaved {
         if let Some(d) = self.datagrams.get(self.next) {
             self.next += 1;
             if let Ok(Packet::Sensors { header, frame }) = decode(d) {
-                if header.rig == self.sim.kind() && self.rx.accept(header.seq) {
+                if header.rig == self.sim.kind() && self.rx.accept(header.boot, header.seq) {
                     return Ok(Some(frame));
                 }
             }
@@ -75,6 +77,7 @@ fuzz_target!(|data: &[u8]| {
         strategy,
         ..LiveConfig::for_rig(kind)
     };
+    let v_max = cfg.v_max;
     let (mut core, endpoint) = LoopCore::detached(cfg, Box::new(io)).unwrap();
     let spec: trajectories::Spec = "sine:amplitude=2,freq_hz=2,cycles=1".parse().unwrap();
     let plan = Kinematics::nominal(kind)
@@ -88,6 +91,8 @@ fuzz_target!(|data: &[u8]| {
     for _ in 0..ticks {
         assert!(core.tick(0));
         let state = core.state();
+        let u = core.last_output().u;
+        assert!(u.iter().all(|v| v.is_finite() && v.abs() <= v_max + 1e-9), "{u:?}");
         assert!(matches!(
             state,
             State::Idle | State::Running | State::Paused | State::Fault | State::Estop
@@ -101,7 +106,7 @@ fuzz_target!(|data: &[u8]| {
             assert!(sentence.ends_with('.'), "{sentence}");
             if !reset {
                 reset = true;
-                let _ = endpoint.send(Command::Reset);
+                let _ = endpoint.reset();
             }
         }
         endpoint.drain_telemetry(&mut telemetry);

@@ -55,9 +55,11 @@ impl Server {
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut line)
             .unwrap();
+        // `labconsole: RIG on PLANT at SCHEME://ADDR`: the address is after the last `://`.
         let addr = line
-            .split("://")
-            .nth(1)
+            .rsplit("://")
+            .next()
+            .filter(|_| line.contains("://"))
             .map(|s| s.trim().to_string())
             .unwrap_or_else(|| panic!("no address in `{line}`"));
         Server {
