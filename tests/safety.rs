@@ -261,11 +261,13 @@ fn the_emulator_serves_one_client_until_it_is_silent() {
 #[test]
 fn link_faults_from_the_emulator() {
     let cases: &[(&str, bool, &str)] = &[
-        // Loss of a third of the frames, duplicates, reordering, a reboot: the run completes.
+        // Loss of a third of the frames, duplicates, reordering, a reboot, 20 ms of latency:
+        // the run completes.
         ("loss:p=0.3,at_s=0.5", true, ""),
         ("duplicate:p=0.5,at_s=0.5", true, ""),
         ("reorder:p=0.3,at_s=0.5", true, ""),
         ("restart:at_s=1.5", true, ""),
+        ("delay:ms=20,at_s=0.5", true, ""),
         // A link that stops for longer than the watchdog: a fault, named.
         ("loss:p=1,at_s=1.5,duration_s=0.2", false, "No sensor data"),
     ];

@@ -524,6 +524,7 @@ fn connections_are_capped() {
 
 #[test]
 fn heavy_builds_run_off_the_async_workers_and_are_cached() {
+    const SEEDS: [u32; 6] = [4, 5, 7, 8, 10, 11];
     let s = Server::start("mapaman");
     let stop = Arc::new(AtomicBool::new(false));
     let probes = Arc::new(AtomicUsize::new(0));
@@ -531,7 +532,10 @@ fn heavy_builds_run_off_the_async_workers_and_are_cached() {
     std::thread::sleep(Duration::from_millis(200));
     let t0 = Instant::now();
     let answers: Vec<(u16, Value, Duration)> = std::thread::scope(|sc| {
-        let hs: Vec<_> = (1..=6)
+        // Six 30-minute rides (seeds whose rides pass the plan checks: some long rides carry a
+        // disturbance too sharp for the following-error estimate and are refused with 422).
+        let hs: Vec<_> = SEEDS
+            .into_iter()
             .map(|k| {
                 let s = &s;
                 sc.spawn(move || {
@@ -579,7 +583,7 @@ fn heavy_builds_run_off_the_async_workers_and_are_cached() {
         "GET",
         &format!(
             "/api/trajectories/bicycle8:%20seed={},%20duration_s=1800",
-            k + 1
+            SEEDS[k]
         ),
         None,
     );

@@ -519,6 +519,9 @@ fn every_injected_sensor_fault_trips_and_resets_cleanly() {
         (RigKind::Rrr3, "dropout:sensor=tablet,joint=1", 300),
         (RigKind::Mapaman, "stuck:sensor=motor,joint=2", 60),
         (RigKind::Mapaman, "stuck:sensor=rocker,joint=3", 100),
+        (RigKind::Mapaman, "stuck:sensor=imu,joint=1", 1500),
+        // (The circle is only starting to move at the injection: the frozen x shows later.)
+        (RigKind::Rrr3, "stuck:sensor=tablet,joint=1", 4000),
         // (A stuck 3-RRR motor encoder: see the dedicated test; after its run-away the
         // reset's recovery is not yet clean, a known gap.)
     ];
