@@ -80,6 +80,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     let run = Box::new(LiveRun {
         id: 1,
         plan: exp.plan.clone(),
+        strategy: None,
     });
     handle
         .send(Command::Start(run))

@@ -145,7 +145,7 @@ fn run(kind: RigKind, tamper: Vec<Tamper>) -> Result<(), TestCaseError> {
     let plan = Kinematics::nominal(kind)
         .plan(&spec.build(&kind.frame()).unwrap())
         .unwrap();
-    ep.send(Command::Start(Box::new(LiveRun { id: 1, plan })))
+    ep.send(Command::Start(Box::new(LiveRun::new(1, plan))))
         .unwrap();
     let mut resets = 0;
     let mut sink = (Vec::new(), Vec::new());

@@ -109,6 +109,7 @@ fn check(kind: RigKind, spec: &str, udp: bool) {
                     0 => Some(Command::Start(Box::new(LiveRun {
                         id: k,
                         plan: plan.clone(),
+                        strategy: None,
                     }))),
                     3 => Some(Command::Pause),
                     4 => Some(Command::Resume),

@@ -26,7 +26,7 @@ fn run_step(kind: RigKind, strategy: controller::rig::Strategy, spec: &str) -> (
         .unwrap_or_else(|e| panic!("{kind:?}: `{spec}` is refused: {e}"));
     let ticks_needed = (traj.duration() * 1000.0) as usize;
     endpoint
-        .send(Command::Start(Box::new(LiveRun { id: 1, plan })))
+        .send(Command::Start(Box::new(LiveRun::new(1, plan))))
         .unwrap();
     let (mut telemetry, mut events): (Vec<Telemetry>, Vec<Event>) = (Vec::new(), Vec::new());
     let mut worst = 0.0f64;

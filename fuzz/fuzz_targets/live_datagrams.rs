@@ -84,7 +84,7 @@ fuzz_target!(|data: &[u8]| {
         .plan(&spec.build(&kind.frame()).unwrap())
         .unwrap();
     endpoint
-        .send(Command::Start(Box::new(LiveRun { id: 1, plan })))
+        .send(Command::Start(Box::new(LiveRun::new(1, plan))))
         .unwrap();
     let mut reset = false;
     let (mut telemetry, mut events) = (Vec::new(), Vec::new());

@@ -252,22 +252,39 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
             "a trial is running on the rig",
         ));
     }
-    if let Some(st) = strategy {
-        s.live
-            .send(Command::SetStrategy(st))
-            .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
-    }
+    // The control thread decides: the start carries its strategy (switched as the run starts),
+    // and the answer waits for the thread's acceptance or refusal, so two concurrent starts
+    // cannot both be accepted.
     let id = s.next_run.fetch_add(1, Ordering::Relaxed);
-    lock(&s.run).trajectory = Some(name.clone());
-    let plan = Plan::clone(&plan);
-    s.live
-        .send(Command::Start(Box::new(LiveRun { id, plan })))
-        .map_err(|_| ApiError::busy("the control thread's command queue is full"))?;
-    Ok((
-        StatusCode::ACCEPTED,
-        axum::Json(json!({"run_id": id, "trajectory": name})),
-    )
-        .into_response())
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    lock(&s.run_waiters).insert(id, (tx, name.clone()));
+    let run = LiveRun {
+        id,
+        plan: Plan::clone(&plan),
+        strategy,
+    };
+    if s.live.send(Command::Start(Box::new(run))).is_err() {
+        lock(&s.run_waiters).remove(&id);
+        return Err(ApiError::busy("the control thread's command queue is full"));
+    }
+    let answer = tokio::time::timeout(std::time::Duration::from_secs(2), rx).await;
+    lock(&s.run_waiters).remove(&id);
+    match answer {
+        Ok(Ok(None)) => Ok((
+            StatusCode::ACCEPTED,
+            axum::Json(json!({"run_id": id, "trajectory": name})),
+        )
+            .into_response()),
+        Ok(Ok(Some(why))) => Err(ApiError::conflict(
+            "not_idle",
+            format!("the control thread refused the run: {why}"),
+        )),
+        _ => Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "control_busy",
+            "the control thread did not answer the start within 2 s",
+        )),
+    }
 }
 
 async fn command(s: &AppState, c: Command) -> ApiResult<axum::Json<Value>> {

@@ -438,6 +438,7 @@ pub async fn serve(
         frames,
         uploaded: Mutex::new(Default::default()),
         run: Mutex::new(RunInfo::default()),
+        run_waiters: Mutex::new(Default::default()),
         next_run: AtomicU64::new(1),
         trials_pending: AtomicUsize::new(0),
         trials: Mutex::new(tx),

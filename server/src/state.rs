@@ -112,6 +112,9 @@ pub struct Counters {
     pub trials_failed: AtomicU64,
 }
 
+/// Tells a `POST /api/run` whether the control thread started its run (`None`) or why not.
+pub type RunWaiter = tokio::sync::oneshot::Sender<Option<controller::live::Rejection>>;
+
 /// The run in progress on the live rig.
 #[derive(Debug, Clone, Default)]
 pub struct RunInfo {
@@ -149,6 +152,9 @@ pub struct Inner {
     pub counters: Counters,
     /// Set when the server stops.
     pub stopping: AtomicBool,
+    /// `POST /api/run` requests waiting for the control thread's answer, by run id, with the
+    /// trajectory's name (the hub records it when the run starts).
+    pub run_waiters: Mutex<std::collections::HashMap<u64, (RunWaiter, String)>>,
     /// Faults injected over REST (as requested, with their rig times).
     pub injected: Mutex<Vec<serde_json::Value>>,
     /// Host, origin and token rules.
@@ -239,6 +245,9 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Option<Value> {
             json!({"type": "gains", "strategy": s.name(), "gains": values})
         }
         Event::RunStarted { id } => json!({"type": "run", "run_id": id, "event": "started"}),
+        Event::RunRefused { id, why } => {
+            json!({"type": "rejected", "run_id": id, "message": why.to_string()})
+        }
         Event::RunEnded {
             id, outcome, fault, ..
         } => json!({
@@ -286,7 +295,20 @@ pub fn hub(state: AppState) {
         }
         for e in &events {
             match e {
-                Event::RunStarted { id } => lock(&state.run).id = Some(*id),
+                Event::RunStarted { id } => {
+                    let waiter = lock(&state.run_waiters).remove(id);
+                    let mut run = lock(&state.run);
+                    run.id = Some(*id);
+                    if let Some((w, name)) = waiter {
+                        run.trajectory = Some(name);
+                        let _ = w.send(None);
+                    }
+                }
+                Event::RunRefused { id, why } => {
+                    if let Some((w, _)) = lock(&state.run_waiters).remove(id) {
+                        let _ = w.send(Some(*why));
+                    }
+                }
                 Event::RunEnded {
                     id,
                     outcome,
@@ -298,6 +320,7 @@ pub fn hub(state: AppState) {
                         let mut run = lock(&state.run);
                         if run.id == Some(*id) {
                             run.id = None;
+                            run.trajectory = None;
                         }
                     }
                     if let Some(l) = &listener {

@@ -161,6 +161,7 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
                 Command::Start(Box::new(LiveRun {
                     id: run_id,
                     plan: exp.plan.clone(),
+                    strategy: None,
                 })),
             )?;
             let mut csv = String::new();

@@ -51,16 +51,28 @@ impl LoopCore {
     }
 
     fn start(&mut self, run: Box<LiveRun>) {
-        if self.state != State::Idle {
-            self.reject(Rejection::NotIdle);
-            self.discard(run);
+        let why = if self.state != State::Idle {
+            Some(Rejection::NotIdle)
         } else if self.awaiting_fresh || self.recovery.is_some() {
-            self.reject(Rejection::NotReady);
-            self.discard(run);
+            Some(Rejection::NotReady)
         } else if run.plan.joints.is_empty() || run.plan.kind != self.cfg.kind {
-            self.reject(Rejection::WrongRig);
+            Some(Rejection::WrongRig)
+        } else if run
+            .strategy
+            .is_some_and(|s| !self.cfg.kind.strategies().contains(&s))
+        {
+            Some(Rejection::UnknownStrategy)
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            self.emit(Event::RunRefused { id: run.id, why });
             self.discard(run);
         } else {
+            if let Some(s) = run.strategy.filter(|s| *s != self.ctl.strategy()) {
+                self.ctl.set_strategy(s, self.gains[s]);
+                self.emit(Event::Strategy(s));
+            }
             self.approach = Ramp::between(self.hold.1, run.plan.joints[0]);
             self.metrics = MetricsAcc::new(self.cfg.kind);
             self.run_t = 0.0;

@@ -46,6 +46,19 @@ pub struct LiveRun {
     pub id: u64,
     /// The checked, planned trajectory.
     pub plan: Plan,
+    /// The strategy to run it with (switched bumplessly as the run starts), or the active one.
+    pub strategy: Option<Strategy>,
+}
+
+impl LiveRun {
+    /// A run of `plan` under the active strategy.
+    pub fn new(id: u64, plan: Plan) -> LiveRun {
+        LiveRun {
+            id,
+            plan,
+            strategy: None,
+        }
+    }
 }
 
 /// Inputs to the control thread: a closed set.
@@ -169,6 +182,13 @@ pub enum Event {
         metrics: MetricsAcc,
         /// The fault that ended it.
         fault: Option<Fault>,
+    },
+    /// A start was refused (its id, and why).
+    RunRefused {
+        /// The run's id.
+        id: u64,
+        /// Why.
+        why: Rejection,
     },
     /// A command was refused.
     Rejected(Rejection),

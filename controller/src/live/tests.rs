@@ -25,11 +25,8 @@ pub(super) fn plan(kind: RigKind, spec: &str) -> Plan {
 }
 
 fn start(ep: &Endpoint, kind: RigKind, spec: &str, id: u64) {
-    ep.send(Command::Start(Box::new(LiveRun {
-        id,
-        plan: plan(kind, spec),
-    })))
-    .unwrap();
+    ep.send(Command::Start(Box::new(LiveRun::new(id, plan(kind, spec)))))
+        .unwrap();
 }
 
 pub(super) fn ticks(c: &mut LoopCore, n: usize) {

@@ -76,11 +76,8 @@ fn scripted(kind: RigKind, script: Script) -> (Box<dyn RigIo>, Arc<Log>) {
 }
 
 fn start(ep: &Endpoint, kind: RigKind, spec: &str) {
-    ep.send(Command::Start(Box::new(LiveRun {
-        id: 1,
-        plan: plan(kind, spec),
-    })))
-    .unwrap();
+    ep.send(Command::Start(Box::new(LiveRun::new(1, plan(kind, spec)))))
+        .unwrap();
 }
 
 /// Ticks until the state is `s`, at most `max`; how many it took.
