@@ -256,6 +256,7 @@ fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliE
         seed: a.seed,
         rate_hz: a.rate_hz,
         overrides: &overrides,
+        base_gains: None,
     })
     .map_err(|e| usage(format!("--set/--trajectory: {e}")))
 }

@@ -115,3 +115,97 @@ fn a_run_carries_its_strategy_and_the_status_forgets_it_when_it_ends() {
     util::assert_error(code, &doc, 409, "not_idle");
     assert_eq!(s.get("/api/status")["strategy"], "single");
 }
+
+/// Regression: sim trials ignored the gains the user tuned live, and a stored trial did not say
+/// which gains, plant parameters or version it used.
+#[test]
+fn a_trial_records_the_gains_plant_and_version_it_used() {
+    let s = Server::start("mapaman");
+    let (code, _) = s.call("PUT", "/api/gains", Some(json!({"dual": {"kpo": 0.8}})));
+    assert_eq!(code, 200);
+    let trial = |body: serde_json::Value| {
+        let (code, doc) = s.call("POST", "/api/trials", Some(body));
+        assert_eq!(code, 202, "{doc}");
+        doc["id"].as_i64().unwrap()
+    };
+    let base = json!({"strategy": "dual", "repeats": 1,
+                      "trajectory": "sine:axis=roll_deg,amplitude=2,freq_hz=0.5,cycles=1",
+                      "overrides": {"backlash_deg": 1.2}});
+    let mut live = base.clone();
+    live["gains"] = json!("live");
+    let mut defaults = base.clone();
+    defaults["gains"] = json!("defaults");
+    let mut given = base.clone();
+    given["gains"] = json!({"dual": {"kpo": 0.3}});
+    let ids = [trial(base), trial(live), trial(defaults), trial(given)];
+    let docs: Vec<_> = ids.iter().map(|id| util::wait_trial(&s, *id, 60)).collect();
+    let kpo = |d: &serde_json::Value| d["request"]["gains"]["dual"]["kpo"].as_f64().unwrap();
+    assert_eq!(kpo(&docs[0]), 0.8, "{}", docs[0]);
+    assert_eq!(kpo(&docs[1]), 0.8);
+    assert_eq!(kpo(&docs[2]), 0.5);
+    assert_eq!(kpo(&docs[3]), 0.3);
+    for d in &docs {
+        assert_eq!(d["state"], "done", "{d}");
+        assert_eq!(d["request"]["plant"]["backlash_deg"], 1.2, "{d}");
+        assert!(d["request"]["plant"].as_object().unwrap().len() > 5);
+        let v = d["request"]["version"].as_str().unwrap();
+        assert!(v.starts_with(env!("CARGO_PKG_VERSION")), "{v}");
+    }
+    // Different gains, different results.
+    assert_ne!(docs[0]["result"], docs[2]["result"]);
+    for bad in [
+        json!("tuned"),
+        json!({"dual": {"kpo": -1}}),
+        json!({"triple": {}}),
+        json!(3),
+    ] {
+        let (code, doc) = s.call(
+            "POST",
+            "/api/trials",
+            Some(json!({"strategy": "dual", "repeats": 1, "gains": bad})),
+        );
+        util::assert_error(code, &doc, 422, "invalid_gains");
+    }
+}
+
+/// Regression: a rig trial wrote its gains over the operator's and left them; a strategy change
+/// in the middle of a rig trial was accepted.
+#[test]
+fn a_rig_trial_takes_the_rig_and_gives_it_back() {
+    let s = Server::start("rrr3");
+    let (code, _) = s.call("PUT", "/api/gains", Some(json!({"dual": {"ki": 12.0}})));
+    assert_eq!(code, 200);
+    let (code, _) = s.call("PUT", "/api/strategy", Some(json!({"strategy": "single"})));
+    assert_eq!(code, 200);
+    let (code, doc) = s.call(
+        "POST",
+        "/api/trials",
+        Some(
+            json!({"on": "rig", "strategy": "dual", "repeats": 1, "gains": "defaults",
+                    "trajectory": "sine:axis=x_mm,amplitude=5,freq_hz=1,cycles=1"}),
+        ),
+    );
+    assert_eq!(code, 202, "{doc}");
+    let id = doc["id"].as_i64().unwrap();
+    // While it runs: no strategy or gain changes.
+    let t0 = Instant::now();
+    loop {
+        let t = s.get(&format!("/api/trials/{id}"));
+        if t["state"] == "running" {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{t}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (code, doc) = s.call("PUT", "/api/strategy", Some(json!({"strategy": "single"})));
+    util::assert_error(code, &doc, 409, "rig_busy");
+    let (code, doc) = s.call("PUT", "/api/gains", Some(json!({"dual": {"ki": 5.0}})));
+    util::assert_error(code, &doc, 409, "rig_busy");
+    let done = util::wait_trial(&s, id, 60);
+    assert_eq!(done["state"], "done", "{done}");
+    assert_eq!(done["request"]["gains"]["dual"]["ki"], 10.0, "{done}");
+    std::thread::sleep(Duration::from_millis(200));
+    // The operator's gains and strategy are back.
+    assert_eq!(s.get("/api/gains")["gains"]["dual"]["ki"], 12.0);
+    assert_eq!(s.get("/api/status")["strategy"], "single");
+}

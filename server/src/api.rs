@@ -11,8 +11,8 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use controller::live::{Command, LiveRun};
 use controller::params::PLANT_PARAMS;
-use controller::rig::{Kinematics, Plan};
-use controller::strategy::gain_defs;
+use controller::rig::{Kinematics, Plan, Strategy};
+use controller::strategy::{gain_defs, Gains};
 use controller::trial::sources;
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
@@ -129,6 +129,7 @@ pub async fn put_gains(
     Json(body): Json<PutGains>,
 ) -> ApiResult<axum::Json<Value>> {
     let kind = s.kind();
+    rig_free(&s)?;
     if let Some(st) = s.live.status() {
         if matches!(
             st.state,
@@ -193,9 +194,14 @@ pub async fn put_strategy(
         .kind()
         .strategy(&b.strategy)
         .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
-    s.live
-        .send(Command::SetStrategy(st))
-        .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+    rig_free(&s)?;
+    {
+        let mut live = lock(&s.live_strategy);
+        s.live
+            .send(Command::SetStrategy(st))
+            .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+        *live = Some(st);
+    }
     Ok(axum::Json(json!({
         "strategy": st.name(),
         "available": s.kind().strategies().iter().map(|x| x.name()).collect::<Vec<_>>(),
@@ -270,11 +276,16 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     let answer = tokio::time::timeout(std::time::Duration::from_secs(2), rx).await;
     lock(&s.run_waiters).remove(&id);
     match answer {
-        Ok(Ok(None)) => Ok((
-            StatusCode::ACCEPTED,
-            axum::Json(json!({"run_id": id, "trajectory": name})),
-        )
-            .into_response()),
+        Ok(Ok(None)) => {
+            if let Some(st) = strategy {
+                *lock(&s.live_strategy) = Some(st);
+            }
+            Ok((
+                StatusCode::ACCEPTED,
+                axum::Json(json!({"run_id": id, "trajectory": name})),
+            )
+                .into_response())
+        }
         Ok(Ok(Some(why))) => Err(ApiError::conflict(
             "not_idle",
             format!("the control thread refused the run: {why}"),
@@ -385,6 +396,87 @@ pub struct PostTrial {
     pub on: Option<String>,
     /// Stored sample rate, Hz (default 100, at most the control rate).
     pub sample_hz: Option<f64>,
+    /// The gains to start from: `"live"` (default: what the console runs now), `"defaults"`,
+    /// or `{STRATEGY: {GAIN: value}}` over the defaults. `overrides` apply on top.
+    #[schema(value_type = Object)]
+    pub gains: Option<Value>,
+}
+
+/// 409 while a trial runs on the rig: it has taken the rig's strategy and gains.
+fn rig_free(s: &AppState) -> ApiResult<()> {
+    if lock(&s.rig_trial).is_some() {
+        return Err(ApiError::conflict(
+            "rig_busy",
+            "a trial is running on the rig; its strategy and gains are the trial's until it ends",
+        ));
+    }
+    Ok(())
+}
+
+/// The base gains a trial request names.
+fn trial_gains(
+    s: &AppState,
+    g: Option<&Value>,
+) -> ApiResult<Option<controller::strategy::GainSet>> {
+    let kind = s.kind();
+    match g {
+        None => Ok(Some(*lock(&s.gains))),
+        Some(Value::String(w)) if w == "live" => Ok(Some(*lock(&s.gains))),
+        Some(Value::String(w)) if w == "defaults" => Ok(None),
+        Some(Value::Object(m)) => {
+            let mut set = controller::strategy::GainSet::defaults(kind);
+            for (sname, gains) in m {
+                let st = kind
+                    .strategy(sname)
+                    .map_err(|e| ApiError::invalid("invalid_gains", e))?;
+                let Value::Object(gains) = gains else {
+                    return Err(ApiError::invalid(
+                        "invalid_gains",
+                        format!("gains.{sname} must be an object of gain values"),
+                    ));
+                };
+                for (g, v) in gains {
+                    let v = v.as_f64().ok_or_else(|| {
+                        ApiError::invalid(
+                            "invalid_gains",
+                            format!("gains.{sname}.{g} must be a number"),
+                        )
+                    })?;
+                    set[st]
+                        .set(kind, st, g, v)
+                        .map_err(|e| ApiError::invalid("invalid_gains", format!("{sname}.{e}")))?;
+                }
+            }
+            Ok(Some(set))
+        }
+        Some(_) => Err(ApiError::invalid(
+            "invalid_gains",
+            "gains is \"live\", \"defaults\" or {STRATEGY: {GAIN: value}}",
+        )),
+    }
+}
+
+/// Every gain of each strategy, by name (edge units).
+fn gains_json(kind: controller::rig::RigKind, strategies: &[(Strategy, Gains)]) -> Value {
+    let mut out = Map::new();
+    for (st, g) in strategies {
+        let v: Map<String, Value> = gain_defs(kind, *st)
+            .iter()
+            .map(|d| (d.name.to_string(), json!(g.get(kind, *st, d.name))))
+            .collect();
+        out.insert(st.name().into(), Value::Object(v));
+    }
+    Value::Object(out)
+}
+
+/// Every plant parameter, by name (edge units).
+fn plant_json(p: &controller::params::PlantParams) -> Value {
+    Value::Object(
+        controller::params::PLANT_PARAMS
+            .iter()
+            .map(|d| (d.name.to_string(), json!((d.get)(p))))
+            .collect(),
+    )
 }
 
 #[utoipa::path(post, path = "/api/trials", request_body = PostTrial,
@@ -447,6 +539,7 @@ pub async fn post_trial(
     let strategies = b.strategies.clone().unwrap_or_default();
     let strategy = b.strategy.clone();
     let seed = b.seed.unwrap_or(1);
+    let base_gains = trial_gains(&s, b.gains.as_ref())?;
     // Experiment::new plans the trajectory again: off the async workers as well.
     let exp = s
         .builds
@@ -461,6 +554,7 @@ pub async fn post_trial(
                 seed,
                 rate_hz: rate,
                 overrides: &overrides,
+                base_gains,
             })
             .map_err(|e| ApiError::invalid("invalid_trial", e))
         })
@@ -481,6 +575,14 @@ pub async fn post_trial(
         "overrides": b.overrides.unwrap_or_default(),
         "on": if on == On::Sim { "sim" } else { "rig" },
         "sample_hz": sample_hz,
+        "gains_from": match &b.gains {
+            Some(Value::String(w)) => json!(w),
+            Some(v) => v.clone(),
+            None => json!("live"),
+        },
+        "gains": gains_json(kind, &exp.strategies),
+        "plant": plant_json(&exp.params),
+        "version": crate::VERSION,
     });
     let id = match s.store.insert_trial(&request.to_string()) {
         Ok(id) => id,

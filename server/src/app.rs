@@ -439,6 +439,7 @@ pub async fn serve(
         uploaded: Mutex::new(Default::default()),
         run: Mutex::new(RunInfo::default()),
         run_waiters: Mutex::new(Default::default()),
+        live_strategy: Mutex::new(None),
         next_run: AtomicU64::new(1),
         trials_pending: AtomicUsize::new(0),
         trials: Mutex::new(tx),

@@ -33,6 +33,8 @@ pub struct ExperimentInput<'a> {
     /// Overrides: a plant parameter (`backlash_deg`), `STRATEGY.GAIN`, or (with one strategy)
     /// a bare gain name.
     pub overrides: &'a [(String, f64)],
+    /// The gains the overrides apply to (`None`: the rig's defaults).
+    pub base_gains: Option<controller::strategy::GainSet>,
 }
 
 /// A validated experiment.
@@ -112,7 +114,12 @@ impl Experiment {
         let mut params = PlantParams::for_rig(kind);
         let mut gains: Vec<(Strategy, Gains)> = strategies
             .iter()
-            .map(|&s| (s, Gains::default_for(kind, s)))
+            .map(|&s| {
+                let g = input
+                    .base_gains
+                    .map_or_else(|| Gains::default_for(kind, s), |set| set[s]);
+                (s, g)
+            })
             .collect();
         for (key, v) in input.overrides {
             let key = key.trim();

@@ -24,4 +24,8 @@ pub mod trials;
 pub mod web;
 
 pub use app::{app, serve};
+
+/// The console's version as stored with every trial: the crate version and the git commit it
+/// was built from (`unknown` outside a git checkout), embedded at build time by `build.rs`.
+pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+", env!("LABCONSOLE_COMMIT"));
 pub use state::Config;

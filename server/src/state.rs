@@ -152,6 +152,9 @@ pub struct Inner {
     pub counters: Counters,
     /// Set when the server stops.
     pub stopping: AtomicBool,
+    /// The strategy the operator chose last (`PUT /api/strategy`, or a run's), which a rig trial
+    /// gives back when it ends; `None` until one is chosen (the start-up strategy then).
+    pub live_strategy: Mutex<Option<controller::rig::Strategy>>,
     /// `POST /api/run` requests waiting for the control thread's answer, by run id, with the
     /// trajectory's name (the hub records it when the run starts).
     pub run_waiters: Mutex<std::collections::HashMap<u64, (RunWaiter, String)>>,

@@ -140,7 +140,13 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
     let total = (exp.repeats * exp.strategies.len() as u32) as f64;
     let (tx, rx) = std::sync::mpsc::channel();
     *lock(&state.rig_trial) = Some(tx);
-    let _clear = ClearListener(state.clone());
+    // The trial takes the rig: strategy and gain changes are refused (409) until it ends, and
+    // then the operator's live gains and strategy come back, whatever the outcome.
+    let _clear = ClearListener {
+        state: state.clone(),
+        gains: *lock(&state.gains),
+        strategy: lock(&state.live_strategy).or_else(|| state.live.status().map(|s| s.strategy)),
+    };
     let mut results = Vec::new();
     let mut samples = Vec::new();
     let t0 = Instant::now();
@@ -223,11 +229,35 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
     Ok((results, samples))
 }
 
-struct ClearListener(AppState);
+/// Gives the rig back when a rig trial ends: the live gains and strategy as they were.
+struct ClearListener {
+    state: AppState,
+    gains: controller::strategy::GainSet,
+    strategy: Option<controller::rig::Strategy>,
+}
 
 impl Drop for ClearListener {
     fn drop(&mut self) {
-        *lock(&self.0.rig_trial) = None;
+        let s = &self.state;
+        // Best effort on a full queue: retried for up to a second.
+        let mut pending = vec![Command::SetAllGains(Box::new(self.gains))];
+        if let Some(st) = self.strategy {
+            pending.push(Command::SetStrategy(st));
+        }
+        for c in pending {
+            let mut c = c;
+            for _ in 0..100 {
+                match s.live.send(c) {
+                    Ok(()) => break,
+                    Err(back) => {
+                        c = back;
+                        std::thread::sleep(Duration::from_millis(10));
+                    }
+                }
+            }
+        }
+        *lock(&s.gains) = self.gains;
+        *lock(&s.rig_trial) = None;
     }
 }
 
