@@ -209,3 +209,59 @@ fn a_rig_trial_takes_the_rig_and_gives_it_back() {
     assert_eq!(s.get("/api/gains")["gains"]["dual"]["ki"], 12.0);
     assert_eq!(s.get("/api/status")["strategy"], "single");
 }
+
+/// Regression: `GET /api/trials` returned the newest 200 with no paging, and nothing could be
+/// deleted. A cursor walk sees every trial once; a finished trial is deleted with its samples.
+#[test]
+fn trials_are_paged_by_cursor_and_deleted() {
+    let s = Server::start("rrr3");
+    let mut ids = Vec::new();
+    for _ in 0..7 {
+        let (code, doc) = s.call(
+            "POST",
+            "/api/trials",
+            Some(json!({"strategy": "single", "repeats": 1,
+                        "trajectory": "sine:axis=x_mm,amplitude=2,freq_hz=2,cycles=1"})),
+        );
+        assert_eq!(code, 202, "{doc}");
+        ids.push(doc["id"].as_i64().unwrap());
+    }
+    for id in &ids {
+        util::wait_trial(&s, *id, 60);
+    }
+    let mut seen = Vec::new();
+    let mut path = "/api/trials?limit=3".to_string();
+    loop {
+        let page = s.get(&path);
+        let rows = page["trials"].as_array().unwrap();
+        assert!(rows.len() <= 3);
+        seen.extend(rows.iter().map(|r| r["id"].as_i64().unwrap()));
+        match page["next"].as_i64() {
+            Some(n) => path = format!("/api/trials?limit=3&before={n}"),
+            None => break,
+        }
+    }
+    let mut want = ids.clone();
+    want.reverse();
+    assert_eq!(seen, want);
+    for bad in [
+        "/api/trials?limit=0",
+        "/api/trials?limit=201",
+        "/api/trials?limit=x",
+        "/api/trials?page=2",
+    ] {
+        let (code, doc) = s.call("GET", bad, None);
+        assert!(code == 400 || code == 422, "{bad}: {code} {doc}");
+        assert!(doc["error"]["code"].is_string(), "{doc}");
+    }
+    let (code, _) = s.call("DELETE", &format!("/api/trials/{}", ids[0]), None);
+    assert_eq!(code, 200);
+    let (code, doc) = s.call("GET", &format!("/api/trials/{}", ids[0]), None);
+    util::assert_error(code, &doc, 404, "not_found");
+    let (code, doc) = s.call("GET", &format!("/api/trials/{}/samples.csv", ids[0]), None);
+    assert_eq!(code, 404, "{doc}");
+    let (code, doc) = s.call("DELETE", &format!("/api/trials/{}", ids[0]), None);
+    util::assert_error(code, &doc, 404, "not_found");
+    let (code, doc) = s.call_as("DELETE", &format!("/api/trials/{}", ids[1]), None, None);
+    util::assert_error(code, &doc, 401, "unauthorized");
+}

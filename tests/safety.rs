@@ -407,3 +407,41 @@ fn a_dead_control_thread_is_reported_and_refuses_mutations() {
     // Reads still work.
     assert_eq!(s.get("/api/health")["status"], "ok");
 }
+
+/// Regression: no `fault` event was ever sent. Entering fault is a `fault` frame with the
+/// sentence; the e-stop too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fault_is_its_own_websocket_frame() {
+    use futures_util::StreamExt;
+    let s = Server::start("mapaman");
+    let url = format!("ws://{}/ws", s.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    // The socket is open: the frame will wait in it while this (short, blocking) call runs.
+    let (code, _) = s.call(
+        "POST",
+        "/api/faults",
+        Some(json!({"fault": "nan", "sensor": "strut", "joint": 2})),
+    );
+    assert_eq!(code, 201);
+    let t0 = Instant::now();
+    let mut got = None;
+    while t0.elapsed() < Duration::from_secs(5) {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(1), ws.next()).await else {
+            continue;
+        };
+        let v: Value = serde_json::from_str(m.to_text().unwrap_or("")).unwrap_or(Value::Null);
+        if v["type"] == "fault" {
+            got = Some(v);
+            break;
+        }
+    }
+    let f = got.expect("a fault frame");
+    assert_eq!(f["state"], "fault");
+    assert!(
+        f["fault"]
+            .as_str()
+            .unwrap()
+            .contains("strut encoder of joint 2"),
+        "{f}"
+    );
+}

@@ -1356,6 +1356,9 @@ function onFrame(m) {
     case 'lagged':
       scope.lagged += m.missed || 0;
       break;
+    case 'rejected':
+      banner(`Refused: ${m.message}`, 'error');
+      break;
     default:
       break;
   }

@@ -387,6 +387,7 @@ pub struct PostTrial {
     /// Several strategies (default: every strategy of the rig, as `compare`).
     pub strategies: Option<Vec<String>>,
     /// Runs per strategy (default 5, at most 100).
+    #[schema(minimum = 1, maximum = 100)]
     pub repeats: Option<u32>,
     /// Base seed (default 1).
     pub seed: Option<u64>,
@@ -627,13 +628,70 @@ fn trial_doc(row: &crate::store::TrialRow) -> Value {
     doc
 }
 
-#[utoipa::path(get, path = "/api/trials", responses((status = 200, description = "The newest 200 trials, newest first", body = Object)))]
-/// Stored trials.
-pub async fn list_trials(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
-    let rows = s.store.trials(200).map_err(ApiError::internal)?;
-    Ok(axum::Json(
-        json!({"trials": rows.iter().map(trial_doc).collect::<Vec<_>>()}),
-    ))
+/// `GET /api/trials?limit=N&before=ID`: a page of trials, newest first.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+pub struct TrialsPage {
+    /// Trials per page (1..=200, default 50).
+    #[param(minimum = 1, maximum = 200)]
+    pub limit: Option<u32>,
+    /// Only trials with ids below this one (the `next` of the previous page).
+    pub before: Option<i64>,
+}
+
+#[utoipa::path(get, path = "/api/trials", params(TrialsPage),
+    responses((status = 200, description = "A page of trials, newest first, and the cursor of the next page (`next`, null on the last)", body = Object)))]
+/// Stored trials, a page at a time.
+pub async fn list_trials(
+    State(s): State<AppState>,
+    q: Result<axum::extract::Query<TrialsPage>, axum::extract::rejection::QueryRejection>,
+) -> ApiResult<axum::Json<Value>> {
+    let axum::extract::Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=200).contains(&limit) {
+        return Err(ApiError::invalid(
+            "invalid_limit",
+            format!("limit must be between 1 and 200, not {limit}"),
+        ));
+    }
+    let rows = s
+        .store
+        .trials_before(q.before.unwrap_or(i64::MAX), limit as usize)
+        .map_err(ApiError::internal)?;
+    let next = (rows.len() == limit as usize)
+        .then(|| rows.last().map(|r| r.id))
+        .flatten();
+    Ok(axum::Json(json!({
+        "trials": rows.iter().map(trial_doc).collect::<Vec<_>>(),
+        "next": next,
+    })))
+}
+
+#[utoipa::path(delete, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),
+    responses((status = 200, description = "Deleted, with its samples", body = Object),
+              (status = 404, description = "No such trial", body = Object),
+              (status = 409, description = "The trial is queued or running", body = Object)))]
+/// Deletes a finished trial and its samples.
+pub async fn delete_trial(
+    State(s): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<axum::Json<Value>> {
+    let row = s
+        .store
+        .trial(id)
+        .map_err(ApiError::internal)?
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    if matches!(row.state.as_str(), "queued" | "running") {
+        return Err(ApiError::conflict(
+            "trial_active",
+            format!(
+                "trial {id} is {}; only a finished trial can be deleted",
+                row.state
+            ),
+        ));
+    }
+    s.store.delete_trial(id).map_err(ApiError::internal)?;
+    Ok(axum::Json(json!({"deleted": id})))
 }
 
 #[utoipa::path(get, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),

@@ -56,6 +56,7 @@ use utoipa::OpenApi;
         api::post_trial,
         api::list_trials,
         api::get_trial,
+        api::delete_trial,
         api::trial_samples,
         openapi_json
     ),
@@ -178,7 +179,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/estop", post(api::estop))
         .route("/api/reset", post(api::reset))
         .route("/api/trials", get(api::list_trials).post(api::post_trial))
-        .route("/api/trials/{id}", get(api::get_trial))
+        .route(
+            "/api/trials/{id}",
+            get(api::get_trial).delete(api::delete_trial),
+        )
         .route("/api/trials/{id}/samples.csv", get(api::trial_samples))
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))

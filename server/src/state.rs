@@ -340,6 +340,16 @@ pub fn hub(state: AppState) {
             if let Some(f) = event_frame(e, kind) {
                 state.broadcast(f);
             }
+            // Entering fault or e-stop is also its own `fault` frame, with the sentence.
+            if let Event::State {
+                state: st,
+                fault: Some(f),
+            } = e
+            {
+                state.broadcast(
+                    json!({"type": "fault", "state": st.name(), "fault": f.to_string()}),
+                );
+            }
         }
         if tick.is_multiple_of(25) {
             let mut doc = state.status_json();

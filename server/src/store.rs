@@ -205,13 +205,30 @@ impl Store {
 
     /// The newest `limit` trials, newest first (without their results).
     pub fn trials(&self, limit: usize) -> Result<Vec<TrialRow>, String> {
+        self.trials_before(i64::MAX, limit)
+    }
+
+    /// Up to `limit` trials with ids below `before`, newest first (without their results): one
+    /// page of a cursor walk (the next page starts before the last id of this one).
+    pub fn trials_before(&self, before: i64, limit: usize) -> Result<Vec<TrialRow>, String> {
         self.with(|c| {
             let mut st = c.prepare(
                 "SELECT id, created, state, progress, request, NULL, error FROM trials \
-                 ORDER BY id DESC LIMIT ?1",
+                 WHERE id < ?1 ORDER BY id DESC LIMIT ?2",
             )?;
-            let rows = st.query_map(params![limit as i64], Store::row)?;
+            let rows = st.query_map(params![before, limit as i64], Store::row)?;
             rows.collect()
+        })
+    }
+
+    /// Deletes a finished trial and its samples in one transaction; false if there is none.
+    pub fn delete_trial(&self, id: i64) -> Result<bool, String> {
+        self.with(|c| {
+            let tx = c.unchecked_transaction()?;
+            tx.execute("DELETE FROM samples WHERE trial_id = ?1", params![id])?;
+            let n = tx.execute("DELETE FROM trials WHERE id = ?1", params![id])?;
+            tx.commit()?;
+            Ok(n > 0)
         })
     }
 
