@@ -132,7 +132,10 @@ fn state_machine_transitions() {
         8,
     );
     ticks(&mut c, 1);
-    assert!(events(&ep).contains(&Event::Rejected(Rejection::NotIdle)));
+    assert!(events(&ep).contains(&Event::RunRefused {
+        id: 8,
+        why: Rejection::NotIdle
+    }));
     ticks(&mut c, 300);
     ep.send(Command::Pause).unwrap();
     ticks(&mut c, 1);
@@ -388,7 +391,10 @@ fn a_plan_for_the_other_rig_is_refused() {
     let (mut c, ep) = core(RigKind::Rrr3, sim(RigKind::Rrr3));
     start(&ep, RigKind::Mapaman, "bicycle8:duration_s=10", 3);
     ticks(&mut c, 1);
-    assert!(events(&ep).contains(&Event::Rejected(Rejection::WrongRig)));
+    assert!(events(&ep).contains(&Event::RunRefused {
+        id: 3,
+        why: Rejection::WrongRig
+    }));
     assert_eq!(c.state(), State::Idle);
 }
 
