@@ -201,6 +201,12 @@ struct TrialArgs {
     /// Strategy: `single`, `dual`, `double-dual` (MaPaMan-I) or `single`, `dual` (3-RRR).
     #[arg(long, default_value = "dual")]
     strategy: String,
+    /// Re-run a stored trial: its JSON document (`GET /api/trials/{id}`) as a FILE, or its
+    /// `http://` URL. Rig, trajectory, strategies, repeats, seed, rate, gains and overrides come
+    /// from the trial; the metrics are reproduced bit for bit on the simulated plant.
+    #[arg(long = "from-trial", value_name = "FILE|URL",
+          conflicts_with_all = ["rig", "trajectory", "repeats", "seed", "rate_hz", "set", "strategy"])]
+    from_trial: Option<String>,
 }
 
 /// A usage error (exit code 2).
@@ -288,7 +294,14 @@ pub fn main() -> Result<ExitCode, CliError> {
     let (exp, compare) = match &cli.command {
         None => return crate::serve::serve(&ServeArgs::default()),
         Some(Command::Serve(a)) => return crate::serve::serve(a),
-        Some(Command::Trial(t)) => (experiment(&t.common, Some(&t.strategy))?, false),
+        Some(Command::Trial(t)) => match &t.from_trial {
+            Some(src) => {
+                let exp = crate::replay::experiment(src)?;
+                let several = exp.strategies.len() > 1;
+                (exp, several)
+            }
+            None => (experiment(&t.common, Some(&t.strategy))?, false),
+        },
         Some(Command::Compare(c)) => (experiment(c, None)?, true),
         Some(Command::Run(r)) => return crate::live::run(r),
         Some(Command::Emulate(e)) => return crate::live::emulate(e),

@@ -3,6 +3,7 @@
 
 mod cli;
 mod live;
+mod replay;
 mod serve;
 
 use std::process::ExitCode;

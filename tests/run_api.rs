@@ -265,3 +265,68 @@ fn trials_are_paged_by_cursor_and_deleted() {
     let (code, doc) = s.call_as("DELETE", &format!("/api/trials/{}", ids[1]), None, None);
     util::assert_error(code, &doc, 401, "unauthorized");
 }
+
+/// `labconsole trial --from-trial FILE|URL` re-runs a stored trial's request and reproduces its
+/// metrics bit for bit on the simulated plant.
+#[test]
+fn a_stored_trial_is_reproduced_bit_for_bit_from_its_document() {
+    let s = Server::start("mapaman");
+    let (code, _) = s.call("PUT", "/api/gains", Some(json!({"dual": {"kpo": 0.7}})));
+    assert_eq!(code, 200);
+    let (code, doc) = s.call(
+        "POST",
+        "/api/trials",
+        Some(
+            json!({"strategies": ["single", "dual"], "repeats": 2, "seed": 5,
+                    "trajectory": "sine:axis=pitch_deg,amplitude=3,freq_hz=0.5,cycles=1",
+                    "overrides": {"backlash_deg": 1.3, "single.kp": 80}}),
+        ),
+    );
+    assert_eq!(code, 202, "{doc}");
+    let doc = util::wait_trial(&s, doc["id"].as_i64().unwrap(), 120);
+    assert_eq!(doc["state"], "done", "{doc}");
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("trial.json");
+    std::fs::write(&file, doc.to_string()).unwrap();
+    let url = format!("http://{}/api/trials/{}", s.addr, doc["id"]);
+    for src in [file.to_str().unwrap(), url.as_str()] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
+            .args(["trial", "--from-trial", src, "--json"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let again: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        for st in ["single", "dual"] {
+            assert_eq!(
+                again["strategies"][st]["metrics"], doc["result"]["strategies"][st]["metrics"],
+                "{src}: {st}"
+            );
+        }
+    }
+    // Bad sources and conflicting options: exit code 2 and a sentence.
+    let missing = dir.path().join("none.json");
+    let junk = dir.path().join("junk.json");
+    std::fs::write(&junk, "{\"request\": {\"rig\": \"mapaman\"}}").unwrap();
+    for args in [
+        vec!["trial", "--from-trial", missing.to_str().unwrap()],
+        vec!["trial", "--from-trial", junk.to_str().unwrap()],
+        vec![
+            "trial",
+            "--from-trial",
+            file.to_str().unwrap(),
+            "--set",
+            "backlash_deg=2",
+        ],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(!out.stderr.is_empty());
+    }
+}

@@ -569,6 +569,8 @@ pub async fn post_trial(
         )));
     }
     let request = json!({
+        "rig": kind.name(),
+        "rate_hz": rate,
         "trajectory": name,
         "strategies": exp.strategies.iter().map(|(st, _)| st.name()).collect::<Vec<_>>(),
         "repeats": repeats,
@@ -667,6 +669,14 @@ pub async fn list_trials(
     })))
 }
 
+/// A stored trial, or 404.
+fn stored_trial(s: &AppState, id: i64) -> ApiResult<crate::store::TrialRow> {
+    s.store
+        .trial(id)
+        .map_err(ApiError::internal)?
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
+}
+
 #[utoipa::path(delete, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),
     responses((status = 200, description = "Deleted, with its samples", body = Object),
               (status = 404, description = "No such trial", body = Object),
@@ -676,11 +686,7 @@ pub async fn delete_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<axum::Json<Value>> {
-    let row = s
-        .store
-        .trial(id)
-        .map_err(ApiError::internal)?
-        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    let row = stored_trial(&s, id)?;
     if matches!(row.state.as_str(), "queued" | "running") {
         return Err(ApiError::conflict(
             "trial_active",
@@ -702,11 +708,7 @@ pub async fn get_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<axum::Json<Value>> {
-    let row = s
-        .store
-        .trial(id)
-        .map_err(ApiError::internal)?
-        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    let row = stored_trial(&s, id)?;
     Ok(axum::Json(trial_doc(&row)))
 }
 
