@@ -93,6 +93,8 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
         handle.drain_telemetry(&mut tel);
         tel.clear();
         handle.drain_events(&mut events);
+        // Keeps the status ring drained, so the final status is current (the ring holds 5 s).
+        let _ = handle.status();
         if let Some(e) = events.iter().find_map(|e| match e {
             Event::RunEnded {
                 outcome,

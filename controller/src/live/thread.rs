@@ -138,6 +138,10 @@ impl Endpoint {
 
     /// The latest status, with the loop percentiles of the recent window. Once the loop is
     /// dead: `alive` false, state `fault`, the fault [`Fault::LoopDown`] unless it had one.
+    ///
+    /// Call it regularly (the server's hub does every 500 ms, `labconsole run` every 10 ms): the
+    /// status ring holds about 5 s of snapshots, and while it is full the loop drops new ones,
+    /// so a caller that waits longer than that first sees an old snapshot.
     pub fn status(&self) -> Option<Status> {
         let mut side = lock(&self.status);
         while let Ok(s) = side.status.pop() {
