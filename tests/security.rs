@@ -361,6 +361,16 @@ async fn a_stalled_websocket_reader_is_closed_and_others_keep_receiving() {
     sock.set_recv_buffer_size(4096).unwrap();
     let stream = sock.connect(s.addr.parse().unwrap()).await.unwrap();
     let (_stalled, _) = tokio_tungstenite::client_async(&url, stream).await.unwrap();
+    // Both clients counted by the server first (its count follows the upgrade, a moment after
+    // the client sees the handshake); only then can a count of one mean "closed".
+    let t_reg = Instant::now();
+    while tokio::task::block_in_place(|| ws_clients(&s)) < 2 {
+        assert!(
+            t_reg.elapsed() < Duration::from_secs(5),
+            "the clients were never counted"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     let t0 = Instant::now();
     let mut closed_after = None;
     let mut last_seq = 0;
