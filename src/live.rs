@@ -215,6 +215,7 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
             return Err(usage("--duration-s must be a positive number of seconds"));
         }
     }
+    let injections = parse_injections(&a.inject, kind, true)?;
     let socket = UdpSocket::bind(&a.listen)
         .map_err(|e| usage(format!("cannot listen on {}: {e}", a.listen)))?;
     let local = socket
@@ -227,7 +228,6 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
     );
     let t0 = Instant::now();
     let until = a.duration_s.map(Duration::from_secs_f64);
-    let injections = parse_injections(&a.inject, kind, true)?;
     let stats = emulator::serve(socket, kind, params, a.seed, a.rate_hz, &injections, || {
         until.is_some_and(|u| t0.elapsed() >= u)
     })

@@ -330,3 +330,27 @@ fn a_stored_trial_is_reproduced_bit_for_bit_from_its_document() {
         assert!(!out.stderr.is_empty());
     }
 }
+
+/// `--from-trial` over HTTP: an unknown trial or a server that is not there is a usage error
+/// with a sentence, never a panic.
+#[test]
+fn a_trial_url_that_fails_exits_2() {
+    let s = Server::start("rrr3");
+    let bad = [
+        format!("http://{}/api/trials/999999", s.addr),
+        format!("http://{}/", s.addr),
+        "http://127.0.0.1:1/api/trials/1".to_string(),
+        "http://no-such-host.invalid/api/trials/1".to_string(),
+    ];
+    for url in bad {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
+            .args(["trial", "--from-trial", &url])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{url}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("--from-trial"),
+            "{url}"
+        );
+    }
+}

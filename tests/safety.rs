@@ -445,3 +445,49 @@ async fn a_fault_is_its_own_websocket_frame() {
         "{f}"
     );
 }
+
+/// `--inject` refuses what it cannot do with exit code 2 and a sentence: unknown kinds,
+/// sensors the rig lacks, out-of-range values, link faults on `run`, `panic` on `emulate`.
+#[test]
+fn bad_inject_specs_exit_2() {
+    for args in [
+        vec![
+            "run",
+            "--rig",
+            "mapaman",
+            "--inject",
+            "melt:sensor=motor,joint=1",
+        ],
+        vec![
+            "run",
+            "--rig",
+            "mapaman",
+            "--inject",
+            "stuck:sensor=tablet,joint=1",
+        ],
+        vec!["run", "--rig", "rrr3", "--inject", "nan:sensor=imu,joint=1"],
+        vec![
+            "run",
+            "--rig",
+            "mapaman",
+            "--inject",
+            "jump:sensor=motor,joint=9,size_deg=3",
+        ],
+        vec![
+            "run",
+            "--rig",
+            "mapaman",
+            "--inject",
+            "noise:sensor=motor,joint=1,sigma_deg=nan",
+        ],
+        vec!["run", "--rig", "mapaman", "--inject", "loss:p=0.5"],
+        vec!["emulate", "--rig", "mapaman", "--inject", "panic"],
+        vec!["emulate", "--rig", "mapaman", "--inject", "loss:p=2"],
+        vec!["emulate", "--rig", "mapaman", "--inject", "delay:ms=-5"],
+    ] {
+        let out = bin().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--inject"), "{args:?}: {err}");
+    }
+}

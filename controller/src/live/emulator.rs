@@ -8,7 +8,7 @@
 //! [`COMMAND_TIMEOUT_S`]. Injected faults (`--inject`) act on its sensor frames and on its link.
 
 use super::inject::{InjectSpec, Injector};
-use super::io::{boot_id, DriveHold};
+use super::io::{boot_id, send_dropped, DriveHold};
 use super::os;
 use super::protocol::{
     self, Header, Kind, Packet, SeqTracker, FLAG_HOLD, FLAG_RIG_HOLDING, MAX_LEN,
@@ -212,14 +212,7 @@ pub fn serve(
 fn send(socket: &UdpSocket, b: &[u8], to: SocketAddr) -> Result<(), String> {
     match socket.send_to(b, to) {
         Ok(_) => Ok(()),
-        Err(e)
-            if matches!(
-                e.kind(),
-                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
-            ) =>
-        {
-            Ok(())
-        }
+        Err(e) if send_dropped(&e) => Ok(()),
         Err(e) => Err(format!("the emulator cannot send: {e}")),
     }
 }

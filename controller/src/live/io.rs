@@ -336,6 +336,15 @@ impl UdpRig {
     }
 }
 
+/// Whether a failed UDP send only lost this datagram (a full socket buffer, or an ICMP "port
+/// unreachable" from a peer that went away) rather than the link: the watchdogs decide then.
+pub fn send_dropped(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
+    )
+}
+
 /// A boot (session) id for this process's link: different on every start.
 pub fn boot_id() -> u32 {
     let t = std::time::SystemTime::now()
@@ -389,14 +398,7 @@ impl RigIo for UdpRig {
         let n = protocol::encode_command(&mut self.buf, &h, volts);
         match self.socket.send(&self.buf[..n]) {
             Ok(_) => Ok(()),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
-                ) =>
-            {
-                Ok(())
-            }
+            Err(e) if send_dropped(&e) => Ok(()),
             Err(e) => Err(Fault::Io(e.kind())),
         }
     }
