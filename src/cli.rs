@@ -192,6 +192,10 @@ struct CommonArgs {
     /// Print one JSON document instead of tables.
     #[arg(long)]
     json: bool,
+    /// Give each strategy its own sensor draws (by default every strategy sees the same
+    /// seeds, so a comparison differs only by the control).
+    #[arg(long)]
+    unpaired: bool,
 }
 
 #[derive(Args, Debug)]
@@ -205,7 +209,7 @@ struct TrialArgs {
     /// `http://` URL. Rig, trajectory, strategies, repeats, seed, rate, gains and overrides come
     /// from the trial; the metrics are reproduced bit for bit on the simulated plant.
     #[arg(long = "from-trial", value_name = "FILE|URL",
-          conflicts_with_all = ["rig", "trajectory", "repeats", "seed", "rate_hz", "set", "strategy"])]
+          conflicts_with_all = ["rig", "trajectory", "repeats", "seed", "rate_hz", "set", "strategy", "unpaired"])]
     from_trial: Option<String>,
 }
 
@@ -263,6 +267,7 @@ fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliE
         rate_hz: a.rate_hz,
         overrides: &overrides,
         base_gains: None,
+        paired: !a.unpaired,
     })
     .map_err(|e| usage(format!("--set/--trajectory: {e}")))
 }
@@ -277,6 +282,7 @@ pub fn run_experiment(r: &RunArgs) -> Result<Experiment, CliError> {
         rate_hz: r.rate_hz,
         set: r.set.clone(),
         json: r.json,
+        unpaired: false,
     };
     experiment(&common, Some(&r.strategy))
 }

@@ -102,6 +102,7 @@ fn from_request(req: &Value) -> Result<Experiment, String> {
         rate_hz,
         overrides: &overrides,
         base_gains: Some(gains),
+        paired: req.get("paired").and_then(Value::as_bool).unwrap_or(true),
     })
 }
 

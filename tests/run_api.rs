@@ -211,11 +211,24 @@ fn a_rig_trial_takes_the_rig_and_gives_it_back() {
 }
 
 /// Regression: `GET /api/trials` returned the newest 200 with no paging, and nothing could be
-/// deleted. A cursor walk sees every trial once; a finished trial is deleted with its samples.
+/// deleted. A cursor walk through a few hundred trials (300 already in the store, 7 new) sees
+/// every trial once, newest first; a finished trial is deleted with its samples.
 #[test]
 fn trials_are_paged_by_cursor_and_deleted() {
-    let s = Server::start("rrr3");
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("trials.sqlite");
     let mut ids = Vec::new();
+    {
+        let store = server::store::Store::open(&db).unwrap();
+        for k in 0..300 {
+            let id = store
+                .insert_trial(&json!({"rig": "rrr3", "seed": k}).to_string())
+                .unwrap();
+            store.finish(id, "{}").unwrap();
+            ids.push(id);
+        }
+    }
+    let s = Server::start_with("rrr3", &db, &[]);
     for _ in 0..7 {
         let (code, doc) = s.call(
             "POST",
@@ -229,21 +242,23 @@ fn trials_are_paged_by_cursor_and_deleted() {
     for id in &ids {
         util::wait_trial(&s, *id, 60);
     }
-    let mut seen = Vec::new();
-    let mut path = "/api/trials?limit=3".to_string();
-    loop {
-        let page = s.get(&path);
-        let rows = page["trials"].as_array().unwrap();
-        assert!(rows.len() <= 3);
-        seen.extend(rows.iter().map(|r| r["id"].as_i64().unwrap()));
-        match page["next"].as_i64() {
-            Some(n) => path = format!("/api/trials?limit=3&before={n}"),
-            None => break,
-        }
-    }
     let mut want = ids.clone();
     want.reverse();
-    assert_eq!(seen, want);
+    for limit in [3, 50, 200] {
+        let mut seen = Vec::new();
+        let mut path = format!("/api/trials?limit={limit}");
+        loop {
+            let page = s.get(&path);
+            let rows = page["trials"].as_array().unwrap();
+            assert!(rows.len() <= limit);
+            seen.extend(rows.iter().map(|r| r["id"].as_i64().unwrap()));
+            match page["next"].as_i64() {
+                Some(n) => path = format!("/api/trials?limit={limit}&before={n}"),
+                None => break,
+            }
+        }
+        assert_eq!(seen, want, "limit {limit}");
+    }
     for bad in [
         "/api/trials?limit=0",
         "/api/trials?limit=201",
@@ -353,4 +368,38 @@ fn a_trial_url_that_fails_exits_2() {
             "{url}"
         );
     }
+}
+
+/// `"paired": false` gives each strategy its own sensor draws, derived from its place among
+/// the rig's strategies: a strategy run alone gets the draws it gets in the comparison, and
+/// they differ from the paired ones. The stored request and result say which.
+#[test]
+fn unpaired_trials_give_each_strategy_its_own_draws() {
+    let s = Server::start("rrr3");
+    let traj = "sine:axis=x_mm,amplitude=3,freq_hz=1,cycles=1";
+    let run = |body: serde_json::Value| {
+        let (code, doc) = s.call("POST", "/api/trials", Some(body));
+        assert_eq!(code, 202, "{doc}");
+        let t = util::wait_trial(&s, doc["id"].as_i64().unwrap(), 60);
+        assert_eq!(t["state"], "done", "{t}");
+        t
+    };
+    let both = run(
+        json!({"strategies": ["single", "dual"], "repeats": 2, "paired": false,
+                          "trajectory": traj}),
+    );
+    let alone = run(json!({"strategy": "dual", "repeats": 2, "paired": false, "trajectory": traj}));
+    let paired = run(json!({"strategy": "dual", "repeats": 2, "trajectory": traj}));
+    assert_eq!(both["request"]["paired"], false);
+    assert_eq!(both["result"]["paired"], false);
+    assert_eq!(paired["request"]["paired"], true);
+    let m = |t: &serde_json::Value| t["result"]["strategies"]["dual"]["metrics"].clone();
+    assert_eq!(m(&both), m(&alone));
+    assert_ne!(m(&alone), m(&paired));
+    let (code, doc) = s.call(
+        "POST",
+        "/api/trials",
+        Some(json!({"strategy": "dual", "paired": "no"})),
+    );
+    assert!(code == 400 || code == 422, "{code} {doc}");
 }

@@ -328,6 +328,9 @@ pub enum TrialError {
     /// Cancelled by the caller.
     #[error("cancelled")]
     Cancelled,
+    /// The caller could not keep a finished run (its store failed).
+    #[error("{0}")]
+    Store(String),
 }
 
 /// The seed of run `k` of a trial seeded `seed` (SplitMix64 of the pair, so runs are
@@ -418,39 +421,59 @@ pub fn run_trial(
     spec: &TrialSpec,
     plan: &Plan,
     workers: usize,
-    progress: impl FnMut(u32, u32),
+    mut progress: impl FnMut(u32, u32),
 ) -> Result<TrialResult, TrialError> {
-    run_trial_recorded(spec, plan, workers, progress, |_| (), |_, _| true).map(|(r, _)| r)
+    let total = spec.repeats;
+    let mut done = 0;
+    run_trial_recorded(
+        spec,
+        plan,
+        workers,
+        |_| (),
+        |_, _| true,
+        |_, _, ()| {
+            done += 1;
+            progress(done, total);
+            Ok(())
+        },
+    )
 }
 
 /// [`run_trial`], with a recorder per run: `make(run)` creates it, `each(&mut recorder, sample)`
-/// sees every tick of that run (return false to cancel the trial). The recorders come back in
-/// run order.
+/// sees every tick of that run (return false to cancel the trial), and `finished(run, metrics,
+/// recorder)` takes each run as it finishes, on the calling thread, in the order runs finish
+/// (not necessarily run order): the caller can store it and let it go, so a long trial holds
+/// at most one recorder per worker. An error from `finished` stops the trial (runs in flight
+/// are cancelled) and is returned as [`TrialError::Store`].
 pub fn run_trial_recorded<R: Send>(
     spec: &TrialSpec,
     plan: &Plan,
     workers: usize,
-    mut progress: impl FnMut(u32, u32),
     make: impl Fn(u32) -> R + Sync,
     each: impl Fn(&mut R, &Sample) -> bool + Sync,
-) -> Result<(TrialResult, Vec<R>), TrialError> {
+    mut finished: impl FnMut(u32, &Metrics, R) -> Result<(), String>,
+) -> Result<TrialResult, TrialError> {
     let t0 = std::time::Instant::now();
     let total = spec.repeats;
     let workers = workers.clamp(1, total.max(1) as usize);
     let next = std::sync::atomic::AtomicU32::new(0);
+    let stop = std::sync::atomic::AtomicBool::new(false);
     let (tx, rx) = std::sync::mpsc::channel();
-    let mut slots: Vec<Option<(Metrics, R)>> = (0..total).map(|_| None).collect();
+    let mut slots: Vec<Option<Metrics>> = (0..total).map(|_| None).collect();
     std::thread::scope(|scope| {
         for _ in 0..workers {
             let tx = tx.clone();
-            let (next, make, each) = (&next, &make, &each);
+            let (next, make, each, stop) = (&next, &make, &each, &stop);
             scope.spawn(move || loop {
                 let r = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 if r >= total {
                     break;
                 }
                 let mut rec = make(r);
-                let res = run_once(spec, plan, r, |s| each(&mut rec, s)).map(|m| (m, rec));
+                let res = run_once(spec, plan, r, |s| {
+                    !stop.load(std::sync::atomic::Ordering::Relaxed) && each(&mut rec, s)
+                })
+                .map(|m| (m, rec));
                 let failed = res.is_err();
                 if tx.send((r, res)).is_err() || failed {
                     // Stop handing out runs after a failure.
@@ -460,15 +483,18 @@ pub fn run_trial_recorded<R: Send>(
             });
         }
         drop(tx);
-        let mut done = 0;
         let mut first_err = None;
         for (r, res) in rx {
             match res {
-                Ok(m) => {
+                Ok((m, rec)) if first_err.is_none() => {
+                    if let Err(e) = finished(r, &m, rec) {
+                        first_err = Some(TrialError::Store(e));
+                        next.store(total, std::sync::atomic::Ordering::Relaxed);
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                    }
                     slots[r as usize] = Some(m);
-                    done += 1;
-                    progress(done, total);
                 }
+                Ok(_) => {}
                 Err(e) => {
                     first_err.get_or_insert(e);
                 }
@@ -479,16 +505,13 @@ pub fn run_trial_recorded<R: Send>(
             None => Ok(()),
         }
     })?;
-    let (runs, recs): (Vec<Metrics>, Vec<R>) = slots.into_iter().flatten().unzip();
-    Ok((
-        TrialResult {
-            metrics: Metrics::mean(&runs),
-            runs,
-            simulated_s: plan.traj.duration() * f64::from(spec.repeats),
-            wall_s: t0.elapsed().as_secs_f64(),
-        },
-        recs,
-    ))
+    let runs: Vec<Metrics> = slots.into_iter().flatten().collect();
+    Ok(TrialResult {
+        metrics: Metrics::mean(&runs),
+        runs,
+        simulated_s: plan.traj.duration() * f64::from(spec.repeats),
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
 }
 
 #[cfg(test)]

@@ -57,7 +57,10 @@ use utoipa::OpenApi;
         api::list_trials,
         api::get_trial,
         api::delete_trial,
-        api::trial_samples,
+        api::cancel_trial,
+        api::samples_csv,
+        api::samples_parquet,
+        api::samples_json,
         openapi_json
     ),
     components(schemas(
@@ -183,7 +186,13 @@ pub fn app(state: AppState) -> Router {
             "/api/trials/{id}",
             get(api::get_trial).delete(api::delete_trial),
         )
-        .route("/api/trials/{id}/samples.csv", get(api::trial_samples))
+        .route("/api/trials/{id}/cancel", post(api::cancel_trial))
+        .route("/api/trials/{id}/samples.csv", get(api::samples_csv))
+        .route(
+            "/api/trials/{id}/samples.parquet",
+            get(api::samples_parquet),
+        )
+        .route("/api/trials/{id}/samples", get(api::samples_json))
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(metrics))
@@ -421,7 +430,7 @@ pub async fn serve(
     let local = listener
         .local_addr()
         .map_err(|e| format!("the listener has no address: {e}"))?;
-    let store = crate::store::Store::open(&cfg.db)?;
+    let store = crate::store::Store::open(&cfg.db).map_err(|e| e.to_string())?;
     if store.aborted_on_open > 0 {
         tracing::warn!(
             "{} trials were unfinished when the server last stopped; marked aborted",
@@ -447,6 +456,7 @@ pub async fn serve(
         next_run: AtomicU64::new(1),
         trials_pending: AtomicUsize::new(0),
         trials: Mutex::new(tx),
+        trial_cancels: Mutex::new(Default::default()),
         rig_trial: Mutex::new(None),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),

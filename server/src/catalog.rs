@@ -362,9 +362,7 @@ fn add_trajectory(
     traj.name = name.to_string();
     let plan = crate::experiment::plan(kind, &traj)
         .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
-    s.store
-        .save_trajectory(kind.name(), name, &body)
-        .map_err(ApiError::internal)?;
+    s.store.save_trajectory(kind.name(), name, &body)?;
     let doc = trajectory_doc(s, name, &plan, false, source);
     lock(&s.uploaded).insert(
         name.to_string(),
@@ -478,9 +476,7 @@ pub async fn delete_trajectory(
             "no uploaded trajectory `{name}`"
         )));
     }
-    s.store
-        .delete_trajectory(s.kind().name(), &name)
-        .map_err(ApiError::internal)?;
+    s.store.delete_trajectory(s.kind().name(), &name)?;
     lock(&s.uploaded).remove(&name);
     Ok(StatusCode::NO_CONTENT)
 }

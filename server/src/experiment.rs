@@ -35,6 +35,8 @@ pub struct ExperimentInput<'a> {
     pub overrides: &'a [(String, f64)],
     /// The gains the overrides apply to (`None`: the rig's defaults).
     pub base_gains: Option<controller::strategy::GainSet>,
+    /// Whether every strategy sees the same sensor draws (the same run seeds).
+    pub paired: bool,
 }
 
 /// A validated experiment.
@@ -56,6 +58,10 @@ pub struct Experiment {
     pub seed: u64,
     /// Control rate, Hz.
     pub rate_hz: f64,
+    /// Whether every strategy sees the same sensor draws: paired (the default), repeat k of
+    /// every strategy runs on the same seed, so strategies differ only by their control; not
+    /// paired, each strategy has its own seeds, as separate sessions on a real rig would.
+    pub paired: bool,
 }
 
 /// The default trajectory of a rig.
@@ -154,6 +160,7 @@ impl Experiment {
             repeats: input.repeats,
             seed: input.seed,
             rate_hz: input.rate_hz,
+            paired: input.paired,
         })
     }
 
@@ -188,8 +195,24 @@ impl Experiment {
             params: self.params,
             rate_hz: self.rate_hz,
             repeats: self.repeats,
-            seed: self.seed,
+            seed: self.strategy_seed(strategy),
         }
+    }
+
+    /// The base seed of a strategy's runs: the trial's seed when paired; otherwise one of its
+    /// own, derived from the trial's seed and the strategy's place among the rig's strategies
+    /// (not among the trial's, so a strategy run alone gets the seeds it gets in a comparison).
+    pub fn strategy_seed(&self, strategy: Strategy) -> u64 {
+        if self.paired {
+            return self.seed;
+        }
+        let k = self
+            .kind
+            .strategies()
+            .iter()
+            .position(|s| *s == strategy)
+            .unwrap_or(0) as u32;
+        controller::trial::run_seed(self.seed ^ 0x756e_7061_6972_6564, 1_000 + k)
     }
 }
 

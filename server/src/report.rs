@@ -76,7 +76,8 @@ fn improvement(base: f64, x: f64) -> f64 {
     }
 }
 
-fn metrics_json(m: &Metrics) -> Value {
+/// One set of metrics as JSON: per source, per channel, `max` and `rms` in edge units.
+pub fn metrics_json(m: &Metrics) -> Value {
     let mut out = Map::new();
     for (src, chans) in &m.sources {
         let mut c = Map::new();
@@ -138,6 +139,7 @@ pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> Value {
         "trajectory": exp.plan.traj.name,
         "repeats": exp.repeats,
         "seed": exp.seed,
+        "paired": exp.paired,
         "rate_hz": exp.rate_hz,
         "strategies": strategies,
     });

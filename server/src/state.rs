@@ -145,7 +145,9 @@ pub struct Inner {
     /// Trials queued or running.
     pub trials_pending: AtomicUsize,
     /// The trial queue.
-    pub trials: Mutex<std::sync::mpsc::Sender<crate::trials::Job>>,
+    pub trials: Mutex<std::sync::mpsc::Sender<crate::job::Job>>,
+    /// Cancel flags of queued and running trials, by id.
+    pub trial_cancels: Mutex<std::collections::HashMap<i64, Arc<AtomicBool>>>,
     /// A rig trial's listener, while one runs.
     pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
     /// Counters.

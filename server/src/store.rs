@@ -1,15 +1,56 @@
 //! The trial store: SQLite (rusqlite, WAL), with numbered schema migrations. Trials keep their
-//! request, state, progress, result and sample series; uploaded trajectories are kept too.
-//! Every write is its own transaction, so nothing completed is ever lost; on open, trials that
-//! were queued or running when the server stopped are marked `aborted`.
+//! request, state, progress and result; each finished repeat is committed on its own, with its
+//! metrics and its sample series (a [`Series`] in its compressed Parquet form), in the same
+//! transaction that counts it in `completed_repeats`: whatever happens to the server later,
+//! a repeat that finished is kept. On open, trials that were queued or running when the server
+//! stopped are marked `aborted`, with what they had completed. Uploaded trajectories are kept
+//! too.
 
-use rusqlite::{params, Connection, OptionalExtension};
+use crate::series::Series;
+use controller::rig::RigKind;
+use rusqlite::{params, Connection, OptionalExtension, Transaction};
 use std::path::Path;
 use std::sync::Mutex;
 
+/// Why the store failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// SQLite failed.
+    #[error("the trial store failed: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    /// The file could not be opened.
+    #[error("cannot open the trial store {path}: {source}")]
+    Open {
+        /// Its path.
+        path: String,
+        /// Why.
+        source: rusqlite::Error,
+    },
+    /// The file is from a newer console.
+    #[error("the trial store {path} has schema version {found}, newer than this console's {ours}")]
+    Newer {
+        /// Its path.
+        path: String,
+        /// Its version.
+        found: usize,
+        /// Ours.
+        ours: usize,
+    },
+    /// A stored sample series could not be read or written.
+    #[error("{0}")]
+    Series(String),
+}
+
+/// One schema step.
+enum Migration {
+    Sql(&'static str),
+    Rust(fn(&Transaction<'_>) -> Result<(), StoreError>),
+}
+
 /// Schema migrations, in order; the store records how many it has applied.
-const MIGRATIONS: &[&str] = &[
-    "CREATE TABLE trials (
+const MIGRATIONS: &[Migration] = &[
+    Migration::Sql(
+        "CREATE TABLE trials (
         id INTEGER PRIMARY KEY AUTOINCREMENT,
         created TEXT NOT NULL,
         state TEXT NOT NULL,
@@ -25,14 +66,96 @@ const MIGRATIONS: &[&str] = &[
         csv TEXT NOT NULL
     );
     CREATE INDEX samples_by_trial ON samples(trial_id);",
-    "CREATE TABLE trajectories (
+    ),
+    Migration::Sql(
+        "CREATE TABLE trajectories (
         rig TEXT NOT NULL,
         name TEXT NOT NULL,
         created TEXT NOT NULL,
         body TEXT NOT NULL,
         PRIMARY KEY (rig, name)
     );",
+    ),
+    Migration::Rust(repeats_table),
 ];
+
+/// Schema 3: one row per finished repeat, with its metrics and its series in the binary
+/// column form; the CSV text of schema 1 is converted, row by row, and dropped.
+fn repeats_table(tx: &Transaction<'_>) -> Result<(), StoreError> {
+    tx.execute_batch(
+        "CREATE TABLE repeats (
+            trial_id INTEGER NOT NULL REFERENCES trials(id) ON DELETE CASCADE,
+            ord INTEGER NOT NULL,
+            strategy TEXT NOT NULL,
+            repeat INTEGER NOT NULL,
+            metrics TEXT,
+            n INTEGER NOT NULL,
+            samples BLOB NOT NULL,
+            PRIMARY KEY (trial_id, ord, repeat)
+        );
+        ALTER TABLE trials ADD COLUMN completed_repeats INTEGER NOT NULL DEFAULT 0;",
+    )?;
+    let old: Vec<(i64, String, i64, String, Option<String>)> = {
+        let mut st = tx.prepare(
+            "SELECT s.trial_id, s.strategy, s.repeat, s.csv, t.request FROM samples s \
+             JOIN trials t ON t.id = s.trial_id ORDER BY s.rowid",
+        )?;
+        let rows = st.query_map([], |r| {
+            Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?))
+        })?;
+        rows.collect::<Result<_, _>>()?
+    };
+    for (id, strategy, repeat, csv, request) in old {
+        let kind = request
+            .as_deref()
+            .and_then(|r| serde_json::from_str::<serde_json::Value>(r).ok())
+            .and_then(|v| v["rig"].as_str().and_then(RigKind::from_name))
+            .or_else(|| legacy_rig(&csv));
+        let Some(kind) = kind else { continue };
+        let series = legacy_series(kind, &csv);
+        let ord: i64 = tx.query_row(
+            "SELECT COUNT(DISTINCT strategy) FROM repeats WHERE trial_id = ?1 AND strategy <> ?2",
+            params![id, strategy],
+            |r| r.get(0),
+        )?;
+        let blob = series.encode().map_err(StoreError::Series)?;
+        tx.execute(
+            "INSERT OR REPLACE INTO repeats (trial_id, ord, strategy, repeat, metrics, n, samples) \
+             VALUES (?1, ?2, ?3, ?4, NULL, ?5, ?6)",
+            params![id, ord, strategy, repeat, series.len() as i64, blob],
+        )?;
+    }
+    tx.execute_batch(
+        "UPDATE trials SET completed_repeats = (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id);
+         DROP TABLE samples;",
+    )?;
+    Ok(())
+}
+
+/// The rig of a schema-1 CSV chunk without a recorded rig: by its column count.
+fn legacy_rig(csv: &str) -> Option<RigKind> {
+    let cols = csv.lines().next()?.split(',').count();
+    [RigKind::Mapaman, RigKind::Rrr3]
+        .into_iter()
+        .find(|k| crate::channels::channels(*k).len() + 3 == cols)
+}
+
+/// A schema-1 CSV chunk (`strategy,repeat,t_s,` then the channels; empty for no value).
+fn legacy_series(kind: RigKind, csv: &str) -> Series {
+    let mut s = Series::new(kind);
+    for line in csv.lines() {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != s.names.len() + 3 {
+            continue;
+        }
+        let Ok(t) = f[2].parse::<f64>() else { continue };
+        s.t_s.push(t);
+        for (col, v) in s.cols.iter_mut().zip(&f[3..]) {
+            col.push(v.parse::<f32>().unwrap_or(f32::NAN));
+        }
+    }
+    s
+}
 
 /// A stored trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,7 +164,7 @@ pub struct TrialRow {
     pub id: i64,
     /// RFC 3339 creation time.
     pub created: String,
-    /// `queued`, `running`, `done`, `failed`, `aborted`.
+    /// `queued`, `running`, `done`, `failed`, `aborted`, `cancelled`.
     pub state: String,
     /// 0..1.
     pub progress: f64,
@@ -49,8 +172,27 @@ pub struct TrialRow {
     pub request: String,
     /// The result document, JSON text.
     pub result: Option<String>,
-    /// Why it failed.
+    /// Why it failed, was aborted or cancelled.
     pub error: Option<String>,
+    /// Repeats committed so far, over all strategies.
+    pub completed_repeats: u32,
+}
+
+/// A committed repeat, without its samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RepeatRow {
+    /// The strategy's place in the trial (0 first).
+    pub ord: u32,
+    /// The strategy.
+    pub strategy: String,
+    /// 0-based repeat.
+    pub repeat: u32,
+    /// Its metrics document (JSON text; none for repeats converted from schema 1).
+    pub metrics: Option<String>,
+    /// Samples.
+    pub n: u64,
+    /// Stored bytes of the series.
+    pub bytes: u64,
 }
 
 /// The store. A std Mutex around one connection: held only inside these methods, never across
@@ -65,61 +207,60 @@ fn now() -> String {
     humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
 }
 
-fn err(e: rusqlite::Error) -> String {
-    format!("the trial store failed: {e}")
-}
+/// States a trial ends in.
+pub const FINISHED: [&str; 4] = ["done", "failed", "aborted", "cancelled"];
 
 impl Store {
     /// Opens (creating if missing) the store at `path`, migrates it, and aborts unfinished
-    /// trials.
-    pub fn open(path: &Path) -> Result<Store, String> {
-        let conn = Connection::open(path)
-            .map_err(|e| format!("cannot open the trial store {}: {e}", path.display()))?;
-        conn.pragma_update(None, "journal_mode", "WAL")
-            .map_err(err)?;
-        conn.pragma_update(None, "synchronous", "NORMAL")
-            .map_err(err)?;
-        conn.pragma_update(None, "foreign_keys", "ON")
-            .map_err(err)?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))
-            .map_err(err)?;
-        let version: usize = conn
-            .query_row("PRAGMA user_version", [], |r| r.get::<_, i64>(0))
-            .map_err(err)? as usize;
+    /// trials (keeping their committed repeats).
+    pub fn open(path: &Path) -> Result<Store, StoreError> {
+        let conn = Connection::open(path).map_err(|source| StoreError::Open {
+            path: path.display().to_string(),
+            source,
+        })?;
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "synchronous", "NORMAL")?;
+        conn.pragma_update(None, "foreign_keys", "ON")?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        let version = conn.query_row("PRAGMA user_version", [], |r| r.get::<_, i64>(0))? as usize;
         if version > MIGRATIONS.len() {
-            return Err(format!(
-                "the trial store {} has schema version {version}, newer than this console's {}",
-                path.display(),
-                MIGRATIONS.len()
-            ));
+            return Err(StoreError::Newer {
+                path: path.display().to_string(),
+                found: version,
+                ours: MIGRATIONS.len(),
+            });
         }
         for (i, m) in MIGRATIONS.iter().enumerate().skip(version) {
-            let tx = conn.unchecked_transaction().map_err(err)?;
-            tx.execute_batch(m).map_err(err)?;
-            tx.pragma_update(None, "user_version", (i + 1) as i64)
-                .map_err(err)?;
-            tx.commit().map_err(err)?;
+            let tx = conn.unchecked_transaction()?;
+            match m {
+                Migration::Sql(sql) => tx.execute_batch(sql)?,
+                Migration::Rust(f) => f(&tx)?,
+            }
+            tx.pragma_update(None, "user_version", (i + 1) as i64)?;
+            tx.commit()?;
         }
-        let aborted = conn
-            .execute(
-                "UPDATE trials SET state = 'aborted', error = 'the server stopped while the trial \
-                 was queued or running' WHERE state IN ('queued', 'running')",
-                [],
-            )
-            .map_err(err)?;
+        let aborted = conn.execute(
+            "UPDATE trials SET state = 'aborted', error = 'the server stopped while the trial \
+             was ' || state || '; ' || completed_repeats || ' finished repeats were kept' \
+             WHERE state IN ('queued', 'running')",
+            [],
+        )?;
         Ok(Store {
             conn: Mutex::new(conn),
             aborted_on_open: aborted,
         })
     }
 
-    fn with<T>(&self, f: impl FnOnce(&Connection) -> rusqlite::Result<T>) -> Result<T, String> {
+    fn with<T>(
+        &self,
+        f: impl FnOnce(&Connection) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
         let c = self.conn.lock().unwrap_or_else(|e| e.into_inner());
-        f(&c).map_err(err)
+        f(&c)
     }
 
     /// Stores a new queued trial; returns its id.
-    pub fn insert_trial(&self, request: &str) -> Result<i64, String> {
+    pub fn insert_trial(&self, request: &str) -> Result<i64, StoreError> {
         self.with(|c| {
             c.execute(
                 "INSERT INTO trials (created, state, request) VALUES (?1, 'queued', ?2)",
@@ -129,53 +270,97 @@ impl Store {
         })
     }
 
-    /// Updates a trial's state and progress.
-    pub fn set_state(&self, id: i64, state: &str, progress: f64) -> Result<(), String> {
+    /// Moves a queued trial to `running`; false if it is no longer queued (cancelled).
+    pub fn start(&self, id: i64) -> Result<bool, StoreError> {
+        self.with(|c| {
+            Ok(c.execute(
+                "UPDATE trials SET state = 'running' WHERE id = ?1 AND state = 'queued'",
+                params![id],
+            )? == 1)
+        })
+    }
+
+    /// Updates a running trial's progress.
+    pub fn set_progress(&self, id: i64, progress: f64) -> Result<(), StoreError> {
         self.with(|c| {
             c.execute(
-                "UPDATE trials SET state = ?2, progress = ?3 WHERE id = ?1",
-                params![id, state, progress],
-            )
-            .map(|_| ())
+                "UPDATE trials SET progress = ?2 WHERE id = ?1",
+                params![id, progress],
+            )?;
+            Ok(())
+        })
+    }
+
+    /// Commits one finished repeat: its metrics, its series, the count and the progress, in
+    /// one transaction.
+    #[allow(clippy::too_many_arguments)]
+    pub fn commit_repeat(
+        &self,
+        id: i64,
+        ord: u32,
+        strategy: &str,
+        repeat: u32,
+        metrics: &str,
+        series: &Series,
+        progress: f64,
+    ) -> Result<(), StoreError> {
+        let blob = series.encode().map_err(StoreError::Series)?;
+        self.with(|c| {
+            let tx = c.unchecked_transaction()?;
+            tx.execute(
+                "INSERT INTO repeats (trial_id, ord, strategy, repeat, metrics, n, samples) \
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    id,
+                    ord,
+                    strategy,
+                    repeat,
+                    metrics,
+                    series.len() as i64,
+                    blob
+                ],
+            )?;
+            tx.execute(
+                "UPDATE trials SET completed_repeats = completed_repeats + 1, progress = ?2 \
+                 WHERE id = ?1",
+                params![id, progress],
+            )?;
+            tx.commit()?;
+            Ok(())
         })
     }
 
     /// Marks a trial done with its result.
-    pub fn finish(&self, id: i64, result: &str) -> Result<(), String> {
+    pub fn finish(&self, id: i64, result: &str) -> Result<(), StoreError> {
         self.with(|c| {
             c.execute(
                 "UPDATE trials SET state = 'done', progress = 1, result = ?2 WHERE id = ?1",
                 params![id, result],
-            )
-            .map(|_| ())
+            )?;
+            Ok(())
         })
     }
 
-    /// Marks a trial failed.
-    pub fn fail(&self, id: i64, error: &str) -> Result<(), String> {
+    /// Ends a trial that did not finish: `failed`, `aborted` or `cancelled`, with the reason
+    /// (its committed repeats stay).
+    pub fn end(&self, id: i64, state: &str, reason: &str) -> Result<(), StoreError> {
         self.with(|c| {
             c.execute(
-                "UPDATE trials SET state = 'failed', error = ?2 WHERE id = ?1",
-                params![id, error],
-            )
-            .map(|_| ())
+                "UPDATE trials SET state = ?2, error = ?3 WHERE id = ?1",
+                params![id, state, reason],
+            )?;
+            Ok(())
         })
     }
 
-    /// Stores one run's sample rows (CSV, no header).
-    pub fn insert_samples(
-        &self,
-        id: i64,
-        strategy: &str,
-        repeat: u32,
-        csv: &str,
-    ) -> Result<(), String> {
+    /// Cancels a trial that is still queued; false if it is not queued any more.
+    pub fn cancel_queued(&self, id: i64) -> Result<bool, StoreError> {
         self.with(|c| {
-            c.execute(
-                "INSERT INTO samples (trial_id, strategy, repeat, csv) VALUES (?1, ?2, ?3, ?4)",
-                params![id, strategy, repeat, csv],
-            )
-            .map(|_| ())
+            Ok(c.execute(
+                "UPDATE trials SET state = 'cancelled', error = 'cancelled before it started' \
+                 WHERE id = ?1 AND state = 'queued'",
+                params![id],
+            )? == 1)
         })
     }
 
@@ -188,88 +373,136 @@ impl Store {
             request: r.get(4)?,
             result: r.get(5)?,
             error: r.get(6)?,
+            completed_repeats: r.get(7)?,
         })
     }
 
     /// One trial.
-    pub fn trial(&self, id: i64) -> Result<Option<TrialRow>, String> {
+    pub fn trial(&self, id: i64) -> Result<Option<TrialRow>, StoreError> {
         self.with(|c| {
-            c.query_row(
-                "SELECT id, created, state, progress, request, result, error FROM trials WHERE id = ?1",
+            Ok(c.query_row(
+                "SELECT id, created, state, progress, request, result, error, completed_repeats \
+                 FROM trials WHERE id = ?1",
                 params![id],
                 Store::row,
             )
-            .optional()
+            .optional()?)
         })
     }
 
     /// The newest `limit` trials, newest first (without their results).
-    pub fn trials(&self, limit: usize) -> Result<Vec<TrialRow>, String> {
+    pub fn trials(&self, limit: usize) -> Result<Vec<TrialRow>, StoreError> {
         self.trials_before(i64::MAX, limit)
     }
 
     /// Up to `limit` trials with ids below `before`, newest first (without their results): one
     /// page of a cursor walk (the next page starts before the last id of this one).
-    pub fn trials_before(&self, before: i64, limit: usize) -> Result<Vec<TrialRow>, String> {
+    pub fn trials_before(&self, before: i64, limit: usize) -> Result<Vec<TrialRow>, StoreError> {
         self.with(|c| {
             let mut st = c.prepare(
-                "SELECT id, created, state, progress, request, NULL, error FROM trials \
-                 WHERE id < ?1 ORDER BY id DESC LIMIT ?2",
+                "SELECT id, created, state, progress, request, NULL, error, completed_repeats \
+                 FROM trials WHERE id < ?1 ORDER BY id DESC LIMIT ?2",
             )?;
             let rows = st.query_map(params![before, limit as i64], Store::row)?;
-            rows.collect()
+            Ok(rows.collect::<Result<_, _>>()?)
         })
     }
 
-    /// Deletes a finished trial and its samples in one transaction; false if there is none.
-    pub fn delete_trial(&self, id: i64) -> Result<bool, String> {
+    /// Deletes a finished trial and its repeats in one transaction; false if there is none.
+    pub fn delete_trial(&self, id: i64) -> Result<bool, StoreError> {
         self.with(|c| {
             let tx = c.unchecked_transaction()?;
-            tx.execute("DELETE FROM samples WHERE trial_id = ?1", params![id])?;
+            tx.execute("DELETE FROM repeats WHERE trial_id = ?1", params![id])?;
             let n = tx.execute("DELETE FROM trials WHERE id = ?1", params![id])?;
             tx.commit()?;
             Ok(n > 0)
         })
     }
 
-    /// A trial's sample rows, in the order they were stored.
-    pub fn samples(&self, id: i64) -> Result<Vec<String>, String> {
+    /// A trial's committed repeats (without their samples), in trial order: strategy by
+    /// strategy, repeat by repeat.
+    pub fn repeats(&self, id: i64) -> Result<Vec<RepeatRow>, StoreError> {
         self.with(|c| {
-            let mut st = c.prepare("SELECT csv FROM samples WHERE trial_id = ?1 ORDER BY rowid")?;
-            let rows = st.query_map(params![id], |r| r.get(0))?;
-            rows.collect()
+            let mut st = c.prepare(
+                "SELECT ord, strategy, repeat, metrics, n, length(samples) FROM repeats \
+                 WHERE trial_id = ?1 ORDER BY ord, repeat",
+            )?;
+            let rows = st.query_map(params![id], |r| {
+                Ok(RepeatRow {
+                    ord: r.get(0)?,
+                    strategy: r.get(1)?,
+                    repeat: r.get(2)?,
+                    metrics: r.get(3)?,
+                    n: r.get::<_, i64>(4)? as u64,
+                    bytes: r.get::<_, i64>(5)? as u64,
+                })
+            })?;
+            Ok(rows.collect::<Result<_, _>>()?)
         })
     }
 
+    /// One repeat's stored series (the Parquet bytes), if it was committed.
+    pub fn series_bytes(
+        &self,
+        id: i64,
+        strategy: &str,
+        repeat: u32,
+    ) -> Result<Option<Vec<u8>>, StoreError> {
+        self.with(|c| {
+            Ok(c.query_row(
+                "SELECT samples FROM repeats WHERE trial_id = ?1 AND strategy = ?2 AND repeat = ?3",
+                params![id, strategy, repeat],
+                |r| r.get(0),
+            )
+            .optional()?)
+        })
+    }
+
+    /// One repeat's series, decoded (every channel, or only `only`).
+    pub fn series(
+        &self,
+        kind: RigKind,
+        id: i64,
+        strategy: &str,
+        repeat: u32,
+        only: Option<&[&str]>,
+    ) -> Result<Option<Series>, StoreError> {
+        match self.series_bytes(id, strategy, repeat)? {
+            Some(b) => Series::decode(kind, b, only)
+                .map(Some)
+                .map_err(StoreError::Series),
+            None => Ok(None),
+        }
+    }
+
     /// Stores (or replaces) an uploaded trajectory's body (its JSON or CSV text).
-    pub fn save_trajectory(&self, rig: &str, name: &str, body: &str) -> Result<(), String> {
+    pub fn save_trajectory(&self, rig: &str, name: &str, body: &str) -> Result<(), StoreError> {
         self.with(|c| {
             c.execute(
                 "INSERT OR REPLACE INTO trajectories (rig, name, created, body) VALUES (?1, ?2, ?3, ?4)",
                 params![rig, name, now(), body],
-            )
-            .map(|_| ())
+            )?;
+            Ok(())
         })
     }
 
     /// Deletes an uploaded trajectory; whether it existed.
-    pub fn delete_trajectory(&self, rig: &str, name: &str) -> Result<bool, String> {
+    pub fn delete_trajectory(&self, rig: &str, name: &str) -> Result<bool, StoreError> {
         self.with(|c| {
-            c.execute(
+            Ok(c.execute(
                 "DELETE FROM trajectories WHERE rig = ?1 AND name = ?2",
                 params![rig, name],
-            )
-            .map(|n| n > 0)
+            )? > 0)
         })
     }
 
     /// Every uploaded trajectory of a rig: (name, body).
-    pub fn trajectories(&self, rig: &str) -> Result<Vec<(String, String)>, String> {
+    pub fn trajectories(&self, rig: &str) -> Result<Vec<(String, String)>, StoreError> {
         self.with(|c| {
             let mut st =
                 c.prepare("SELECT name, body FROM trajectories WHERE rig = ?1 ORDER BY name")?;
             let rows = st.query_map(params![rig], |r| Ok((r.get(0)?, r.get(1)?)))?;
-            rows.collect()
+            Ok(rows.collect::<Result<_, _>>()?)
         })
     }
 }
@@ -278,19 +511,46 @@ impl Store {
 mod tests {
     use super::*;
 
-    #[test]
-    fn trials_survive_a_reopen_and_unfinished_ones_are_aborted() {
-        let dir = std::env::temp_dir().join(format!("lc-store-{}", std::process::id()));
+    fn scratch(name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+        let dir = std::env::temp_dir().join(format!("lc-store-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("t.sqlite");
-        let _ = std::fs::remove_file(&path);
+        (dir, path)
+    }
+
+    fn series(n: usize) -> Series {
+        let mut s = Series::new(RigKind::Mapaman);
+        for k in 0..n {
+            s.t_s.push(k as f64 * 0.01);
+            for col in s.cols.iter_mut() {
+                col.push((k as f32 * 0.1).sin());
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn committed_repeats_survive_a_reopen_and_unfinished_trials_are_aborted() {
+        let (dir, path) = scratch("reopen");
         {
             let s = Store::open(&path).unwrap();
             let a = s.insert_trial("{\"a\":1}").unwrap();
             let b = s.insert_trial("{\"b\":2}").unwrap();
-            s.set_state(b, "running", 0.5).unwrap();
-            s.insert_samples(a, "dual", 0, "dual,0,0.0,1\n").unwrap();
+            assert!(s.start(a).unwrap());
+            assert!(!s.start(a).unwrap(), "a running trial does not start twice");
+            s.commit_repeat(a, 0, "dual", 0, "{\"m\":1}", &series(50), 0.5)
+                .unwrap();
             s.finish(a, "{\"ok\":true}").unwrap();
+            assert!(s.start(b).unwrap());
+            s.commit_repeat(b, 0, "single", 0, "{}", &series(10), 0.1)
+                .unwrap();
+            s.commit_repeat(b, 1, "dual", 0, "{}", &series(10), 0.2)
+                .unwrap();
+            // The same repeat twice is refused, and changes nothing.
+            assert!(s
+                .commit_repeat(b, 1, "dual", 0, "{}", &series(10), 0.9)
+                .is_err());
             s.save_trajectory("mapaman", "mine", "body").unwrap();
         }
         let s = Store::open(&path).unwrap();
@@ -298,13 +558,115 @@ mod tests {
         let t = s.trials(10).unwrap();
         assert_eq!(t.len(), 2);
         assert_eq!(t[0].state, "aborted");
-        assert_eq!(t[1].state, "done");
+        assert_eq!(t[0].completed_repeats, 2);
+        assert_eq!(t[0].progress, 0.2);
+        assert!(t[0]
+            .error
+            .as_deref()
+            .unwrap()
+            .contains("2 finished repeats"));
+        let reps = s.repeats(t[0].id).unwrap();
+        assert_eq!(
+            reps.iter().map(|r| r.strategy.as_str()).collect::<Vec<_>>(),
+            ["single", "dual"]
+        );
         let a = s.trial(t[1].id).unwrap().unwrap();
+        assert_eq!(a.state, "done");
         assert_eq!(a.result.as_deref(), Some("{\"ok\":true}"));
-        assert_eq!(s.samples(a.id).unwrap(), vec!["dual,0,0.0,1\n".to_string()]);
+        let back = s
+            .series(RigKind::Mapaman, a.id, "dual", 0, None)
+            .unwrap()
+            .unwrap();
+        let want = series(50);
+        assert!(back
+            .t_s
+            .iter()
+            .zip(&want.t_s)
+            .all(|(a, b)| (a - b).abs() < 1e-9));
+        assert_eq!(back.len(), want.len());
+        assert!(back
+            .cols
+            .iter()
+            .flatten()
+            .zip(want.cols.iter().flatten())
+            .all(|(a, b)| (a - b).abs() <= 1e-5));
+        assert!(s
+            .series(RigKind::Mapaman, a.id, "dual", 1, None)
+            .unwrap()
+            .is_none());
         assert_eq!(s.trajectories("mapaman").unwrap().len(), 1);
         assert!(s.delete_trajectory("mapaman", "mine").unwrap());
+        assert!(s.delete_trial(a.id).unwrap());
+        assert!(s.repeats(a.id).unwrap().is_empty());
         assert!(s.trial(999).unwrap().is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn only_a_queued_trial_is_cancelled_in_the_store() {
+        let (dir, path) = scratch("cancel");
+        let s = Store::open(&path).unwrap();
+        let a = s.insert_trial("{}").unwrap();
+        assert!(s.cancel_queued(a).unwrap());
+        assert!(!s.start(a).unwrap(), "a cancelled trial never starts");
+        let b = s.insert_trial("{}").unwrap();
+        assert!(s.start(b).unwrap());
+        assert!(!s.cancel_queued(b).unwrap());
+        assert_eq!(s.trial(a).unwrap().unwrap().state, "cancelled");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_schema_1_store_is_migrated_with_its_csv_samples_converted() {
+        let (dir, path) = scratch("migrate");
+        let kind = RigKind::Mapaman;
+        let n = crate::channels::channels(kind).len();
+        {
+            let c = Connection::open(&path).unwrap();
+            let Migration::Sql(m0) = &MIGRATIONS[0] else {
+                panic!()
+            };
+            let Migration::Sql(m1) = &MIGRATIONS[1] else {
+                panic!()
+            };
+            c.execute_batch(m0).unwrap();
+            c.execute_batch(m1).unwrap();
+            c.pragma_update(None, "user_version", 2).unwrap();
+            c.execute(
+                "INSERT INTO trials (created, state, request) VALUES ('x', 'done', '{}')",
+                [],
+            )
+            .unwrap();
+            let mut csv = String::new();
+            for k in 0..3 {
+                csv.push_str(&format!("dual,0,{:.4}", k as f64 * 0.01));
+                for j in 0..n {
+                    if j == 6 {
+                        csv.push(',');
+                    } else {
+                        csv.push_str(&format!(",{:.5}", j as f64 + 0.5));
+                    }
+                }
+                csv.push('\n');
+            }
+            c.execute(
+                "INSERT INTO samples (trial_id, strategy, repeat, csv) VALUES (1, 'dual', 0, ?1)",
+                params![csv],
+            )
+            .unwrap();
+        }
+        let s = Store::open(&path).unwrap();
+        let t = s.trial(1).unwrap().unwrap();
+        assert_eq!(t.completed_repeats, 1);
+        let back = s.series(kind, 1, "dual", 0, None).unwrap().unwrap();
+        assert_eq!(back.t_s, vec![0.0, 0.01, 0.02]);
+        assert_eq!(back.cols[0], vec![0.5; 3]);
+        assert!(back.cols[6].iter().all(|v| v.is_nan()));
+        assert_eq!(back.cols[n - 1], vec![n as f32 - 0.5; 3]);
+        // Opening again changes nothing.
+        drop(s);
+        let s = Store::open(&path).unwrap();
+        assert_eq!(s.repeats(1).unwrap().len(), 1);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,42 +1,78 @@
 //! The trial queue: one worker thread (never the control thread) takes trials in order. A trial
 //! `on: sim` runs faster than real time on fresh simulated plants, its repeats on all cores; a
 //! trial `on: rig` runs in real time on the live rig, repeat after repeat, each starting with
-//! the approach move home, queued behind any live run. Both store their request, progress,
-//! metrics and sample series.
+//! the approach move home, queued behind any live run. Each finished repeat is committed to
+//! the store at once (its metrics and its series), so a trial holds at most one series per
+//! worker in memory and a crash keeps every finished repeat.
 
 use crate::channels;
-use crate::experiment::{workers, Experiment};
+use crate::experiment::workers;
+use crate::job::{Job, On};
+use crate::series::Series;
 use crate::state::{lock, AppState, HubMsg};
 use controller::live::{Command, LiveRun, RunOutcome, State};
-use controller::trial::{run_trial_recorded, Metrics, TrialResult};
+use controller::trial::{run_trial_recorded, Metrics, TrialError, TrialResult};
 use serde_json::json;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-/// Where a trial runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum On {
-    /// Fresh simulated plants, faster than real time.
-    Sim,
-    /// The live rig, in real time.
-    Rig,
+/// How a trial ended without finishing.
+enum End {
+    /// A client cancelled it.
+    Cancelled,
+    /// The server is stopping.
+    Stopped,
+    /// It failed: why.
+    Failed(String),
 }
 
-/// A queued trial.
-pub struct Job {
-    /// Its id in the store.
-    pub id: i64,
-    /// The validated experiment.
-    pub exp: Experiment,
-    /// Where.
-    pub on: On,
-    /// Sample-series rate, Hz (every n-th control tick is stored).
-    pub sample_hz: f64,
+impl From<crate::store::StoreError> for End {
+    fn from(e: crate::store::StoreError) -> End {
+        End::Failed(e.to_string())
+    }
 }
 
-fn set_progress(state: &AppState, id: i64, run_state: &str, p: f64) {
-    let _ = state.store.set_state(id, run_state, p);
-    state.broadcast(json!({"type": "trial", "id": id, "state": run_state, "progress": p}));
+/// Where a trial is: counts its committed repeats and tells the store and the clients.
+struct Progress<'a> {
+    state: &'a AppState,
+    id: i64,
+    done: u32,
+    total: u32,
+}
+
+impl Progress<'_> {
+    fn fraction(&self) -> f64 {
+        f64::from(self.done) / f64::from(self.total.max(1))
+    }
+
+    /// Commits one finished repeat and tells the clients.
+    fn commit(
+        &mut self,
+        ord: usize,
+        strategy: &str,
+        repeat: u32,
+        m: &Metrics,
+        series: &Series,
+    ) -> Result<(), crate::store::StoreError> {
+        let p = f64::from(self.done + 1) / f64::from(self.total.max(1));
+        let metrics = crate::report::metrics_json(m).to_string();
+        self.state
+            .store
+            .commit_repeat(self.id, ord as u32, strategy, repeat, &metrics, series, p)?;
+        self.done += 1;
+        emit(self.state, self.id, "running", p, self.done, None);
+        Ok(())
+    }
+}
+
+/// A `trial` frame to every client.
+fn emit(state: &AppState, id: i64, run_state: &str, p: f64, completed: u32, error: Option<&str>) {
+    let mut f = json!({"type": "trial", "id": id, "state": run_state, "progress": p,
+                       "completed_repeats": completed});
+    if let Some(e) = error {
+        f["error"] = json!(e);
+    }
+    state.broadcast(f);
 }
 
 /// The worker thread's body.
@@ -46,48 +82,77 @@ pub fn worker(state: AppState, rx: std::sync::mpsc::Receiver<Job>) {
             break;
         }
         let id = job.id;
-        set_progress(&state, id, "running", 0.0);
-        let r = match job.on {
-            On::Sim => run_sim(&state, &job),
-            On::Rig => run_rig(&state, &job),
-        };
-        match r {
-            Ok((results, samples)) => {
-                for (strategy, repeat, csv) in &samples {
-                    if let Err(e) = state.store.insert_samples(id, strategy, *repeat, csv) {
-                        tracing::error!("trial {id}: {e}");
-                    }
-                }
-                let mut doc = crate::report::json(&job.exp, &results);
-                doc["on"] = json!(if job.on == On::Sim { "sim" } else { "rig" });
-                match state.store.finish(id, &doc.to_string()) {
-                    Ok(()) => {
-                        state.counters.trials_done.fetch_add(1, Ordering::Relaxed);
-                        state.broadcast(
-                            json!({"type": "trial", "id": id, "state": "done", "progress": 1.0}),
-                        );
-                    }
-                    Err(e) => tracing::error!("trial {id}: {e}"),
-                }
-            }
-            Err(_) if state.stopping.load(Ordering::Relaxed) => {
-                // Stopped with the server: the same as a trial the server died under.
-                let _ = state.store.set_state(id, "aborted", 0.0);
-            }
-            Err(e) => {
-                let _ = state.store.fail(id, &e);
-                state.counters.trials_failed.fetch_add(1, Ordering::Relaxed);
-                state.broadcast(json!({"type": "trial", "id": id, "state": "failed", "error": e}));
-            }
+        // A trial cancelled while queued is already `cancelled` in the store: skip it.
+        match state.store.start(id) {
+            Ok(true) => run_job(&state, &job),
+            Ok(false) => {}
+            Err(e) => tracing::error!("trial {id}: {e}"),
         }
+        lock(&state.trial_cancels).remove(&id);
         state.trials_pending.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
-type Outcome = (
-    Vec<(controller::rig::Strategy, TrialResult)>,
-    Vec<(String, u32, String)>,
-);
+fn run_job(state: &AppState, job: &Job) {
+    let id = job.id;
+    emit(state, id, "running", 0.0, 0, None);
+    let mut progress = Progress {
+        state,
+        id,
+        done: 0,
+        total: job.exp.repeats * job.exp.strategies.len() as u32,
+    };
+    let r = match job.on {
+        On::Sim => run_sim(job, &mut progress),
+        On::Rig => run_rig(job, &mut progress),
+    };
+    let (done, p) = (progress.done, progress.fraction());
+    let end = |st: &str, why: &str| {
+        if let Err(e) = state.store.end(id, st, why) {
+            tracing::error!("trial {id}: {e}");
+        }
+        emit(state, id, st, p, done, Some(why));
+    };
+    match r {
+        Ok(results) => {
+            let mut doc = crate::report::json(&job.exp, &results);
+            doc["on"] = json!(job.on.name());
+            match state.store.finish(id, &doc.to_string()) {
+                Ok(()) => {
+                    state.counters.trials_done.fetch_add(1, Ordering::Relaxed);
+                    emit(state, id, "done", 1.0, done, None);
+                }
+                Err(e) => tracing::error!("trial {id}: {e}"),
+            }
+        }
+        Err(End::Cancelled) => end(
+            "cancelled",
+            &format!("cancelled by a client; {done} finished repeats were kept"),
+        ),
+        // Stopped with the server: the same as a trial the server died under.
+        Err(End::Stopped) => end(
+            "aborted",
+            &format!("the server stopped during the trial; {done} finished repeats were kept"),
+        ),
+        Err(End::Failed(e)) => {
+            state.counters.trials_failed.fetch_add(1, Ordering::Relaxed);
+            end("failed", &e);
+        }
+    }
+}
+
+/// Why the job should stop now, if it should.
+fn interrupted(state: &AppState, job: &Job) -> Option<End> {
+    if state.stopping.load(Ordering::Relaxed) {
+        Some(End::Stopped)
+    } else if job.cancel.load(Ordering::Relaxed) {
+        Some(End::Cancelled)
+    } else {
+        None
+    }
+}
+
+type Results = Vec<(controller::rig::Strategy, TrialResult)>;
 
 /// Threads for simulated trials: one fewer than the cores (at least one), so that the live
 /// control loop and the server keep a core of their own while a trial runs.
@@ -99,45 +164,47 @@ fn every(job: &Job) -> u64 {
     (job.exp.rate_hz / job.sample_hz).round().max(1.0) as u64
 }
 
-fn run_sim(state: &AppState, job: &Job) -> Result<Outcome, String> {
+fn run_sim(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
+    let state = progress.state;
     let exp = &job.exp;
     let kind = exp.kind;
     let every = every(job);
-    let total = (exp.repeats * exp.strategies.len() as u32) as f64;
     let mut results = Vec::new();
-    let mut samples = Vec::new();
-    for (i, &(strategy, gains)) in exp.strategies.iter().enumerate() {
+    for (ord, &(strategy, gains)) in exp.strategies.iter().enumerate() {
         let spec = exp.trial_spec(strategy, gains);
         let name = strategy.name();
-        let base = (i as u32 * exp.repeats) as f64;
-        let (result, recs) = run_trial_recorded(
+        let result = run_trial_recorded(
             &spec,
             &exp.plan,
             sim_workers(),
-            |done, _| set_progress(state, job.id, "running", (base + f64::from(done)) / total),
-            |r| (r, 0u64, String::new()),
-            |(r, n, buf): &mut (u32, u64, String), s| {
+            |_| (Series::new(kind), 0u64),
+            |(series, n): &mut (Series, u64), s| {
                 if n.is_multiple_of(every) {
-                    channels::csv_row(buf, kind, name, *r, &channels::from_sample(s));
+                    series.push(kind, &channels::from_sample(s));
                 }
                 *n += 1;
-                !state.stopping.load(Ordering::Relaxed)
+                interrupted(state, job).is_none()
+            },
+            |r, m, (series, _)| {
+                progress
+                    .commit(ord, name, r, m, &series)
+                    .map_err(|e| e.to_string())
             },
         )
-        .map_err(|e| format!("{name}: {e}"))?;
-        for (r, _, csv) in recs {
-            samples.push((name.to_string(), r, csv));
-        }
+        .map_err(|e| match e {
+            TrialError::Cancelled => interrupted(state, job).unwrap_or(End::Cancelled),
+            e => End::Failed(format!("{name}: {e}")),
+        })?;
         results.push((strategy, result));
     }
-    Ok((results, samples))
+    Ok(results)
 }
 
-fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
+fn run_rig(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
+    let state = progress.state;
     let exp = &job.exp;
     let kind = exp.kind;
     let every = every(job);
-    let total = (exp.repeats * exp.strategies.len() as u32) as f64;
     let (tx, rx) = std::sync::mpsc::channel();
     *lock(&state.rig_trial) = Some(tx);
     // The trial takes the rig: strategy and gain changes are refused (409) until it ends, and
@@ -148,20 +215,16 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
         strategy: lock(&state.live_strategy).or_else(|| state.live.status().map(|s| s.strategy)),
     };
     let mut results = Vec::new();
-    let mut samples = Vec::new();
     let t0 = Instant::now();
-    for (i, &(strategy, gains)) in exp.strategies.iter().enumerate() {
+    for (ord, &(strategy, gains)) in exp.strategies.iter().enumerate() {
         let mut runs = Vec::new();
         for r in 0..exp.repeats {
-            wait_idle(state)?;
+            wait_idle(state, job)?;
             lock(&state.gains)[strategy] = gains;
             send(state, Command::SetGains(strategy, gains))?;
             send(state, Command::SetStrategy(strategy))?;
             let run_id = state.next_run.fetch_add(1, Ordering::Relaxed);
-            {
-                let mut run = lock(&state.run);
-                run.trajectory = Some(exp.plan.traj.name.clone());
-            }
+            lock(&state.run).trajectory = Some(exp.plan.traj.name.clone());
             send(
                 state,
                 Command::Start(Box::new(LiveRun {
@@ -170,19 +233,21 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
                     strategy: None,
                 })),
             )?;
-            let mut csv = String::new();
+            let mut series = Series::new(kind);
             let mut n = 0u64;
             let limit = Duration::from_secs_f64(exp.plan.traj.duration() + 60.0);
             let started = Instant::now();
             let metrics = loop {
-                if state.stopping.load(Ordering::Relaxed) {
-                    return Err("the server stopped during the trial".into());
+                if let Some(why) = interrupted(state, job) {
+                    // Stop the run: the rig holds where it is.
+                    let _ = state.live.send(Command::Stop);
+                    return Err(why);
                 }
                 match rx.recv_timeout(Duration::from_millis(200)) {
                     Ok(HubMsg::Sample(s)) => {
                         if s.run_t_s.is_finite() {
                             if n.is_multiple_of(every) {
-                                channels::csv_row(&mut csv, kind, strategy.name(), r, &s);
+                                series.push(kind, &s);
                             }
                             n += 1;
                         }
@@ -194,27 +259,25 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
                         fault,
                     }) if id == run_id => {
                         if outcome != RunOutcome::Completed {
-                            return Err(format!(
+                            return Err(End::Failed(format!(
                                 "{} run {} on the rig ended early: {}",
                                 strategy.name(),
                                 r + 1,
                                 fault.unwrap_or_else(|| "stopped".into())
-                            ));
+                            )));
                         }
                         break metrics.finish();
                     }
                     Ok(_) => {}
                     Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
-                    Err(e) => return Err(format!("the rig trial lost its hub: {e}")),
+                    Err(e) => return Err(End::Failed(format!("the rig trial lost its hub: {e}"))),
                 }
                 if started.elapsed() > limit {
-                    return Err("a run on the rig did not end in time".into());
+                    return Err(End::Failed("a run on the rig did not end in time".into()));
                 }
             };
+            progress.commit(ord, strategy.name(), r, &metrics, &series)?;
             runs.push(metrics);
-            samples.push((strategy.name().to_string(), r, csv));
-            let done = (i as u32 * exp.repeats + r + 1) as f64;
-            set_progress(state, job.id, "running", done / total);
         }
         results.push((
             strategy,
@@ -226,7 +289,7 @@ fn run_rig(state: &AppState, job: &Job) -> Result<Outcome, String> {
             },
         ));
     }
-    Ok((results, samples))
+    Ok(results)
 }
 
 /// Gives the rig back when a rig trial ends: the live gains and strategy as they were.
@@ -261,26 +324,26 @@ impl Drop for ClearListener {
     }
 }
 
-fn send(state: &AppState, c: Command) -> Result<(), String> {
+fn send(state: &AppState, c: Command) -> Result<(), End> {
     state
         .live
         .send(c)
-        .map_err(|_| "the control thread's command queue is full".to_string())
+        .map_err(|_| End::Failed("the control thread's command queue is full".to_string()))
 }
 
 /// Waits until the live rig is idle (a live run ahead of us finishes); fails on a fault.
-fn wait_idle(state: &AppState) -> Result<(), String> {
+fn wait_idle(state: &AppState, job: &Job) -> Result<(), End> {
     loop {
-        if state.stopping.load(Ordering::Relaxed) {
-            return Err("the server stopped during the trial".into());
+        if let Some(why) = interrupted(state, job) {
+            return Err(why);
         }
         match state.live.status().map(|s| (s.state, s.fault)) {
             Some((State::Idle, _)) => return Ok(()),
             Some((State::Fault | State::Estop, f)) => {
-                return Err(format!(
+                return Err(End::Failed(format!(
                     "the rig is stopped: {}",
                     f.map_or("reset it first".to_string(), |f| f.to_string())
-                ))
+                )))
             }
             _ => std::thread::sleep(Duration::from_millis(50)),
         }

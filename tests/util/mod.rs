@@ -227,7 +227,7 @@ pub fn wait_trial(s: &Server, id: i64, secs: u64) -> Value {
     let t0 = std::time::Instant::now();
     loop {
         let t = s.get(&format!("/api/trials/{id}"));
-        if t["state"] == "done" || t["state"] == "failed" {
+        if ["done", "failed", "cancelled", "aborted"].contains(&t["state"].as_str().unwrap_or("")) {
             return t;
         }
         assert!(

@@ -212,7 +212,7 @@ fn csv_error(line: usize, message: String) -> TrajectoryError {
 /// `\u{1b}`), so that user text can neither split the message nor send escape sequences to a
 /// terminal, then cut to [`QUOTE_CHARS`] characters (with `...`) so that messages stay
 /// readable.
-pub(crate) fn quote(s: &str) -> String {
+pub fn quote(s: &str) -> String {
     let mut out = String::new();
     let mut shown = 0;
     for c in s.chars() {

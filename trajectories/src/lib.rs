@@ -18,7 +18,7 @@ mod spec;
 #[cfg(test)]
 mod test_frames;
 
-pub use crate::csv::{from_csv, to_csv, MAX_CSV_ROWS};
+pub use crate::csv::{from_csv, quote, to_csv, MAX_CSV_ROWS};
 pub use crate::spec::{Spec, BUILTIN};
 
 /// Sample period of every generated trajectory, s (1 kHz, the papers' controller rate).

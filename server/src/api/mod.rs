@@ -20,7 +20,9 @@ use utoipa::ToSchema;
 
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
+pub mod samples;
 pub mod trials;
+pub use samples::*;
 pub use trials::*;
 
 #[utoipa::path(get, path = "/api/health", responses((status = 200, description = "The server is up", body = Object)))]

@@ -2,12 +2,12 @@
 
 use super::ApiResult;
 use crate::catalog::{resolve, TrajectoryRef};
-use crate::error::{ApiError, Json, Path};
+use crate::error::{ApiError, Json, Path, Query};
 use crate::experiment::{default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
+use crate::job::{Job, On};
 use crate::state::{lock, AppState};
-use crate::trials::{Job, On};
 use axum::extract::State;
-use axum::http::{header, StatusCode};
+use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use controller::rig::Strategy;
 use controller::strategy::{gain_defs, Gains};
@@ -43,6 +43,9 @@ pub struct PostTrial {
     /// or `{STRATEGY: {GAIN: value}}` over the defaults. `overrides` apply on top.
     #[schema(value_type = Object)]
     pub gains: Option<Value>,
+    /// Whether every strategy sees the same sensor draws (default true); false gives each
+    /// strategy its own, as separate sessions on a real rig would.
+    pub paired: Option<bool>,
 }
 
 /// The base gains a trial request names.
@@ -172,6 +175,7 @@ pub async fn post_trial(
     let strategy = b.strategy.clone();
     let seed = b.seed.unwrap_or(1);
     let base_gains = trial_gains(&s, b.gains.as_ref())?;
+    let paired = b.paired.unwrap_or(true);
     // Experiment::new plans the trajectory again: off the async workers as well.
     let exp = s
         .builds
@@ -187,6 +191,7 @@ pub async fn post_trial(
                 rate_hz: rate,
                 overrides: &overrides,
                 base_gains,
+                paired,
             })
             .map_err(|e| ApiError::invalid("invalid_trial", e))
         })
@@ -206,6 +211,7 @@ pub async fn post_trial(
         "strategies": exp.strategies.iter().map(|(st, _)| st.name()).collect::<Vec<_>>(),
         "repeats": repeats,
         "seed": exp.seed,
+        "paired": exp.paired,
         "overrides": b.overrides.unwrap_or_default(),
         "on": if on == On::Sim { "sim" } else { "rig" },
         "sample_hz": sample_hz,
@@ -222,21 +228,29 @@ pub async fn post_trial(
         Ok(id) => id,
         Err(e) => {
             s.trials_pending.fetch_sub(1, Ordering::Relaxed);
-            return Err(ApiError::internal(e));
+            return Err(e.into());
         }
     };
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    lock(&s.trial_cancels).insert(id, cancel.clone());
+    // Told before the worker can see the job, so that `queued` comes before `running`.
+    s.broadcast(
+        json!({"type": "trial", "id": id, "state": "queued", "progress": 0.0,
+                       "completed_repeats": 0}),
+    );
     let job = Job {
         id,
         exp,
         on,
         sample_hz,
+        cancel,
     };
     if lock(&s.trials).send(job).is_err() {
         s.trials_pending.fetch_sub(1, Ordering::Relaxed);
-        let _ = s.store.fail(id, "the trial worker has stopped");
+        lock(&s.trial_cancels).remove(&id);
+        let _ = s.store.end(id, "failed", "the trial worker has stopped");
         return Err(ApiError::internal("the trial worker has stopped"));
     }
-    s.broadcast(json!({"type": "trial", "id": id, "state": "queued", "progress": 0.0}));
     Ok((
         StatusCode::ACCEPTED,
         axum::Json(json!({"id": id, "state": "queued", "request": request})),
@@ -250,6 +264,7 @@ fn trial_doc(row: &crate::store::TrialRow) -> Value {
         "created": row.created,
         "state": row.state,
         "progress": row.progress,
+        "completed_repeats": row.completed_repeats,
         "request": serde_json::from_str::<Value>(&row.request).unwrap_or(Value::Null),
     });
     if let Some(r) = &row.result {
@@ -277,9 +292,8 @@ pub struct TrialsPage {
 /// Stored trials, a page at a time.
 pub async fn list_trials(
     State(s): State<AppState>,
-    q: Result<axum::extract::Query<TrialsPage>, axum::extract::rejection::QueryRejection>,
+    Query(q): Query<TrialsPage>,
 ) -> ApiResult<axum::Json<Value>> {
-    let axum::extract::Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
     let limit = q.limit.unwrap_or(50);
     if !(1..=200).contains(&limit) {
         return Err(ApiError::invalid(
@@ -289,8 +303,7 @@ pub async fn list_trials(
     }
     let rows = s
         .store
-        .trials_before(q.before.unwrap_or(i64::MAX), limit as usize)
-        .map_err(ApiError::internal)?;
+        .trials_before(q.before.unwrap_or(i64::MAX), limit as usize)?;
     let next = (rows.len() == limit as usize)
         .then(|| rows.last().map(|r| r.id))
         .flatten();
@@ -303,8 +316,7 @@ pub async fn list_trials(
 /// A stored trial, or 404.
 fn stored_trial(s: &AppState, id: i64) -> ApiResult<crate::store::TrialRow> {
     s.store
-        .trial(id)
-        .map_err(ApiError::internal)?
+        .trial(id)?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
 }
 
@@ -327,33 +339,71 @@ pub async fn delete_trial(
             ),
         ));
     }
-    s.store.delete_trial(id).map_err(ApiError::internal)?;
+    s.store.delete_trial(id)?;
     Ok(axum::Json(json!({"deleted": id})))
 }
 
 #[utoipa::path(get, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),
-    responses((status = 200, description = "The trial: state, progress, request, and the result when done", body = Object),
+    responses((status = 200, description = "The trial: state, progress, completed repeats with their metrics (`runs`), request, and the result when done", body = Object),
               (status = 404, description = "No such trial", body = Object)))]
-/// One trial.
+/// One trial, with every committed repeat's metrics.
 pub async fn get_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<axum::Json<Value>> {
     let row = stored_trial(&s, id)?;
-    Ok(axum::Json(trial_doc(&row)))
+    let mut doc = trial_doc(&row);
+    let reps = s.store.repeats(id)?;
+    doc["stored_bytes"] = json!(reps.iter().map(|r| r.bytes).sum::<u64>());
+    doc["runs"] = Value::Array(
+        reps.iter()
+            .map(|r| {
+                json!({
+                    "strategy": r.strategy,
+                    "repeat": r.repeat,
+                    "samples": r.n,
+                    "stored_bytes": r.bytes,
+                    "metrics": r.metrics.as_deref()
+                        .and_then(|m| serde_json::from_str::<Value>(m).ok()),
+                })
+            })
+            .collect(),
+    );
+    Ok(axum::Json(doc))
 }
 
-#[utoipa::path(get, path = "/api/trials/{id}/samples.csv", params(("id" = i64, Path, description = "Trial id")),
-    responses((status = 200, description = "The recorded series: strategy, repeat, t_s, then the channels", content_type = "text/csv", body = String),
-              (status = 404, description = "No such trial", body = Object)))]
-/// A trial's recorded sample series.
-pub async fn trial_samples(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
-    if s.store.trial(id).map_err(ApiError::internal)?.is_none() {
-        return Err(ApiError::not_found(format!("no trial {id}")));
+#[utoipa::path(post, path = "/api/trials/{id}/cancel", params(("id" = i64, Path, description = "Trial id")),
+    responses((status = 200, description = "Cancelled (its finished repeats are kept); the trial", body = Object),
+              (status = 202, description = "Cancelling: the trial stops at its next sample; the trial as it is now", body = Object),
+              (status = 404, description = "No such trial", body = Object),
+              (status = 409, description = "The trial has already ended", body = Object)))]
+/// Cancels a queued or running trial; what it finished stays.
+pub async fn cancel_trial(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
+    let row = stored_trial(&s, id)?;
+    if crate::store::FINISHED.contains(&row.state.as_str()) {
+        return Err(ApiError::conflict(
+            "trial_ended",
+            format!("trial {id} has already ended ({})", row.state),
+        ));
     }
-    let mut body = crate::channels::csv_header(s.kind());
-    for chunk in s.store.samples(id).map_err(ApiError::internal)? {
-        body.push_str(&chunk);
+    let flag = lock(&s.trial_cancels).get(&id).cloned();
+    if let Some(f) = &flag {
+        f.store(true, Ordering::Relaxed);
     }
-    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+    if s.store.cancel_queued(id)? {
+        s.broadcast(json!({"type": "trial", "id": id, "state": "cancelled",
+                           "progress": 0.0, "completed_repeats": 0,
+                           "error": "cancelled before it started"}));
+    }
+    // A running trial stops at its next sample (a rig run at its next tick): wait a little
+    // for the worker to say so.
+    for _ in 0..50 {
+        let row = stored_trial(&s, id)?;
+        if crate::store::FINISHED.contains(&row.state.as_str()) {
+            return Ok((StatusCode::OK, axum::Json(trial_doc(&row))).into_response());
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    let row = stored_trial(&s, id)?;
+    Ok((StatusCode::ACCEPTED, axum::Json(trial_doc(&row))).into_response())
 }
