@@ -364,10 +364,12 @@ async fn websocket_hello_telemetry_events_and_origin() {
     assert!(tokio_tungstenite::connect_async(req).await.is_err());
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_client_that_stops_reading_is_told_it_lagged() {
-    // Its sends block for longer than the default 5 s after which a stalled client is closed
-    // (tests/security.rs): here it is kept, to see the lag notice.
+type Ws = tokio_tungstenite::WebSocketStream<tokio::net::TcpStream>;
+
+/// A MaPaMan server that keeps a client whose sends block (for 60 s, not the default 5 s after
+/// which a stalled client is closed, tests/security.rs), and a client on a small receive
+/// buffer, so that a client that stops reading soon falls behind.
+async fn slow_reader() -> (Server, tempfile::TempDir, Ws) {
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start_with(
         "mapaman",
@@ -378,7 +380,13 @@ async fn a_client_that_stops_reading_is_told_it_lagged() {
     sock.set_recv_buffer_size(4096).unwrap();
     let stream = sock.connect(s.addr.parse().unwrap()).await.unwrap();
     let url = format!("ws://{}/ws", s.addr);
-    let (mut ws, _) = tokio_tungstenite::client_async(url, stream).await.unwrap();
+    let (ws, _) = tokio_tungstenite::client_async(url, stream).await.unwrap();
+    (s, dir, ws)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_stops_reading_is_told_it_lagged() {
+    let (s, _dir, mut ws) = slow_reader().await;
     // Read nothing for a while: the server's queue for this client overflows.
     tokio::time::sleep(Duration::from_secs(8)).await;
     let mut lagged = None;
@@ -402,6 +410,56 @@ async fn a_client_that_stops_reading_is_told_it_lagged() {
         l["overruns"].as_u64().unwrap() * 200 <= l["ticks"].as_u64().unwrap(),
         "{l}"
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lagging_client_loses_batches_but_keeps_every_event_in_order() {
+    let (s, _dir, mut ws) = slow_reader().await;
+    // Stop reading; let the socket fill, then change the gains 30 times (each change is a
+    // `gains` event per strategy, with the values), and stay stalled while telemetry flows on:
+    // far more batches than a client's queue holds.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let want: Vec<f64> = (0..30).map(|i| 0.5 + 0.01 * f64::from(i)).collect();
+    for kpo in &want {
+        let (code, v) = tokio::task::block_in_place(|| {
+            s.call("PUT", "/api/gains", Some(json!({"dual": {"kpo": kpo}})))
+        });
+        assert_eq!(code, 200, "{v}");
+    }
+    tokio::time::sleep(Duration::from_secs(7)).await;
+    let (mut got, mut missed, mut seqs) = (Vec::new(), 0, Vec::new());
+    let t0 = Instant::now();
+    while got.len() < want.len() || seqs.len() < 3 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "events so far {got:?} of {want:?}; lagged {missed}"
+        );
+        let m = tokio::time::timeout(Duration::from_secs(5), ws.next())
+            .await
+            .expect("a frame within 5 s")
+            .expect("the socket is open")
+            .unwrap();
+        let f: Value = serde_json::from_str(m.to_text().unwrap_or("")).unwrap_or(Value::Null);
+        match f["type"].as_str() {
+            Some("gains") if f["strategy"] == "dual" => {
+                got.push(f["gains"]["kpo"].as_f64().unwrap());
+            }
+            Some("lagged") => {
+                missed += f["missed"].as_u64().unwrap();
+                seqs.clear();
+            }
+            Some("telemetry") if missed > 0 => seqs.push(f["seq"].as_u64().unwrap()),
+            _ => {}
+        }
+    }
+    let close = |a: &[f64], b: &[f64]| {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9)
+    };
+    assert!(close(&got, &want), "events lost or out of order: {got:?}");
+    assert!(missed > 0, "never told it lagged");
+    for w in seqs.windows(2) {
+        assert_eq!(w[1], w[0] + 1, "batches after the lag: {seqs:?}");
+    }
 }
 
 #[test]

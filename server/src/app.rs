@@ -1,11 +1,14 @@
 //! The router (its access middleware and headers are in `security`), request counts, the
-//! WebSocket, the OpenAPI document, the Prometheus exposition, and `serve` (its connection loop
-//! is in `net`).
+//! WebSocket, the OpenAPI route (the document is in `openapi`), the Prometheus exposition, and
+//! `serve` (its connection loop is in `net`).
 
 use crate::api;
 use crate::catalog;
 use crate::error::ApiError;
-use crate::state::{hub, lock, AppState, Config, Counters, Inner, RunInfo, CLIENT_QUEUE};
+use crate::state::{
+    hub, lock, AppState, Config, Counters, FrameBytes, Inner, RunInfo, CLIENT_QUEUE,
+};
+use crate::wire::{self, Frame};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::{header, HeaderMap, Method, StatusCode};
@@ -17,134 +20,16 @@ use controller::live::io::{RigIo, SimRig, UdpRig};
 use controller::live::{LiveConfig, LiveHandle};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
-use serde_json::json;
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
-use utoipa::OpenApi;
 
-/// The OpenAPI 3 document of every route.
-#[derive(OpenApi)]
-#[openapi(
-    info(
-        title = "labconsole",
-        description = "Lab console for real-time robot control experiments. Units: degrees, millimetres, seconds. Errors: {\"error\": {\"code\", \"message\"}} with a 4xx. Mutating requests need `Authorization: Bearer TOKEN` when the server has an operator token (except POST /api/estop)."
-    ),
-    paths(
-        api::health,
-        api::status,
-        api::rig,
-        api::get_gains,
-        api::put_gains,
-        api::get_strategy,
-        api::put_strategy,
-        catalog::list_trajectories,
-        catalog::get_trajectory,
-        catalog::post_trajectory,
-        catalog::delete_trajectory,
-        api::post_run,
-        api::run_stop,
-        api::run_pause,
-        api::run_resume,
-        api::estop,
-        api::reset,
-        crate::faults::list_faults,
-        crate::faults::post_fault,
-        crate::faults::clear_faults,
-        api::post_trial,
-        api::list_trials,
-        api::get_trial,
-        api::delete_trial,
-        api::trial_samples,
-        openapi_json
-    ),
-    components(schemas(
-        api::PutGains,
-        api::PutStrategy,
-        catalog::PostTrajectory,
-        api::PostRun,
-        api::PostTrial,
-        crate::faults::PostFault,
-        crate::error::ErrorBody,
-        crate::error::ErrorDetail
-    )),
-    modifiers(&ErrorResponses)
-)]
-pub struct ApiDoc;
-
-/// Adds the error responses every operation can give (in the one error shape): a malformed
-/// request (400), a foreign origin (403), an unknown resource (404), a foreign Host (421), a
-/// limit reached (503), and for mutating requests a missing token (401), a conflict with the
-/// rig's state (409), an oversize body (413), a wrong content type (415), a body that does not
-/// fit (422), and a full queue or the rate limit (429).
-struct ErrorResponses;
-
-impl utoipa::Modify for ErrorResponses {
-    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
-        let error = |what: &str| {
-            ResponseBuilder::new()
-                .description(what)
-                .content(
-                    "application/json",
-                    ContentBuilder::new()
-                        .schema(Some(Ref::from_schema_name("ErrorBody")))
-                        .build(),
-                )
-                .build()
-        };
-        for item in doc.paths.paths.values_mut() {
-            let ops = [
-                (&mut item.get, false),
-                (&mut item.put, true),
-                (&mut item.post, true),
-                (&mut item.delete, true),
-            ];
-            for (op, mutating) in ops {
-                let Some(op) = op.as_mut() else { continue };
-                let mut codes = vec![
-                    ("400", "A malformed request"),
-                    ("403", "A browser origin that may not use the console"),
-                    ("404", "No such resource"),
-                    ("421", "The Host is not one of the server's names (DNS rebinding)"),
-                    (
-                        "503",
-                        "A limit of the server is reached (trajectory builds, connections); try again",
-                    ),
-                ];
-                if mutating {
-                    codes.extend([
-                        ("401", "The operator token is missing or wrong"),
-                        ("409", "Not possible in the rig's current state"),
-                        ("413", "The body is over the limit"),
-                        ("415", "The body is not of a supported content type"),
-                        (
-                            "422",
-                            "The body does not fit or its values are out of range",
-                        ),
-                        (
-                            "429",
-                            "A bounded queue is full, or too many changes from this address (see Retry-After); try again",
-                        ),
-                    ]);
-                }
-                for (code, what) in codes {
-                    op.responses
-                        .responses
-                        .entry(code.to_string())
-                        .or_insert_with(|| error(what).into());
-                }
-            }
-        }
-    }
-}
-
-#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "This document", body = Object)))]
+#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "This document (OpenAPI 3.1), for this server's rig", body = crate::wire::OpenApiDocument)))]
 /// The OpenAPI document.
-pub async fn openapi_json() -> impl IntoResponse {
-    axum::Json(ApiDoc::openapi())
+pub async fn openapi_json(State(s): State<AppState>) -> impl IntoResponse {
+    axum::Json(crate::openapi::document(s.kind()))
 }
 
 /// The application router over `state`.
@@ -278,10 +163,12 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
         )
         .into_response();
     };
+    // Subscribed before the upgrade: nothing sent after the hello's status is missed.
     let rx = s.frames.subscribe();
+    let events = s.clients.join();
     up.max_message_size(4096)
         .max_frame_size(4096)
-        .on_upgrade(move |socket| client(s, socket, rx, slot))
+        .on_upgrade(move |socket| client(s, socket, rx, events, slot))
 }
 
 /// Sends one message; false when the client is gone or its send has been blocked for the
@@ -294,36 +181,68 @@ async fn send(
     matches!(tokio::time::timeout(timeout, tx.send(m)).await, Ok(Ok(())))
 }
 
+/// Forgets a client's event queue however its task ends.
+struct Leave(AppState, u64);
+
+impl Drop for Leave {
+    fn drop(&mut self) {
+        self.0.clients.leave(self.1);
+        self.0.counters.ws_clients.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+/// One WebSocket client: the hello, then its events (in order, from its own queue, first)
+/// and the telemetry batches (lost whole when it lags, and told so), pings, until it goes,
+/// stalls for the send timeout, or overflows its event queue (closed with a reason).
 async fn client(
     s: AppState,
     socket: WebSocket,
-    mut rx: broadcast::Receiver<crate::state::Frame>,
+    mut rx: broadcast::Receiver<FrameBytes>,
+    (id, mut events): (u64, tokio::sync::mpsc::Receiver<FrameBytes>),
     _slot: tokio::sync::OwnedSemaphorePermit,
 ) {
     s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
+    let _leave = Leave(s.clone(), id);
     let t = s.cfg.limits.ws_send_timeout;
     let (mut tx, mut inbound) = socket.split();
     let kind = s.kind();
-    let hello = json!({
-        "type": "hello",
-        "rig": kind.name(),
-        "rate_hz": s.live.rate_hz(),
-        "batch_hz": crate::state::BATCH_HZ,
-        "channels": crate::channels::hello_channels(kind),
-        "strategies": kind.strategies().iter().map(|x| x.name()).collect::<Vec<_>>(),
-        "axes": kind.frame().axes.iter().map(|a| json!({"name": a.name, "unit": a.unit.name()})).collect::<Vec<_>>(),
-        "status": s.status_json(),
+    let hello = Frame::Hello(wire::Hello {
+        rig: kind.name(),
+        rate_hz: s.live.rate_hz(),
+        batch_hz: crate::state::BATCH_HZ,
+        channels: wire::ChannelInfo::of(kind),
+        strategies: wire::names::strategies(kind),
+        axes: wire::Axis::of(kind),
+        status: s.status_doc(),
     });
-    let mut ok = send(&mut tx, Message::Text(hello.to_string().into()), t).await;
+    let mut ok = send(&mut tx, Message::Text(hello.text().into()), t).await;
     let mut ping = tokio::time::interval(Duration::from_secs(15));
     let mut last_pong = tokio::time::Instant::now();
     while ok {
         tokio::select! {
+            biased;
+            e = events.recv() => match e {
+                Some(frame) => ok = send(&mut tx, Message::Text(frame), t).await,
+                None => {
+                    // The hub dropped this client's queue: it fell a whole queue of events
+                    // behind. Closed, with the reason, rather than left missing events.
+                    let reason = format!(
+                        "more than {} events behind; reconnect",
+                        crate::state::EVENT_QUEUE
+                    );
+                    let close = axum::extract::ws::CloseFrame {
+                        code: axum::extract::ws::close_code::POLICY,
+                        reason: reason.into(),
+                    };
+                    let _ = send(&mut tx, Message::Close(Some(close)), t).await;
+                    break;
+                }
+            },
             f = rx.recv() => match f {
                 Ok(frame) => ok = send(&mut tx, Message::Text(frame), t).await,
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     s.counters.ws_dropped.fetch_add(n, Ordering::Relaxed);
-                    let m = json!({"type": "lagged", "missed": n}).to_string();
+                    let m = Frame::Lagged { missed: n }.text();
                     ok = send(&mut tx, Message::Text(m.into()), t).await;
                 }
                 Err(broadcast::error::RecvError::Closed) => break,
@@ -341,7 +260,6 @@ async fn client(
             }
         }
     }
-    s.counters.ws_clients.fetch_sub(1, Ordering::Relaxed);
 }
 
 /// `GET /metrics`: Prometheus text exposition.
@@ -367,7 +285,8 @@ async fn metrics(State(s): State<AppState>) -> Response {
         let _ = writeln!(o, "# HELP labconsole_telemetry_dropped_total Telemetry samples the control thread dropped (ring full).\n# TYPE labconsole_telemetry_dropped_total counter\nlabconsole_telemetry_dropped_total {}", st.telemetry_dropped);
     }
     let _ = writeln!(o, "# HELP labconsole_ws_clients WebSocket clients connected.\n# TYPE labconsole_ws_clients gauge\nlabconsole_ws_clients {}", c.ws_clients.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_ws_dropped_frames_total Frames lagging clients lost.\n# TYPE labconsole_ws_dropped_frames_total counter\nlabconsole_ws_dropped_frames_total {}", c.ws_dropped.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_ws_dropped_frames_total Telemetry batches lagging clients lost.\n# TYPE labconsole_ws_dropped_frames_total counter\nlabconsole_ws_dropped_frames_total {}", c.ws_dropped.load(Ordering::Relaxed));
+    let _ = writeln!(o, "# HELP labconsole_ws_event_overflows_total Clients closed because their event queue overflowed.\n# TYPE labconsole_ws_event_overflows_total counter\nlabconsole_ws_event_overflows_total {}", s.clients.overflowed.load(Ordering::Relaxed));
     let _ = writeln!(o, "# HELP labconsole_telemetry_batches_total Telemetry batches sent.\n# TYPE labconsole_telemetry_batches_total counter\nlabconsole_telemetry_batches_total {}", c.batches.load(Ordering::Relaxed));
     let _ = writeln!(o, "# HELP labconsole_trials_pending Trials queued or running.\n# TYPE labconsole_trials_pending gauge\nlabconsole_trials_pending {}", s.trials_pending.load(Ordering::Relaxed));
     let _ = writeln!(o, "# HELP labconsole_trials_total Trials finished.\n# TYPE labconsole_trials_total counter\nlabconsole_trials_total{{outcome=\"done\"}} {}\nlabconsole_trials_total{{outcome=\"failed\"}} {}", c.trials_done.load(Ordering::Relaxed), c.trials_failed.load(Ordering::Relaxed));
@@ -440,6 +359,7 @@ pub async fn serve(
         live: live.clone(),
         store,
         frames,
+        clients: Default::default(),
         uploaded: Mutex::new(Default::default()),
         run: Mutex::new(RunInfo::default()),
         run_waiters: Mutex::new(Default::default()),

@@ -4,6 +4,7 @@
 
 use crate::error::{ApiError, Path};
 use crate::state::{lock, AppState, Uploaded};
+use crate::wire::{self, TrajectoryDoc, TrajectoryList, TrajectorySummary};
 use axum::body::Bytes;
 use axum::extract::{Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
@@ -182,63 +183,75 @@ pub async fn resolve(
 }
 
 /// A trajectory document with a preview of at most 1000 points, edge units.
-fn trajectory_doc(state: &AppState, name: &str, plan: &Plan, builtin: bool, source: &str) -> Value {
+fn trajectory_doc(
+    state: &AppState,
+    name: &str,
+    plan: &Plan,
+    builtin: bool,
+    source: &'static str,
+) -> TrajectoryDoc {
     let frame = state.kind().frame();
     let tr = &plan.traj;
     let step = (tr.samples.len() / 1000).max(1);
-    let mut preview = Map::new();
     let idx: Vec<usize> = (0..tr.samples.len()).step_by(step).collect();
+    let mut preview = std::collections::BTreeMap::new();
     preview.insert(
-        "t_s".into(),
-        Value::Array(
-            idx.iter()
-                .map(|&k| crate::channels::num(k as f64 * tr.dt))
-                .collect(),
-        ),
+        "t_s",
+        idx.iter().map(|&k| wire::num(k as f64 * tr.dt)).collect(),
     );
     for (a, axis) in frame.axes.iter().enumerate() {
         preview.insert(
-            axis.name.into(),
-            Value::Array(
-                idx.iter()
-                    .map(|&k| crate::channels::num(axis.unit.from_si(tr.samples[k][a])))
-                    .collect(),
-            ),
+            axis.name,
+            idx.iter()
+                .map(|&k| wire::num(axis.unit.from_si(tr.samples[k][a])))
+                .collect(),
         );
     }
-    json!({
-        "name": name,
-        "builtin": builtin,
-        "source": source,
-        "duration_s": tr.duration(),
-        "measure_s": [tr.measure.0, tr.measure.1],
-        "preview": preview,
-    })
+    TrajectoryDoc {
+        name: name.to_string(),
+        builtin,
+        source,
+        duration_s: tr.duration(),
+        measure_s: [tr.measure.0, tr.measure.1],
+        preview,
+    }
 }
 
-#[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = Object)))]
+#[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = TrajectoryList)))]
 /// Built-in and uploaded trajectories.
-pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<TrajectoryList>> {
     let mut v = Vec::new();
     for (name, desc) in builtins(&s) {
         let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
-        v.push(json!({"name": name, "builtin": true, "duration_s": plan.traj.duration(), "description": desc}));
+        v.push(TrajectorySummary {
+            name,
+            builtin: true,
+            duration_s: plan.traj.duration(),
+            description: Some(desc),
+            source: None,
+        });
     }
     for (name, u) in lock(&s.uploaded).iter() {
-        v.push(json!({"name": name, "builtin": false, "duration_s": u.plan.traj.duration(), "source": u.source}));
+        v.push(TrajectorySummary {
+            name: name.clone(),
+            builtin: false,
+            duration_s: u.plan.traj.duration(),
+            description: None,
+            source: Some(u.source),
+        });
     }
-    Ok(axum::Json(json!({"trajectories": v})))
+    Ok(axum::Json(TrajectoryList { trajectories: v }))
 }
 
 #[utoipa::path(get, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "A trajectory name or spec")),
-    responses((status = 200, description = "The trajectory with a preview", body = Object),
-              (status = 404, description = "No such trajectory", body = Object),
-              (status = 422, description = "A spec that is invalid or unreachable", body = Object)))]
+    responses((status = 200, description = "The trajectory with a preview", body = TrajectoryDoc),
+              (status = 404, description = "No such trajectory"),
+              (status = 422, description = "A spec that is invalid or unreachable")))]
 /// One trajectory, with a preview.
 pub async fn get_trajectory(
     State(s): State<AppState>,
     Path(name): Path<String>,
-) -> ApiResult<axum::Json<Value>> {
+) -> ApiResult<axum::Json<TrajectoryDoc>> {
     let builtin = !lock(&s.uploaded).contains_key(&name);
     let source = lock(&s.uploaded).get(&name).map_or("spec", |u| u.source);
     let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
@@ -322,7 +335,7 @@ fn add_trajectory(
     name: &str,
     spec: Option<Spec>,
     csv: Option<&str>,
-) -> ApiResult<Value> {
+) -> ApiResult<TrajectoryDoc> {
     check_name(name)?;
     let kind = s.kind();
     let frame = kind.frame();
@@ -401,9 +414,9 @@ pub fn load_uploads(s: &AppState) {
 }
 
 #[utoipa::path(post, path = "/api/trajectories", request_body(content = PostTrajectory, description = "JSON with a name and a spec or CSV text; or text/csv with ?name="),
-    responses((status = 201, description = "Stored; the trajectory with a preview", body = Object),
-              (status = 409, description = "The name is a built-in", body = Object),
-              (status = 422, description = "Invalid, or unreachable: the error names the time and axis", body = Object)))]
+    responses((status = 201, description = "Stored; the trajectory with a preview", body = TrajectoryDoc),
+              (status = 409, description = "The name is a built-in (`builtin`)"),
+              (status = 422, description = "Invalid, or unreachable: the error names the time and axis")))]
 /// Uploads a trajectory (checked against the workspace first).
 pub async fn post_trajectory(
     State(s): State<AppState>,
@@ -461,7 +474,7 @@ pub async fn post_trajectory(
 }
 
 #[utoipa::path(delete, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "An uploaded trajectory's name")),
-    responses((status = 204, description = "Deleted"), (status = 404, description = "No such upload", body = Object), (status = 409, description = "A built-in", body = Object)))]
+    responses((status = 204, description = "Deleted"), (status = 404, description = "No such upload"), (status = 409, description = "A built-in (`builtin`)")))]
 /// Deletes an uploaded trajectory.
 pub async fn delete_trajectory(
     State(s): State<AppState>,

@@ -4,7 +4,7 @@
 use controller::live::{State, Telemetry};
 use controller::rig::RigKind;
 use controller::trial::Sample;
-use serde_json::{json, Map, Value};
+use serde_json::Value;
 
 /// One channel: name, unit, and how to read it (edge units) from a telemetry sample.
 pub struct ChannelDef {
@@ -88,36 +88,28 @@ pub fn channels(kind: RigKind) -> Vec<&'static ChannelDef> {
     v
 }
 
-/// The `channels` list of the WebSocket hello.
-pub fn hello_channels(kind: RigKind) -> Value {
-    Value::Array(
+/// A finite number as JSON, null otherwise (NaN is not JSON): [`crate::wire::num`].
+pub fn num(v: f64) -> Value {
+    crate::wire::num(v).map_or(Value::Null, Value::from)
+}
+
+/// A columnar telemetry batch frame ([`crate::wire::Frame::Telemetry`]) as JSON text.
+pub fn batch(kind: RigKind, seq: u64, samples: &[Telemetry]) -> String {
+    use crate::wire::{frames::Columns, Frame, TelemetryBatch};
+    let col =
+        |get: fn(&Telemetry) -> f64| samples.iter().map(|s| crate::wire::num(get(s))).collect();
+    let channels = Columns(
         channels(kind)
             .iter()
-            .map(|c| json!({"name": c.name, "unit": c.unit}))
+            .map(|c| (c.name, col(c.get)))
             .collect(),
-    )
-}
-
-/// A finite number as JSON, null otherwise (NaN is not JSON).
-pub fn num(v: f64) -> Value {
-    if v.is_finite() {
-        json!((v * 1e6).round() / 1e6)
-    } else {
-        Value::Null
-    }
-}
-
-/// A columnar telemetry batch frame.
-pub fn batch(kind: RigKind, seq: u64, samples: &[Telemetry]) -> String {
-    let mut chans = Map::new();
-    for c in channels(kind) {
-        chans.insert(
-            c.name.into(),
-            Value::Array(samples.iter().map(|s| num((c.get)(s))).collect()),
-        );
-    }
-    let t: Vec<Value> = samples.iter().map(|s| num(s.t_s)).collect();
-    json!({"type": "telemetry", "seq": seq, "t_s": t, "channels": chans}).to_string()
+    );
+    Frame::Telemetry(TelemetryBatch {
+        seq,
+        t_s: col(|s| s.t_s),
+        channels,
+    })
+    .text()
 }
 
 /// A trial sample as a telemetry sample (so one channel table serves both).

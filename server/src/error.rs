@@ -62,27 +62,31 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let body = serde_json::json!({"error": {"code": self.code, "message": self.message}});
+        let body = ErrorBody {
+            error: ErrorDetail {
+                code: self.code.to_string(),
+                message: self.message,
+            },
+        };
         (self.status, axum::Json(body)).into_response()
     }
 }
 
-/// The error body, for the OpenAPI document.
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+/// The error body of every 4xx and 5xx: `{"error": {"code", "message"}}`.
+#[derive(Debug, Clone, serde::Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"error": {"code": "unknown_strategy", "message": "unknown strategy `hexapod` for rig mapaman; it has: single, dual, double-dual"}}))]
 pub struct ErrorBody {
     /// The error.
-    error: ErrorDetail,
+    pub error: ErrorDetail,
 }
 
 /// Code and sentence.
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
+#[derive(Debug, Clone, serde::Serialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
-    /// snake_case code.
-    code: String,
+    /// snake_case code (`not_found`, `unknown_strategy`, `rate_limited`, ...).
+    pub code: String,
     /// Human sentence.
-    message: String,
+    pub message: String,
 }
 
 /// A JSON body whose every rejection is an [`ApiError`].

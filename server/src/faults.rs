@@ -5,13 +5,14 @@ use crate::error::{ApiError, Json};
 
 type ApiResult<T> = Result<T, ApiError>;
 use crate::state::{lock, AppState};
+use crate::wire::{FaultListing, InjectedFault};
 use axum::extract::{Request, State};
 use axum::http::{Method, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::Command;
-use serde_json::{json, Map, Value};
+use serde_json::{Map, Value};
 
 /// Every mutating request gets 503 `control_down` while the control thread is not alive: the
 /// rig was told to hold when it stopped, and nothing would act on the request.
@@ -34,23 +35,26 @@ pub async fn control_alive(State(s): State<AppState>, req: Request, next: Next) 
 #[schema(example = json!({"fault": "stuck", "sensor": "rocker", "joint": 1, "at_s": 0.5, "duration_s": 1.0}))]
 pub struct PostFault(pub Map<String, Value>);
 
-fn listing(s: &AppState) -> Value {
+fn listing(s: &AppState) -> FaultListing {
     let now = s.live.status().map_or(0.0, |st| st.rig_time_s);
     let mut list = lock(&s.injected);
-    list.retain(|f| f["until_rig_s"].as_f64().is_none_or(|u| u > now));
-    json!({"rig_time_s": now, "faults": *list})
+    list.retain(|f| f.until_rig_s.is_none_or(|u| u > now));
+    FaultListing {
+        rig_time_s: now,
+        faults: list.clone(),
+    }
 }
 
-#[utoipa::path(get, path = "/api/faults", responses((status = 200, description = "The injected faults still in force, with their rig times", body = Object)))]
+#[utoipa::path(get, path = "/api/faults", responses((status = 200, description = "The injected faults still in force, with their rig times", body = FaultListing)))]
 /// The injected faults.
-pub async fn list_faults(State(s): State<AppState>) -> axum::Json<Value> {
+pub async fn list_faults(State(s): State<AppState>) -> axum::Json<FaultListing> {
     axum::Json(listing(&s))
 }
 
 #[utoipa::path(post, path = "/api/faults", request_body = PostFault,
-    responses((status = 201, description = "Injected; the listing", body = Object),
-              (status = 409, description = "Not the in-process simulated plant", body = Object),
-              (status = 422, description = "An unknown kind, sensor or parameter, or a value out of range", body = Object)))]
+    responses((status = 201, description = "Injected; the listing", body = FaultListing),
+              (status = 409, description = "Not the in-process simulated plant (`not_simulated`), or too many faults at once (`too_many_faults`)"),
+              (status = 422, description = "An unknown kind, sensor or parameter, or a value out of range (`invalid_fault`)")))]
 /// Injects a sensor fault into the in-process simulated plant (times in rig seconds from now).
 pub async fn post_fault(
     State(s): State<AppState>,
@@ -106,7 +110,7 @@ pub async fn post_fault(
     let now = s.live.status().map_or(0.0, |st| st.rig_time_s);
     {
         let mut list = lock(&s.injected);
-        list.retain(|f| f["until_rig_s"].as_f64().is_none_or(|u| u > now));
+        list.retain(|f| f.until_rig_s.is_none_or(|u| u > now));
         if list.len() >= MAX_INJECTED {
             return Err(ApiError::conflict(
                 "too_many_faults",
@@ -117,20 +121,21 @@ pub async fn post_fault(
             .send(Command::Inject(spec))
             .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
         let from = now + spec.at_s;
-        let mut entry = body.clone();
-        entry.insert("from_rig_s".into(), json!(from));
-        entry.insert(
-            "until_rig_s".into(),
-            spec.duration_s.map_or(Value::Null, |d| json!(from + d)),
-        );
-        list.push(Value::Object(entry));
+        let mut request = body.clone();
+        request.remove("from_rig_s");
+        request.remove("until_rig_s");
+        list.push(InjectedFault {
+            request,
+            from_rig_s: from,
+            until_rig_s: spec.duration_s.map(|d| from + d),
+        });
     }
     Ok((StatusCode::CREATED, axum::Json(listing(&s))).into_response())
 }
 
-#[utoipa::path(delete, path = "/api/faults", responses((status = 200, description = "Every injected fault cleared", body = Object)))]
+#[utoipa::path(delete, path = "/api/faults", responses((status = 200, description = "Every injected fault cleared; the (empty) listing", body = FaultListing)))]
 /// Clears every injected fault.
-pub async fn clear_faults(State(s): State<AppState>) -> ApiResult<axum::Json<Value>> {
+pub async fn clear_faults(State(s): State<AppState>) -> ApiResult<axum::Json<FaultListing>> {
     s.live
         .send(Command::ClearInjected)
         .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;

@@ -16,12 +16,14 @@ pub mod experiment;
 pub mod faults;
 pub mod limits;
 pub mod net;
+pub mod openapi;
 pub mod report;
 pub mod security;
 pub mod state;
 pub mod store;
 pub mod trials;
 pub mod web;
+pub mod wire;
 
 pub use app::{app, serve};
 

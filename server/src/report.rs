@@ -149,26 +149,10 @@ pub fn pretty(doc: &Value) -> String {
     serde_json::to_string_pretty(doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
 }
 
-/// p50, p99 and max as JSON (µs).
-pub fn percentiles_json(p: &controller::live::stats::Percentiles) -> Value {
-    json!({"p50": round(p.p50), "p99": round(p.p99), "max": round(p.max)})
-}
-
-/// The `loop` object of INTERFACE.md's status: rate, ticks, overruns, period and execution
-/// time percentiles (µs), and what the real-time setup obtained.
+/// The `loop` object of the status ([`crate::wire::LoopStats`]): rate, ticks, overruns,
+/// period and execution time percentiles (µs), and what the real-time setup obtained.
 pub fn loop_json(st: &controller::live::Status) -> Value {
-    let l = &st.loop_stats;
-    json!({
-        "rate_hz": st.rate_hz,
-        "alive": st.alive,
-        "ticks": l.ticks,
-        "overruns": l.overruns,
-        "missed": l.missed,
-        "period_us": percentiles_json(&l.period),
-        "exec_us": percentiles_json(&l.exec),
-        "telemetry_dropped": st.telemetry_dropped,
-        "realtime": {"sched_fifo": st.rt.fifo, "memory_locked": st.rt.locked, "core": st.rt.core},
-    })
+    serde_json::to_value(crate::wire::LoopStats::of(st)).unwrap_or(Value::Null)
 }
 
 /// The loop statistics as lines of text.

@@ -1,17 +1,21 @@
 //! The server's shared state and the hub thread that drains the control thread's queues.
 //!
 //! The hub is a plain OS thread (not a tokio task): every 20 ms it drains telemetry, events and
-//! status from the control thread's endpoint, turns them into WebSocket frames once, and fans
-//! them out through a `tokio::sync::broadcast` channel, where a slow client loses whole frames
-//! (and is told) without slowing anyone. It never blocks the control thread: the queues between
-//! them are lock-free and bounded.
+//! status from the control thread's endpoint and turns them into WebSocket frames once
+//! ([`crate::wire::Frame`]). Telemetry batches fan out through a `tokio::sync::broadcast`
+//! channel, where a slow client loses whole batches (and is told, `lagged`) without slowing
+//! anyone; every other frame is an event, put on each client's own bounded queue
+//! ([`Clients`]), so a lagging client still gets every event, in order, or is closed with a
+//! reason when even that queue overflows. Neither ever blocks the hub or the control thread:
+//! the queues between them are lock-free and bounded, and the clients' queues are only ever
+//! `try_send`.
 
 use crate::channels;
 use crate::store::Store;
-use controller::live::{Event, LiveHandle, RunOutcome, Status, Telemetry};
+use crate::wire::{self, Frame, RunEvent};
+use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
 use controller::rig::{Plan, RigKind, Strategy};
 use controller::strategy::GainSet;
-use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -60,13 +64,56 @@ pub struct TlsFiles {
     pub key: PathBuf,
 }
 
-/// A WebSocket text frame, built once and shared by every client (reference-counted bytes).
-pub type Frame = axum::extract::ws::Utf8Bytes;
+/// A WebSocket text frame, serialised once and shared by every client (reference-counted
+/// bytes).
+pub type FrameBytes = axum::extract::ws::Utf8Bytes;
 
 /// Telemetry batches per second to WebSocket clients.
 pub const BATCH_HZ: f64 = 50.0;
-/// Frames a WebSocket client may fall behind before it loses the oldest.
+/// Telemetry batches a WebSocket client may fall behind before it loses the oldest.
 pub const CLIENT_QUEUE: usize = 128;
+/// Event frames a WebSocket client may fall behind before it is closed (events are never
+/// dropped silently).
+pub const EVENT_QUEUE: usize = 256;
+
+/// Each WebSocket client's own bounded queue of event frames (everything but telemetry).
+#[derive(Default)]
+pub struct Clients {
+    next: AtomicU64,
+    queues: Mutex<Vec<(u64, tokio::sync::mpsc::Sender<FrameBytes>)>>,
+    /// Clients closed because their event queue overflowed.
+    pub overflowed: AtomicU64,
+}
+
+impl Clients {
+    /// A new client's id and queue. When the queue is closed with nothing left in it, the
+    /// client fell [`EVENT_QUEUE`] events behind and must be closed.
+    pub fn join(&self) -> (u64, tokio::sync::mpsc::Receiver<FrameBytes>) {
+        let id = self.next.fetch_add(1, Ordering::Relaxed);
+        let (tx, rx) = tokio::sync::mpsc::channel(EVENT_QUEUE);
+        lock(&self.queues).push((id, tx));
+        (id, rx)
+    }
+
+    /// Forgets a client.
+    pub fn leave(&self, id: u64) {
+        lock(&self.queues).retain(|(c, _)| *c != id);
+    }
+
+    /// Queues a frame for every client, never waiting: a client whose queue is full loses its
+    /// queue (it is closed once it has read what is in it), one that has gone is forgotten.
+    pub fn send(&self, frame: &FrameBytes) {
+        use tokio::sync::mpsc::error::TrySendError;
+        lock(&self.queues).retain(|(_, tx)| match tx.try_send(frame.clone()) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_)) => {
+                self.overflowed.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+            Err(TrySendError::Closed(_)) => false,
+        });
+    }
+}
 
 /// An uploaded trajectory.
 #[derive(Debug, Clone)]
@@ -132,8 +179,10 @@ pub struct Inner {
     pub live: Arc<LiveHandle>,
     /// The trial store.
     pub store: Store,
-    /// Frames to WebSocket clients (shared bytes: a client's send copies nothing).
-    pub frames: broadcast::Sender<Frame>,
+    /// Telemetry batches to WebSocket clients (shared bytes: a client's send copies nothing).
+    pub frames: broadcast::Sender<FrameBytes>,
+    /// Event frames to WebSocket clients, one bounded queue each.
+    pub clients: Clients,
     /// Uploaded trajectories by name.
     pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
     /// Gains of every strategy, as last accepted (the control thread has the same).
@@ -159,7 +208,7 @@ pub struct Inner {
     /// trajectory's name (the hub records it when the run starts).
     pub run_waiters: Mutex<std::collections::HashMap<u64, (RunWaiter, String)>>,
     /// Faults injected over REST (as requested, with their rig times).
-    pub injected: Mutex<Vec<serde_json::Value>>,
+    pub injected: Mutex<Vec<wire::InjectedFault>>,
     /// Host, origin and token rules.
     pub access: crate::security::Access,
     /// WebSocket slots (`--max-ws-clients`).
@@ -193,78 +242,79 @@ impl Inner {
         self.cfg.rig
     }
 
-    /// The `GET /api/status` document.
-    pub fn status_json(&self) -> Value {
-        let st = self.live.status();
-        let run = lock(&self.run).clone();
-        match st {
-            Some(st) => status_doc(self, &st, &run),
-            None => json!({"rig": self.kind().name(), "state": "idle"}),
-        }
+    /// The `GET /api/status` document (`None` only before the control thread's first report,
+    /// which it makes as it starts).
+    pub fn status_doc(&self) -> Option<wire::Status> {
+        let st = self.live.status()?;
+        let trajectory = lock(&self.run).trajectory.clone();
+        Some(wire::Status::of(
+            self.kind(),
+            self.live.plant(),
+            &st,
+            trajectory,
+            self.cfg.operator_token.is_some(),
+        ))
     }
 
-    /// Sends a frame to every WebSocket client.
-    pub fn broadcast(&self, frame: Value) {
-        let _ = self.frames.send(Frame::from(frame.to_string()));
+    /// Sends an event frame to every WebSocket client, in order, through their own queues.
+    pub fn broadcast(&self, frame: Frame) {
+        self.clients.send(&FrameBytes::from(frame.text()));
     }
 }
 
-fn status_doc(inner: &Inner, st: &Status, run: &RunInfo) -> Value {
-    json!({
-        "rig": inner.kind().name(),
-        "plant": inner.live.plant(),
-        "strategy": st.strategy.name(),
-        "state": st.state.name(),
-        "fault": st.fault.map(|f| f.to_string()),
-        "trajectory": run.trajectory,
-        "run_id": st.run_id,
-        "t_s": channels::num(st.t_s),
-        "progress": channels::num(st.progress),
-        "rig_time_s": channels::num(st.rig_time_s),
-        "loop": crate::report::loop_json(st),
-        "telemetry_dropped": st.telemetry_dropped,
-        "auth_required": inner.cfg.operator_token.is_some(),
-    })
-}
-
-fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Option<Value> {
-    Some(match e {
-        Event::State { state, fault } => {
-            json!({"type": "state", "state": state.name(), "fault": fault.map(|f| f.to_string())})
-        }
-        Event::Strategy(s) => json!({"type": "strategy", "strategy": s.name()}),
+fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
+    match e {
+        Event::State { state, fault } => Frame::State {
+            state: (*state).into(),
+            fault: fault.map(|f| f.to_string()),
+        },
+        Event::Strategy(s) => Frame::Strategy {
+            strategy: (*s).into(),
+        },
         Event::Gains(s, g) => {
             let kind = match s {
                 Strategy::DoubleDual => controller::rig::RigKind::Mapaman,
                 _ => rig,
             };
-            let values: serde_json::Map<String, Value> = controller::strategy::gain_defs(kind, *s)
+            let gains = controller::strategy::gain_defs(kind, *s)
                 .iter()
                 .map(|d| {
-                    let v = g.get(kind, *s, d.name).unwrap_or(f64::NAN);
-                    (d.name.to_string(), channels::num(v))
+                    (
+                        d.name,
+                        wire::num(g.get(kind, *s, d.name).unwrap_or(f64::NAN)),
+                    )
                 })
                 .collect();
-            json!({"type": "gains", "strategy": s.name(), "gains": values})
+            Frame::Gains {
+                strategy: (*s).into(),
+                gains,
+            }
         }
-        Event::RunStarted { id } => json!({"type": "run", "run_id": id, "event": "started"}),
-        Event::RunRefused { id, why } => {
-            json!({"type": "rejected", "run_id": id, "message": why.to_string()})
-        }
+        Event::RunStarted { id } => Frame::Run {
+            run_id: *id,
+            event: RunEvent::Started,
+            fault: None,
+        },
+        Event::RunRefused { id, why } => Frame::Rejected {
+            run_id: Some(*id),
+            message: why.to_string(),
+        },
         Event::RunEnded {
             id, outcome, fault, ..
-        } => json!({
-            "type": "run",
-            "run_id": id,
-            "event": match outcome {
-                RunOutcome::Completed => "completed",
-                RunOutcome::Stopped => "stopped",
-                RunOutcome::Faulted => "fault",
+        } => Frame::Run {
+            run_id: *id,
+            event: match outcome {
+                RunOutcome::Completed => RunEvent::Completed,
+                RunOutcome::Stopped => RunEvent::Stopped,
+                RunOutcome::Faulted => RunEvent::Fault,
             },
-            "fault": fault.map(|f| f.to_string()),
-        }),
-        Event::Rejected(r) => json!({"type": "rejected", "message": r.to_string()}),
-    })
+            fault: fault.map(|f| f.to_string()),
+        },
+        Event::Rejected(r) => Frame::Rejected {
+            run_id: None,
+            message: r.to_string(),
+        },
+    }
 }
 
 /// The hub thread's body: runs until `stopping`.
@@ -287,7 +337,7 @@ pub fn hub(state: AppState) {
             if state.frames.receiver_count() > 0 {
                 let _ = state
                     .frames
-                    .send(Frame::from(channels::batch(kind, seq, &tel)));
+                    .send(FrameBytes::from(channels::batch(kind, seq, &tel)));
             }
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
             if let Some(l) = &listener {
@@ -337,24 +387,23 @@ pub fn hub(state: AppState) {
                 }
                 _ => {}
             }
-            if let Some(f) = event_frame(e, kind) {
-                state.broadcast(f);
-            }
+            state.broadcast(event_frame(e, kind));
             // Entering fault or e-stop is also its own `fault` frame, with the sentence.
             if let Event::State {
                 state: st,
                 fault: Some(f),
             } = e
             {
-                state.broadcast(
-                    json!({"type": "fault", "state": st.name(), "fault": f.to_string()}),
-                );
+                state.broadcast(Frame::Fault {
+                    state: (*st).into(),
+                    fault: f.to_string(),
+                });
             }
         }
         if tick.is_multiple_of(25) {
-            let mut doc = state.status_json();
-            doc["type"] = json!("status");
-            state.broadcast(doc);
+            if let Some(doc) = state.status_doc() {
+                state.broadcast(Frame::Status(doc));
+            }
         }
     }
 }

@@ -7,6 +7,7 @@
 use crate::channels;
 use crate::experiment::{workers, Experiment};
 use crate::state::{lock, AppState, HubMsg};
+use crate::wire::{Frame, TrialState};
 use controller::live::{Command, LiveRun, RunOutcome, State};
 use controller::trial::{run_trial_recorded, Metrics, TrialResult};
 use serde_json::json;
@@ -36,7 +37,9 @@ pub struct Job {
 
 fn set_progress(state: &AppState, id: i64, run_state: &str, p: f64) {
     let _ = state.store.set_state(id, run_state, p);
-    state.broadcast(json!({"type": "trial", "id": id, "state": run_state, "progress": p}));
+    if let Some(ts) = TrialState::from_name(run_state) {
+        state.broadcast(Frame::trial(id, ts, p, None));
+    }
 }
 
 /// The worker thread's body.
@@ -63,9 +66,7 @@ pub fn worker(state: AppState, rx: std::sync::mpsc::Receiver<Job>) {
                 match state.store.finish(id, &doc.to_string()) {
                     Ok(()) => {
                         state.counters.trials_done.fetch_add(1, Ordering::Relaxed);
-                        state.broadcast(
-                            json!({"type": "trial", "id": id, "state": "done", "progress": 1.0}),
-                        );
+                        state.broadcast(Frame::trial(id, TrialState::Done, 1.0, None));
                     }
                     Err(e) => tracing::error!("trial {id}: {e}"),
                 }
@@ -77,7 +78,13 @@ pub fn worker(state: AppState, rx: std::sync::mpsc::Receiver<Job>) {
             Err(e) => {
                 let _ = state.store.fail(id, &e);
                 state.counters.trials_failed.fetch_add(1, Ordering::Relaxed);
-                state.broadcast(json!({"type": "trial", "id": id, "state": "failed", "error": e}));
+                let p = state
+                    .store
+                    .trial(id)
+                    .ok()
+                    .flatten()
+                    .map_or(0.0, |r| r.progress);
+                state.broadcast(Frame::trial(id, TrialState::Failed, p, Some(e)));
             }
         }
         state.trials_pending.fetch_sub(1, Ordering::Relaxed);

@@ -6,6 +6,7 @@ use crate::error::{ApiError, Json, Path};
 use crate::experiment::{default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
 use crate::state::{lock, AppState};
 use crate::trials::{Job, On};
+use crate::wire::{Frame, TrialState};
 use axum::extract::State;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -236,7 +237,7 @@ pub async fn post_trial(
         let _ = s.store.fail(id, "the trial worker has stopped");
         return Err(ApiError::internal("the trial worker has stopped"));
     }
-    s.broadcast(json!({"type": "trial", "id": id, "state": "queued", "progress": 0.0}));
+    s.broadcast(Frame::trial(id, TrialState::Queued, 0.0, None));
     Ok((
         StatusCode::ACCEPTED,
         axum::Json(json!({"id": id, "state": "queued", "request": request})),

@@ -1,0 +1,153 @@
+//! `GET`/`PUT /api/gains` and `GET`/`PUT /api/strategy`.
+
+use super::{rig_free, ApiResult};
+use crate::error::{ApiError, Json};
+use crate::state::{lock, AppState};
+use crate::wire::{self, GainRange, GainsDoc, StrategyDoc};
+use axum::extract::State;
+use controller::live::Command;
+use controller::strategy::gain_defs;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use utoipa::ToSchema;
+
+fn gains_doc(s: &AppState) -> GainsDoc {
+    let kind = s.kind();
+    let gains = *lock(&s.gains);
+    let (mut values, mut schema) = (BTreeMap::new(), BTreeMap::new());
+    for &st in kind.strategies() {
+        let g = gains[st];
+        let defs = gain_defs(kind, st);
+        let v = defs
+            .iter()
+            .map(|d| {
+                (
+                    d.name,
+                    wire::num(g.get(kind, st, d.name).unwrap_or(f64::NAN)),
+                )
+            })
+            .collect();
+        let sc = defs
+            .iter()
+            .map(|d| {
+                let r = GainRange {
+                    unit: d.unit,
+                    min: d.min,
+                    max: d.max,
+                    doc: d.doc,
+                };
+                (d.name, r)
+            })
+            .collect();
+        values.insert(st.name(), v);
+        schema.insert(st.name(), sc);
+    }
+    GainsDoc {
+        active: s.live.status().map(|st| st.strategy.into()),
+        gains: values,
+        schema,
+    }
+}
+
+#[utoipa::path(get, path = "/api/gains", responses((status = 200, description = "Gains of every strategy, with units and ranges", body = GainsDoc)))]
+/// Gains of every strategy.
+pub async fn get_gains(State(s): State<AppState>) -> axum::Json<GainsDoc> {
+    axum::Json(gains_doc(&s))
+}
+
+/// `PUT /api/gains`: `{"dual": {"kpo": 0.8}}`.
+#[derive(Deserialize, ToSchema)]
+#[schema(example = json!({"dual": {"kpo": 0.8}}))]
+pub struct PutGains(pub BTreeMap<String, BTreeMap<String, f64>>);
+
+#[utoipa::path(put, path = "/api/gains", request_body = PutGains,
+    responses((status = 200, description = "The gains after the change", body = GainsDoc),
+              (status = 409, description = "A trial is running on the rig (`rig_busy`), or the rig is in fault or e-stop (`stopped`)"),
+              (status = 422, description = "An unknown strategy or gain, or a value outside its range; nothing changed")))]
+/// Changes a subset of the gains; they act on the next control tick.
+pub async fn put_gains(
+    State(s): State<AppState>,
+    Json(body): Json<PutGains>,
+) -> ApiResult<axum::Json<GainsDoc>> {
+    let kind = s.kind();
+    rig_free(&s)?;
+    if let Some(st) = s.live.status() {
+        if matches!(
+            st.state,
+            controller::live::State::Fault | controller::live::State::Estop
+        ) {
+            return Err(ApiError::conflict(
+                "stopped",
+                "gains cannot change in fault or e-stop; reset first",
+            ));
+        }
+    }
+    {
+        // One lock across read, validate, send and write: concurrent PUTs cannot lose updates,
+        // and all strategies' changes reach the control thread as one command or not at all.
+        let mut current = lock(&s.gains);
+        let mut next = *current;
+        for (sname, gains) in &body.0 {
+            let st = kind
+                .strategy(sname)
+                .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+            for (g, v) in gains {
+                next[st]
+                    .set(kind, st, g, *v)
+                    .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
+            }
+        }
+        s.live
+            .send(Command::SetAllGains(Box::new(next)))
+            .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+        *current = next;
+    }
+    Ok(axum::Json(gains_doc(&s)))
+}
+
+fn strategy_doc(s: &AppState, active: Option<wire::Strategy>) -> StrategyDoc {
+    StrategyDoc {
+        strategy: active,
+        available: wire::names::strategies(s.kind()),
+    }
+}
+
+#[utoipa::path(get, path = "/api/strategy", responses((status = 200, description = "The active strategy and the rig's strategies", body = StrategyDoc)))]
+/// The active strategy.
+pub async fn get_strategy(State(s): State<AppState>) -> axum::Json<StrategyDoc> {
+    let active = s.live.status().map(|st| st.strategy.into());
+    axum::Json(strategy_doc(&s, active))
+}
+
+/// `PUT /api/strategy`.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PutStrategy {
+    /// A strategy of the rig.
+    #[schema(value_type = crate::wire::Strategy)]
+    pub strategy: String,
+}
+
+#[utoipa::path(put, path = "/api/strategy", request_body = PutStrategy,
+    responses((status = 200, description = "The strategy is switched (bumplessly while running)", body = StrategyDoc),
+              (status = 409, description = "A trial is running on the rig (`rig_busy`)"),
+              (status = 422, description = "Not a strategy of this rig (`unknown_strategy`)")))]
+/// Switches strategy, bumplessly.
+pub async fn put_strategy(
+    State(s): State<AppState>,
+    Json(b): Json<PutStrategy>,
+) -> ApiResult<axum::Json<StrategyDoc>> {
+    let st = s
+        .kind()
+        .strategy(&b.strategy)
+        .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+    rig_free(&s)?;
+    {
+        let mut live = lock(&s.live_strategy);
+        s.live
+            .send(Command::SetStrategy(st))
+            .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+        *live = Some(st);
+    }
+    Ok(axum::Json(strategy_doc(&s, Some(st.into()))))
+}

@@ -1,0 +1,223 @@
+//! Every frame the WebSocket `/ws` sends, as one enum: JSON text frames tagged by `type`.
+//! The dashboard's list of frame types (`FRAME_TYPES` in `web/api.js`) mirrors it, and a test
+//! compares the two. Telemetry batches are serialised once by the hub and shared by every
+//! client; every other frame is an event, delivered in order to each client through its own
+//! bounded queue (`crate::state::Clients`).
+
+use super::{Axis, ChannelInfo, State, Status, Strategy, TrialState};
+use serde::ser::SerializeMap;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use utoipa::ToSchema;
+
+/// A WebSocket frame.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Frame {
+    /// The first frame on every connection: the rig, its channels and rates, and the status.
+    Hello(Hello),
+    /// Every telemetry sample since the last batch, in columns (about 50 batches a second).
+    Telemetry(TelemetryBatch),
+    /// This client fell behind and lost `missed` whole telemetry batches.
+    Lagged {
+        /// Batches lost.
+        missed: u64,
+    },
+    /// The status, every half second.
+    Status(Status),
+    /// The loop's state changed.
+    State {
+        /// The new state.
+        state: State,
+        /// The latched fault's sentence in `fault` or `estop`.
+        fault: Option<String>,
+    },
+    /// The loop entered `fault` or `estop`: the sentence saying why (after its `state` frame).
+    Fault {
+        /// `fault` or `estop`.
+        state: State,
+        /// What tripped, as a sentence.
+        fault: String,
+    },
+    /// The active strategy changed.
+    Strategy {
+        /// The new strategy.
+        strategy: Strategy,
+    },
+    /// A strategy's gains changed: every gain's new value.
+    Gains {
+        /// The strategy.
+        strategy: Strategy,
+        /// Values by gain name (null: not a number).
+        gains: BTreeMap<&'static str, Option<f64>>,
+    },
+    /// A live run started or ended.
+    Run {
+        /// The run.
+        run_id: u64,
+        /// What happened.
+        event: RunEvent,
+        /// The fault's sentence when it ended in a fault.
+        fault: Option<String>,
+    },
+    /// The control thread refused a command (a run start, a pause with no run, ...).
+    Rejected {
+        /// The run whose start was refused.
+        run_id: Option<u64>,
+        /// Why, as a sentence.
+        message: String,
+    },
+    /// A trial was queued, progressed or ended.
+    Trial {
+        /// The trial.
+        id: i64,
+        /// Its state.
+        state: TrialState,
+        /// Its progress, 0..1.
+        progress: f64,
+        /// Why it failed.
+        error: Option<String>,
+        /// Repeats completed so far, when known.
+        completed_repeats: Option<u32>,
+    },
+}
+
+/// What happened to a live run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RunEvent {
+    /// It started (its approach move first).
+    Started,
+    /// It reached the end of its trajectory.
+    Completed,
+    /// It was stopped.
+    Stopped,
+    /// A fault ended it.
+    Fault,
+}
+
+/// The first frame on every connection.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Hello {
+    /// `mapaman` or `rrr3`.
+    pub rig: &'static str,
+    /// Control rate, Hz (samples per second in the batches).
+    pub rate_hz: f64,
+    /// Telemetry batches per second.
+    pub batch_hz: f64,
+    /// The channels of every batch, with units, in order.
+    pub channels: Vec<ChannelInfo>,
+    /// The rig's strategies.
+    pub strategies: Vec<Strategy>,
+    /// The task-space axes.
+    pub axes: Vec<Axis>,
+    /// The status now (null only before the control thread's first report).
+    pub status: Option<Status>,
+}
+
+/// A telemetry batch: `t_s` and one column per channel, all of the same length.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct TelemetryBatch {
+    /// Batch number: one more than the last batch sent (a gap is told by `lagged`).
+    pub seq: u64,
+    /// Rig time of each sample, s.
+    pub t_s: Vec<Option<f64>>,
+    /// Each channel of the hello by name: its values (edge units; null where the rig has no
+    /// such signal).
+    #[schema(value_type = BTreeMap<String, Vec<Option<f64>>>)]
+    pub channels: Columns,
+}
+
+/// Named columns, serialised as a JSON object in the channel table's order.
+#[derive(Debug, Clone, Default)]
+pub struct Columns(pub Vec<(&'static str, Vec<Option<f64>>)>);
+
+impl Serialize for Columns {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(self.0.len()))?;
+        for (k, v) in &self.0 {
+            m.serialize_entry(k, v)?;
+        }
+        m.end()
+    }
+}
+
+impl Frame {
+    /// Every frame type, as the `type` member names it.
+    pub const TYPES: &'static [&'static str] = &[
+        "hello",
+        "telemetry",
+        "lagged",
+        "status",
+        "state",
+        "fault",
+        "strategy",
+        "gains",
+        "run",
+        "rejected",
+        "trial",
+    ];
+
+    /// This frame's type (an exhaustive match: a new variant must be named here).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Frame::Hello(_) => "hello",
+            Frame::Telemetry(_) => "telemetry",
+            Frame::Lagged { .. } => "lagged",
+            Frame::Status(_) => "status",
+            Frame::State { .. } => "state",
+            Frame::Fault { .. } => "fault",
+            Frame::Strategy { .. } => "strategy",
+            Frame::Gains { .. } => "gains",
+            Frame::Run { .. } => "run",
+            Frame::Rejected { .. } => "rejected",
+            Frame::Trial { .. } => "trial",
+        }
+    }
+
+    /// A `trial` frame without repeat counts.
+    pub fn trial(id: i64, state: TrialState, progress: f64, error: Option<String>) -> Frame {
+        Frame::Trial {
+            id,
+            state,
+            progress,
+            error,
+            completed_repeats: None,
+        }
+    }
+
+    /// The frame as JSON text.
+    pub fn text(&self) -> String {
+        // Every member serialises (string keys only, no failing impls); should one ever fail,
+        // the client is told so rather than sent nothing.
+        serde_json::to_string(self).unwrap_or_else(|e| {
+            let told = Frame::Rejected {
+                run_id: None,
+                message: format!("a frame could not be serialised: {e}"),
+            };
+            serde_json::to_string(&told).unwrap_or_default()
+        })
+    }
+}
+
+/// The type names the schema of [`Frame`] declares, read from its derived schema (so a new
+/// variant shows up here without anyone listing it).
+pub fn schema_types() -> Vec<String> {
+    let schema =
+        serde_json::to_value(<Frame as utoipa::PartialSchema>::schema()).unwrap_or_default();
+    let mut out = Vec::new();
+    for v in schema["oneOf"].as_array().into_iter().flatten() {
+        collect_type_names(v, &mut out);
+    }
+    out
+}
+
+fn collect_type_names(v: &serde_json::Value, out: &mut Vec<String>) {
+    if let Some(e) = v["properties"]["type"]["enum"].as_array() {
+        out.extend(e.iter().filter_map(|x| x.as_str().map(String::from)));
+        return;
+    }
+    for part in v["allOf"].as_array().into_iter().flatten() {
+        collect_type_names(part, out);
+    }
+}

@@ -1,0 +1,185 @@
+//! `GET /api/health`, `GET /api/status` (also what run, stop, pause, resume, e-stop and reset
+//! answer, and the `status` frame), and `POST /api/run`'s answer.
+
+use super::{num, State, Strategy};
+use serde::Serialize;
+use utoipa::ToSchema;
+
+/// `GET /api/health`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Health {
+    /// Always `ok` while the server answers.
+    #[schema(example = "ok")]
+    pub status: &'static str,
+}
+
+/// The live rig's status.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[schema(example = json!({"rig": "mapaman", "plant": "sim", "strategy": "dual", "state": "idle",
+    "fault": null, "trajectory": null, "run_id": null, "t_s": 0.0, "progress": 0.0,
+    "rig_time_s": 12.5, "loop": {"rate_hz": 1000.0, "alive": true, "ticks": 12500, "overruns": 0,
+    "missed": 0, "period_us": {"p50": 1000.0, "p99": 1012.0, "max": 1090.0},
+    "exec_us": {"p50": 9.1, "p99": 21.0, "max": 48.0}, "telemetry_dropped": 0,
+    "realtime": {"sched_fifo": false, "memory_locked": false, "core": null}},
+    "telemetry_dropped": 0, "auth_required": true}))]
+pub struct Status {
+    /// The rig (`mapaman`, `rrr3`).
+    pub rig: &'static str,
+    /// The plant: `sim` or `udp://HOST:PORT`.
+    pub plant: String,
+    /// The active strategy.
+    pub strategy: Strategy,
+    /// The loop's state.
+    pub state: State,
+    /// The latched fault's sentence in `fault` or `estop`.
+    pub fault: Option<String>,
+    /// The run's trajectory.
+    pub trajectory: Option<String>,
+    /// The run in progress.
+    pub run_id: Option<u64>,
+    /// The run's trajectory time, s (negative during the approach move).
+    pub t_s: Option<f64>,
+    /// The run's progress, 0..1.
+    pub progress: Option<f64>,
+    /// Rig time since the control thread started, s.
+    pub rig_time_s: Option<f64>,
+    /// Loop statistics.
+    #[serde(rename = "loop")]
+    pub loop_stats: LoopStats,
+    /// Telemetry samples the control thread dropped because its ring was full.
+    pub telemetry_dropped: u64,
+    /// Whether mutating requests need the operator token.
+    pub auth_required: bool,
+}
+
+/// The control loop's statistics over its recent window.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct LoopStats {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Whether the control thread is alive.
+    pub alive: bool,
+    /// Ticks executed.
+    pub ticks: u64,
+    /// Ticks that overran their period.
+    pub overruns: u64,
+    /// Periods missed entirely.
+    pub missed: u64,
+    /// Tick period percentiles, µs.
+    pub period_us: Percentiles,
+    /// Tick execution time percentiles, µs.
+    pub exec_us: Percentiles,
+    /// Telemetry samples dropped.
+    pub telemetry_dropped: u64,
+    /// What the real-time setup obtained.
+    pub realtime: Realtime,
+}
+
+/// Percentiles, µs.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// What the real-time setup obtained.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Realtime {
+    /// SCHED_FIFO.
+    pub sched_fifo: bool,
+    /// Memory locked (mlockall).
+    pub memory_locked: bool,
+    /// The core the control thread is pinned to.
+    pub core: Option<usize>,
+}
+
+impl Percentiles {
+    fn of(p: &controller::live::stats::Percentiles) -> Self {
+        let r = |v: f64| (v * 1e6).round() / 1e6;
+        Percentiles {
+            p50: r(p.p50),
+            p99: r(p.p99),
+            max: r(p.max),
+        }
+    }
+}
+
+impl LoopStats {
+    /// The statistics of a status snapshot.
+    pub fn of(st: &controller::live::Status) -> Self {
+        let l = &st.loop_stats;
+        LoopStats {
+            rate_hz: st.rate_hz,
+            alive: st.alive,
+            ticks: l.ticks,
+            overruns: l.overruns,
+            missed: l.missed,
+            period_us: Percentiles::of(&l.period),
+            exec_us: Percentiles::of(&l.exec),
+            telemetry_dropped: st.telemetry_dropped,
+            realtime: Realtime {
+                sched_fifo: st.rt.fifo,
+                memory_locked: st.rt.locked,
+                core: st.rt.core,
+            },
+        }
+    }
+}
+
+impl Status {
+    /// The status document of a snapshot, with what only the server knows.
+    pub fn of(
+        kind: controller::rig::RigKind,
+        plant: &str,
+        st: &controller::live::Status,
+        trajectory: Option<String>,
+        auth_required: bool,
+    ) -> Self {
+        Status {
+            rig: kind.name(),
+            plant: plant.to_string(),
+            strategy: st.strategy.into(),
+            state: st.state.into(),
+            fault: st.fault.map(|f| f.to_string()),
+            trajectory,
+            run_id: st.run_id,
+            t_s: num(st.t_s),
+            progress: num(st.progress),
+            rig_time_s: num(st.rig_time_s),
+            loop_stats: LoopStats::of(st),
+            telemetry_dropped: st.telemetry_dropped,
+            auth_required,
+        }
+    }
+}
+
+/// `POST /api/run`'s answer: the run is accepted.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[schema(example = json!({"run_id": 3, "trajectory": "step"}))]
+pub struct RunStarted {
+    /// The run's id (in `run` frames and the status).
+    pub run_id: u64,
+    /// Its trajectory's name.
+    pub trajectory: String,
+}
+
+/// The shape of `GET /api/openapi.json`: an OpenAPI 3.1 document. Its members are described
+/// by the OpenAPI specification itself, not repeated here.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct OpenApiDocument {
+    /// The OpenAPI version, `3.1.0`.
+    pub openapi: String,
+    /// Title, description and version.
+    #[schema(value_type = Object)]
+    pub info: serde_json::Value,
+    /// Every route.
+    #[schema(value_type = Object)]
+    pub paths: serde_json::Value,
+    /// Schemas and security schemes.
+    #[schema(value_type = Object)]
+    pub components: serde_json::Value,
+}
