@@ -37,11 +37,25 @@ fn schemathesis_finds_no_server_error_and_no_schema_violation() {
         .current_dir(scratch.path())
         .args(["run", &format!("http://{}/api/openapi.json", s.addr)])
         .args(["-H", &format!("Authorization: Bearer {TOKEN}")])
+        // Every response against its typed schema (ErrorBody for every 4xx/5xx), every status
+        // documented, 405 for a wrong method, 401 without the token on every mutation that
+        // declares the bearer scheme. Not `negative_data_rejection` and
+        // `positive_data_acceptance`: the trial routes' request schemas are typed by the trial
+        // store's change, and state-dependent refusals (409) cannot be in a schema.
         .args([
             "--checks",
-            "not_a_server_error,response_schema_conformance,status_code_conformance,content_type_conformance",
+            "not_a_server_error,response_schema_conformance,status_code_conformance,\
+             content_type_conformance,response_headers_conformance,unsupported_method,\
+             ignored_auth,missing_required_header,use_after_free,ensure_resource_availability",
         ])
-        .args(["--max-examples", "30", "--seed", "1", "--request-timeout", "20"])
+        .args([
+            "--max-examples",
+            "30",
+            "--seed",
+            "1",
+            "--request-timeout",
+            "20",
+        ])
         .env("SCHEMATHESIS_HOOKS", "")
         .output()
         .unwrap();

@@ -91,7 +91,8 @@ fn operations(item: &mut utoipa::openapi::PathItem) -> [(Option<&mut Operation>,
 /// which also replaces whatever body an operation's own 4xx/5xx declared):
 /// every request: 400 (no Host, a malformed body or parameter), 403 (a foreign browser origin),
 /// 421 (a foreign Host), 503 (a limit of the server: connections; builds; a dead control
-/// thread for mutations); a path with a parameter: 404; a mutation: 401 and 429 (the rate
+/// thread for mutations); a path with a parameter, or a run or trial naming a trajectory: 404;
+/// a mutation: 401 and 429 (the rate
 /// limit, a full command queue), except the e-stop, which anyone may send unlimited; a body:
 /// 413, 415, 422; the routes over the store and the build pool: 500.
 struct ErrorResponses;
@@ -128,7 +129,9 @@ impl utoipa::Modify for ErrorResponses {
                         },
                     ),
                 ];
-                if path.contains('{') {
+                // A path parameter names a resource; a run or a trial names a trajectory.
+                let names_trajectory = mutating && (path == "/api/run" || path == "/api/trials");
+                if path.contains('{') || names_trajectory {
                     codes.push(("404", "No such resource"));
                 }
                 if mutating && !estop {
