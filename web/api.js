@@ -100,6 +100,13 @@ export function trajectoryPath(spec) {
 }
 
 /**
+ * Every frame type the server sends on /ws, as its `type` member names it: the `Frame` enum of
+ * server/src/wire/frames.rs (a Rust test keeps the two lists equal, and checks that `onFrame`
+ * in app.js has a case for each). Frames of any other type are not ours and are ignored.
+ */
+export const FRAME_TYPES = ['hello', 'telemetry', 'lagged', 'status', 'state', 'fault', 'strategy', 'gains', 'run', 'rejected', 'trial'];
+
+/**
  * The telemetry WebSocket with automatic reconnect (exponential backoff with jitter,
  * 0.5 s doubling up to 10 s, reset once a connection delivers its hello).
  *
@@ -157,6 +164,7 @@ export class Telemetry {
       } catch {
         return; // not ours
       }
+      if (!msg || !FRAME_TYPES.includes(msg.type)) return; // not ours either
       if (msg.type === 'hello') this.backoffMs = 500;
       if (msg.type === 'telemetry' || msg.type === 'status') this.streaming = true;
       this.onFrame(msg);

@@ -1334,8 +1334,9 @@ function onFrame(m) {
       renderStatus({ state: m.state, fault: m.fault ?? null });
       break;
     case 'fault':
+      // After its `state` frame: the state (`fault` or `estop`) and the sentence saying why.
       S.stateEvents++;
-      renderStatus({ state: m.state || 'fault', fault: m.fault || m.message || 'fault' });
+      renderStatus({ state: m.state, fault: m.fault });
       break;
     case 'strategy':
       strategyHold = null; // the server's own word
@@ -1357,7 +1358,8 @@ function onFrame(m) {
       scope.lagged += m.missed || 0;
       break;
     case 'rejected':
-      banner(`Refused: ${m.message}`, 'error');
+      // The control thread refused a command (a run start carries its run_id).
+      banner(m.run_id != null ? `Run ${m.run_id} refused: ${m.message}` : `Refused: ${m.message}`, 'error');
       break;
     default:
       break;

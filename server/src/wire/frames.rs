@@ -221,3 +221,109 @@ fn collect_type_names(v: &serde_json::Value, out: &mut Vec<String>) {
         collect_type_names(part, out);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn web(file: &str) -> String {
+        let path = format!("{}/../web/{file}", env!("CARGO_MANIFEST_DIR"));
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+    }
+
+    /// The quoted names of a JS array literal that starts after `start`.
+    fn js_list(text: &str, start: &str) -> Vec<String> {
+        let at = text.find(start).unwrap_or_else(|| panic!("no `{start}`"));
+        let rest = &text[at + start.len()..];
+        let body = &rest[..rest.find(']').expect("the list ends")];
+        body.split(',')
+            .map(|x| x.trim().trim_matches('\'').to_string())
+            .filter(|x| !x.is_empty())
+            .collect()
+    }
+
+    #[test]
+    fn the_types_are_the_enums_and_the_dashboards() {
+        let ours: Vec<String> = Frame::TYPES.iter().map(|t| t.to_string()).collect();
+        assert_eq!(
+            schema_types(),
+            ours,
+            "Frame::TYPES is not the enum's variants"
+        );
+        let page = js_list(&web("api.js"), "export const FRAME_TYPES = [");
+        assert_eq!(page, ours, "web/api.js FRAME_TYPES is not the Frame enum");
+        let app = web("app.js");
+        let on_frame = &app[app.find("function onFrame(").expect("onFrame in app.js")..];
+        let on_frame = &on_frame[..on_frame.find("\n}\n").expect("onFrame ends")];
+        for t in Frame::TYPES {
+            assert!(
+                on_frame.contains(&format!("case '{t}':")),
+                "onFrame in web/app.js does not handle `{t}` frames"
+            );
+        }
+    }
+
+    #[test]
+    fn every_frame_is_tagged_with_its_type() {
+        let frames = [
+            Frame::Hello(Hello {
+                rig: "rrr3",
+                rate_hz: 1000.0,
+                batch_hz: 50.0,
+                channels: ChannelInfo::of(controller::rig::RigKind::Rrr3),
+                strategies: super::super::names::strategies(controller::rig::RigKind::Rrr3),
+                axes: Axis::of(controller::rig::RigKind::Rrr3),
+                status: None,
+            }),
+            Frame::Telemetry(TelemetryBatch {
+                seq: 7,
+                t_s: vec![Some(0.001), None],
+                channels: Columns(vec![("u1_v", vec![Some(0.5), None])]),
+            }),
+            Frame::Lagged { missed: 3 },
+            Frame::State {
+                state: State::Fault,
+                fault: Some("stall".into()),
+            },
+            Frame::Fault {
+                state: State::Fault,
+                fault: "stall".into(),
+            },
+            Frame::Strategy {
+                strategy: Strategy::DoubleDual,
+            },
+            Frame::Gains {
+                strategy: Strategy::Dual,
+                gains: [("kpo", Some(0.8)), ("kdo", None)].into_iter().collect(),
+            },
+            Frame::Run {
+                run_id: 2,
+                event: RunEvent::Completed,
+                fault: None,
+            },
+            Frame::Rejected {
+                run_id: Some(2),
+                message: "not idle".into(),
+            },
+            Frame::trial(
+                5,
+                TrialState::Failed,
+                0.5,
+                Some("the rig is stopped".into()),
+            ),
+        ];
+        for f in &frames {
+            let v: serde_json::Value = serde_json::from_str(&f.text()).unwrap();
+            assert_eq!(v["type"], f.kind(), "{v}");
+        }
+        let t: serde_json::Value = serde_json::from_str(&frames[1].text()).unwrap();
+        assert_eq!(
+            t,
+            serde_json::json!({"type": "telemetry", "seq": 7, "t_s": [0.001, null],
+                "channels": {"u1_v": [0.5, null]}})
+        );
+        let g: serde_json::Value = serde_json::from_str(&frames[6].text()).unwrap();
+        assert_eq!(g["gains"], serde_json::json!({"kdo": null, "kpo": 0.8}));
+        assert_eq!(g["strategy"], "dual");
+    }
+}
