@@ -462,6 +462,46 @@ async fn a_lagging_client_loses_batches_but_keeps_every_event_in_order() {
     }
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_more_than_its_event_queue_behind_is_closed_with_the_reason() {
+    let (s, _dir, mut ws) = slow_reader().await;
+    // Long enough for the socket's buffers to fill and the client's send to block.
+    tokio::time::sleep(Duration::from_secs(8)).await;
+    // 300 changes: 900 gains events (one per strategy), far over the queue of 256.
+    for i in 0..300 {
+        let kpo = 0.5 + 0.001 * f64::from(i);
+        let (code, v) = tokio::task::block_in_place(|| {
+            s.call("PUT", "/api/gains", Some(json!({"dual": {"kpo": kpo}})))
+        });
+        assert_eq!(code, 200, "{v}");
+        if i % 40 == 39 {
+            // Stay under the rate limit of 100 changes a second.
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+    }
+    let t0 = Instant::now();
+    let mut n = std::collections::BTreeMap::new();
+    let close = loop {
+        assert!(t0.elapsed() < Duration::from_secs(30), "never closed {n:?}");
+        match tokio::time::timeout(Duration::from_secs(5), ws.next()).await {
+            Ok(Some(Ok(tokio_tungstenite::tungstenite::Message::Close(c)))) => break c,
+            Ok(Some(Ok(m))) => {
+                let f: Value =
+                    serde_json::from_str(m.to_text().unwrap_or("")).unwrap_or(Value::Null);
+                *n.entry(f["type"].as_str().unwrap_or("?").to_string())
+                    .or_insert(0) += 1;
+            }
+            other => panic!("no close frame: {other:?}"),
+        }
+    };
+    let c = close.expect("a close frame with a reason");
+    assert_eq!(u16::from(c.code), 1008, "{c:?}");
+    assert!(c.reason.contains("events behind"), "{c:?}");
+    let (_, _, m) = tokio::task::block_in_place(|| s.raw("GET", "/metrics", &[], b""));
+    let m = String::from_utf8_lossy(&m);
+    assert!(m.contains("labconsole_ws_event_overflows_total 1"), "{m}");
+}
+
 #[test]
 fn trials_queue_run_store_metrics_and_samples() {
     let s = Server::start("rrr3");

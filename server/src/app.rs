@@ -234,7 +234,18 @@ async fn client(
                         code: axum::extract::ws::close_code::POLICY,
                         reason: reason.into(),
                     };
-                    let _ = send(&mut tx, Message::Close(Some(close)), t).await;
+                    if send(&mut tx, Message::Close(Some(close)), t).await {
+                        // The closing handshake: read until the client's close (its pongs
+                        // too, so that no unread data turns the close into a reset).
+                        let reply = async {
+                            while let Some(Ok(m)) = inbound.next().await {
+                                if matches!(m, Message::Close(_)) {
+                                    break;
+                                }
+                            }
+                        };
+                        let _ = tokio::time::timeout(Duration::from_secs(2), reply).await;
+                    }
                     break;
                 }
             },
