@@ -17,6 +17,7 @@ pub mod faults;
 pub mod job;
 pub mod limits;
 pub mod net;
+pub mod openapi;
 pub mod report;
 pub mod security;
 pub mod series;
@@ -24,6 +25,7 @@ pub mod state;
 pub mod store;
 pub mod trials;
 pub mod web;
+pub mod wire;
 
 pub use app::{app, serve};
 

@@ -10,6 +10,7 @@ use crate::experiment::workers;
 use crate::job::{Job, On};
 use crate::series::Series;
 use crate::state::{lock, AppState, HubMsg};
+use crate::wire::{Frame, TrialState};
 use controller::live::{Command, LiveRun, RunOutcome, State};
 use controller::trial::{run_trial_recorded, Metrics, TrialError, TrialResult};
 use serde_json::json;
@@ -60,19 +61,20 @@ impl Progress<'_> {
             .store
             .commit_repeat(self.id, ord as u32, strategy, repeat, &metrics, series, p)?;
         self.done += 1;
-        emit(self.state, self.id, "running", p, self.done, None);
+        emit(self.state, self.id, TrialState::Running, p, self.done, None);
         Ok(())
     }
 }
 
 /// A `trial` frame to every client.
-fn emit(state: &AppState, id: i64, run_state: &str, p: f64, completed: u32, error: Option<&str>) {
-    let mut f = json!({"type": "trial", "id": id, "state": run_state, "progress": p,
-                       "completed_repeats": completed});
-    if let Some(e) = error {
-        f["error"] = json!(e);
-    }
-    state.broadcast(f);
+fn emit(state: &AppState, id: i64, ts: TrialState, p: f64, completed: u32, error: Option<&str>) {
+    state.broadcast(Frame::Trial {
+        id,
+        state: ts,
+        progress: p,
+        error: error.map(str::to_string),
+        completed_repeats: Some(completed),
+    });
 }
 
 /// The worker thread's body.
@@ -95,7 +97,7 @@ pub fn worker(state: AppState, rx: std::sync::mpsc::Receiver<Job>) {
 
 fn run_job(state: &AppState, job: &Job) {
     let id = job.id;
-    emit(state, id, "running", 0.0, 0, None);
+    emit(state, id, TrialState::Running, 0.0, 0, None);
     let mut progress = Progress {
         state,
         id,
@@ -107,8 +109,8 @@ fn run_job(state: &AppState, job: &Job) {
         On::Rig => run_rig(job, &mut progress),
     };
     let (done, p) = (progress.done, progress.fraction());
-    let end = |st: &str, why: &str| {
-        if let Err(e) = state.store.end(id, st, why) {
+    let end = |st: TrialState, why: &str| {
+        if let Err(e) = state.store.end(id, st.name(), why) {
             tracing::error!("trial {id}: {e}");
         }
         emit(state, id, st, p, done, Some(why));
@@ -120,23 +122,23 @@ fn run_job(state: &AppState, job: &Job) {
             match state.store.finish(id, &doc.to_string()) {
                 Ok(()) => {
                     state.counters.trials_done.fetch_add(1, Ordering::Relaxed);
-                    emit(state, id, "done", 1.0, done, None);
+                    emit(state, id, TrialState::Done, 1.0, done, None);
                 }
                 Err(e) => tracing::error!("trial {id}: {e}"),
             }
         }
         Err(End::Cancelled) => end(
-            "cancelled",
+            TrialState::Cancelled,
             &format!("cancelled by a client; {done} finished repeats were kept"),
         ),
         // Stopped with the server: the same as a trial the server died under.
         Err(End::Stopped) => end(
-            "aborted",
+            TrialState::Aborted,
             &format!("the server stopped during the trial; {done} finished repeats were kept"),
         ),
         Err(End::Failed(e)) => {
             state.counters.trials_failed.fetch_add(1, Ordering::Relaxed);
-            end("failed", &e);
+            end(TrialState::Failed, &e);
         }
     }
 }

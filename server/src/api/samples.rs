@@ -7,6 +7,7 @@ use crate::error::{ApiError, Path, Query};
 use crate::series::{writer_props, Series};
 use crate::state::AppState;
 use crate::store::RepeatRow;
+use crate::wire::SamplesDoc;
 use arrow_array::{ArrayRef, RecordBatch, StringArray, UInt32Array};
 use arrow_schema::{DataType, Field, Schema};
 use axum::body::{Body, Bytes};
@@ -15,7 +16,6 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use controller::rig::RigKind;
 use serde::Deserialize;
-use serde_json::{json, Map, Value};
 use std::sync::Arc;
 use tokio::sync::mpsc;
 
@@ -248,7 +248,7 @@ pub struct SamplesQuery {
 }
 
 #[utoipa::path(get, path = "/api/trials/{id}/samples", params(("id" = i64, Path, description = "Trial id"), SamplesQuery),
-    responses((status = 200, description = "One repeat's channels in columns (`t_s`, `channels`), decimated to `max_points` (min and max per bucket); `samples` is the repeat's full length", body = Object),
+    responses((status = 200, description = "One repeat's channels in columns (`t_s`, `channels`), decimated to `max_points` (min and max per bucket); `samples` is the repeat's full length", body = SamplesDoc),
               (status = 404, description = "No such trial, or that repeat is not committed", body = Object),
               (status = 422, description = "Unknown channel or strategy, or max_points out of range", body = Object)))]
 /// One repeat's series, decimated for plotting.
@@ -256,7 +256,7 @@ pub async fn samples_json(
     State(s): State<AppState>,
     Path(id): Path<i64>,
     Query(q): Query<SamplesQuery>,
-) -> ApiResult<axum::Json<Value>> {
+) -> ApiResult<axum::Json<SamplesDoc>> {
     let kind = s.kind();
     let max_points = q.max_points.unwrap_or(2000);
     if !(2..=MAX_POINTS).contains(&max_points) {
@@ -322,22 +322,20 @@ pub async fn samples_json(
         )));
     };
     let d = series.decimate(max_points);
-    let num = |v: f32| crate::channels::num(f64::from(v));
-    let mut chans = Map::new();
-    for (name, col) in d.names.iter().zip(&d.cols) {
-        chans.insert(
-            (*name).into(),
-            Value::Array(col.iter().map(|v| num(*v)).collect()),
-        );
-    }
-    Ok(axum::Json(json!({
-        "id": id,
-        "strategy": strategy,
-        "repeat": repeat,
-        "samples": series.len(),
-        "points": d.len(),
-        "decimated": d.len() < series.len(),
-        "t_s": d.t_s.iter().map(|t| crate::channels::num(*t)).collect::<Vec<_>>(),
-        "channels": chans,
-    })))
+    let num = |v: f32| crate::wire::num(f64::from(v));
+    Ok(axum::Json(SamplesDoc {
+        id,
+        strategy,
+        repeat,
+        samples: series.len(),
+        points: d.len(),
+        decimated: d.len() < series.len(),
+        t_s: d.t_s.iter().map(|t| crate::wire::num(*t)).collect(),
+        channels: d
+            .names
+            .iter()
+            .zip(&d.cols)
+            .map(|(name, col)| (name.to_string(), col.iter().map(|v| num(*v)).collect()))
+            .collect(),
+    }))
 }

@@ -6,13 +6,18 @@ use crate::error::{ApiError, Json, Path, Query};
 use crate::experiment::{default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
 use crate::job::{Job, On};
 use crate::state::{lock, AppState};
+use crate::wire::trials::GainValues;
+use crate::wire::{
+    Frame, GainsFrom, RunDoc, TrialDeleted, TrialDoc, TrialOn, TrialPage, TrialQueued,
+    TrialRequest, TrialState,
+};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use controller::rig::Strategy;
 use controller::strategy::{gain_defs, Gains};
 use serde::Deserialize;
-use serde_json::{json, Map, Value};
+use serde_json::Value;
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
 use utoipa::ToSchema;
@@ -31,7 +36,8 @@ pub struct PostTrial {
     /// Runs per strategy (default 5, at most 100).
     #[schema(minimum = 1, maximum = 100)]
     pub repeats: Option<u32>,
-    /// Base seed (default 1).
+    /// Base seed (default 1; 0 to 2⁶³−1, the range of a JSON int64).
+    #[schema(minimum = 0, maximum = 9_223_372_036_854_775_807_i64)]
     pub seed: Option<u64>,
     /// Plant parameters (`backlash_deg`) or gains (`dual.kpo`); gains only on the rig.
     pub overrides: Option<BTreeMap<String, f64>>,
@@ -41,7 +47,7 @@ pub struct PostTrial {
     pub sample_hz: Option<f64>,
     /// The gains to start from: `"live"` (default: what the console runs now), `"defaults"`,
     /// or `{STRATEGY: {GAIN: value}}` over the defaults. `overrides` apply on top.
-    #[schema(value_type = Object)]
+    #[schema(value_type = Option<Object>)]
     pub gains: Option<Value>,
     /// Whether every strategy sees the same sensor draws (default true); false gives each
     /// strategy its own, as separate sessions on a real rig would.
@@ -92,30 +98,29 @@ fn trial_gains(
 }
 
 /// Every gain of each strategy, by name (edge units).
-fn gains_json(kind: controller::rig::RigKind, strategies: &[(Strategy, Gains)]) -> Value {
-    let mut out = Map::new();
-    for (st, g) in strategies {
-        let v: Map<String, Value> = gain_defs(kind, *st)
-            .iter()
-            .map(|d| (d.name.to_string(), json!(g.get(kind, *st, d.name))))
-            .collect();
-        out.insert(st.name().into(), Value::Object(v));
-    }
-    Value::Object(out)
+fn gains_map(kind: controller::rig::RigKind, strategies: &[(Strategy, Gains)]) -> GainValues {
+    strategies
+        .iter()
+        .map(|(st, g)| {
+            let v = gain_defs(kind, *st)
+                .iter()
+                .filter_map(|d| g.get(kind, *st, d.name).map(|x| (d.name.to_string(), x)))
+                .collect();
+            (st.name().to_string(), v)
+        })
+        .collect()
 }
 
 /// Every plant parameter, by name (edge units).
-fn plant_json(p: &controller::params::PlantParams) -> Value {
-    Value::Object(
-        controller::params::PLANT_PARAMS
-            .iter()
-            .map(|d| (d.name.to_string(), json!((d.get)(p))))
-            .collect(),
-    )
+fn plant_map(p: &controller::params::PlantParams) -> BTreeMap<String, Option<f64>> {
+    controller::params::PLANT_PARAMS
+        .iter()
+        .map(|d| (d.name.to_string(), crate::wire::num((d.get)(p))))
+        .collect()
 }
 
 #[utoipa::path(post, path = "/api/trials", request_body = PostTrial,
-    responses((status = 202, description = "Queued", body = Object),
+    responses((status = 202, description = "Queued", body = TrialQueued),
               (status = 422, description = "Invalid request; nothing queued", body = Object),
               (status = 503, description = "The trial queue is full", body = Object)))]
 /// Queues a trial (one strategy, or a whole comparison).
@@ -174,6 +179,12 @@ pub async fn post_trial(
     let strategies = b.strategies.clone().unwrap_or_default();
     let strategy = b.strategy.clone();
     let seed = b.seed.unwrap_or(1);
+    if seed > i64::MAX as u64 {
+        return Err(ApiError::invalid(
+            "invalid_seed",
+            format!("seed must be between 0 and {}", i64::MAX),
+        ));
+    }
     let base_gains = trial_gains(&s, b.gains.as_ref())?;
     let paired = b.paired.unwrap_or(true);
     // Experiment::new plans the trajectory again: off the async workers as well.
@@ -204,27 +215,32 @@ pub async fn post_trial(
             s.cfg.max_queued_trials
         )));
     }
-    let request = json!({
-        "rig": kind.name(),
-        "rate_hz": rate,
-        "trajectory": name,
-        "strategies": exp.strategies.iter().map(|(st, _)| st.name()).collect::<Vec<_>>(),
-        "repeats": repeats,
-        "seed": exp.seed,
-        "paired": exp.paired,
-        "overrides": b.overrides.unwrap_or_default(),
-        "on": if on == On::Sim { "sim" } else { "rig" },
-        "sample_hz": sample_hz,
-        "gains_from": match &b.gains {
-            Some(Value::String(w)) => json!(w),
-            Some(v) => v.clone(),
-            None => json!("live"),
+    let request = TrialRequest {
+        rig: Some(kind.name().to_string()),
+        rate_hz: Some(rate),
+        trajectory: name,
+        strategies: exp.strategies.iter().map(|(st, _)| (*st).into()).collect(),
+        repeats,
+        seed: exp.seed,
+        paired: Some(exp.paired),
+        overrides: b.overrides.clone().unwrap_or_default(),
+        on: match on {
+            On::Sim => TrialOn::Sim,
+            On::Rig => TrialOn::Rig,
         },
-        "gains": gains_json(kind, &exp.strategies),
-        "plant": plant_json(&exp.params),
-        "version": crate::VERSION,
-    });
-    let id = match s.store.insert_trial(&request.to_string()) {
+        sample_hz,
+        gains_from: Some(match &b.gains {
+            Some(Value::String(w)) => GainsFrom::Named(w.clone()),
+            Some(v) => serde_json::from_value(v.clone())
+                .unwrap_or_else(|_| GainsFrom::Named("custom".into())),
+            None => GainsFrom::Named("live".into()),
+        }),
+        gains: Some(gains_map(kind, &exp.strategies)),
+        plant: Some(plant_map(&exp.params)),
+        version: Some(crate::VERSION.to_string()),
+    };
+    let text = serde_json::to_string(&request).map_err(|e| ApiError::internal(e.to_string()))?;
+    let id = match s.store.insert_trial(&text) {
         Ok(id) => id,
         Err(e) => {
             s.trials_pending.fetch_sub(1, Ordering::Relaxed);
@@ -234,10 +250,13 @@ pub async fn post_trial(
     let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     lock(&s.trial_cancels).insert(id, cancel.clone());
     // Told before the worker can see the job, so that `queued` comes before `running`.
-    s.broadcast(
-        json!({"type": "trial", "id": id, "state": "queued", "progress": 0.0,
-                       "completed_repeats": 0}),
-    );
+    s.broadcast(Frame::Trial {
+        id,
+        state: TrialState::Queued,
+        progress: 0.0,
+        error: None,
+        completed_repeats: Some(0),
+    });
     let job = Job {
         id,
         exp,
@@ -253,27 +272,32 @@ pub async fn post_trial(
     }
     Ok((
         StatusCode::ACCEPTED,
-        axum::Json(json!({"id": id, "state": "queued", "request": request})),
+        axum::Json(TrialQueued {
+            id,
+            state: TrialState::Queued,
+            request,
+        }),
     )
         .into_response())
 }
 
-fn trial_doc(row: &crate::store::TrialRow) -> Value {
-    let mut doc = json!({
-        "id": row.id,
-        "created": row.created,
-        "state": row.state,
-        "progress": row.progress,
-        "completed_repeats": row.completed_repeats,
-        "request": serde_json::from_str::<Value>(&row.request).unwrap_or(Value::Null),
-    });
-    if let Some(r) = &row.result {
-        doc["result"] = serde_json::from_str::<Value>(r).unwrap_or(Value::Null);
+/// A stored trial as a document (without its runs).
+fn trial_doc(row: &crate::store::TrialRow) -> TrialDoc {
+    TrialDoc {
+        id: row.id,
+        created: row.created.clone(),
+        state: TrialState::from_name(&row.state).unwrap_or(TrialState::Failed),
+        progress: row.progress,
+        completed_repeats: row.completed_repeats,
+        request: serde_json::from_str(&row.request).ok(),
+        result: row
+            .result
+            .as_deref()
+            .and_then(|r| serde_json::from_str(r).ok()),
+        error: row.error.clone(),
+        runs: None,
+        stored_bytes: None,
     }
-    if let Some(e) = &row.error {
-        doc["error"] = json!(e);
-    }
-    doc
 }
 
 /// `GET /api/trials?limit=N&before=ID`: a page of trials, newest first.
@@ -288,12 +312,13 @@ pub struct TrialsPage {
 }
 
 #[utoipa::path(get, path = "/api/trials", params(TrialsPage),
-    responses((status = 200, description = "A page of trials, newest first, and the cursor of the next page (`next`, null on the last)", body = Object)))]
+    responses((status = 200, description = "A page of trials, newest first, and the cursor of the next page (`next`, null on the last)", body = TrialPage),
+              (status = 422, description = "limit out of range", body = Object)))]
 /// Stored trials, a page at a time.
 pub async fn list_trials(
     State(s): State<AppState>,
     Query(q): Query<TrialsPage>,
-) -> ApiResult<axum::Json<Value>> {
+) -> ApiResult<axum::Json<TrialPage>> {
     let limit = q.limit.unwrap_or(50);
     if !(1..=200).contains(&limit) {
         return Err(ApiError::invalid(
@@ -307,10 +332,10 @@ pub async fn list_trials(
     let next = (rows.len() == limit as usize)
         .then(|| rows.last().map(|r| r.id))
         .flatten();
-    Ok(axum::Json(json!({
-        "trials": rows.iter().map(trial_doc).collect::<Vec<_>>(),
-        "next": next,
-    })))
+    Ok(axum::Json(TrialPage {
+        trials: rows.iter().map(trial_doc).collect(),
+        next,
+    }))
 }
 
 /// A stored trial, or 404.
@@ -321,14 +346,14 @@ fn stored_trial(s: &AppState, id: i64) -> ApiResult<crate::store::TrialRow> {
 }
 
 #[utoipa::path(delete, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),
-    responses((status = 200, description = "Deleted, with its samples", body = Object),
+    responses((status = 200, description = "Deleted, with its samples", body = TrialDeleted),
               (status = 404, description = "No such trial", body = Object),
               (status = 409, description = "The trial is queued or running", body = Object)))]
 /// Deletes a finished trial and its samples.
 pub async fn delete_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
-) -> ApiResult<axum::Json<Value>> {
+) -> ApiResult<axum::Json<TrialDeleted>> {
     let row = stored_trial(&s, id)?;
     if matches!(row.state.as_str(), "queued" | "running") {
         return Err(ApiError::conflict(
@@ -340,32 +365,32 @@ pub async fn delete_trial(
         ));
     }
     s.store.delete_trial(id)?;
-    Ok(axum::Json(json!({"deleted": id})))
+    Ok(axum::Json(TrialDeleted { deleted: id }))
 }
 
 #[utoipa::path(get, path = "/api/trials/{id}", params(("id" = i64, Path, description = "Trial id")),
-    responses((status = 200, description = "The trial: state, progress, completed repeats with their metrics (`runs`), request, and the result when done", body = Object),
+    responses((status = 200, description = "The trial: state, progress, completed repeats with their metrics (`runs`), request, and the result when done", body = TrialDoc),
               (status = 404, description = "No such trial", body = Object)))]
 /// One trial, with every committed repeat's metrics.
 pub async fn get_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
-) -> ApiResult<axum::Json<Value>> {
+) -> ApiResult<axum::Json<TrialDoc>> {
     let row = stored_trial(&s, id)?;
     let mut doc = trial_doc(&row);
     let reps = s.store.repeats(id)?;
-    doc["stored_bytes"] = json!(reps.iter().map(|r| r.bytes).sum::<u64>());
-    doc["runs"] = Value::Array(
-        reps.iter()
-            .map(|r| {
-                json!({
-                    "strategy": r.strategy,
-                    "repeat": r.repeat,
-                    "samples": r.n,
-                    "stored_bytes": r.bytes,
-                    "metrics": r.metrics.as_deref()
-                        .and_then(|m| serde_json::from_str::<Value>(m).ok()),
-                })
+    doc.stored_bytes = Some(reps.iter().map(|r| r.bytes).sum());
+    doc.runs = Some(
+        reps.into_iter()
+            .map(|r| RunDoc {
+                metrics: r
+                    .metrics
+                    .as_deref()
+                    .and_then(|m| serde_json::from_str(m).ok()),
+                strategy: r.strategy,
+                repeat: r.repeat,
+                samples: r.n,
+                stored_bytes: r.bytes,
             })
             .collect(),
     );
@@ -373,8 +398,8 @@ pub async fn get_trial(
 }
 
 #[utoipa::path(post, path = "/api/trials/{id}/cancel", params(("id" = i64, Path, description = "Trial id")),
-    responses((status = 200, description = "Cancelled (its finished repeats are kept); the trial", body = Object),
-              (status = 202, description = "Cancelling: the trial stops at its next sample; the trial as it is now", body = Object),
+    responses((status = 200, description = "Cancelled (its finished repeats are kept); the trial", body = TrialDoc),
+              (status = 202, description = "Cancelling: the trial stops at its next sample; the trial as it is now", body = TrialDoc),
               (status = 404, description = "No such trial", body = Object),
               (status = 409, description = "The trial has already ended", body = Object)))]
 /// Cancels a queued or running trial; what it finished stays.
@@ -391,9 +416,13 @@ pub async fn cancel_trial(State(s): State<AppState>, Path(id): Path<i64>) -> Api
         f.store(true, Ordering::Relaxed);
     }
     if s.store.cancel_queued(id)? {
-        s.broadcast(json!({"type": "trial", "id": id, "state": "cancelled",
-                           "progress": 0.0, "completed_repeats": 0,
-                           "error": "cancelled before it started"}));
+        s.broadcast(Frame::Trial {
+            id,
+            state: TrialState::Cancelled,
+            progress: 0.0,
+            error: Some("cancelled before it started".into()),
+            completed_repeats: Some(0),
+        });
     }
     // A running trial stops at its next sample (a rig run at its next tick): wait a little
     // for the worker to say so.

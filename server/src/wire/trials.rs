@@ -1,0 +1,213 @@
+//! The trial documents: the stored request, the result, a trial as listed and as fetched,
+//! a page of trials, and one repeat's decimated series.
+//!
+//! Requests and results are stored as JSON text and read back through these same types
+//! (`Deserialize` too), so what the API answers is what the schema says. Members that older
+//! consoles did not store are optional.
+
+use super::{Strategy, TrialState};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use utoipa::ToSchema;
+
+/// Values by strategy, then gain name (edge units).
+pub type GainValues = BTreeMap<String, BTreeMap<String, f64>>;
+
+/// Where a trial runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum TrialOn {
+    /// Fresh simulated plants, faster than real time.
+    Sim,
+    /// The live rig, in real time.
+    Rig,
+}
+
+/// Where a trial's gains came from: `"live"`, `"defaults"`, or the values asked for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum GainsFrom {
+    /// `live` or `defaults`.
+    Named(String),
+    /// `{STRATEGY: {GAIN: value}}` over the defaults.
+    Values(GainValues),
+}
+
+/// A trial's request as stored: what was asked, and what was actually used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TrialRequest {
+    /// The rig.
+    pub rig: Option<String>,
+    /// Control rate, Hz.
+    pub rate_hz: Option<f64>,
+    /// The trajectory: a spec or an upload's name.
+    pub trajectory: String,
+    /// The strategies, in the order they run.
+    pub strategies: Vec<Strategy>,
+    /// Runs per strategy.
+    pub repeats: u32,
+    /// Base seed.
+    pub seed: u64,
+    /// Whether every strategy saw the same sensor draws.
+    pub paired: Option<bool>,
+    /// Plant parameter and `STRATEGY.GAIN` overrides.
+    #[serde(default)]
+    pub overrides: BTreeMap<String, f64>,
+    /// Where it runs.
+    pub on: TrialOn,
+    /// Stored sample rate, Hz.
+    pub sample_hz: f64,
+    /// Where the gains came from.
+    pub gains_from: Option<GainsFrom>,
+    /// The effective gains of every strategy run.
+    pub gains: Option<GainValues>,
+    /// Every plant parameter, overrides applied (null where a value is not a number).
+    pub plant: Option<BTreeMap<String, Option<f64>>>,
+    /// The console's version: crate version and git commit.
+    pub version: Option<String>,
+}
+
+/// Max and RMS of an error, in the channel's edge unit (or in percent for improvements).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Stat {
+    /// Largest absolute value.
+    pub max: Option<f64>,
+    /// Root mean square.
+    pub rms: Option<f64>,
+}
+
+/// By error source (`computed`, `imu`, `tablet`, `truth`), then channel (`roll_deg`).
+pub type MetricsDoc = BTreeMap<String, BTreeMap<String, Stat>>;
+
+/// One strategy's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct StrategyResult {
+    /// Metrics averaged over the repeats.
+    #[schema(value_type = BTreeMap<String, BTreeMap<String, Stat>>)]
+    pub metrics: MetricsDoc,
+    /// Improvement over the single loop, percent (positive: smaller error); absent without a
+    /// single-loop run.
+    #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub improvement_pct: Option<MetricsDoc>,
+    /// Simulated (or ridden) time over all repeats, s.
+    pub simulated_s: f64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+    /// Simulated over wall-clock time.
+    pub realtime_factor: f64,
+}
+
+/// A finished trial's result (the `compare --json` document, and where it ran).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TrialResult {
+    /// The rig.
+    pub rig: String,
+    /// The trajectory's name.
+    pub trajectory: String,
+    /// Runs per strategy.
+    pub repeats: u32,
+    /// Base seed.
+    pub seed: u64,
+    /// Whether every strategy saw the same sensor draws.
+    pub paired: Option<bool>,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Where it ran.
+    pub on: Option<TrialOn>,
+    /// By strategy.
+    pub strategies: BTreeMap<String, StrategyResult>,
+}
+
+/// A committed repeat.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct RunDoc {
+    /// Its strategy.
+    pub strategy: String,
+    /// 0-based repeat.
+    pub repeat: u32,
+    /// Samples stored.
+    pub samples: u64,
+    /// Bytes its stored series takes.
+    pub stored_bytes: u64,
+    /// Its metrics (none for repeats converted from a first-release store).
+    #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
+    pub metrics: Option<MetricsDoc>,
+}
+
+/// A trial.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct TrialDoc {
+    /// Its id.
+    pub id: i64,
+    /// When it was queued (RFC 3339).
+    pub created: String,
+    /// Its state.
+    pub state: TrialState,
+    /// Committed repeats over all, 0..1.
+    pub progress: f64,
+    /// Repeats committed so far, over all strategies.
+    pub completed_repeats: u32,
+    /// The request as stored (null if it cannot be read).
+    pub request: Option<TrialRequest>,
+    /// The result, once done.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub result: Option<TrialResult>,
+    /// Why it failed, was aborted or cancelled.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Every committed repeat (in `GET /api/trials/{id}` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub runs: Option<Vec<RunDoc>>,
+    /// Bytes its stored series take (in `GET /api/trials/{id}` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stored_bytes: Option<u64>,
+}
+
+/// `POST /api/trials`: queued.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct TrialQueued {
+    /// Its id.
+    pub id: i64,
+    /// `queued`.
+    pub state: TrialState,
+    /// The request as stored.
+    pub request: TrialRequest,
+}
+
+/// A page of trials, newest first.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct TrialPage {
+    /// The trials (without their results and runs).
+    pub trials: Vec<TrialDoc>,
+    /// The `before` of the next page; null on the last.
+    pub next: Option<i64>,
+}
+
+/// `DELETE /api/trials/{id}`.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct TrialDeleted {
+    /// The trial deleted.
+    pub deleted: i64,
+}
+
+/// One repeat's series in columns, decimated for plots.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct SamplesDoc {
+    /// The trial.
+    pub id: i64,
+    /// The strategy.
+    pub strategy: String,
+    /// 0-based repeat.
+    pub repeat: u32,
+    /// The repeat's full length, samples.
+    pub samples: usize,
+    /// Points per channel here.
+    pub points: usize,
+    /// Whether the series was decimated (min and max per bucket).
+    pub decimated: bool,
+    /// Run time of each point, s.
+    pub t_s: Vec<Option<f64>>,
+    /// By channel name: one value per point (null where there was no value).
+    pub channels: BTreeMap<String, Vec<Option<f64>>>,
+}
