@@ -362,3 +362,54 @@ fn trial_events_arrive_in_order() {
     assert!(c.windows(2).all(|w| w[0] <= w[1]), "{c:?}");
     assert_eq!(c.last(), Some(&4));
 }
+
+/// Regression: uploads were unbounded in count and size (four 3600 s uploads took 800 MB).
+/// An upload longer than 3600 s is a 422, one past the count or the total memory a 409; each
+/// names the limit and stores nothing, and replacing an upload of the same name is not a new
+/// one.
+#[test]
+fn uploads_are_bounded_in_count_duration_and_total_size() {
+    let s = Server::start("mapaman");
+    let up = |name: &str, spec: &str| {
+        s.call(
+            "POST",
+            "/api/trajectories",
+            Some(json!({"name": name, "spec": spec})),
+        )
+    };
+    let long = "sine:axis=roll_deg,amplitude=1,freq_hz=0.01,cycles=37"; // 3700 s
+    let (code, doc) = up("long", long);
+    util::assert_error(code, &doc, 422, "invalid_trajectory");
+    assert!(
+        doc["error"]["message"].as_str().unwrap().contains("3600"),
+        "{doc}"
+    );
+    // 3000 s fits once; a second one does not fit beside it (4 M samples in all).
+    let big = "sine:axis=roll_deg,amplitude=1,freq_hz=0.01,cycles=30";
+    let (code, doc) = up("big1", big);
+    assert_eq!(code, 201, "{doc}");
+    let (code, doc) = up("big2", big);
+    util::assert_error(code, &doc, 409, "uploads_full");
+    let (code, doc) = s.call("GET", "/api/trajectories/big2", None);
+    assert_eq!(code, 404, "nothing was stored: {doc}");
+    // Replacing big1 with itself is no new upload.
+    let (code, doc) = up("big1", big);
+    assert_eq!(code, 201, "{doc}");
+    let (code, _) = s.call("DELETE", "/api/trajectories/big1", None);
+    assert_eq!(code, 204);
+    let small = "sine:axis=roll_deg,amplitude=1,freq_hz=1,cycles=1";
+    for k in 0..32 {
+        let (code, doc) = up(&format!("u{k}"), small);
+        assert_eq!(code, 201, "{k}: {doc}");
+    }
+    let (code, doc) = up("u32", small);
+    util::assert_error(code, &doc, 409, "too_many_uploads");
+    let list = s.get("/api/trajectories");
+    let uploaded = list["trajectories"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["builtin"] == false)
+        .count();
+    assert_eq!(uploaded, 32, "{list}");
+}

@@ -266,9 +266,9 @@ pub async fn get_trajectory(
 pub struct PostTrajectory {
     /// Name: letters, digits, `_` and `-`, at most 64.
     pub name: String,
-    /// A spec as key/values, e.g. `{"kind": "sine", "axis": "roll_deg", "amplitude": 5}`.
-    #[schema(value_type = Option<Object>)]
-    pub spec: Option<Map<String, Value>>,
+    /// A spec as text (`sine:axis=roll_deg,amplitude=5`) or as key/values (`{"kind": "sine",
+    /// "axis": "roll_deg", "amplitude": 5}`).
+    pub spec: Option<TrajectoryRef>,
     /// CSV text: `t_s` then the rig's task coordinates (degrees, millimetres).
     pub csv: Option<String>,
 }
@@ -329,6 +329,21 @@ fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
         .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))
 }
 
+/// The spec of an upload, in either form; never a file.
+fn upload_spec(t: &TrajectoryRef) -> ApiResult<Spec> {
+    let spec = match t {
+        TrajectoryRef::Name(text) if names_a_file(text) => return Err(file_not_allowed()),
+        TrajectoryRef::Name(text) => text
+            .parse::<Spec>()
+            .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?,
+        TrajectoryRef::Spec(m) => spec_from_json(m)?,
+    };
+    if matches!(spec, Spec::File { .. }) {
+        return Err(file_not_allowed());
+    }
+    Ok(spec)
+}
+
 /// Builds, checks and stores an upload.
 fn add_trajectory(
     s: &AppState,
@@ -375,9 +390,33 @@ fn add_trajectory(
     traj.name = name.to_string();
     let plan = crate::experiment::plan(kind, &traj)
         .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
-    s.store.save_trajectory(kind.name(), name, &body)?;
     let doc = trajectory_doc(s, name, &plan, false, source);
-    lock(&s.uploaded).insert(
+    // Checked and stored under the catalogue's lock, so two uploads cannot both take the last
+    // place; a refused upload stores nothing.
+    let mut uploaded = lock(&s.uploaded);
+    let others = uploaded.iter().filter(|(n, _)| n.as_str() != name);
+    let (count, samples) = others.fold((0, 0), |(c, n), (_, u)| (c + 1, n + u.plan.joints.len()));
+    let lim = &s.cfg.limits;
+    if count >= lim.max_uploads {
+        return Err(ApiError::conflict(
+            "too_many_uploads",
+            format!("{count} trajectories are uploaded, the limit; delete one first"),
+        ));
+    }
+    if samples + plan.joints.len() > lim.upload_samples {
+        return Err(ApiError::conflict(
+            "uploads_full",
+            format!(
+                "this upload has {} samples and the others {samples}; together they may have {} \
+                 ({} MB in memory); delete one first",
+                plan.joints.len(),
+                lim.upload_samples,
+                lim.upload_samples * 48 / 1_000_000
+            ),
+        ));
+    }
+    s.store.save_trajectory(kind.name(), name, &body)?;
+    uploaded.insert(
         name.to_string(),
         Uploaded {
             plan: std::sync::Arc::new(plan),
@@ -413,7 +452,7 @@ pub fn load_uploads(s: &AppState) {
 
 #[utoipa::path(post, path = "/api/trajectories", request_body(content = PostTrajectory, description = "JSON with a name and a spec or CSV text; or text/csv with ?name="),
     responses((status = 201, description = "Stored; the trajectory with a preview", body = TrajectoryDoc),
-              (status = 409, description = "The name is a built-in (`builtin`)"),
+              (status = 409, description = "The name is a built-in (`builtin`), or the uploads are at their limit (`too_many_uploads`, `uploads_full`)"),
               (status = 422, description = "Invalid, or unreachable: the error names the time and axis")))]
 /// Uploads a trajectory (checked against the workspace first).
 pub async fn post_trajectory(
@@ -456,7 +495,7 @@ pub async fn post_trajectory(
                 ApiError::invalid("invalid_body", format!("the body does not fit: {e}"))
             }
         })?;
-        let spec = b.spec.as_ref().map(spec_from_json).transpose()?;
+        let spec = b.spec.as_ref().map(upload_spec).transpose()?;
         let st = s.clone();
         s.builds
             .run(move || add_trajectory(&st, &b.name, spec, b.csv.as_deref()))

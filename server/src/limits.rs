@@ -39,6 +39,10 @@ pub struct Limits {
     pub cache_entries: usize,
     /// Samples kept in the cache over all its plans (48 bytes each).
     pub cache_samples: usize,
+    /// Uploaded trajectories kept (each is held in memory, planned, ready to run).
+    pub max_uploads: usize,
+    /// Samples over all uploads (48 bytes each; one upload is at most 3600 s, 3.6 M samples).
+    pub upload_samples: usize,
 }
 
 impl Default for Limits {
@@ -55,6 +59,8 @@ impl Default for Limits {
             build_queue: 8,
             cache_entries: 32,
             cache_samples: 4_000_000,
+            max_uploads: 32,
+            upload_samples: 4_000_000,
         }
     }
 }
