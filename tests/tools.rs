@@ -72,8 +72,13 @@ fn schemathesis_finds_no_server_error_and_no_schema_violation() {
 #[test]
 fn the_rest_example_runs_the_papers_experiment() {
     let _one = serial();
-    need("python3", "Python 3 with only its standard library");
+    need(
+        "python3",
+        "Python 3 (the table needs only its standard library)",
+    );
     let s = Server::start("rrr3");
+    let scratch = tempfile::tempdir().unwrap();
+    let svg = scratch.path().join("repeat.svg");
     let out = Command::new("python3")
         .arg(repo("examples/compare.py"))
         .args(["--url", &format!("http://{}", s.addr), "--token", TOKEN])
@@ -82,7 +87,11 @@ fn the_rest_example_runs_the_papers_experiment() {
             "circle:radius_mm=40,speed_mm_s=42",
             "--repeats",
             "2",
+            "--repeat",
+            "1",
+            "--plot",
         ])
+        .arg(&svg)
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -93,6 +102,15 @@ fn the_rest_example_runs_the_papers_experiment() {
     );
     assert!(text.contains("tablet") && text.contains("dual %"), "{text}");
     assert!(text.contains("2 runs per strategy"), "{text}");
+    // The plot path: samples.parquet through pandas, one repeat of both strategies, per axis
+    // the desired trace and each strategy's error.
+    assert!(text.contains("plot of repeat 1"), "{text}");
+    let drawn = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(drawn.matches("<polyline").count(), 9, "{drawn:.400}");
+    assert!(
+        drawn.contains("x error") && drawn.contains("dual error"),
+        "{drawn:.400}"
+    );
 }
 
 #[test]
