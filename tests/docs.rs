@@ -108,12 +108,13 @@ fn api_md_has_every_route_frame_error_code_and_metric() {
             "error code `{c}` missing from API.md"
         );
     }
-    let app = read("server/src/app.rs");
-    let mut metrics: Vec<&str> = app
-        .match_indices("# TYPE labconsole_")
+    // Every metric is registered in `metrics.rs` under its exposed name, a string literal.
+    let src = read("server/src/metrics.rs");
+    let mut metrics: Vec<&str> = src
+        .match_indices("\"labconsole_")
         .map(|(i, _)| {
-            let name = &app[i + "# TYPE ".len()..];
-            &name[..name.find(' ').unwrap()]
+            let name = &src[i + 1..];
+            &name[..name.find('"').unwrap()]
         })
         .collect();
     metrics.dedup();

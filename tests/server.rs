@@ -64,9 +64,22 @@ fn reads_describe_the_rig() {
     assert_eq!(st, 200);
     assert!(h
         .iter()
-        .any(|(k, v)| k == "content-type" && v.starts_with("text/plain")));
+        .any(|(k, v)| k == "content-type" && v.starts_with("application/openmetrics-text")));
     let text = String::from_utf8_lossy(&body);
-    assert!(text.contains("labconsole_loop_ticks_total"), "{text}");
+    assert!(text.contains("\nlabconsole_loop_ticks_total "), "{text}");
+    assert!(
+        text.contains("# TYPE labconsole_loop_ticks counter\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains("labconsole_loop_period_us{quantile=\"0.99\"} "),
+        "{text}"
+    );
+    assert!(
+        text.contains("labconsole_trials_total{outcome=\"done\"} "),
+        "{text}"
+    );
+    assert!(text.ends_with("# EOF\n"), "{text}");
     assert!(
         text.contains(
             "labconsole_http_requests_total{method=\"GET\",route=\"/api/rig\",status=\"200\"} 1"

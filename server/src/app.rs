@@ -1,6 +1,6 @@
 //! The router (its access middleware and headers are in `security`), request counts, the
-//! WebSocket, the OpenAPI route (the document is in `openapi`), the Prometheus exposition, and
-//! `serve` (its connection loop is in `net`).
+//! WebSocket, the OpenAPI route (the document is in `openapi`), and `serve` (its connection
+//! loop is in `net`). The Prometheus exposition is in `metrics`.
 
 use crate::api;
 use crate::catalog;
@@ -11,7 +11,7 @@ use crate::state::{
 use crate::wire::{self, Frame};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{MatchedPath, Request, State};
-use axum::http::{header, HeaderMap, Method, StatusCode};
+use axum::http::{HeaderMap, Method, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -20,7 +20,6 @@ use controller::live::io::{RigIo, SimRig, UdpRig};
 use controller::live::{LiveConfig, LiveHandle};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
-use std::fmt::Write as _;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -77,7 +76,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/trials/{id}/samples", get(api::samples_json))
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
-        .route("/metrics", get(metrics))
+        .route("/metrics", get(crate::metrics::metrics))
         .fallback(fallback)
         .method_not_allowed_fallback(method_not_allowed);
     let router = crate::web::routes(api)
@@ -277,44 +276,6 @@ async fn client(
             }
         }
     }
-}
-
-/// `GET /metrics`: Prometheus text exposition.
-async fn metrics(State(s): State<AppState>) -> Response {
-    let mut o = String::new();
-    let c = &s.counters;
-    if let Some(st) = s.live.status() {
-        let l = &st.loop_stats;
-        let _ = writeln!(o, "# HELP labconsole_loop_ticks_total Control ticks executed.\n# TYPE labconsole_loop_ticks_total counter\nlabconsole_loop_ticks_total {}", l.ticks);
-        let _ = writeln!(o, "# HELP labconsole_loop_overruns_total Control deadlines missed.\n# TYPE labconsole_loop_overruns_total counter\nlabconsole_loop_overruns_total {}", l.overruns);
-        let _ = writeln!(o, "# HELP labconsole_loop_period_us Control period over the last 10 s.\n# TYPE labconsole_loop_period_us gauge");
-        for (q, v) in [
-            ("0.5", l.period.p50),
-            ("0.99", l.period.p99),
-            ("1", l.period.max),
-        ] {
-            let _ = writeln!(o, "labconsole_loop_period_us{{quantile=\"{q}\"}} {v}");
-        }
-        let _ = writeln!(o, "# HELP labconsole_loop_exec_us Control tick execution time over the last 10 s.\n# TYPE labconsole_loop_exec_us gauge");
-        for (q, v) in [("0.5", l.exec.p50), ("0.99", l.exec.p99), ("1", l.exec.max)] {
-            let _ = writeln!(o, "labconsole_loop_exec_us{{quantile=\"{q}\"}} {v}");
-        }
-        let _ = writeln!(o, "# HELP labconsole_telemetry_dropped_total Telemetry samples the control thread dropped (ring full).\n# TYPE labconsole_telemetry_dropped_total counter\nlabconsole_telemetry_dropped_total {}", st.telemetry_dropped);
-    }
-    let _ = writeln!(o, "# HELP labconsole_ws_clients WebSocket clients connected.\n# TYPE labconsole_ws_clients gauge\nlabconsole_ws_clients {}", c.ws_clients.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_ws_dropped_frames_total Telemetry batches lagging clients lost.\n# TYPE labconsole_ws_dropped_frames_total counter\nlabconsole_ws_dropped_frames_total {}", c.ws_dropped.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_ws_event_overflows_total Clients closed because their event queue overflowed.\n# TYPE labconsole_ws_event_overflows_total counter\nlabconsole_ws_event_overflows_total {}", s.clients.overflowed.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_telemetry_batches_total Telemetry batches sent.\n# TYPE labconsole_telemetry_batches_total counter\nlabconsole_telemetry_batches_total {}", c.batches.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_trials_pending Trials queued or running.\n# TYPE labconsole_trials_pending gauge\nlabconsole_trials_pending {}", s.trials_pending.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_trials_total Trials finished.\n# TYPE labconsole_trials_total counter\nlabconsole_trials_total{{outcome=\"done\"}} {}\nlabconsole_trials_total{{outcome=\"failed\"}} {}", c.trials_done.load(Ordering::Relaxed), c.trials_failed.load(Ordering::Relaxed));
-    let _ = writeln!(o, "# HELP labconsole_http_requests_total HTTP requests by method, route and status.\n# TYPE labconsole_http_requests_total counter");
-    for ((m, r, st), n) in lock(&c.http).iter() {
-        let _ = writeln!(
-            o,
-            "labconsole_http_requests_total{{method=\"{m}\",route=\"{r}\",status=\"{st}\"}} {n}"
-        );
-    }
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], o).into_response()
 }
 
 /// Opens the rig's I/O for a `--plant` spec.

@@ -16,6 +16,7 @@ pub mod experiment;
 pub mod faults;
 pub mod job;
 pub mod limits;
+pub mod metrics;
 pub mod net;
 pub mod openapi;
 pub mod report;
