@@ -48,28 +48,48 @@ pub fn from_csv(text: &str, frame: &TaskFrame, name: &str) -> Result<Trajectory,
         frame.axes[2].name,
     ];
     let expected_header = columns.join(",");
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l))
-        .filter(|(_, l)| {
-            let l = l.trim();
-            !l.is_empty() && !l.starts_with('#')
-        });
+    // The `csv` crate splits records and fields and counts lines. Quoting stays off: the format
+    // is bare numbers, so a `"` is part of a (bad) value as it always was, and the fields of a
+    // record joined by `,` are its line again, which the blank-line and comment rule reads.
+    let mut reader = ::csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .quoting(false)
+        .terminator(::csv::Terminator::Any(b'\n'))
+        .from_reader(text.as_bytes());
+    let mut records = reader.records().filter_map(|r| match r {
+        Ok(rec) => {
+            let line = rec.position().map_or(1, |p| p.line());
+            let line = usize::try_from(line).unwrap_or(usize::MAX);
+            let joined = rec.iter().collect::<Vec<_>>().join(",");
+            let l = joined.trim();
+            (!l.is_empty() && !l.starts_with('#')).then_some(Ok((line, rec)))
+        }
+        Err(e) => {
+            let line = e.position().map_or(1, |p| p.line());
+            let line = usize::try_from(line).unwrap_or(usize::MAX);
+            Some(Err(csv_error(
+                line,
+                format!("unreadable: {}", quote(&e.to_string())),
+            )))
+        }
+    });
 
-    let Some((header_line, header)) = lines.next() else {
+    let Some(first) = records.next() else {
         return Err(csv_error(
             1,
             format!("no header; expected `{expected_header}`"),
         ));
     };
-    let header_ok = header.split(',').map(str::trim).eq(columns.iter().copied());
+    let (header_line, header) = first?;
+    let header_ok = header.iter().map(str::trim).eq(columns.iter().copied());
     if !header_ok {
+        let found: Vec<&str> = header.iter().collect();
         return Err(csv_error(
             header_line,
             format!(
                 "the header must be `{expected_header}`, found `{}`",
-                quote(header.trim())
+                quote(found.join(",").trim())
             ),
         ));
     }
@@ -77,12 +97,13 @@ pub fn from_csv(text: &str, frame: &TaskFrame, name: &str) -> Result<Trajectory,
     let mut times: Vec<f64> = Vec::new();
     let mut poses: Vec<[f64; 3]> = Vec::new();
     let mut last_line = header_line;
-    for (line, row) in lines {
+    for record in records {
+        let (line, row) = record?;
         last_line = line;
         if times.len() == MAX_CSV_ROWS {
             return Err(csv_error(line, format!("more than {MAX_CSV_ROWS} rows")));
         }
-        let count = row.split(',').count();
+        let count = row.len();
         if count != 4 {
             return Err(csv_error(
                 line,
@@ -90,7 +111,7 @@ pub fn from_csv(text: &str, frame: &TaskFrame, name: &str) -> Result<Trajectory,
             ));
         }
         let mut values = [0.0; 4];
-        for (j, field) in row.split(',').enumerate().take(4) {
+        for (j, field) in row.iter().enumerate().take(4) {
             values[j] = number(line, columns[j], field.trim())?;
         }
         let t = values[0];
