@@ -4,40 +4,20 @@ use crate::cli::{parse_set, run_experiment, usage, CliError, EmulateArgs, RunArg
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig, UdpRig};
+use controller::live::plant::{PlantSpec, PlantSpecError};
 use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RunOutcome};
 use controller::params::PlantParams;
 use controller::rig::RigKind;
 use controller::trial::TrialResult;
 use serde_json::json;
 use server::report;
-use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::net::{SocketAddr, UdpSocket};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// A `--plant` spec.
-pub enum PlantSpec {
-    /// The in-process simulated plant.
-    Sim,
-    /// A rig over UDP.
-    Udp(SocketAddr),
-}
-
-/// Parses `sim` or `udp://HOST:PORT`.
+/// Parses `sim` or `udp://HOST:PORT` ([`PlantSpec`]'s sentences, as a usage error).
 pub fn parse_plant(s: &str) -> Result<PlantSpec, CliError> {
-    if s == "sim" {
-        return Ok(PlantSpec::Sim);
-    }
-    let Some(rest) = s.strip_prefix("udp://") else {
-        return Err(usage(format!(
-            "--plant takes `sim` or `udp://HOST:PORT`, not `{s}`"
-        )));
-    };
-    let addr = rest
-        .to_socket_addrs()
-        .map_err(|e| usage(format!("--plant {s}: {e}")))?
-        .next()
-        .ok_or_else(|| usage(format!("--plant {s}: the host has no address")))?;
-    Ok(PlantSpec::Udp(addr))
+    s.parse().map_err(|e: PlantSpecError| usage(e.to_string()))
 }
 
 /// Opens the rig's I/O.

@@ -17,7 +17,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::Router;
 use controller::live::io::{RigIo, SimRig, UdpRig};
-use controller::live::{LiveConfig, LiveHandle};
+use controller::live::{LiveConfig, LiveHandle, PlantSpec};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -280,28 +280,16 @@ async fn client(
 
 /// Opens the rig's I/O for a `--plant` spec.
 pub fn open_rig(cfg: &Config, params: PlantParams, seed: u64) -> Result<Box<dyn RigIo>, String> {
-    if cfg.plant == "sim" {
-        return Ok(Box::new(
-            SimRig::new(cfg.rig, params, seed, cfg.rate_hz).map_err(|e| e.to_string())?,
-        ));
-    }
-    let Some(rest) = cfg.plant.strip_prefix("udp://") else {
-        return Err(format!(
-            "--plant takes `sim` or `udp://HOST:PORT`, not `{}`",
-            cfg.plant
-        ));
-    };
-    use std::net::ToSocketAddrs;
-    let addr = rest
-        .to_socket_addrs()
-        .map_err(|e| format!("--plant {}: {e}", cfg.plant))?
-        .next()
-        .ok_or_else(|| format!("--plant {}: the host has no address", cfg.plant))?;
-    Ok(Box::new(UdpRig::connect(
-        cfg.rig,
-        addr,
-        Duration::from_secs(3),
-    )?))
+    Ok(
+        match cfg.plant.parse::<PlantSpec>().map_err(|e| e.to_string())? {
+            PlantSpec::Sim => Box::new(
+                SimRig::new(cfg.rig, params, seed, cfg.rate_hz).map_err(|e| e.to_string())?,
+            ),
+            PlantSpec::Udp(addr) => {
+                Box::new(UdpRig::connect(cfg.rig, addr, Duration::from_secs(3))?)
+            }
+        },
+    )
 }
 
 /// Runs the console: the control thread (idle, holding home) from start-up, the hub, the trial

@@ -18,7 +18,7 @@
 //!
 //! Layout: [`messages`] (what crosses the boundary), [`safety`] (faults, limits, checks, the
 //! hold), `core` ([`LoopCore`], one tick as named phases), `thread` (the thread, its panic
-//! guard and the [`Endpoint`]), [`io`] (the rigs), [`inject`] (fault injection), [`protocol`],
+//! guard and the [`Endpoint`]), [`io`] (the rigs), [`plant`] (the `--plant` spec), [`inject`] (fault injection), [`protocol`],
 //! [`emulator`], [`stats`], [`os`].
 
 mod commands;
@@ -28,6 +28,7 @@ pub mod inject;
 pub mod io;
 pub mod messages;
 pub mod os;
+pub mod plant;
 pub mod protocol;
 pub mod safety;
 pub mod stats;
@@ -35,6 +36,7 @@ mod thread;
 
 pub use self::core::{LiveConfig, LoopCore};
 pub use messages::{Command, Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};
+pub use plant::PlantSpec;
 pub use safety::{Fault, Limits, SensorKind};
 pub use thread::{Endpoint, LiveHandle, COMMAND_QUEUE};
 
