@@ -1,6 +1,6 @@
 //! `labconsole run` and `labconsole emulate`: the live rig from the command line.
 
-use crate::cli::{parse_set, run_experiment, usage, CliError, EmulateArgs, RunArgs};
+use crate::args::{parse_set, run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig, UdpRig};

@@ -1,6 +1,7 @@
 //! `labconsole`: the lab console's one binary. Thin glue: parse the command line into a plain,
 //! validated config, then run it. The reusable parts are the library crates.
 
+mod args;
 mod cli;
 mod live;
 mod replay;
@@ -11,11 +12,11 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     match cli::main() {
         Ok(code) => code,
-        Err(cli::CliError::Usage(msg)) => {
+        Err(args::CliError::Usage(msg)) => {
             eprintln!("labconsole: {msg}");
             ExitCode::from(2)
         }
-        Err(cli::CliError::Failed(msg)) => {
+        Err(args::CliError::Failed(msg)) => {
             eprintln!("labconsole: {msg}");
             ExitCode::from(1)
         }

@@ -3,11 +3,11 @@
 //! rig, trajectory, strategies, repeats, seed, control rate, effective gains and the overrides —
 //! so the same experiment rebuilt from it reproduces the metrics bit for bit.
 
-use crate::cli::{usage, CliError};
+use crate::args::{usage, CliError};
+use server::experiment::{build_spec, Experiment, ExperimentInput};
 use controller::rig::RigKind;
 use controller::strategy::GainSet;
 use serde_json::Value;
-use server::experiment::{build_spec, Experiment, ExperimentInput};
 use std::io::{Read, Write};
 use std::time::Duration;
 

@@ -1,7 +1,7 @@
 //! `labconsole serve`: options (command line over `--config` TOML over defaults) into a
 //! validated `server::Config`, then the tokio runtime and the server until Ctrl-C or SIGTERM.
 
-use crate::cli::{usage, CliError, ServeArgs};
+use crate::args::{usage, CliError, ServeArgs};
 use controller::rig::RigKind;
 use rand::Rng;
 use std::net::SocketAddr;

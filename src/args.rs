@@ -1,0 +1,288 @@
+//! The command line's arguments (clap) and their validation into configs: exit code 2 with a
+//! sentence on bad input. The commands (`cli`, `live`, `serve`, `replay`) import from here;
+//! this module imports none of them.
+
+use clap::{Args, Parser, Subcommand};
+use server::experiment::{
+    build_spec, default_trajectory, Experiment, ExperimentInput, MAX_REPEATS,
+};
+use controller::rig::RigKind;
+
+/// How a command failed.
+#[derive(Debug)]
+pub enum CliError {
+    /// The user's input is wrong: exit code 2.
+    Usage(String),
+    /// The work itself failed: exit code 1.
+    Failed(String),
+}
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "labconsole",
+    version,
+    about = "Lab console for real-time robot control experiments (MaPaMan-I, planar 3-RRR)"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+// Parsed once per process: the size of `Serve`'s options does not matter.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Start the console: control thread, HTTP server and dashboard (the default command).
+    Serve(ServeArgs),
+    /// Run trials of one strategy faster than real time on the simulated plant; print metrics.
+    Trial(TrialArgs),
+    /// Run every strategy of a rig on one trajectory; print the paper-style tables.
+    Compare(CommonArgs),
+    /// One live run in real time on the rig (simulated in-process, or over UDP); headless.
+    Run(RunArgs),
+    /// Serve the simulated plant behind the rig wire protocol (UDP), in real time.
+    Emulate(EmulateArgs),
+}
+
+#[derive(Args, Debug, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ServeArgs {
+    /// Listen address [default: 127.0.0.1:8080].
+    #[arg(long)]
+    pub bind: Option<String>,
+    /// Rig: `mapaman` or `rrr3` [default: mapaman].
+    #[arg(long)]
+    pub rig: Option<String>,
+    /// `sim` or `udp://HOST:PORT` [default: sim].
+    #[arg(long)]
+    pub plant: Option<String>,
+    /// Control-loop rate, Hz [default: 1000].
+    #[arg(long = "rate-hz")]
+    pub rate_hz: Option<f64>,
+    /// Trial store (SQLite, created if missing) [default: labconsole.sqlite].
+    #[arg(long)]
+    pub db: Option<String>,
+    /// Required on every mutating request when set.
+    #[arg(
+        long = "operator-token",
+        env = "LABCONSOLE_OPERATOR_TOKEN",
+        hide_env_values = true
+    )]
+    pub operator_token: Option<String>,
+    /// The operator token read from a file (its first line, trimmed): not visible in `ps`.
+    #[arg(long = "operator-token-file", value_name = "PATH")]
+    pub operator_token_file: Option<String>,
+    /// Extra browser origin allowed to open WebSockets and call the API (repeatable).
+    #[arg(long = "allow-origin")]
+    #[serde(default)]
+    pub allow_origin: Vec<String>,
+    /// Extra host name the `Host` header may give besides the bind address, localhost,
+    /// 127.0.0.1 and [::1] (repeatable; DNS-rebinding defence).
+    #[arg(long = "allow-host", value_name = "NAME")]
+    #[serde(default)]
+    pub allow_host: Vec<String>,
+    /// TLS certificate chain (PEM): serve HTTPS and WSS (with --tls-key).
+    #[arg(long = "tls-cert", value_name = "PEM")]
+    pub tls_cert: Option<String>,
+    /// TLS private key (PEM), with --tls-cert.
+    #[arg(long = "tls-key", value_name = "PEM")]
+    pub tls_key: Option<String>,
+    /// Most WebSocket clients at once; further upgrades get a 503 [default: 256].
+    #[arg(long = "max-ws-clients", value_name = "N")]
+    pub max_ws_clients: Option<usize>,
+    /// Most open HTTP connections (WebSockets apart); more are refused [default: 1024].
+    #[arg(long = "max-connections", value_name = "N")]
+    pub max_connections: Option<usize>,
+    /// Mutating requests per second per client address, also the burst; 0 turns it off
+    /// (the e-stop is never limited) [default: 100].
+    #[arg(long = "mutation-rate-limit", value_name = "N")]
+    pub mutation_rate_limit: Option<u32>,
+    /// Seconds a request head may take to arrive [default: 10] (for tests).
+    #[arg(long = "header-read-timeout-s", hide = true)]
+    pub header_read_timeout_s: Option<f64>,
+    /// Seconds a WebSocket send may stay blocked before the client is closed [default: 5]
+    /// (for tests).
+    #[arg(long = "ws-send-timeout-s", hide = true)]
+    pub ws_send_timeout_s: Option<f64>,
+    /// Read these options from a TOML file (keys as the options, e.g. `rate-hz = 500`);
+    /// options on the command line win.
+    #[arg(long)]
+    #[serde(skip)]
+    pub config: Option<String>,
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Rig: `mapaman` or `rrr3`.
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// `sim` (in-process simulated plant) or `udp://HOST:PORT` (a rig, or `labconsole emulate`).
+    #[arg(long, default_value = "sim")]
+    pub plant: String,
+    /// Strategy.
+    #[arg(long, default_value = "dual")]
+    pub strategy: String,
+    /// Trajectory spec (default as for `trial`).
+    #[arg(long)]
+    pub trajectory: Option<String>,
+    /// Control-loop rate, Hz.
+    #[arg(long = "rate-hz", default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Seed of the simulated plant's sensors.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant or gain override, KEY=VALUE (repeatable), as for `trial`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print one JSON document instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Inject a sensor fault (repeatable): `KIND:sensor=rocker,joint=1,at_s=2,duration_s=0.5`.
+    #[arg(long = "inject", value_name = "SPEC")]
+    pub inject: Vec<String>,
+}
+
+#[derive(Args, Debug)]
+pub struct EmulateArgs {
+    /// UDP address to listen on.
+    #[arg(long, default_value = "127.0.0.1:9750")]
+    pub listen: String,
+    /// Rig: `mapaman` or `rrr3`.
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// Physics-tick rate of the emulated rig, Hz.
+    #[arg(long = "rate-hz", default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Seed of the simulated sensors.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant override, KEY=VALUE (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Stop after this many seconds (default: run until killed).
+    #[arg(long = "duration-s")]
+    pub duration_s: Option<f64>,
+    /// Inject a sensor or link fault (repeatable): `loss:p=0.2,at_s=1`, `restart:at_s=2`.
+    #[arg(long = "inject", value_name = "SPEC")]
+    pub inject: Vec<String>,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct CommonArgs {
+    /// Rig: `mapaman` (MaPaMan-I) or `rrr3` (planar 3-RRR).
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// Trajectory spec, NAME[:key=value,...] (default: bicycle8 on mapaman, the 80 mm circle
+    /// at 21 mm/s on rrr3).
+    #[arg(long)]
+    pub trajectory: Option<String>,
+    /// Runs per strategy, averaged (the papers used 5 and 10).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: u32,
+    /// Base seed of the runs (noise, encoder phases, IMU bias).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Control-loop rate, Hz.
+    #[arg(long = "rate-hz", default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Plant or gain override, KEY=VALUE (repeatable): a plant parameter (`backlash_deg=1.2`)
+    /// or a gain as STRATEGY.NAME (`dual.kpo=0.8`; on `trial`, a bare gain NAME too).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print one JSON document instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Give each strategy its own sensor draws (by default every strategy sees the same
+    /// seeds, so a comparison differs only by the control).
+    #[arg(long)]
+    pub unpaired: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct TrialArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Strategy: `single`, `dual`, `double-dual` (MaPaMan-I) or `single`, `dual` (3-RRR).
+    #[arg(long, default_value = "dual")]
+    pub strategy: String,
+    /// Re-run a stored trial: its JSON document (`GET /api/trials/{id}`) as a FILE, or its
+    /// `http://` URL. Rig, trajectory, strategies, repeats, seed, rate, gains and overrides come
+    /// from the trial; the metrics are reproduced bit for bit on the simulated plant.
+    #[arg(long = "from-trial", value_name = "FILE|URL",
+          conflicts_with_all = ["rig", "trajectory", "repeats", "seed", "rate_hz", "set", "strategy", "unpaired"])]
+    pub from_trial: Option<String>,
+}
+
+/// A usage error (exit code 2).
+pub fn usage(msg: impl Into<String>) -> CliError {
+    CliError::Usage(msg.into())
+}
+
+/// Splits a `--set KEY=VALUE` into its key and its number.
+pub fn parse_set(kv: &str) -> Result<(&str, f64), CliError> {
+    let (key, value) = kv
+        .split_once('=')
+        .ok_or_else(|| usage(format!("--set takes KEY=VALUE, not `{kv}`")))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| usage(format!("--set {key}: `{value}` is not a number")))?;
+    Ok((key.trim(), v))
+}
+
+/// Builds the validated experiment of `trial`, `compare` or `run`.
+pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliError> {
+    let kind = RigKind::from_name(&a.rig)
+        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
+    if let Some(s) = strategy {
+        kind.strategy(s).map_err(usage)?;
+    }
+    if a.repeats == 0 || a.repeats > MAX_REPEATS {
+        return Err(usage(format!(
+            "--repeats must be between 1 and {MAX_REPEATS}, not {}",
+            a.repeats
+        )));
+    }
+    if !(a.rate_hz.is_finite() && (100.0..=10_000.0).contains(&a.rate_hz)) {
+        return Err(usage("--rate-hz must be between 100 and 10000"));
+    }
+    let text = a
+        .trajectory
+        .clone()
+        .unwrap_or_else(|| default_trajectory(kind).to_string());
+    let (spec, traj) = build_spec(kind, &text).map_err(usage)?;
+    let overrides = a
+        .set
+        .iter()
+        .map(|kv| parse_set(kv).map(|(k, v)| (k.to_string(), v)))
+        .collect::<Result<Vec<_>, _>>()?;
+    Experiment::new(ExperimentInput {
+        kind,
+        traj,
+        spec: Some(spec),
+        strategy,
+        strategies: &[],
+        repeats: a.repeats,
+        seed: a.seed,
+        rate_hz: a.rate_hz,
+        overrides: &overrides,
+        base_gains: None,
+        paired: !a.unpaired,
+    })
+    .map_err(|e| usage(format!("--set/--trajectory: {e}")))
+}
+
+/// The experiment of one live run from `run`'s options.
+pub fn run_experiment(r: &RunArgs) -> Result<Experiment, CliError> {
+    let common = CommonArgs {
+        rig: r.rig.clone(),
+        trajectory: r.trajectory.clone(),
+        repeats: 1,
+        seed: r.seed,
+        rate_hz: r.rate_hz,
+        set: r.set.clone(),
+        json: r.json,
+        unpaired: false,
+    };
+    experiment(&common, Some(&r.strategy))
+}
