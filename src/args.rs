@@ -3,7 +3,7 @@
 //! this module imports none of them.
 
 use clap::{Args, Parser, Subcommand};
-use server::experiment::{
+use controller::experiment::{
     build_spec, default_trajectory, Experiment, ExperimentInput, MAX_REPEATS,
 };
 use controller::rig::RigKind;

@@ -2,7 +2,7 @@
 
 use crate::args::{experiment, Cli, CliError, Command, ServeArgs};
 use clap::Parser;
-use server::experiment::workers;
+use controller::experiment::workers;
 use server::report;
 use std::process::ExitCode;
 

@@ -4,7 +4,7 @@
 //! so the same experiment rebuilt from it reproduces the metrics bit for bit.
 
 use crate::args::{usage, CliError};
-use server::experiment::{build_spec, Experiment, ExperimentInput};
+use controller::experiment::{build_spec, Experiment, ExperimentInput};
 use controller::rig::RigKind;
 use controller::strategy::GainSet;
 use serde_json::Value;

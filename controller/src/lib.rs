@@ -6,6 +6,7 @@
 
 #![warn(missing_docs)]
 
+pub mod experiment;
 pub mod limits;
 pub mod live;
 pub mod mapaman;

@@ -373,7 +373,7 @@ fn add_trajectory(
     };
     let mut traj = traj;
     traj.name = name.to_string();
-    let plan = crate::experiment::plan(kind, &traj)
+    let plan = controller::experiment::plan(kind, &traj)
         .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
     s.store.save_trajectory(kind.name(), name, &body)?;
     let doc = trajectory_doc(s, name, &plan, false, source);

@@ -2,7 +2,7 @@
 //! where it runs, and its cancel flag. Its own module so that the shared state can hold the
 //! queue without knowing the worker (`state` → `job` ← `trials` → `state`).
 
-use crate::experiment::Experiment;
+use controller::experiment::Experiment;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 

@@ -12,7 +12,6 @@ pub mod app;
 pub mod catalog;
 pub mod channels;
 pub mod error;
-pub mod experiment;
 pub mod faults;
 pub mod job;
 pub mod limits;

@@ -205,7 +205,7 @@ impl Builds {
                 let traj = spec
                     .build(&kind.frame())
                     .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
-                let plan = crate::experiment::plan(kind, &traj)
+                let plan = controller::experiment::plan(kind, &traj)
                     .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
                 Ok(Arc::new(plan))
             })

@@ -1,7 +1,7 @@
 //! Metrics at the edge: the `--json` document of INTERFACE.md and the paper-style tables, with
 //! the papers' reference values beside ours. SI → degrees and millimetres happens here.
 
-use crate::experiment::Experiment;
+use controller::experiment::Experiment;
 use controller::rig::{RigKind, Strategy};
 use controller::trial::{sources, Metrics, Source, TrialResult};
 use serde_json::{json, Map, Value};

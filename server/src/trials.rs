@@ -6,11 +6,11 @@
 //! worker in memory and a crash keeps every finished repeat.
 
 use crate::channels;
-use crate::experiment::workers;
 use crate::job::{Job, On};
 use crate::series::Series;
 use crate::state::{lock, AppState, HubMsg};
 use crate::wire::{Frame, TrialState};
+use controller::experiment::workers;
 use controller::live::{Command, LiveRun, RunOutcome, State};
 use controller::trial::{run_trial_recorded, Metrics, TrialError, TrialResult};
 use serde_json::json;

@@ -3,7 +3,6 @@
 use super::ApiResult;
 use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json, Path, Query};
-use crate::experiment::{default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
 use crate::job::{Job, On};
 use crate::state::{lock, AppState};
 use crate::wire::trials::GainValues;
@@ -14,6 +13,7 @@ use crate::wire::{
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
+use controller::experiment::{default_trajectory, Experiment, ExperimentInput, MAX_REPEATS};
 use controller::rig::Strategy;
 use controller::strategy::{gain_defs, Gains};
 use serde::Deserialize;

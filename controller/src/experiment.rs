@@ -2,10 +2,10 @@
 //! parameters, repeats and seed. The command line and the REST API build it the same way, from
 //! the same names, so both refuse the same things with the same sentences.
 
-use controller::params::PlantParams;
-use controller::rig::{Kinematics, Plan, RigKind, Strategy};
-use controller::strategy::Gains;
-use controller::trial::{run_trial, TrialResult, TrialSpec};
+use crate::params::PlantParams;
+use crate::rig::{Kinematics, Plan, RigKind, Strategy};
+use crate::strategy::Gains;
+use crate::trial::{run_trial, TrialResult, TrialSpec};
 use trajectories::{Spec, Trajectory};
 
 /// Largest number of repeats per strategy.
@@ -34,7 +34,7 @@ pub struct ExperimentInput<'a> {
     /// a bare gain name.
     pub overrides: &'a [(String, f64)],
     /// The gains the overrides apply to (`None`: the rig's defaults).
-    pub base_gains: Option<controller::strategy::GainSet>,
+    pub base_gains: Option<crate::strategy::GainSet>,
     /// Whether every strategy sees the same sensor draws (the same run seeds).
     pub paired: bool,
 }
@@ -137,7 +137,7 @@ impl Experiment {
                     ));
                 };
                 entry.1.set(kind, s, gname, *v)?;
-            } else if controller::params::plant_param(key).is_some() {
+            } else if crate::params::plant_param(key).is_some() {
                 params.set(key, *v)?;
             } else if gains.len() == 1 {
                 let (s, g) = &mut gains[0];
@@ -150,7 +150,7 @@ impl Experiment {
             }
         }
         // The control rate must divide the physics rate.
-        controller::plant::Plant::new(kind, params, 0, input.rate_hz).map_err(|e| e.to_string())?;
+        crate::plant::Plant::new(kind, params, 0, input.rate_hz).map_err(|e| e.to_string())?;
         Ok(Experiment {
             kind,
             spec: input.spec,
@@ -212,7 +212,7 @@ impl Experiment {
             .iter()
             .position(|s| *s == strategy)
             .unwrap_or(0) as u32;
-        controller::trial::run_seed(self.seed ^ 0x756e_7061_6972_6564, 1_000 + k)
+        crate::trial::run_seed(self.seed ^ 0x756e_7061_6972_6564, 1_000 + k)
     }
 }
 
