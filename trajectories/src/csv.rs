@@ -59,8 +59,7 @@ pub fn from_csv(text: &str, frame: &TaskFrame, name: &str) -> Result<Trajectory,
         .from_reader(text.as_bytes());
     let mut records = reader.records().filter_map(|r| match r {
         Ok(rec) => {
-            let line = rec.position().map_or(1, |p| p.line());
-            let line = usize::try_from(line).unwrap_or(usize::MAX);
+            let line = record_line(text, rec.position());
             let joined = rec.iter().collect::<Vec<_>>().join(",");
             let l = joined.trim();
             (!l.is_empty() && !l.starts_with('#')).then_some(Ok((line, rec)))
@@ -225,6 +224,20 @@ fn number(line: usize, column: &str, field: &str) -> Result<f64, TrajectoryError
     }
 }
 
+/// The 1-based line a record starts on. The reader's position is where it began reading, before
+/// the empty lines it skips, so those are counted on top.
+fn record_line(text: &str, pos: Option<&::csv::Position>) -> usize {
+    let Some(pos) = pos else { return 1 };
+    let byte = usize::try_from(pos.byte()).unwrap_or(usize::MAX);
+    let skipped = text
+        .as_bytes()
+        .get(byte..)
+        .map_or(0, |rest| rest.iter().take_while(|&&b| b == b'\n').count());
+    usize::try_from(pos.line())
+        .unwrap_or(usize::MAX)
+        .saturating_add(skipped)
+}
+
 fn csv_error(line: usize, message: String) -> TrajectoryError {
     TrajectoryError::Csv { line, message }
 }
@@ -387,6 +400,12 @@ mod tests {
         check_error(
             &format!("{HEADER}0,0,0,220\n\n1.5,0,0,220\n"),
             4,
+            "at most 1 s apart",
+        );
+        // Lines count every skipped line: blank, `\r` alone, comments, before the header too.
+        check_error(
+            &format!("\n\n{HEADER}\n\n0,0,0,220\n\r\n# c\n\n1.5,0,0,220\n"),
+            10,
             "at most 1 s apart",
         );
         check_error(&format!("{HEADER}0,0,0,220\n"), 2, "1 data row");
