@@ -388,7 +388,7 @@ fn add_trajectory(
     };
     let mut traj = traj;
     traj.name = name.to_string();
-    let plan = crate::experiment::plan(kind, &traj)
+    let plan = controller::experiment::plan(kind, &traj)
         .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
     let doc = trajectory_doc(s, name, &plan, false, source);
     // Checked and stored under the catalogue's lock, so two uploads cannot both take the last
