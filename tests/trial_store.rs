@@ -413,3 +413,45 @@ fn uploads_are_bounded_in_count_duration_and_total_size() {
         .count();
     assert_eq!(uploaded, 32, "{list}");
 }
+
+/// Cancelling a trial on the live rig stops the rig's run (the rig holds, idle), keeps the
+/// repeats it finished, and gives the operator's gains and strategy back.
+#[test]
+fn cancelling_a_rig_trial_stops_the_run_and_gives_the_rig_back() {
+    let s = Server::start("rrr3");
+    let (code, _) = s.call("PUT", "/api/gains", Some(json!({"dual": {"ki": 12.0}})));
+    assert_eq!(code, 200);
+    let (code, _) = s.call("PUT", "/api/strategy", Some(json!({"strategy": "single"})));
+    assert_eq!(code, 200);
+    let id = post(
+        &s,
+        json!({"on": "rig", "strategy": "dual", "repeats": 20, "gains": "defaults",
+               "trajectory": "sine:axis=x_mm,amplitude=5,freq_hz=1,cycles=1"}),
+    );
+    wait_completed(&s, id, 1);
+    // Wait until the next repeat's run is under way on the rig.
+    let t0 = Instant::now();
+    while s.get("/api/status")["state"] != "running" {
+        assert!(t0.elapsed() < Duration::from_secs(20));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let (code, doc) = s.call("POST", &format!("/api/trials/{id}/cancel"), None);
+    assert_eq!(code, 200, "{doc}");
+    assert_eq!(doc["state"], "cancelled", "{doc}");
+    let kept = doc["completed_repeats"].as_u64().unwrap();
+    assert!((1..20).contains(&kept), "{doc}");
+    let t0 = Instant::now();
+    loop {
+        let st = s.get("/api/status");
+        if st["state"] == "idle" && st["strategy"] == "single" {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "{st}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(s.get("/api/gains")["gains"]["dual"]["ki"], 12.0);
+    let (code, doc) = s.call("PUT", "/api/strategy", Some(json!({"strategy": "dual"})));
+    assert_eq!(code, 200, "the rig is the operator's again: {doc}");
+    let t = s.get(&format!("/api/trials/{id}"));
+    assert_eq!(t["runs"].as_array().unwrap().len() as u64, kept, "{t}");
+}
