@@ -402,4 +402,10 @@ fn unpaired_trials_give_each_strategy_its_own_draws() {
         Some(json!({"strategy": "dual", "paired": "no"})),
     );
     assert!(code == 400 || code == 422, "{code} {doc}");
+    let (code, doc) = s.call(
+        "POST",
+        "/api/trials",
+        Some(json!({"strategy": "dual", "seed": 9_223_372_036_854_775_808u64})),
+    );
+    util::assert_error(code, &doc, 422, "invalid_seed");
 }

@@ -378,6 +378,21 @@ fn uploads_are_bounded_in_count_duration_and_total_size() {
         )
     };
     let long = "sine:axis=roll_deg,amplitude=1,freq_hz=0.01,cycles=37"; // 3700 s
+                                                                        // The text form of an upload's spec never reads a file, in any spelling.
+    for spec in [
+        "file:path=/etc/passwd",
+        " FILE :path=x",
+        "%66ile:path=x",
+        "%2566ile:path=x",
+    ] {
+        let (code, doc) = up("f", spec);
+        util::assert_error(code, &doc, 422, "file_not_allowed");
+        assert!(!doc.to_string().contains("root:"), "{doc}");
+    }
+    for bad in ["", ":", "sine:amplitude=nope", "\u{1b}[2Jsine"] {
+        let (code, doc) = up("bad", bad);
+        util::assert_error(code, &doc, 422, "invalid_trajectory");
+    }
     let (code, doc) = up("long", long);
     util::assert_error(code, &doc, 422, "invalid_trajectory");
     assert!(

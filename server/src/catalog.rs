@@ -2,11 +2,11 @@
 //! without ever reading a file; the built-in and uploaded catalogue and its handlers. Builds and
 //! uploads run off the async workers, through [`crate::limits::Builds`].
 
-use crate::error::{ApiError, Path};
+use crate::error::{ApiError, Path, Query};
 use crate::state::{lock, AppState, Uploaded};
 use crate::wire::{self, TrajectoryDoc, TrajectoryList, TrajectorySummary};
 use axum::body::Bytes;
-use axum::extract::{Query, State};
+use axum::extract::State;
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use controller::rig::Plan;
@@ -457,7 +457,7 @@ pub fn load_uploads(s: &AppState) {
 /// Uploads a trajectory (checked against the workspace first).
 pub async fn post_trajectory(
     State(s): State<AppState>,
-    q: Result<Query<NameQuery>, axum::extract::rejection::QueryRejection>,
+    Query(q): Query<NameQuery>,
     headers: HeaderMap,
     body: Result<Bytes, axum::extract::rejection::BytesRejection>,
 ) -> ApiResult<Response> {
@@ -476,7 +476,6 @@ pub async fn post_trajectory(
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or("");
-    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
     let doc = if ct.starts_with("text/csv") {
         let name = q.name.ok_or_else(|| {
             ApiError::invalid("invalid_name", "give the trajectory's name as ?name=")

@@ -4,7 +4,6 @@
 use controller::live::{State, Telemetry};
 use controller::rig::RigKind;
 use controller::trial::Sample;
-use serde_json::Value;
 
 /// One channel: name, unit, and how to read it (edge units) from a telemetry sample.
 pub struct ChannelDef {
@@ -88,11 +87,6 @@ pub fn channels(kind: RigKind) -> Vec<&'static ChannelDef> {
     v
 }
 
-/// A finite number as JSON, null otherwise (NaN is not JSON): [`crate::wire::num`].
-pub fn num(v: f64) -> Value {
-    crate::wire::num(v).map_or(Value::Null, Value::from)
-}
-
 /// A columnar telemetry batch frame ([`crate::wire::Frame::Telemetry`]) as JSON text.
 pub fn batch(kind: RigKind, seq: u64, samples: &[Telemetry]) -> String {
     use crate::wire::{frames::Columns, Frame, TelemetryBatch};
@@ -143,19 +137,4 @@ pub fn csv_header(kind: RigKind) -> String {
     }
     h.push('\n');
     h
-}
-
-/// Appends one CSV row.
-pub fn csv_row(out: &mut String, kind: RigKind, strategy: &str, repeat: u32, t: &Telemetry) {
-    use std::fmt::Write as _;
-    let _ = write!(out, "{strategy},{repeat},{:.4}", t.run_t_s);
-    for c in channels(kind) {
-        let v = (c.get)(t);
-        if v.is_finite() {
-            let _ = write!(out, ",{v:.5}");
-        } else {
-            out.push(',');
-        }
-    }
-    out.push('\n');
 }

@@ -8,9 +8,8 @@
 //! integer count of [`QUANTUM`] edge units (10⁻⁵ ° or mm or V, the resolution the CSV text
 //! always had, far below any encoder's), time as integer nanoseconds, both DELTA_BINARY_PACKED
 //! (successive samples of a 100 Hz series differ by little, so each delta takes a few bits)
-//! and zstd-compressed: about 6× smaller than the CSV text of the same samples, where f32
-//! columns (even byte-stream-split) came to about 4× (`cargo bench --bench store` measures
-//! it). The same library writes the `samples.parquet` download (f32 columns there), so there
+//! and zstd-compressed, several times smaller than the CSV text of the same samples (`cargo
+//! bench --bench store` measures the ratio). The same library writes the `samples.parquet` download (f32 columns there), so there
 //! is one binary format for samples, readable by pandas, polars and pyarrow, rather than one of
 //! our own.
 

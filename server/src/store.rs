@@ -1,8 +1,8 @@
 //! The trial store: SQLite (rusqlite, WAL), with numbered schema migrations. Trials keep their
 //! request, state, progress and result; each finished repeat is committed on its own, with its
-//! metrics and its sample series (a [`Series`] in its compressed Parquet form), in the same
-//! transaction that counts it in `completed_repeats`: whatever happens to the server later,
-//! a repeat that finished is kept. On open, trials that were queued or running when the server
+//! metrics and its sample series (a [`Series`] in its compressed Parquet form), in one
+//! transaction (a trial's `completed_repeats` is the count of those rows): whatever happens to
+//! the server later, a repeat that finished is kept. On open, trials that were queued or running when the server
 //! stopped are marked `aborted`, with what they had completed. Uploaded trajectories are kept
 //! too.
 
@@ -93,7 +93,7 @@ fn repeats_table(tx: &Transaction<'_>) -> Result<(), StoreError> {
             samples BLOB NOT NULL,
             PRIMARY KEY (trial_id, ord, repeat)
         );
-        ALTER TABLE trials ADD COLUMN completed_repeats INTEGER NOT NULL DEFAULT 0;",
+",
     )?;
     let old: Vec<(i64, String, i64, String, Option<String>)> = {
         let mut st = tx.prepare(
@@ -125,10 +125,7 @@ fn repeats_table(tx: &Transaction<'_>) -> Result<(), StoreError> {
             params![id, ord, strategy, repeat, series.len() as i64, blob],
         )?;
     }
-    tx.execute_batch(
-        "UPDATE trials SET completed_repeats = (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id);
-         DROP TABLE samples;",
-    )?;
+    tx.execute_batch("DROP TABLE samples;")?;
     Ok(())
 }
 
@@ -174,7 +171,7 @@ pub struct TrialRow {
     pub result: Option<String>,
     /// Why it failed, was aborted or cancelled.
     pub error: Option<String>,
-    /// Repeats committed so far, over all strategies.
+    /// Repeats committed so far, over all strategies (counted in `repeats`, not kept apart).
     pub completed_repeats: u32,
 }
 
@@ -241,8 +238,8 @@ impl Store {
         }
         let aborted = conn.execute(
             "UPDATE trials SET state = 'aborted', error = 'the server stopped while the trial \
-             was ' || state || '; ' || completed_repeats || ' finished repeats were kept' \
-             WHERE state IN ('queued', 'running')",
+             was ' || state || '; ' || (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = \
+             trials.id) || ' finished repeats were kept' WHERE state IN ('queued', 'running')",
             [],
         )?;
         Ok(Store {
@@ -280,19 +277,8 @@ impl Store {
         })
     }
 
-    /// Updates a running trial's progress.
-    pub fn set_progress(&self, id: i64, progress: f64) -> Result<(), StoreError> {
-        self.with(|c| {
-            c.execute(
-                "UPDATE trials SET progress = ?2 WHERE id = ?1",
-                params![id, progress],
-            )?;
-            Ok(())
-        })
-    }
-
-    /// Commits one finished repeat: its metrics, its series, the count and the progress, in
-    /// one transaction.
+    /// Commits one finished repeat: its metrics, its series and the trial's progress, in one
+    /// transaction.
     #[allow(clippy::too_many_arguments)]
     pub fn commit_repeat(
         &self,
@@ -321,8 +307,7 @@ impl Store {
                 ],
             )?;
             tx.execute(
-                "UPDATE trials SET completed_repeats = completed_repeats + 1, progress = ?2 \
-                 WHERE id = ?1",
+                "UPDATE trials SET progress = ?2 WHERE id = ?1",
                 params![id, progress],
             )?;
             tx.commit()?;
@@ -381,7 +366,8 @@ impl Store {
     pub fn trial(&self, id: i64) -> Result<Option<TrialRow>, StoreError> {
         self.with(|c| {
             Ok(c.query_row(
-                "SELECT id, created, state, progress, request, result, error, completed_repeats \
+                "SELECT id, created, state, progress, request, result, error, \
+                 (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id) \
                  FROM trials WHERE id = ?1",
                 params![id],
                 Store::row,
@@ -400,7 +386,8 @@ impl Store {
     pub fn trials_before(&self, before: i64, limit: usize) -> Result<Vec<TrialRow>, StoreError> {
         self.with(|c| {
             let mut st = c.prepare(
-                "SELECT id, created, state, progress, request, NULL, error, completed_repeats \
+                "SELECT id, created, state, progress, request, NULL, error, \
+                 (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id) \
                  FROM trials WHERE id < ?1 ORDER BY id DESC LIMIT ?2",
             )?;
             let rows = st.query_map(params![before, limit as i64], Store::row)?;
@@ -649,6 +636,10 @@ mod tests {
                 }
                 csv.push('\n');
             }
+            // Broken rows are skipped: too few fields, a time that is no number.
+            csv.push_str("dual,0\ndual,0,x");
+            csv.push_str(&",1".repeat(n));
+            csv.push('\n');
             c.execute(
                 "INSERT INTO samples (trial_id, strategy, repeat, csv) VALUES (1, 'dual', 0, ?1)",
                 params![csv],
