@@ -95,6 +95,7 @@ async fn main() {
         allow_host: Vec::new(),
         tls: None,
         limits: server::limits::Limits::default(),
+        foxglove: None,
     };
     let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
     let addr = listener.local_addr().expect("addr").to_string();

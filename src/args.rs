@@ -90,6 +90,15 @@ pub struct ServeArgs {
     /// Most WebSocket clients at once; further upgrades get a 503 [default: 256].
     #[arg(long = "max-ws-clients", value_name = "N")]
     pub max_ws_clients: Option<usize>,
+    /// Recordings of live runs the store keeps (`"record": true` beyond it is refused until
+    /// one is deleted) [default: 32].
+    #[arg(long = "max-recordings", value_name = "N")]
+    pub max_recordings: Option<usize>,
+    /// The Foxglove WebSocket endpoint (`foxglove.websocket.v1`, for Foxglove, Lichtblick
+    /// and PlotJuggler): HOST:PORT, or `off` [default: 127.0.0.1:8765]. A busy port is a
+    /// warning, not a failed start.
+    #[arg(long, value_name = "ADDR|off")]
+    pub foxglove: Option<String>,
     /// Most open HTTP connections (WebSockets apart); more are refused [default: 1024].
     #[arg(long = "max-connections", value_name = "N")]
     pub max_connections: Option<usize>,

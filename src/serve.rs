@@ -39,6 +39,8 @@ fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
         tls_key: a.tls_key.clone().or(file.tls_key),
         max_ws_clients: a.max_ws_clients.or(file.max_ws_clients),
         max_connections: a.max_connections.or(file.max_connections),
+        max_recordings: a.max_recordings.or(file.max_recordings),
+        foxglove: a.foxglove.clone().or(file.foxglove),
         mutation_rate_limit: a.mutation_rate_limit.or(file.mutation_rate_limit),
         header_read_timeout_s: a.header_read_timeout_s.or(file.header_read_timeout_s),
         ws_send_timeout_s: a.ws_send_timeout_s.or(file.ws_send_timeout_s),
@@ -112,6 +114,15 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
         (None, None) => None,
         _ => return Err(usage("--tls-cert and --tls-key go together")),
     };
+    let foxglove_text = m.foxglove.unwrap_or_else(|| "127.0.0.1:8765".into());
+    let foxglove = match foxglove_text.as_str() {
+        "off" => None,
+        a => Some(a.parse::<SocketAddr>().map_err(|_| {
+            usage(format!(
+                "--foxglove takes HOST:PORT with an IP address, or `off`, not `{a}`"
+            ))
+        })?),
+    };
     let mut generated = false;
     if token.is_none() && !bind.ip().is_loopback() {
         let mut rng = rand::rng();
@@ -137,6 +148,7 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             allow_host: m.allow_host,
             tls,
             limits,
+            foxglove,
         },
         generated,
     ))
@@ -170,6 +182,12 @@ fn limits(m: &ServeArgs) -> Result<server::limits::Limits, CliError> {
             return Err(usage("--max-connections must be between 1 and 1000000"));
         }
         l.max_connections = n;
+    }
+    if let Some(n) = m.max_recordings {
+        if n > 100_000 {
+            return Err(usage("--max-recordings must be between 0 and 100000"));
+        }
+        l.max_recordings = n;
     }
     if let Some(n) = m.mutation_rate_limit {
         l.mutation_rate_limit = n;

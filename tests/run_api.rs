@@ -305,16 +305,14 @@ fn a_stored_trial_is_reproduced_bit_for_bit_from_its_document() {
     std::fs::write(&file, doc.to_string()).unwrap();
     let url = format!("http://{}/api/trials/{}", s.addr, doc["id"]);
     for src in [file.to_str().unwrap(), url.as_str()] {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
-            .args(["trial", "--from-trial", src, "--json"])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        let again = util::json_of(
+            std::process::Command::new(env!("CARGO_BIN_EXE_labconsole")).args([
+                "trial",
+                "--from-trial",
+                src,
+                "--json",
+            ]),
         );
-        let again: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         for st in ["single", "dual"] {
             assert_eq!(
                 again["strategies"][st]["metrics"], doc["result"]["strategies"][st]["metrics"],

@@ -287,17 +287,7 @@ print(json.dumps({"rows": t.num_rows, "columns": t.column_names,
                   "repeats": sorted(set(t.column("repeat").to_pylist())),
                   "first": first, "row_groups": pq.ParquetFile(sys.argv[1]).num_row_groups}))
 "#;
-    let out = Command::new("python3")
-        .args(["-c", script])
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let doc = util::json_of(Command::new("python3").args(["-c", script]).arg(&path));
     assert_eq!(doc["rows"].as_u64().unwrap(), total, "{doc}");
     assert_eq!(doc["strategies"], json!(["dual", "single"]));
     assert_eq!(doc["repeats"], json!([0, 1]));

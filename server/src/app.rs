@@ -74,6 +74,13 @@ pub fn app(state: AppState) -> Router {
             get(api::samples_parquet),
         )
         .route("/api/trials/{id}/samples", get(api::samples_json))
+        .route("/api/trials/{id}/recording.mcap", get(api::trial_recording))
+        .route("/api/recordings", get(api::list_recordings))
+        .route("/api/runs/{run_id}/recording.mcap", get(api::run_recording))
+        .route(
+            "/api/runs/{run_id}/recording",
+            axum::routing::delete(api::delete_recording),
+        )
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(crate::metrics::metrics))
@@ -147,6 +154,20 @@ async fn count(State(s): State<AppState>, req: Request, next: Next) -> Response 
     r
 }
 
+/// A WebSocket client slot (`/ws` and the Foxglove endpoint share them), or 503.
+pub(crate) fn ws_slot(s: &AppState) -> Result<tokio::sync::OwnedSemaphorePermit, ApiError> {
+    s.ws_slots.clone().try_acquire_owned().map_err(|_| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too_many_clients",
+            format!(
+                "the console has {} WebSocket clients, its limit; try again later",
+                s.cfg.limits.max_ws_clients
+            ),
+        )
+    })
+}
+
 /// `GET /ws`: telemetry and events.
 async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade) -> Response {
     if !s.access.origin_allowed(&headers) {
@@ -157,16 +178,9 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
         )
         .into_response();
     }
-    let Ok(slot) = s.ws_slots.clone().try_acquire_owned() else {
-        return ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "too_many_clients",
-            format!(
-                "the console has {} WebSocket clients, its limit; try again later",
-                s.cfg.limits.max_ws_clients
-            ),
-        )
-        .into_response();
+    let slot = match ws_slot(&s) {
+        Ok(slot) => slot,
+        Err(e) => return e.into_response(),
     };
     // Subscribed before the upgrade: nothing sent after the hello's status is missed.
     let rx = s.frames.subscribe();
@@ -313,24 +327,61 @@ pub async fn serve(
             store.aborted_on_open
         );
     }
+    // Run ids continue after the last recorded run, so a recording is never overwritten.
+    let last_run = store.last_recorded_run().map_err(|e| e.to_string())?;
     let io = open_rig(&cfg, PlantParams::for_rig(cfg.rig), 1)?;
     let mut live_cfg = LiveConfig::for_rig(cfg.rig);
     live_cfg.rate_hz = cfg.rate_hz;
     live_cfg.gains = api::default_gains(cfg.rig);
     let live = Arc::new(LiveHandle::spawn(live_cfg, io)?);
     let (frames, _) = broadcast::channel(CLIENT_QUEUE);
+    let (samples, _) = broadcast::channel(CLIENT_QUEUE);
+    // The Foxglove endpoint: a busy or refused address is a warning, not a failed start.
+    let fox = match cfg.foxglove {
+        None => None,
+        Some(addr) => match tokio::net::TcpListener::bind(addr).await {
+            Ok(l) => match l.local_addr() {
+                Ok(a) => Some((l, a)),
+                Err(e) => {
+                    tracing::warn!("the Foxglove endpoint is off: {e}");
+                    None
+                }
+            },
+            Err(e) => {
+                tracing::warn!("the Foxglove endpoint is off: {addr}: {e}");
+                eprintln!("labconsole: warning: the Foxglove endpoint is off ({addr}: {e})");
+                None
+            }
+        },
+    };
+    let foxglove_access = fox.as_ref().map(|(_, a)| {
+        crate::security::Access::new(
+            *a,
+            &cfg.allow_host,
+            &cfg.allow_origin,
+            cfg.operator_token.as_deref(),
+        )
+    });
+    let foxglove_url = fox
+        .as_ref()
+        .map(|(_, a)| format!("{}://{a}", if tls.is_some() { "wss" } else { "ws" }));
     let (tx, rx) = std::sync::mpsc::channel();
     let state = AppState(Arc::new(Inner {
         gains: Mutex::new(api::default_gains(cfg.rig)),
         live: live.clone(),
         store,
         frames,
+        samples,
+        foxglove_access,
+        foxglove_url,
         clients: Default::default(),
         uploaded: Mutex::new(Default::default()),
         run: Mutex::new(RunInfo::default()),
         run_waiters: Mutex::new(Default::default()),
         live_strategy: Mutex::new(None),
-        next_run: AtomicU64::new(1),
+        next_run: AtomicU64::new(last_run + 1),
+        recording: Mutex::new(None),
+        recordings_pending: Mutex::new(Default::default()),
         trials_pending: AtomicUsize::new(0),
         trials: Mutex::new(tx),
         trial_cancels: Mutex::new(Default::default()),
@@ -365,7 +416,26 @@ pub async fn serve(
             .map_err(|e| e.to_string())?
     };
     let limits = state.cfg.limits.clone();
+    let (fox_stop, fox_stopped) = tokio::sync::watch::channel(false);
+    let fox_task = fox.map(|(l, _)| {
+        let (router, tls, limits) = (
+            crate::foxglove::router(state.clone()),
+            tls.clone(),
+            limits.clone(),
+        );
+        let mut stopped = fox_stopped.clone();
+        tokio::spawn(async move {
+            let stop = async move {
+                let _ = stopped.wait_for(|s| *s).await;
+            };
+            crate::net::serve(l, router, tls, &limits, stop).await;
+        })
+    });
     crate::net::serve(listener, app(state.clone()), tls, &limits, shutdown).await;
+    let _ = fox_stop.send(true);
+    if let Some(t) = fox_task {
+        let _ = t.await;
+    }
     state.stopping.store(true, Ordering::SeqCst);
     // Close the trial queue so the worker ends after its current trial step.
     let (dead, _) = std::sync::mpsc::channel();

@@ -43,6 +43,12 @@ pub struct Limits {
     pub max_uploads: usize,
     /// Samples over all uploads (48 bytes each; one upload is at most 3600 s, 3.6 M samples).
     pub upload_samples: usize,
+    /// Recordings of live runs kept in the store; a run with `"record": true` beyond it is a
+    /// 409 until one is deleted.
+    pub max_recordings: usize,
+    /// Largest recording (MCAP bytes, held in memory while the run lasts); a recording that
+    /// reaches it stops taking samples and says so.
+    pub max_recording_bytes: usize,
 }
 
 impl Default for Limits {
@@ -61,6 +67,8 @@ impl Default for Limits {
             cache_samples: 4_000_000,
             max_uploads: 32,
             upload_samples: 4_000_000,
+            max_recordings: 32,
+            max_recording_bytes: 256 << 20,
         }
     }
 }

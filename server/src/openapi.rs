@@ -42,6 +42,10 @@ use utoipa::OpenApi;
         api::samples_csv,
         api::samples_parquet,
         api::samples_json,
+        api::trial_recording,
+        api::list_recordings,
+        api::run_recording,
+        api::delete_recording,
         crate::app::openapi_json
     ),
     components(schemas(

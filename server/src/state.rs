@@ -53,6 +53,8 @@ pub struct Config {
     pub tls: Option<TlsFiles>,
     /// Connection, client, rate and build limits.
     pub limits: crate::limits::Limits,
+    /// The Foxglove WebSocket endpoint's address (`None`: off).
+    pub foxglove: Option<SocketAddr>,
 }
 
 /// The PEM files of `--tls-cert` and `--tls-key`.
@@ -181,6 +183,13 @@ pub struct Inner {
     pub store: Store,
     /// Telemetry batches to WebSocket clients (shared bytes: a client's send copies nothing).
     pub frames: broadcast::Sender<FrameBytes>,
+    /// The same batches as samples, for clients that build their own messages (Foxglove);
+    /// sent only while one listens.
+    pub samples: broadcast::Sender<Arc<Vec<Telemetry>>>,
+    /// The Foxglove endpoint's Host and Origin rules (`None`: the endpoint is off).
+    pub foxglove_access: Option<crate::security::Access>,
+    /// The Foxglove endpoint's URL, as `GET /api/status` gives it (`None`: off or not bound).
+    pub foxglove_url: Option<String>,
     /// Event frames to WebSocket clients, one bounded queue each.
     pub clients: Clients,
     /// Uploaded trajectories by name.
@@ -199,6 +208,11 @@ pub struct Inner {
     pub trial_cancels: Mutex<std::collections::HashMap<i64, Arc<AtomicBool>>>,
     /// A rig trial's listener, while one runs.
     pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
+    /// The live run's recorder, while a run with `"record": true` lasts.
+    pub recording: Mutex<Option<crate::recording::live::Recorder>>,
+    /// Runs whose recording is being made or stored (the recorder thread removes its run
+    /// once the file is in the store, or dropped).
+    pub recordings_pending: Mutex<std::collections::BTreeSet<u64>>,
     /// Counters.
     pub counters: Counters,
     /// Set when the server stops.
@@ -249,18 +263,24 @@ impl Inner {
     pub fn status_doc(&self) -> Option<wire::Status> {
         let st = self.live.status()?;
         let trajectory = lock(&self.run).trajectory.clone();
-        Some(wire::Status::of(
+        let mut doc = wire::Status::of(
             self.kind(),
             self.live.plant(),
             &st,
             trajectory,
             self.cfg.operator_token.is_some(),
-        ))
+        );
+        doc.foxglove = self.foxglove_url.clone();
+        Some(doc)
     }
 
     /// Sends an event frame to every WebSocket client, in order, through their own queues.
     pub fn broadcast(&self, frame: Frame) {
-        self.clients.send(&FrameBytes::from(frame.text()));
+        let text = FrameBytes::from(frame.text());
+        if let Some(r) = lock(&self.recording).as_ref() {
+            r.frame(&text);
+        }
+        self.clients.send(&text);
     }
 }
 
@@ -342,6 +362,12 @@ pub fn hub(state: AppState) {
                     .send(FrameBytes::from(channels::batch(kind, seq, &tel)));
             }
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
+            if let Some(r) = lock(&state.recording).as_ref() {
+                r.samples(&tel);
+            }
+            if state.samples.receiver_count() > 0 {
+                let _ = state.samples.send(Arc::new(tel.clone()));
+            }
             if let Some(l) = &listener {
                 for s in &tel {
                     let _ = l.send(HubMsg::Sample(*s));
@@ -400,6 +426,9 @@ pub fn hub(state: AppState) {
                     state: (*st).into(),
                     fault: f.to_string(),
                 });
+            }
+            if let Event::RunEnded { id, .. } = e {
+                crate::recording::live::end(&state, *id);
             }
         }
         if tick.is_multiple_of(25) {

@@ -77,6 +77,15 @@ const MIGRATIONS: &[Migration] = &[
     );",
     ),
     Migration::Rust(repeats_table),
+    // Schema 4: recordings of live runs (`"record": true`), one MCAP file each, by run id.
+    Migration::Sql(
+        "CREATE TABLE recordings (
+        run_id INTEGER PRIMARY KEY,
+        created TEXT NOT NULL,
+        trajectory TEXT NOT NULL,
+        mcap BLOB NOT NULL
+    );",
+    ),
 ];
 
 /// Schema 3: one row per finished repeat, with its metrics and its series in the binary
@@ -189,6 +198,19 @@ pub struct RepeatRow {
     /// Samples.
     pub n: u64,
     /// Stored bytes of the series.
+    pub bytes: u64,
+}
+
+/// A stored recording, without its bytes.
+#[derive(Debug, Clone)]
+pub struct RecordingRow {
+    /// The live run's id.
+    pub run_id: u64,
+    /// When it was stored (RFC 3339).
+    pub created: String,
+    /// The run's trajectory.
+    pub trajectory: String,
+    /// Size of the MCAP file.
     pub bytes: u64,
 }
 
@@ -460,6 +482,75 @@ impl Store {
                 .map_err(StoreError::Series),
             None => Ok(None),
         }
+    }
+
+    /// Stores a live run's recording (an MCAP file).
+    pub fn save_recording(
+        &self,
+        run_id: u64,
+        trajectory: &str,
+        mcap: &[u8],
+    ) -> Result<(), StoreError> {
+        self.with(|c| {
+            c.execute(
+                "INSERT OR REPLACE INTO recordings (run_id, created, trajectory, mcap) \
+                 VALUES (?1, ?2, ?3, ?4)",
+                params![run_id as i64, now(), trajectory, mcap],
+            )?;
+            Ok(())
+        })
+    }
+
+    /// A run's recording, if there is one.
+    pub fn recording(&self, run_id: u64) -> Result<Option<Vec<u8>>, StoreError> {
+        self.with(|c| {
+            Ok(c.query_row(
+                "SELECT mcap FROM recordings WHERE run_id = ?1",
+                params![run_id as i64],
+                |r| r.get(0),
+            )
+            .optional()?)
+        })
+    }
+
+    /// The stored recordings, newest first: run id, when, trajectory, bytes.
+    pub fn recordings(&self) -> Result<Vec<RecordingRow>, StoreError> {
+        self.with(|c| {
+            let mut st = c.prepare(
+                "SELECT run_id, created, trajectory, length(mcap) FROM recordings \
+                 ORDER BY run_id DESC",
+            )?;
+            let rows = st.query_map([], |r| {
+                Ok(RecordingRow {
+                    run_id: r.get::<_, i64>(0)? as u64,
+                    created: r.get(1)?,
+                    trajectory: r.get(2)?,
+                    bytes: r.get::<_, i64>(3)? as u64,
+                })
+            })?;
+            Ok(rows.collect::<Result<_, _>>()?)
+        })
+    }
+
+    /// Deletes a recording; false if there was none.
+    pub fn delete_recording(&self, run_id: u64) -> Result<bool, StoreError> {
+        self.with(|c| {
+            Ok(c.execute(
+                "DELETE FROM recordings WHERE run_id = ?1",
+                params![run_id as i64],
+            )? > 0)
+        })
+    }
+
+    /// The largest run id ever recorded (live run ids continue after it across restarts).
+    pub fn last_recorded_run(&self) -> Result<u64, StoreError> {
+        self.with(|c| {
+            Ok(
+                c.query_row("SELECT COALESCE(MAX(run_id), 0) FROM recordings", [], |r| {
+                    r.get::<_, i64>(0)
+                })? as u64,
+            )
+        })
     }
 
     /// Stores (or replaces) an uploaded trajectory's body (its JSON or CSV text).

@@ -40,10 +40,18 @@ impl Server {
     /// Starts `labconsole serve` on a free port with the store at `db` and exactly these extra
     /// options (no operator token unless they give one).
     pub fn start_args(rig: &str, db: &std::path::Path, extra: &[&str]) -> Server {
+        // The Foxglove endpoint's default port would be shared by every test server: off
+        // unless a test asks for it.
+        let foxglove: &[&str] = if extra.contains(&"--foxglove") {
+            &[]
+        } else {
+            &["--foxglove", "off"]
+        };
         let mut child = Command::new(env!("CARGO_BIN_EXE_labconsole"))
             .args(["serve", "--bind", "127.0.0.1:0", "--rig", rig])
             .arg("--db")
             .arg(db)
+            .args(foxglove)
             .args(extra)
             .env("RUST_LOG", "warn")
             .stdin(Stdio::null())
@@ -211,6 +219,17 @@ fn dechunk(b: &[u8]) -> Vec<u8> {
 }
 
 /// Asserts the API's error shape and code.
+/// Runs a command that prints one JSON document; fails the test with its stderr if it fails.
+pub fn json_of(cmd: &mut Command) -> Value {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 pub fn assert_error(status: u16, body: &Value, want_status: u16, code: &str) {
     assert_eq!(status, want_status, "{body}");
     assert_eq!(body["error"]["code"], code, "{body}");

@@ -69,8 +69,18 @@ pub async fn put_gains(
     State(s): State<AppState>,
     Json(body): Json<PutGains>,
 ) -> ApiResult<axum::Json<GainsDoc>> {
+    apply_gains(&s, &body.0)?;
+    Ok(axum::Json(gains_doc(&s)))
+}
+
+/// Applies gain changes (`{STRATEGY: {GAIN: value}}`) as one command, all or nothing; the one
+/// path of `PUT /api/gains` and the Foxglove endpoint's parameters.
+pub(crate) fn apply_gains(
+    s: &AppState,
+    body: &BTreeMap<String, BTreeMap<String, f64>>,
+) -> ApiResult<()> {
     let kind = s.kind();
-    rig_free(&s)?;
+    rig_free(s)?;
     if let Some(st) = s.live.status() {
         if matches!(
             st.state,
@@ -87,7 +97,7 @@ pub async fn put_gains(
         // and all strategies' changes reach the control thread as one command or not at all.
         let mut current = lock(&s.gains);
         let mut next = *current;
-        for (sname, gains) in &body.0 {
+        for (sname, gains) in body {
             let st = kind
                 .strategy(sname)
                 .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
@@ -102,7 +112,7 @@ pub async fn put_gains(
             .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
         *current = next;
     }
-    Ok(axum::Json(gains_doc(&s)))
+    Ok(())
 }
 
 fn strategy_doc(s: &AppState, active: Option<wire::Strategy>) -> StrategyDoc {

@@ -24,6 +24,9 @@ pub struct PostRun {
     /// Switch to this strategy first.
     #[schema(value_type = Option<crate::wire::Strategy>)]
     pub strategy: Option<String>,
+    /// Record the run as an MCAP file (`GET /api/runs/{run_id}/recording.mcap` once it has
+    /// ended; default false).
+    pub record: Option<bool>,
 }
 
 fn require_idle(s: &AppState) -> ApiResult<()> {
@@ -71,7 +74,17 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     // The control thread decides: the start carries its strategy (switched as the run starts),
     // and the answer waits for the thread's acceptance or refusal, so two concurrent starts
     // cannot both be accepted.
+    let record = b.record.unwrap_or(false);
+    if record {
+        super::recordings::room_for_one(&s)?;
+    }
     let id = s.next_run.fetch_add(1, Ordering::Relaxed);
+    if record {
+        let rec = super::recordings::recorder(&s, id, &name, strategy)?;
+        if let Some(old) = lock(&s.recording).replace(rec) {
+            old.discard();
+        }
+    }
     let (tx, rx) = tokio::sync::oneshot::channel();
     lock(&s.run_waiters).insert(id, (tx, name.clone()));
     let run = LiveRun {
@@ -81,6 +94,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     };
     if s.live.send(Command::Start(Box::new(run))).is_err() {
         lock(&s.run_waiters).remove(&id);
+        super::recordings::drop_recorder(&s, id);
         return Err(ApiError::busy("the control thread's command queue is full"));
     }
     let answer = tokio::time::timeout(std::time::Duration::from_secs(2), rx).await;
@@ -93,18 +107,25 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
             let started = RunStarted {
                 run_id: id,
                 trajectory: name,
+                recording: record.then(|| format!("/api/runs/{id}/recording.mcap")),
             };
             Ok((StatusCode::ACCEPTED, axum::Json(started)).into_response())
         }
-        Ok(Ok(Some(why))) => Err(ApiError::conflict(
-            "not_idle",
-            format!("the control thread refused the run: {why}"),
-        )),
-        _ => Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "control_busy",
-            "the control thread did not answer the start within 2 s",
-        )),
+        Ok(Ok(Some(why))) => Err({
+            super::recordings::drop_recorder(&s, id);
+            ApiError::conflict(
+                "not_idle",
+                format!("the control thread refused the run: {why}"),
+            )
+        }),
+        _ => Err({
+            super::recordings::drop_recorder(&s, id);
+            ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "control_busy",
+                "the control thread did not answer the start within 2 s",
+            )
+        }),
     }
 }
 

@@ -24,12 +24,12 @@ const CHUNK: usize = 256 * 1024;
 /// Largest `max_points`.
 pub const MAX_POINTS: usize = 200_000;
 
-type Chunk = Result<Bytes, std::io::Error>;
+pub(super) type Chunk = Result<Bytes, std::io::Error>;
 
 /// A streamed body fed by a blocking producer (the store is synchronous): at most a few chunks
 /// wait in the channel, so memory stays bounded whatever the trial's size; a client that goes
 /// away stops the producer at its next chunk.
-fn stream(produce: impl FnOnce(mpsc::Sender<Chunk>) + Send + 'static) -> Body {
+pub(super) fn stream(produce: impl FnOnce(mpsc::Sender<Chunk>) + Send + 'static) -> Body {
     let (tx, rx) = mpsc::channel::<Chunk>(4);
     tokio::task::spawn_blocking(move || produce(tx));
     Body::from_stream(futures_util::stream::unfold(rx, |mut rx| async move {
@@ -38,7 +38,7 @@ fn stream(produce: impl FnOnce(mpsc::Sender<Chunk>) + Send + 'static) -> Body {
 }
 
 /// The trial's repeats, or 404 when there is no such trial.
-fn repeats_of(s: &AppState, id: i64) -> ApiResult<Vec<RepeatRow>> {
+pub(super) fn repeats_of(s: &AppState, id: i64) -> ApiResult<Vec<RepeatRow>> {
     if s.store.trial(id)?.is_none() {
         return Err(ApiError::not_found(format!("no trial {id}")));
     }
@@ -47,7 +47,7 @@ fn repeats_of(s: &AppState, id: i64) -> ApiResult<Vec<RepeatRow>> {
 
 /// The stream's error: the body ends there (the client sees a cut transfer, never a body that
 /// looks whole).
-fn broken(e: impl std::fmt::Display) -> Chunk {
+pub(super) fn broken(e: impl std::fmt::Display) -> Chunk {
     Err(std::io::Error::other(e.to_string()))
 }
 
@@ -130,9 +130,9 @@ fn download_schema(kind: RigKind) -> Arc<Schema> {
 }
 
 /// A `Write` that hands full chunks to the stream.
-struct ChunkWriter {
-    tx: mpsc::Sender<Chunk>,
-    buf: Vec<u8>,
+pub(super) struct ChunkWriter {
+    pub(super) tx: mpsc::Sender<Chunk>,
+    pub(super) buf: Vec<u8>,
 }
 
 impl std::io::Write for ChunkWriter {

@@ -98,7 +98,10 @@ fn trial_gains(
 }
 
 /// Every gain of each strategy, by name (edge units).
-fn gains_map(kind: controller::rig::RigKind, strategies: &[(Strategy, Gains)]) -> GainValues {
+pub(crate) fn gains_map(
+    kind: controller::rig::RigKind,
+    strategies: &[(Strategy, Gains)],
+) -> GainValues {
     strategies
         .iter()
         .map(|(st, g)| {
@@ -112,7 +115,7 @@ fn gains_map(kind: controller::rig::RigKind, strategies: &[(Strategy, Gains)]) -
 }
 
 /// Every plant parameter, by name (edge units).
-fn plant_map(p: &controller::params::PlantParams) -> BTreeMap<String, Option<f64>> {
+pub(crate) fn plant_map(p: &controller::params::PlantParams) -> BTreeMap<String, Option<f64>> {
     controller::params::PLANT_PARAMS
         .iter()
         .map(|d| (d.name.to_string(), crate::wire::num((d.get)(p))))

@@ -50,6 +50,9 @@ pub struct Status {
     pub telemetry_dropped: u64,
     /// Whether mutating requests need the operator token.
     pub auth_required: bool,
+    /// The Foxglove WebSocket endpoint (`ws://HOST:PORT`, `wss://` with TLS), or null when it
+    /// is off or its port was busy.
+    pub foxglove: Option<String>,
 }
 
 /// The control loop's statistics over its recent window.
@@ -153,6 +156,7 @@ impl Status {
             loop_stats: LoopStats::of(st),
             telemetry_dropped: st.telemetry_dropped,
             auth_required,
+            foxglove: None,
         }
     }
 }
@@ -165,6 +169,9 @@ pub struct RunStarted {
     pub run_id: u64,
     /// Its trajectory's name.
     pub trajectory: String,
+    /// Where its recording will be (`"record": true`), once the run has ended.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<String>,
 }
 
 /// The shape of `GET /api/openapi.json`: an OpenAPI 3.1 document. Its members are described

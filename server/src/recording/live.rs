@@ -1,0 +1,187 @@
+//! A live run recorded as it is streamed (`POST /api/run` with `"record": true`).
+//!
+//! The hub hands the recorder every telemetry batch and every frame it sends to WebSocket
+//! clients, through a bounded queue it only ever `try_send`s to; a recorder thread writes them
+//! into an in-memory MCAP file (zstd chunks), and stores it when the run ends. The recorder
+//! never slows the hub: a batch it cannot take is counted, and the file says so with a
+//! `recording_lost` event. A file that reaches the size limit stops taking samples and says so
+//! (`recording_truncated`), then is stored as it is. A run the control thread refused leaves no
+//! recording.
+
+use super::layout::Row;
+use super::mcap::{ns, McapOut};
+use crate::state::{lock, AppState, FrameBytes};
+use controller::live::Telemetry;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+
+/// Batches (20 ms each) or frames the recorder may fall behind: about 10 s.
+const QUEUE: usize = 512;
+/// Room kept below the size limit for the chunk being filled and the summary.
+const MARGIN: usize = 4 << 20;
+
+enum Msg {
+    Samples(Vec<Telemetry>),
+    Frame(FrameBytes),
+}
+
+#[derive(Default)]
+struct Shared {
+    discard: AtomicBool,
+    lost: AtomicU64,
+}
+
+/// The recorder of one live run (held in `Inner::recording` while the run lasts).
+pub struct Recorder {
+    /// The run.
+    pub run_id: u64,
+    tx: SyncSender<Msg>,
+    shared: Arc<Shared>,
+}
+
+/// A `Write` into memory that counts what it holds (read by the recorder thread).
+struct Counted {
+    buf: Vec<u8>,
+    len: Arc<AtomicUsize>,
+}
+
+impl Write for Counted {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.buf.extend_from_slice(b);
+        self.len.store(self.buf.len(), Ordering::Relaxed);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Recorder {
+    /// Starts recording run `run_id` (its recorder thread); `meta` are the file's metadata
+    /// records.
+    pub fn start(
+        state: &AppState,
+        run_id: u64,
+        trajectory: String,
+        meta: Vec<(&'static str, BTreeMap<String, String>)>,
+    ) -> Result<Recorder, String> {
+        let (tx, rx) = sync_channel(QUEUE);
+        let shared = Arc::new(Shared::default());
+        let (s, sh) = (state.clone(), shared.clone());
+        let max = state.cfg.limits.max_recording_bytes;
+        lock(&state.recordings_pending).insert(run_id);
+        std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                let kind = s.kind();
+                match record(kind, rx, &sh, meta, max) {
+                    Ok(_) if sh.discard.load(Ordering::Relaxed) => {}
+                    Ok(bytes) => {
+                        if let Err(e) = s.store.save_recording(run_id, &trajectory, &bytes) {
+                            tracing::warn!("the recording of run {run_id} was not stored: {e}");
+                        }
+                    }
+                    Err(e) => tracing::warn!("the recording of run {run_id} failed: {e}"),
+                }
+                lock(&s.recordings_pending).remove(&run_id);
+            })
+            .map_err(|e| {
+                lock(&state.recordings_pending).remove(&run_id);
+                format!("the recorder thread did not start: {e}")
+            })?;
+        Ok(Recorder { run_id, tx, shared })
+    }
+
+    fn put(&self, m: Msg) {
+        if let Err(TrySendError::Full(_)) = self.tx.try_send(m) {
+            self.shared.lost.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Hands over a telemetry batch (never waits).
+    pub fn samples(&self, tel: &[Telemetry]) {
+        self.put(Msg::Samples(tel.to_vec()));
+    }
+
+    /// Hands over a frame sent to WebSocket clients (never waits).
+    pub fn frame(&self, f: &FrameBytes) {
+        self.put(Msg::Frame(f.clone()));
+    }
+
+    /// The run did not start: keep nothing.
+    pub fn discard(self) {
+        self.shared.discard.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Ends the recording of run `id` if one is being made (the hub calls it after the run's end
+/// frame): the recorder thread writes what is queued, finishes the file and stores it.
+pub fn end(state: &AppState, id: u64) {
+    let mut r = lock(&state.recording);
+    if r.as_ref().is_some_and(|r| r.run_id == id) {
+        *r = None;
+    }
+}
+
+/// The recorder thread: writes until the queue's sender is gone.
+fn record(
+    kind: controller::rig::RigKind,
+    rx: Receiver<Msg>,
+    shared: &Shared,
+    meta: Vec<(&'static str, BTreeMap<String, String>)>,
+    max: usize,
+) -> std::io::Result<Vec<u8>> {
+    let len = Arc::new(AtomicUsize::new(0));
+    let mut f = McapOut::new(
+        kind,
+        Counted {
+            buf: Vec::new(),
+            len: len.clone(),
+        },
+    )?;
+    for (name, entries) in meta {
+        f.metadata(name, entries)?;
+    }
+    let mut events = f.frames(false)?;
+    let mut status = f.frames(true)?;
+    let mut s3 = f.series("", &BTreeMap::new())?;
+    let mut row = Row::new(kind);
+    let (mut lost_seen, mut last_ns, mut full) = (0, 0, false);
+    while let Ok(m) = rx.recv() {
+        let lost = shared.lost.load(Ordering::Relaxed);
+        if lost != lost_seen {
+            let ev = json!({"type": "recording_lost", "batches": lost - lost_seen});
+            f.frame(&mut events, &ev.to_string(), last_ns)?;
+            lost_seen = lost;
+        }
+        match m {
+            Msg::Samples(tel) if !full => {
+                for t in &tel {
+                    row.fill(kind, t);
+                    last_ns = ns(t.t_s);
+                    f.row(&mut s3, &row, last_ns)?;
+                }
+                if len.load(Ordering::Relaxed) + MARGIN > max {
+                    full = true;
+                    let ev = json!({"type": "recording_truncated",
+                        "reason": format!("the recording reached its size limit of {max} bytes")});
+                    f.frame(&mut events, &ev.to_string(), last_ns)?;
+                }
+            }
+            Msg::Samples(_) => {}
+            Msg::Frame(text) => {
+                let chan = if text.as_str().starts_with("{\"type\":\"status\"") {
+                    &mut status
+                } else {
+                    &mut events
+                };
+                f.frame(chan, text.as_str(), last_ns)?;
+            }
+        }
+    }
+    Ok(f.finish()?.buf)
+}
