@@ -4,6 +4,11 @@
 //! `clock_nanosleep` at the same rate and priority: the floor this machine allows). Everything
 //! on loopback, bounded in count and time.
 //!
+//! Half the WebSocket clients take the full stream, the other half subscribe as the dashboard
+//! does ([`DASHBOARD`]); each counts its telemetry bytes, and one of each kind also counts what
+//! the same frames would be as permessage-deflate (a DEFLATE stream with context takeover,
+//! sync-flushed per message) and as a binary frame (f64 times, f32 values).
+//!
 //! `cargo bench --bench load` (env `LOAD_CLIENTS` = 100, `LOAD_SECONDS` = 10, `LOAD_RPS` = 200).
 
 use futures_util::StreamExt;
@@ -12,6 +17,26 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+/// The dashboard's subscription on MaPaMan-I (`web/scopes.js`: the plotted axes, desired and
+/// measured, and the voltages, at 200 samples/s: two per pixel of a 10 s window 1000 px wide).
+const DASHBOARD: &str = r#"{"type":"subscribe","channels":["roll_d_deg","pitch_d_deg","heave_d_mm","roll_fb_deg","pitch_fb_deg","heave_fb_mm","u1_v","u2_v","u3_v"],"max_rate_hz":200}"#;
+
+/// What one kind of viewer received: telemetry bytes as sent, as permessage-deflate would send
+/// them, and as a binary frame would (8 bytes a time, 4 a value).
+#[derive(Default)]
+struct Sizes {
+    text: AtomicU64,
+    deflate: AtomicU64,
+    binary: AtomicU64,
+}
+
+/// The size of a telemetry frame as binary: 8 bytes per time, 4 per channel value, 16 of header.
+fn binary_size(v: &Value) -> u64 {
+    let n = v["t_s"].as_array().map_or(0, Vec::len) as u64;
+    let cols = v["channels"].as_object().map_or(0, |c| c.len()) as u64;
+    16 + 8 * n + 4 * n * cols
+}
 
 fn env(name: &str, default: u64) -> u64 {
     std::env::var(name)
@@ -126,23 +151,60 @@ async fn main() {
     let (_, before) = http(&addr, "GET", "/api/status", "").await;
     let before: Value = serde_json::from_str(&before).expect("status");
 
-    // WebSocket clients, counting telemetry batches.
+    // WebSocket clients, counting telemetry batches and bytes: even ones the full stream, odd
+    // ones the dashboard's subscription.
     let batches: Arc<Vec<AtomicU64>> = Arc::new((0..clients).map(|_| AtomicU64::new(0)).collect());
+    let bytes: Arc<Vec<AtomicU64>> = Arc::new((0..clients).map(|_| AtomicU64::new(0)).collect());
+    let sizes: Arc<[Sizes; 2]> = Arc::new(Default::default());
     let lagged = Arc::new(AtomicU64::new(0));
     let deadline = Instant::now() + Duration::from_secs(seconds);
+    let measure_from = Instant::now() + Duration::from_secs(1);
     let mut tasks = Vec::new();
     for i in 0..clients {
-        let (url, batches, lagged) = (format!("ws://{addr}/ws"), batches.clone(), lagged.clone());
+        let (url, batches, bytes, sizes, lagged) = (
+            format!("ws://{addr}/ws"),
+            batches.clone(),
+            bytes.clone(),
+            sizes.clone(),
+            lagged.clone(),
+        );
         tasks.push(tokio::spawn(async move {
+            use futures_util::SinkExt;
             let (mut ws, _) = tokio_tungstenite::connect_async(url).await.expect("ws");
+            let dashboard = i % 2 == 1;
+            if dashboard {
+                ws.send(tokio_tungstenite::tungstenite::Message::Text(
+                    DASHBOARD.into(),
+                ))
+                .await
+                .expect("subscribe");
+            }
+            // One viewer of each kind also compresses what it gets.
+            let mut deflate =
+                (i < 2).then(|| flate2::Compress::new(flate2::Compression::default(), false));
+            let mut out = vec![0u8; 1 << 20];
             while Instant::now() < deadline {
                 let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await
                 else {
                     break;
                 };
                 if let Ok(t) = m.to_text() {
-                    if t.starts_with("{\"channels\"") || t.contains("\"type\":\"telemetry\"") {
+                    if t.contains("\"type\":\"telemetry\"") {
                         batches[i].fetch_add(1, Ordering::Relaxed);
+                        if Instant::now() < measure_from {
+                            continue;
+                        }
+                        bytes[i].fetch_add(t.len() as u64, Ordering::Relaxed);
+                        if let Some(z) = deflate.as_mut() {
+                            let kind = &sizes[dashboard as usize];
+                            kind.text.fetch_add(t.len() as u64, Ordering::Relaxed);
+                            let before = z.total_out();
+                            let _ = z.compress(t.as_bytes(), &mut out, flate2::FlushCompress::Sync);
+                            kind.deflate
+                                .fetch_add(z.total_out() - before, Ordering::Relaxed);
+                            let v: Value = serde_json::from_str(t).unwrap_or(Value::Null);
+                            kind.binary.fetch_add(binary_size(&v), Ordering::Relaxed);
+                        }
                     } else if t.contains("\"type\":\"lagged\"") {
                         lagged.fetch_add(1, Ordering::Relaxed);
                     }
@@ -217,6 +279,26 @@ async fn main() {
         pc.last().copied().unwrap_or(0.0),
         lagged.load(Ordering::Relaxed)
     );
+    let measured = (seconds as f64 - 1.0).max(1e-9);
+    for (dashboard, what) in [(false, "full stream"), (true, "dashboard's subscription")] {
+        let mut b: Vec<f64> = (0..clients)
+            .filter(|i| (i % 2 == 1) == dashboard)
+            .map(|i| bytes[i].load(Ordering::Relaxed) as f64 / measured / 1024.0)
+            .collect();
+        b.sort_by(f64::total_cmp);
+        let kind = &sizes[dashboard as usize];
+        let text = kind.text.load(Ordering::Relaxed).max(1) as f64;
+        println!(
+            "WebSocket KiB/s per viewer, {what}: median {:.1} (min {:.1}, max {:.1}); as permessage-deflate {:.1} ({:.1}x smaller), as binary f32 {:.1} ({:.1}x)",
+            pct(&b, 0.5),
+            b.first().copied().unwrap_or(0.0),
+            b.last().copied().unwrap_or(0.0),
+            pct(&b, 0.5) * kind.deflate.load(Ordering::Relaxed) as f64 / text,
+            text / kind.deflate.load(Ordering::Relaxed).max(1) as f64,
+            pct(&b, 0.5) * kind.binary.load(Ordering::Relaxed) as f64 / text,
+            text / kind.binary.load(Ordering::Relaxed).max(1) as f64,
+        );
+    }
     println!(
         "control loop meanwhile: {ticks} ticks, {overruns} overruns, {missed} missed periods; period us p50 {} p99 {} max {} (last 10 s); exec us p50 {} p99 {} max {}",
         after["loop"]["period_us"]["p50"], after["loop"]["period_us"]["p99"], after["loop"]["period_us"]["max"],

@@ -104,14 +104,16 @@ export function trajectoryPath(spec) {
  * server/src/wire/frames.rs (a Rust test keeps the two lists equal, and checks that `onFrame`
  * in app.js has a case for each). Frames of any other type are not ours and are ignored.
  */
-export const FRAME_TYPES = ['hello', 'telemetry', 'lagged', 'status', 'state', 'fault', 'strategy', 'gains', 'run', 'rejected', 'trial'];
+export const FRAME_TYPES = ['hello', 'telemetry', 'lagged', 'status', 'state', 'fault', 'strategy', 'gains', 'run', 'rejected', 'trial', 'subscribed', 'error'];
 
 /**
  * The telemetry WebSocket with automatic reconnect (exponential backoff with jitter,
  * 0.5 s doubling up to 10 s, reset once a connection delivers its hello).
  *
  * `onFrame(msg)` gets every parsed frame; `onStatus(state, retryInMs)` gets
- * 'connecting' | 'connected' | 'disconnected'.
+ * 'connecting' | 'connected' | 'disconnected'. `subscribe(channels, maxRateHz)` asks for
+ * only those channels, decimated (sent again after every reconnect's hello); `bytes` counts
+ * the text received, for the page's own bytes/s.
  */
 export class Telemetry {
   constructor({ onFrame, onStatus }) {
@@ -122,6 +124,8 @@ export class Telemetry {
     this.timer = null;
     this.lastFrameAt = 0;
     this.streaming = false; // the server has sent periodic frames on this connection
+    this.subscription = null; // the last `subscribe` message, as text
+    this.bytes = 0;
     // Half-open connections (a laptop that slept, a dropped Wi-Fi) never fire `close`:
     // if a connection that was streaming goes quiet for 10 s, drop it and reconnect.
     setInterval(() => {
@@ -165,7 +169,11 @@ export class Telemetry {
         return; // not ours
       }
       if (!msg || !FRAME_TYPES.includes(msg.type)) return; // not ours either
-      if (msg.type === 'hello') this.backoffMs = 500;
+      this.bytes += ev.data.length;
+      if (msg.type === 'hello') {
+        this.backoffMs = 500;
+        if (this.subscription) ws.send(this.subscription);
+      }
       if (msg.type === 'telemetry' || msg.type === 'status') this.streaming = true;
       this.onFrame(msg);
     };
@@ -184,6 +192,14 @@ export class Telemetry {
     this.backoffMs = Math.min(this.backoffMs * 2, 10000);
     this.onStatus('disconnected', delay);
     this.timer = setTimeout(() => this.connect(), delay);
+  }
+
+  /** Only `channels` (names), at most `maxRateHz` samples per second each, from now on. */
+  subscribe(channels, maxRateHz) {
+    const text = JSON.stringify({ type: 'subscribe', channels, max_rate_hz: maxRateHz });
+    if (text === this.subscription) return;
+    this.subscription = text;
+    if (this.connected) this.ws.send(text);
   }
 
   /** Reconnect now (the user clicked the connection badge). */

@@ -637,7 +637,8 @@ const scope = {
   paused: false,
   pausedAt: null,
   frozen: null, // {ring, t0, t1, label}: a snapshot of every channel, drawn under the live plots
-  charts: { tracking: [], error: [], joints: [], xy: null },
+  charts: { tracking: [], error: [], joints: [], volts: [], xy: null },
+  rateHz: null, // samples per second per channel of the subscription
   all: [],
   dirty: false,
   lastDraw: 0,
@@ -684,7 +685,7 @@ function buildScopes() {
   const src = scope.source;
   const tr = $('plot-tracking');
   const er = $('plot-error');
-  const charts = { tracking: [], error: [], joints: [], xy: null };
+  const charts = { tracking: [], error: [], joints: [], volts: [], xy: null };
 
   scope.map.axes.forEach((a, i) => {
     const color = PALETTE[i % PALETTE.length];
@@ -742,17 +743,46 @@ function buildScopes() {
   }
   const volts = names.filter((n) => /^u\d+_v$/.test(n));
   if (volts.length) {
-    charts.joints.push(
-      new Scope(jbox, { title: 'drive voltage (V)', series: volts.map((n, k) => ({ key: n, label: n, color: PALETTE[k % PALETTE.length] })), height: 130, testid: 'plot-voltage' }),
+    charts.volts.push(
+      new Scope($('plot-volts'), { title: 'drive voltage (V)', series: volts.map((n, k) => ({ key: n, label: n, color: PALETTE[k % PALETTE.length] })), height: 130, testid: 'plot-voltage' }),
     );
   }
 
   scope.charts = charts;
-  scope.all = [...charts.tracking, ...charts.error, ...(charts.xy ? [charts.xy] : []), ...charts.joints];
+  scope.all = [...charts.tracking, ...charts.error, ...(charts.xy ? [charts.xy] : []), ...charts.volts, ...charts.joints];
+  subscribeShown();
   for (const c of scope.all) visibility.observe(c.root);
   for (const c of scope.all) c.resize();
   if (scope.frozen) applyFrozen();
   redrawNow();
+}
+
+/** The channel keys a chart draws. */
+function chartKeys(c) {
+  if (c.series) return c.series.map((x) => x.key);
+  if (c.pairs) return c.pairs.flatMap((p) => [p.x, p.y]);
+  return [];
+}
+
+/** The telemetry channels a key needs: itself, or what a derived channel is computed from. */
+function needs(key) {
+  const d = scope.derived.find((x) => x.key === key);
+  if (!d) return [key];
+  return d.path ? d.path.flatMap(needs) : [d.d, d.m];
+}
+
+/**
+ * Subscribes /ws to the channels the charts draw (the joint charts' only while their panel is
+ * open) at two samples per pixel of a 10 s window 1000 px wide, half that when the joints are
+ * shown too, so that the page's stream stays under 64 KiB/s (benches/load.rs measures the same
+ * subscription with the joints closed).
+ */
+function subscribeShown() {
+  const open = $('joints-panel').open;
+  const shown = scope.all.filter((c) => open || !scope.charts.joints.includes(c));
+  const all = new Set(scope.channelKey.split(','));
+  const names = [...new Set(shown.flatMap(chartKeys).flatMap(needs))].filter((n) => all.has(n)).sort();
+  if (names.length) telemetry.subscribe(names, open ? 100 : 200);
 }
 
 function sourceLabel(s) {
@@ -846,6 +876,12 @@ function applyFrozen() {
   const f = scope.frozen;
   for (const c of scope.all) c.freeze(f.ring, f.t0, f.t1, f.label);
 }
+
+$('joints-panel').addEventListener('toggle', () => {
+  for (const c of scope.charts.joints) c.resize();
+  subscribeShown();
+  redrawNow();
+});
 
 $('scope-window').addEventListener('change', (ev) => {
   scope.windowS = Number(ev.target.value) || 10;
@@ -1356,6 +1392,13 @@ function onFrame(m) {
       break;
     case 'lagged':
       scope.lagged += m.missed || 0;
+      break;
+    case 'subscribed':
+      scope.rateHz = m.rate_hz;
+      break;
+    case 'error':
+      // A refused `subscribe`: the server keeps sending what it sent before.
+      banner(`The server refused the plots' subscription: ${m.message}`, 'error');
       break;
     case 'rejected':
       // The control thread refused a command (a run start carries its run_id).

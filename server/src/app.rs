@@ -171,8 +171,8 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
     // Subscribed before the upgrade: nothing sent after the hello's status is missed.
     let rx = s.frames.subscribe();
     let events = s.clients.join();
-    up.max_message_size(4096)
-        .max_frame_size(4096)
+    up.max_message_size(crate::subscribe::MAX_MESSAGE)
+        .max_frame_size(crate::subscribe::MAX_MESSAGE)
         .on_upgrade(move |socket| client(s, socket, rx, events, slot))
 }
 
@@ -184,6 +184,31 @@ async fn send(
     timeout: Duration,
 ) -> bool {
     matches!(tokio::time::timeout(timeout, tx.send(m)).await, Ok(Ok(())))
+}
+
+/// Closes a client with a reason (1008) through the closing handshake: reads until the
+/// client's close (its pongs too, so that no unread data turns the close into a reset), at
+/// most 2 s.
+async fn close(
+    tx: &mut futures_util::stream::SplitSink<WebSocket, Message>,
+    inbound: &mut futures_util::stream::SplitStream<WebSocket>,
+    reason: String,
+    timeout: Duration,
+) {
+    let close = axum::extract::ws::CloseFrame {
+        code: axum::extract::ws::close_code::POLICY,
+        reason: reason.into(),
+    };
+    if send(tx, Message::Close(Some(close)), timeout).await {
+        let reply = async {
+            while let Some(Ok(m)) = inbound.next().await {
+                if matches!(m, Message::Close(_)) {
+                    break;
+                }
+            }
+        };
+        let _ = tokio::time::timeout(Duration::from_secs(2), reply).await;
+    }
 }
 
 /// Forgets a client's event queue however its task ends.
@@ -211,15 +236,17 @@ async fn client(
     let t = s.cfg.limits.ws_send_timeout;
     let (mut tx, mut inbound) = socket.split();
     let kind = s.kind();
+    let rate_hz = s.live.rate_hz();
     let hello = Frame::Hello(wire::Hello {
         rig: kind.name(),
-        rate_hz: s.live.rate_hz(),
+        rate_hz,
         batch_hz: crate::state::BATCH_HZ,
         channels: wire::ChannelInfo::of(kind),
         strategies: wire::names::strategies(kind),
         axes: wire::Axis::of(kind),
         status: s.status_doc(),
     });
+    let mut budget = crate::subscribe::Budget::new();
     let mut ok = send(&mut tx, Message::Text(hello.text().into()), t).await;
     let mut ping = tokio::time::interval(Duration::from_secs(15));
     let mut last_pong = tokio::time::Instant::now();
@@ -235,22 +262,7 @@ async fn client(
                         "more than {} events behind; reconnect",
                         crate::state::EVENT_QUEUE
                     );
-                    let close = axum::extract::ws::CloseFrame {
-                        code: axum::extract::ws::close_code::POLICY,
-                        reason: reason.into(),
-                    };
-                    if send(&mut tx, Message::Close(Some(close)), t).await {
-                        // The closing handshake: read until the client's close (its pongs
-                        // too, so that no unread data turns the close into a reset).
-                        let reply = async {
-                            while let Some(Ok(m)) = inbound.next().await {
-                                if matches!(m, Message::Close(_)) {
-                                    break;
-                                }
-                            }
-                        };
-                        let _ = tokio::time::timeout(Duration::from_secs(2), reply).await;
-                    }
+                    close(&mut tx, &mut inbound, reason, t).await;
                     break;
                 }
             },
@@ -266,7 +278,33 @@ async fn client(
             m = inbound.next() => match m {
                 Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
                 Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
-                Some(Ok(_)) => {}
+                Some(Ok(Message::Ping(_))) => {}
+                Some(Ok(m)) => {
+                    if !budget.take() {
+                        let reason = format!(
+                            "more than {} messages a second; reconnect",
+                            crate::subscribe::MESSAGE_REFILL_HZ
+                        );
+                        close(&mut tx, &mut inbound, reason, t).await;
+                        break;
+                    }
+                    let text = match &m {
+                        Message::Text(text) => text.as_str(),
+                        _ => "a binary message",
+                    };
+                    let reply = match crate::subscribe::parse(text, kind, rate_hz) {
+                        Ok(key) => {
+                            rx = if key.is_full(kind) {
+                                s.frames.subscribe()
+                            } else {
+                                s.subs.join(kind, &key)
+                            };
+                            crate::subscribe::confirmation(&key, kind, rate_hz)
+                        }
+                        Err(refused) => refused.frame(),
+                    };
+                    ok = send(&mut tx, Message::Text(reply.text().into()), t).await;
+                }
             },
             _ = ping.tick() => {
                 if last_pong.elapsed() > Duration::from_secs(45) {
@@ -326,6 +364,7 @@ pub async fn serve(
         store,
         frames,
         clients: Default::default(),
+        subs: Default::default(),
         uploaded: Mutex::new(Default::default()),
         run: Mutex::new(RunInfo::default()),
         run_waiters: Mutex::new(Default::default()),

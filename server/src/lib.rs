@@ -23,6 +23,7 @@ pub mod security;
 pub mod series;
 pub mod state;
 pub mod store;
+pub mod subscribe;
 pub mod trials;
 pub mod web;
 pub mod wire;

@@ -8,7 +8,9 @@
 //! ([`Clients`]), so a lagging client still gets every event, in order, or is closed with a
 //! reason when even that queue overflows. Neither ever blocks the hub or the control thread:
 //! the queues between them are lock-free and bounded, and the clients' queues are only ever
-//! `try_send`.
+//! `try_send`. Clients that subscribed to some channels at a lower rate get their
+//! subscription's frames instead ([`crate::subscribe`]), decimated and serialised once per
+//! distinct subscription.
 
 use crate::channels;
 use crate::store::Store;
@@ -183,6 +185,8 @@ pub struct Inner {
     pub frames: broadcast::Sender<FrameBytes>,
     /// Event frames to WebSocket clients, one bounded queue each.
     pub clients: Clients,
+    /// The distinct `/ws` subscriptions (decimated telemetry of some channels).
+    pub subs: crate::subscribe::Subscriptions,
     /// Uploaded trajectories by name.
     pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
     /// Gains of every strategy, as last accepted (the control thread has the same).
@@ -341,6 +345,7 @@ pub fn hub(state: AppState) {
                     .frames
                     .send(FrameBytes::from(channels::batch(kind, seq, &tel)));
             }
+            state.subs.feed(&tel);
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
             if let Some(l) = &listener {
                 for s in &tel {

@@ -80,6 +80,21 @@ pub enum Frame {
         /// Repeats completed so far, when known.
         completed_repeats: Option<u32>,
     },
+    /// The client's `subscribe` was taken: from the next `telemetry` frame on, only these
+    /// channels, at most `rate_hz` samples a second each (each bucket's min and max).
+    Subscribed {
+        /// The channels of every following batch, with units, in order.
+        channels: Vec<ChannelInfo>,
+        /// Samples per second per channel (at most the `max_rate_hz` asked).
+        rate_hz: f64,
+    },
+    /// A client message was refused; nothing changed.
+    Error {
+        /// `bad_message`, `unknown_channel`, `bad_channels` or `bad_rate`.
+        code: &'static str,
+        /// What was wrong, as a sentence.
+        message: String,
+    },
 }
 
 /// What happened to a live run.
@@ -156,6 +171,8 @@ impl Frame {
         "run",
         "rejected",
         "trial",
+        "subscribed",
+        "error",
     ];
 
     /// This frame's type (an exhaustive match: a new variant must be named here).
@@ -172,6 +189,8 @@ impl Frame {
             Frame::Run { .. } => "run",
             Frame::Rejected { .. } => "rejected",
             Frame::Trial { .. } => "trial",
+            Frame::Subscribed { .. } => "subscribed",
+            Frame::Error { .. } => "error",
         }
     }
 
@@ -311,6 +330,14 @@ mod tests {
                 0.5,
                 Some("the rig is stopped".into()),
             ),
+            Frame::Subscribed {
+                channels: ChannelInfo::of(controller::rig::RigKind::Rrr3),
+                rate_hz: 50.0,
+            },
+            Frame::Error {
+                code: "unknown_channel",
+                message: "no channel `x`".into(),
+            },
         ];
         for f in &frames {
             let v: serde_json::Value = serde_json::from_str(&f.text()).unwrap();
