@@ -245,3 +245,30 @@ fn a_live_run_is_recorded_with_its_events_and_context() {
     let (code, doc) = s.call("GET", "/api/runs/99999999999999999999/recording.mcap", None);
     assert_eq!(code, 400, "{doc}");
 }
+
+/// A recording is not lost when the server stops in the middle of the run: it is finished and
+/// stored on the way down, and the restarted console serves it (and numbers its next run
+/// after it).
+#[test]
+fn a_recording_survives_the_server_stopping_mid_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.sqlite");
+    let mut s = Server::start_args("mapaman", &db, &[]);
+    let (code, started) = s.call(
+        "POST",
+        "/api/run",
+        Some(json!({"trajectory": "bicycle8", "record": true})),
+    );
+    assert_eq!(code, 202, "{started}");
+    let id = started["run_id"].as_u64().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    s.stop();
+    let s = Server::start_args("mapaman", &db, &[]);
+    let (code, _, body) = s.raw("GET", &format!("/api/runs/{id}/recording.mcap"), &[], b"");
+    assert_eq!(code, 200);
+    let m = read_mcap(&body);
+    assert!(topic(&m, "/labconsole/task")["count"].as_u64().unwrap() > 500);
+    let (code, next) = s.call("POST", "/api/run", Some(json!({"trajectory": "step"})));
+    assert_eq!(code, 202, "{next}");
+    assert!(next["run_id"].as_u64().unwrap() > id, "{next}");
+}

@@ -440,6 +440,13 @@ pub fn hub(state: AppState) {
             if let Some(doc) = state.status_doc() {
                 state.broadcast(Frame::Status(doc));
             }
+            // A control thread that died ends no run: its recording ends here, with the
+            // status frames that say so.
+            if !state.live.alive() {
+                crate::recording::live::finish(&state);
+            }
         }
     }
+    // The server stops: a recording in progress is finished and stored before it exits.
+    crate::recording::live::finish(&state);
 }

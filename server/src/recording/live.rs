@@ -41,6 +41,7 @@ pub struct Recorder {
     pub run_id: u64,
     tx: SyncSender<Msg>,
     shared: Arc<Shared>,
+    thread: std::thread::JoinHandle<()>,
 }
 
 /// A `Write` into memory that counts what it holds (read by the recorder thread).
@@ -74,7 +75,7 @@ impl Recorder {
         let (s, sh) = (state.clone(), shared.clone());
         let max = state.cfg.limits.max_recording_bytes;
         lock(&state.recordings_pending).insert(run_id);
-        std::thread::Builder::new()
+        let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 let kind = s.kind();
@@ -93,7 +94,12 @@ impl Recorder {
                 lock(&state.recordings_pending).remove(&run_id);
                 format!("the recorder thread did not start: {e}")
             })?;
-        Ok(Recorder { run_id, tx, shared })
+        Ok(Recorder {
+            run_id,
+            tx,
+            shared,
+            thread,
+        })
     }
 
     fn put(&self, m: Msg) {
@@ -124,6 +130,17 @@ pub fn end(state: &AppState, id: u64) {
     let mut r = lock(&state.recording);
     if r.as_ref().is_some_and(|r| r.run_id == id) {
         *r = None;
+    }
+}
+
+/// Ends whatever recording is being made (the run did not end: the control thread died, or
+/// the server stops) and waits until its file is stored.
+pub fn finish(state: &AppState) {
+    let r = lock(&state.recording).take();
+    if let Some(r) = r {
+        let Recorder { tx, thread, .. } = r;
+        drop(tx);
+        let _ = thread.join();
     }
 }
 
