@@ -1,7 +1,7 @@
 //! Store benchmark: the server's resident memory while a 100-repeat comparison of every
 //! MaPaMan-I strategy on the paper's bicycle8 ride runs and is stored, the bytes stored per
 //! repeat beside the CSV text of the same samples, and the memory while the whole `samples.csv`
-//! and `samples.parquet` are downloaded. The server runs in this process (so its resident
+//! and `samples.parquet` are downloaded, and the size and speed of the trial's MCAP recording. The server runs in this process (so its resident
 //! memory is this process's), on loopback, with a fresh store.
 //!
 //! `cargo bench --bench store` (env `STORE_REPEATS` = 100 per strategy, `STORE_SAMPLE_HZ` = 100).
@@ -132,6 +132,9 @@ async fn main() {
     let before_csv = rss();
     let (csv, csv_peak) = download(&addr, &format!("/api/trials/{id}/samples.csv")).await;
     let (pq, pq_peak) = download(&addr, &format!("/api/trials/{id}/samples.parquet")).await;
+    let t_mcap = Instant::now();
+    let (mcap, mcap_peak) = download(&addr, &format!("/api/trials/{id}/recording.mcap")).await;
+    let mcap_s = t_mcap.elapsed().as_secs_f64();
 
     println!("store benchmark: {repeats} repeats x 3 strategies of bicycle8 (126 s), {sample_hz} Hz series");
     println!("  trial wall time            {wall:8.1} s ({runs} repeats, {samples} samples)");
@@ -163,6 +166,16 @@ async fn main() {
         mb(csv)
     );
     println!("  RSS peak, Parquet download {:8.1} MB", mb(pq_peak));
+    println!(
+        "  MCAP recording per repeat  {:8.1} KB (3 JSON topics per sample, zstd chunks)",
+        mcap as f64 / runs as f64 / 1024.0
+    );
+    println!(
+        "  MCAP download              {:8.1} s, RSS peak {:.1} MB ({:.0} samples/s written)",
+        mcap_s,
+        mb(mcap_peak),
+        samples as f64 / mcap_s
+    );
     let _ = stop_tx.send(());
     let _ = tokio::time::timeout(Duration::from_secs(10), server).await;
     let _ = std::fs::remove_dir_all(&dir);
