@@ -74,6 +74,8 @@ pub fn app(state: AppState) -> Router {
             get(api::samples_parquet),
         )
         .route("/api/trials/{id}/samples", get(api::samples_json))
+        .route("/api/trials/{id}/plot.svg", get(api::plot_svg))
+        .route("/api/trials/{id}/plot.png", get(api::plot_png))
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(crate::metrics::metrics))

@@ -13,6 +13,7 @@ pub mod catalog;
 pub mod channels;
 pub mod error;
 pub mod faults;
+pub mod figures;
 pub mod job;
 pub mod limits;
 pub mod metrics;

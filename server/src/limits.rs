@@ -135,7 +135,7 @@ fn busy() -> ApiError {
     ApiError::new(
         StatusCode::SERVICE_UNAVAILABLE,
         "busy",
-        "the server is building other trajectories; try again shortly",
+        "the server is busy building other trajectories or figures; try again shortly",
     )
 }
 

@@ -42,6 +42,8 @@ use utoipa::OpenApi;
         api::samples_csv,
         api::samples_parquet,
         api::samples_json,
+        api::plot_svg,
+        api::plot_png,
         crate::app::openapi_json
     ),
     components(schemas(

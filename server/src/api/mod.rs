@@ -8,11 +8,13 @@ use crate::state::{lock, AppState};
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
 pub mod gains;
+pub mod plots;
 pub mod run;
 pub mod samples;
 pub mod status;
 pub mod trials;
 pub use gains::*;
+pub use plots::*;
 pub use run::*;
 pub use samples::*;
 pub use status::*;
