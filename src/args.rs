@@ -37,7 +37,7 @@ pub enum Command {
     /// Run trials of one strategy faster than real time on the simulated plant; print metrics.
     Trial(TrialArgs),
     /// Run every strategy of a rig on one trajectory; print the paper-style tables.
-    Compare(CommonArgs),
+    Compare(CompareArgs),
     /// One live run in real time on the rig (simulated in-process, or over UDP); headless.
     Run(RunArgs),
     /// Serve the simulated plant behind the rig wire protocol (UDP), in real time.
@@ -196,6 +196,16 @@ pub struct CommonArgs {
     /// seeds, so a comparison differs only by the control).
     #[arg(long)]
     pub unpaired: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Also write a self-contained report into DIR (created if missing): `index.html` with the
+    /// tables, gains, plant parameters and version, and the figures as SVG files beside it.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<std::path::PathBuf>,
 }
 
 #[derive(Args, Debug)]

@@ -27,14 +27,19 @@ pub fn main() -> Result<ExitCode, CliError> {
             }
             None => (experiment(&t.common, Some(&t.strategy))?, false),
         },
-        Some(Command::Compare(c)) => (experiment(c, None)?, true),
+        Some(Command::Compare(c)) => match &c.report {
+            Some(dir) => {
+                return crate::report::compare(&experiment(&c.common, None)?, c.common.json, dir)
+            }
+            None => (experiment(&c.common, None)?, true),
+        },
         Some(Command::Run(r)) => return crate::live::run(r),
         Some(Command::Emulate(e)) => return crate::live::emulate(e),
     };
     let results = exp.run(workers(), |_, _| {}).map_err(CliError::Failed)?;
     let json = match &cli.command {
         Some(Command::Trial(t)) => t.common.json,
-        Some(Command::Compare(c)) => c.json,
+        Some(Command::Compare(c)) => c.common.json,
         _ => false,
     };
     if json {

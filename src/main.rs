@@ -5,6 +5,7 @@ mod args;
 mod cli;
 mod live;
 mod replay;
+mod report;
 mod serve;
 
 use std::process::ExitCode;

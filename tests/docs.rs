@@ -87,6 +87,7 @@ fn api_md_has_every_route_frame_error_code_and_metric() {
         "api/run.rs",
         "api/status.rs",
         "api/trials.rs",
+        "api/plots.rs",
         "catalog.rs",
         "faults.rs",
         "error.rs",

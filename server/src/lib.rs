@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod net;
 pub mod openapi;
 pub mod report;
+pub mod report_html;
 pub mod security;
 pub mod series;
 pub mod state;

@@ -195,99 +195,153 @@ fn source_title(src: Source) -> &'static str {
     }
 }
 
-/// The paper-style tables; `compare` adds the improvement over single-loop.
-pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bool) -> String {
-    let mut o = String::new();
-    let _ = writeln!(
-        o,
-        "rig {} | trajectory {} | {} runs per strategy, averaged | seed {} | {} Hz",
-        exp.kind.name(),
-        exp.plan.traj.name,
-        exp.repeats,
-        exp.seed,
-        exp.rate_hz
-    );
-    let _ = writeln!(
-        o,
-        "[in brackets: the paper's value; MaPaMan-I paper Tables III-V, 3-RRR paper Table 1]"
-    );
+/// One error source's table: what the source is, its channels, and a row per strategy (then,
+/// in a comparison, a row per strategy of its improvement over single-loop). Each cell is the
+/// text both the terminal tables and the HTML report show: ours, and the paper's value in
+/// brackets where the paper has one.
+pub struct SourceTable {
+    /// What the source is (`computed: FK of the rocker + strut encoders`).
+    pub title: &'static str,
+    /// Channel names with their unit (`roll_deg`).
+    pub channels: Vec<&'static str>,
+    /// The rows.
+    pub rows: Vec<TableRow>,
+}
+
+/// A row of a [`SourceTable`].
+pub struct TableRow {
+    /// `dual`, or `dual %` for an improvement.
+    pub label: String,
+    /// Max error per channel.
+    pub max: Vec<String>,
+    /// RMS error per channel.
+    pub rms: Vec<String>,
+}
+
+/// The tables of every source some run measured (the true pose of a real rig is left out);
+/// `compare` adds the improvement rows.
+pub fn source_tables(
+    exp: &Experiment,
+    results: &[(Strategy, TrialResult)],
+    compare: bool,
+) -> Vec<SourceTable> {
     let base = results
         .iter()
         .find(|(s, _)| *s == Strategy::Single)
         .map(|(_, r)| r.metrics.clone());
+    let mut out = Vec::new();
     for (src, chans) in sources(exp.kind) {
-        // A source no run measured (the true pose of a real rig) is left out.
         if !results
             .iter()
             .any(|(_, r)| r.metrics.sources.iter().any(|(s, _)| s == src))
         {
             continue;
         }
-        let _ = writeln!(o, "\n{}", source_title(*src));
-        let mut head = format!("{:<14}", "max error");
-        for c in chans.iter() {
-            let _ = write!(head, " {:>16}", c.name);
-        }
-        let _ = write!(head, "   |{:<10}", " RMS error");
-        for c in chans.iter() {
-            let _ = write!(head, " {:>16}", c.name);
-        }
-        let _ = writeln!(o, "{head}");
+        let mut rows = Vec::new();
         for (s, r) in results {
-            let mut row = format!("{:<14}", s.name());
-            for pass in 0..2 {
-                if pass == 1 {
-                    let _ = write!(row, "   |{:<10}", "");
-                }
-                for c in chans.iter() {
-                    let st = r.metrics.get(*src, c.name).unwrap_or_default();
-                    let v = c.unit.from_si(if pass == 0 { st.max } else { st.rms });
-                    let cell = match paper(exp, *s, *src, c.name) {
-                        Some((pm, pr)) => {
-                            format!("{v:.2} [{:.2}]", if pass == 0 { pm } else { pr })
+            let cells = |max: bool| -> Vec<String> {
+                chans
+                    .iter()
+                    .map(|c| {
+                        let st = r.metrics.get(*src, c.name).unwrap_or_default();
+                        let v = c.unit.from_si(if max { st.max } else { st.rms });
+                        match paper(exp, *s, *src, c.name) {
+                            Some((pm, pr)) => format!("{v:.2} [{:.2}]", if max { pm } else { pr }),
+                            None => format!("{v:.3}"),
                         }
-                        None => format!("{v:.3}"),
-                    };
-                    let _ = write!(row, " {cell:>16}");
-                }
-            }
-            let _ = writeln!(o, "{row}");
+                    })
+                    .collect()
+            };
+            rows.push(TableRow {
+                label: s.name().to_string(),
+                max: cells(true),
+                rms: cells(false),
+            });
         }
         if let (true, Some(b)) = (compare, &base) {
             for (s, r) in results.iter().filter(|(s, _)| *s != Strategy::Single) {
-                let mut row = format!("{:<14}", format!("{} %", s.name()));
-                for pass in 0..2 {
-                    if pass == 1 {
-                        let _ = write!(row, "   |{:<10}", "");
-                    }
-                    for c in chans.iter() {
-                        let st = r.metrics.get(*src, c.name).unwrap_or_default();
-                        let bs = b.get(*src, c.name).unwrap_or_default();
-                        let v = if pass == 0 {
-                            improvement(bs.max, st.max)
-                        } else {
-                            improvement(bs.rms, st.rms)
-                        };
-                        let paper_pct = match (
-                            paper(exp, Strategy::Single, *src, c.name),
-                            paper(exp, *s, *src, c.name),
-                        ) {
-                            (Some(pb), Some(ps)) => Some(if pass == 0 {
-                                improvement(pb.0, ps.0)
-                            } else {
-                                improvement(pb.1, ps.1)
-                            }),
-                            _ => None,
-                        };
-                        let cell = match paper_pct {
-                            Some(p) => format!("{v:+.0}% [{p:+.0}%]"),
-                            None => format!("{v:+.0}%"),
-                        };
-                        let _ = write!(row, " {cell:>16}");
-                    }
-                }
-                let _ = writeln!(o, "{row}");
+                let cells = |max: bool| -> Vec<String> {
+                    chans
+                        .iter()
+                        .map(|c| {
+                            let pick =
+                                |st: controller::trial::Stat| if max { st.max } else { st.rms };
+                            let st = r.metrics.get(*src, c.name).unwrap_or_default();
+                            let bs = b.get(*src, c.name).unwrap_or_default();
+                            let v = improvement(pick(bs), pick(st));
+                            let paper_pct = match (
+                                paper(exp, Strategy::Single, *src, c.name),
+                                paper(exp, *s, *src, c.name),
+                            ) {
+                                (Some(pb), Some(ps)) if max => Some(improvement(pb.0, ps.0)),
+                                (Some(pb), Some(ps)) => Some(improvement(pb.1, ps.1)),
+                                _ => None,
+                            };
+                            match paper_pct {
+                                Some(p) => format!("{v:+.0}% [{p:+.0}%]"),
+                                None => format!("{v:+.0}%"),
+                            }
+                        })
+                        .collect()
+                };
+                rows.push(TableRow {
+                    label: format!("{} %", s.name()),
+                    max: cells(true),
+                    rms: cells(false),
+                });
             }
+        }
+        out.push(SourceTable {
+            title: source_title(*src),
+            channels: chans.iter().map(|c| c.name).collect(),
+            rows,
+        });
+    }
+    out
+}
+
+/// The experiment in one line: rig, trajectory, runs, seed, rate.
+pub fn heading(exp: &Experiment) -> String {
+    format!(
+        "rig {} | trajectory {} | {} runs per strategy, averaged | seed {} | {} Hz",
+        exp.kind.name(),
+        exp.plan.traj.name,
+        exp.repeats,
+        exp.seed,
+        exp.rate_hz
+    )
+}
+
+/// What the brackets hold.
+pub const PAPER_NOTE: &str =
+    "[in brackets: the paper's value; MaPaMan-I paper Tables III-V, 3-RRR paper Table 1]";
+
+/// The paper-style tables; `compare` adds the improvement over single-loop.
+pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bool) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "{}", heading(exp));
+    let _ = writeln!(o, "{PAPER_NOTE}");
+    for t in source_tables(exp, results, compare) {
+        let _ = writeln!(o, "\n{}", t.title);
+        let mut head = format!("{:<14}", "max error");
+        for c in &t.channels {
+            let _ = write!(head, " {c:>16}");
+        }
+        let _ = write!(head, "   |{:<10}", " RMS error");
+        for c in &t.channels {
+            let _ = write!(head, " {c:>16}");
+        }
+        let _ = writeln!(o, "{head}");
+        for row in &t.rows {
+            let mut line = format!("{:<14}", row.label);
+            for cell in &row.max {
+                let _ = write!(line, " {cell:>16}");
+            }
+            let _ = write!(line, "   |{:<10}", "");
+            for cell in &row.rms {
+                let _ = write!(line, " {cell:>16}");
+            }
+            let _ = writeln!(o, "{line}");
         }
     }
     let _ = writeln!(o);

@@ -2,6 +2,8 @@
 //! a small blocking HTTP/1.1 client (the server is real; the client needs no more than this).
 #![allow(dead_code)]
 
+pub mod figures;
+
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;

@@ -150,9 +150,7 @@ impl Figure {
     pub fn all(rig: RigKind) -> Vec<Figure> {
         axes(rig)
             .iter()
-            .flat_map(|&axis| {
-                [Kind::Tracking, Kind::Error].map(|kind| Figure { kind, axis })
-            })
+            .flat_map(|&axis| [Kind::Tracking, Kind::Error].map(|kind| Figure { kind, axis }))
             .collect()
     }
 
@@ -255,11 +253,17 @@ fn over_time(t_s: &[f64], v: Vec<f32>) -> Vec<(f64, f64)> {
         cols: vec![v],
     }
     .decimate(MAX_POINTS);
-    finite(one.t_s.iter().copied().zip(one.cols[0].iter().map(|v| f64::from(*v))))
+    finite(
+        one.t_s
+            .iter()
+            .copied()
+            .zip(one.cols[0].iter().map(|v| f64::from(*v))),
+    )
 }
 
 fn finite(pts: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
-    pts.filter(|(x, y)| x.is_finite() && y.is_finite()).collect()
+    pts.filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect()
 }
 
 /// `(x, y)` pairs thinned by a stride to at most [`MAX_PATH_POINTS`].
@@ -285,7 +289,10 @@ pub fn svg(fig: Figure, title: &str, traces: &[Trace<'_>]) -> Result<String, Fig
         // The desired motion is the trial's plan, the same for every strategy.
         let s = first.series;
         let pts = if is_path {
-            let (x, y) = (col(s, ax.desired[0], first.strategy)?, col(s, ax.desired[1], first.strategy)?);
+            let (x, y) = (
+                col(s, ax.desired[0], first.strategy)?,
+                col(s, ax.desired[1], first.strategy)?,
+            );
             path(x, y)
         } else {
             over_time(&s.t_s, col(s, ax.desired[0], first.strategy)?.to_vec())
@@ -343,17 +350,38 @@ pub fn svg(fig: Figure, title: &str, traces: &[Trace<'_>]) -> Result<String, Fig
     let unit = ax.unit;
     let (size, xlabel, ylabel) = match (fig.kind, is_path) {
         (Kind::Tracking, true) => ((640, 600), format!("x ({unit})"), format!("y ({unit})")),
-        (Kind::Error, true) => ((800, 420), "time (s)".into(), format!("path error ({unit})")),
-        (Kind::Tracking, false) => ((800, 420), "time (s)".into(), format!("{} ({unit})", ax.name)),
-        (Kind::Error, false) => ((800, 420), "time (s)".into(), format!("{} error ({unit})", ax.name)),
+        (Kind::Error, true) => (
+            (800, 420),
+            "time (s)".into(),
+            format!("path error ({unit})"),
+        ),
+        (Kind::Tracking, false) => (
+            (800, 420),
+            "time (s)".into(),
+            format!("{} ({unit})", ax.name),
+        ),
+        (Kind::Error, false) => (
+            (800, 420),
+            "time (s)".into(),
+            format!("{} error ({unit})", ax.name),
+        ),
     };
-    draw(size, title, &xlabel, &ylabel, &lines, is_path && fig.kind == Kind::Tracking)
-        .map_err(FigureError::Draw)
+    draw(
+        size,
+        title,
+        &xlabel,
+        &ylabel,
+        &lines,
+        is_path && fig.kind == Kind::Tracking,
+    )
+    .map_err(FigureError::Draw)
 }
 
 /// The smallest and largest of some values, padded by 5 % (a flat line gets ±0.5).
 fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
@@ -398,7 +426,11 @@ fn draw(
     let mut y = span(all().map(|p| p.1));
     if !equal {
         // Time runs exactly over the samples.
-        x = all().map(|p| p.0).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| (a.min(t), b.max(t)));
+        x = all()
+            .map(|p| p.0)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+                (a.min(t), b.max(t))
+            });
         if x.1 <= x.0 {
             x.1 = x.0 + 1.0;
         }
@@ -484,7 +516,12 @@ mod tests {
         assert_eq!((f.kind, f.axis.name), (Kind::Tracking, "roll"));
         let f = Figure::parse(RigKind::Rrr3, Some("error"), Some("y")).unwrap();
         assert_eq!((f.kind, f.axis.name), (Kind::Error, "y"));
-        assert_eq!(Figure::parse(RigKind::Mapaman, Some("bode"), None).unwrap_err().0, "invalid_kind");
+        assert_eq!(
+            Figure::parse(RigKind::Mapaman, Some("bode"), None)
+                .unwrap_err()
+                .0,
+            "invalid_kind"
+        );
         let (code, msg) = Figure::parse(RigKind::Mapaman, None, Some("path")).unwrap_err();
         assert_eq!(code, "invalid_axis");
         assert!(msg.contains("roll, pitch, heave"), "{msg}");
@@ -495,15 +532,25 @@ mod tests {
     fn the_same_series_give_the_same_bytes_and_long_ones_are_decimated() {
         let (a, b) = (series(20_000, 0.05), series(20_000, 0.1));
         let traces = [
-            Trace { strategy: "single", series: &a },
-            Trace { strategy: "dual", series: &b },
+            Trace {
+                strategy: "single",
+                series: &a,
+            },
+            Trace {
+                strategy: "dual",
+                series: &b,
+            },
         ];
         let fig = Figure::parse(RigKind::Mapaman, Some("error"), None).unwrap();
         let one = svg(fig, "t", &traces).unwrap();
         assert_eq!(one, svg(fig, "t", &traces).unwrap());
         assert!(one.len() < 60_000, "{} bytes", one.len());
         for s in ["single", "dual"] {
-            assert_eq!(one.matches(&format!("class=\"trace strategy-{s}\"")).count(), 1);
+            assert_eq!(
+                one.matches(&format!("class=\"trace strategy-{s}\""))
+                    .count(),
+                1
+            );
         }
     }
 
@@ -511,7 +558,14 @@ mod tests {
     fn nothing_to_draw_is_an_error() {
         let empty = Series::new(RigKind::Mapaman);
         let fig = Figure::parse(RigKind::Mapaman, None, None).unwrap();
-        let e = svg(fig, "t", &[Trace { strategy: "dual", series: &empty }]);
+        let e = svg(
+            fig,
+            "t",
+            &[Trace {
+                strategy: "dual",
+                series: &empty,
+            }],
+        );
         assert!(matches!(e, Err(FigureError::NoSamples(_))), "{e:?}");
         assert!(matches!(svg(fig, "t", &[]), Err(FigureError::NoSamples(_))));
     }

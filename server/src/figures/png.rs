@@ -83,7 +83,9 @@ mod tests {
     fn without_fonts_there_is_no_png() {
         let e = render(SVG, Arc::new(fontdb::Database::new()));
         assert_eq!(e, Err(FigureError::NoFont));
-        assert!(FigureError::NoFont.to_string().contains("fonts-dejavu-core"));
+        assert!(FigureError::NoFont
+            .to_string()
+            .contains("fonts-dejavu-core"));
     }
 
     #[test]
@@ -97,6 +99,11 @@ mod tests {
             system_fonts(),
         )
         .unwrap();
-        assert!(png.len() > blank.len() + 100, "{} vs {}", png.len(), blank.len());
+        assert!(
+            png.len() > blank.len() + 100,
+            "{} vs {}",
+            png.len(),
+            blank.len()
+        );
     }
 }

@@ -9,11 +9,9 @@
 //! measured with a fixed width per character, never with the machine's fonts, so the layout,
 //! and thus the file, is the same wherever it is drawn.
 
-use plotters_backend::{DrawingBackend, DrawingErrorKind};
 use plotters_backend::text_anchor::{HPos, VPos};
-use plotters_backend::{
-    BackendColor, BackendCoord, BackendStyle, BackendTextStyle, FontTransform,
-};
+use plotters_backend::{BackendColor, BackendCoord, BackendStyle, BackendTextStyle, FontTransform};
+use plotters_backend::{DrawingBackend, DrawingErrorKind};
 use std::cell::RefCell;
 use std::convert::Infallible;
 use std::fmt::Write as _;
@@ -190,7 +188,11 @@ impl DrawingBackend for SvgBackend {
             if fill {
                 attrs += &paint("fill", s.color());
             } else {
-                let _ = write!(attrs, " fill=\"none\" stroke-width=\"{}\"", s.stroke_width());
+                let _ = write!(
+                    attrs,
+                    " fill=\"none\" stroke-width=\"{}\"",
+                    s.stroke_width()
+                );
                 attrs += &paint("stroke", s.color());
             }
             self.element("rect", &attrs, None);
@@ -313,7 +315,8 @@ mod tests {
         b.present().unwrap();
         let text = doc.borrow().text.clone();
         assert!(
-            text.contains("class=\"trace strategy-dual\"") && text.contains("points=\"1,1 2,3 1,1\""),
+            text.contains("class=\"trace strategy-dual\"")
+                && text.contains("points=\"1,1 2,3 1,1\""),
             "{text}"
         );
         assert_eq!(escape("a<b & \"c\">"), "a&lt;b &amp; &quot;c&quot;&gt;");
