@@ -81,6 +81,8 @@ pub fn app(state: AppState) -> Router {
             "/api/runs/{run_id}/recording",
             axum::routing::delete(api::delete_recording),
         )
+        .route("/api/trials/{id}/plot.svg", get(api::plot_svg))
+        .route("/api/trials/{id}/plot.png", get(api::plot_png))
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(crate::metrics::metrics))

@@ -46,6 +46,8 @@ use utoipa::OpenApi;
         api::list_recordings,
         api::run_recording,
         api::delete_recording,
+        api::plot_svg,
+        api::plot_png,
         crate::app::openapi_json
     ),
     components(schemas(

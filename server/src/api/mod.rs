@@ -9,12 +9,14 @@ pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
 pub mod gains;
 pub mod recordings;
+pub mod plots;
 pub mod run;
 pub mod samples;
 pub mod status;
 pub mod trials;
 pub use gains::*;
 pub use recordings::*;
+pub use plots::*;
 pub use run::*;
 pub use samples::*;
 pub use status::*;
