@@ -42,6 +42,39 @@ pub enum Command {
     Run(RunArgs),
     /// Serve the simulated plant behind the rig wire protocol (UDP), in real time.
     Emulate(EmulateArgs),
+    /// Fit plant parameters to a metrics table (the papers' or a `compare --json` document).
+    Identify(IdentifyArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct IdentifyArgs {
+    /// Rig: `mapaman` or `rrr3`.
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// Plant parameters to fit, comma-separated [default: those of the `paper` preset].
+    #[arg(long, value_delimiter = ',', value_name = "P1,P2,...")]
+    pub fit: Vec<String>,
+    /// `paper` (the papers' tables) or a `compare --json` document (FILE.json).
+    #[arg(long, default_value = "paper", value_name = "paper|FILE.json")]
+    pub target: String,
+    /// Strategies whose values are fitted, comma-separated; the others are predicted.
+    #[arg(long, value_delimiter = ',', default_value = "single")]
+    pub strategies: Vec<String>,
+    /// The plant the fit starts from and sets its parameters on [default: ideal].
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Plant override on the base plant, KEY=VALUE (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Runs per strategy and candidate.
+    #[arg(long, default_value_t = controller::presets::PAPER_REPEATS)]
+    pub repeats: u32,
+    /// Base seed of the runs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Nelder–Mead iterations (1 to 1000).
+    #[arg(long, default_value_t = controller::presets::PAPER_ITERATIONS)]
+    pub iterations: u64,
 }
 
 #[derive(Args, Debug, Default, serde::Deserialize)]
@@ -131,6 +164,10 @@ pub struct RunArgs {
     /// Seed of the simulated plant's sensors.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Plant preset: `paper` (calibrated, the default) or `ideal` (the first release's
+    /// plant); `--set` applies on top.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Plant or gain override, KEY=VALUE (repeatable), as for `trial`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -156,6 +193,10 @@ pub struct EmulateArgs {
     /// Seed of the simulated sensors.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Plant preset: `paper` (calibrated, the default) or `ideal` (the first release's
+    /// plant); `--set` applies on top.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Plant override, KEY=VALUE (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -185,6 +226,10 @@ pub struct CommonArgs {
     /// Control-loop rate, Hz.
     #[arg(long = "rate-hz", default_value_t = 1000.0)]
     pub rate_hz: f64,
+    /// Plant preset: `paper` (calibrated, the default) or `ideal` (the first release's
+    /// plant); `--set` applies on top.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Plant or gain override, KEY=VALUE (repeatable): a plant parameter (`backlash_deg=1.2`)
     /// or a gain as STRATEGY.NAME (`dual.kpo=0.8`; on `trial`, a bare gain NAME too).
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -209,7 +254,7 @@ pub struct TrialArgs {
     /// `http://` URL. Rig, trajectory, strategies, repeats, seed, rate, gains and overrides come
     /// from the trial; the metrics are reproduced bit for bit on the simulated plant.
     #[arg(long = "from-trial", value_name = "FILE|URL",
-          conflicts_with_all = ["rig", "trajectory", "repeats", "seed", "rate_hz", "set", "strategy", "unpaired"])]
+          conflicts_with_all = ["rig", "trajectory", "repeats", "seed", "rate_hz", "set", "strategy", "unpaired", "preset"])]
     pub from_trial: Option<String>,
 }
 
@@ -268,8 +313,9 @@ pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, 
         overrides: &overrides,
         base_gains: None,
         paired: !a.unpaired,
+        preset: a.preset.as_deref(),
     })
-    .map_err(|e| usage(format!("--set/--trajectory: {e}")))
+    .map_err(|e| usage(format!("--preset/--set/--trajectory: {e}")))
 }
 
 /// The experiment of one live run from `run`'s options.
@@ -283,6 +329,7 @@ pub fn run_experiment(r: &RunArgs) -> Result<Experiment, CliError> {
         set: r.set.clone(),
         json: r.json,
         unpaired: false,
+        preset: r.preset.clone(),
     };
     experiment(&common, Some(&r.strategy))
 }

@@ -30,6 +30,7 @@ pub fn main() -> Result<ExitCode, CliError> {
         Some(Command::Compare(c)) => (experiment(c, None)?, true),
         Some(Command::Run(r)) => return crate::live::run(r),
         Some(Command::Emulate(e)) => return crate::live::emulate(e),
+        Some(Command::Identify(a)) => return crate::identify::run(a),
     };
     let results = exp.run(workers(), |_, _| {}).map_err(CliError::Failed)?;
     let json = match &cli.command {

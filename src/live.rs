@@ -185,7 +185,13 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
     if !(a.rate_hz.is_finite() && (100.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(usage("--rate-hz must be between 100 and 10000"));
     }
-    let mut params = PlantParams::for_rig(kind);
+    let mut params = controller::presets::preset(
+        a.preset
+            .as_deref()
+            .unwrap_or(controller::presets::DEFAULT_PRESET),
+    )
+    .map_err(|e| usage(format!("--preset: {e}")))?
+    .params(kind);
     for kv in &a.set {
         let (k, v) = parse_set(kv)?;
         params.set(k, v).map_err(usage)?;

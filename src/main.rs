@@ -3,6 +3,7 @@
 
 mod args;
 mod cli;
+mod identify;
 mod live;
 mod replay;
 mod serve;

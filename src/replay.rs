@@ -103,6 +103,8 @@ fn from_request(req: &Value) -> Result<Experiment, String> {
         overrides: &overrides,
         base_gains: Some(gains),
         paired: req.get("paired").and_then(Value::as_bool).unwrap_or(true),
+        // Trials stored before presets existed ran on the first release's plant.
+        preset: Some(req.get("preset").and_then(Value::as_str).unwrap_or("ideal")),
     })
 }
 

@@ -37,6 +37,8 @@ pub struct ExperimentInput<'a> {
     pub base_gains: Option<crate::strategy::GainSet>,
     /// Whether every strategy sees the same sensor draws (the same run seeds).
     pub paired: bool,
+    /// The plant preset the overrides apply to (`None`: [`crate::presets::DEFAULT_PRESET`]).
+    pub preset: Option<&'a str>,
 }
 
 /// A validated experiment.
@@ -50,7 +52,9 @@ pub struct Experiment {
     pub plan: Plan,
     /// The strategies to run, with their gains.
     pub strategies: Vec<(Strategy, Gains)>,
-    /// Plant parameters.
+    /// The plant preset, by name.
+    pub preset: &'static str,
+    /// Plant parameters: the preset's, overrides applied.
     pub params: PlantParams,
     /// Runs per strategy.
     pub repeats: u32,
@@ -116,8 +120,10 @@ impl Experiment {
         if !(input.rate_hz.is_finite() && (100.0..=10_000.0).contains(&input.rate_hz)) {
             return Err("the control rate must be between 100 and 10000 Hz".into());
         }
+        let preset =
+            crate::presets::preset(input.preset.unwrap_or(crate::presets::DEFAULT_PRESET))?;
         let plan = plan(kind, &input.traj)?;
-        let mut params = PlantParams::for_rig(kind);
+        let mut params = preset.params(kind);
         let mut gains: Vec<(Strategy, Gains)> = strategies
             .iter()
             .map(|&s| {
@@ -156,6 +162,7 @@ impl Experiment {
             spec: input.spec,
             plan,
             strategies: gains,
+            preset: preset.name,
             params,
             repeats: input.repeats,
             seed: input.seed,

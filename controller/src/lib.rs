@@ -7,12 +7,15 @@
 #![warn(missing_docs)]
 
 pub mod experiment;
+pub mod identify;
 pub mod limits;
 pub mod live;
 pub mod mapaman;
 pub mod math;
 pub mod params;
 pub mod plant;
+pub mod presets;
+pub mod reference;
 pub mod rig;
 pub mod rrr3;
 pub mod sensors;

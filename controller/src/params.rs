@@ -60,8 +60,15 @@ pub struct LinkParams {
     pub j_l: f64,
     /// Link viscous friction, N·m·s/rad (1e-3).
     pub b_l: f64,
-    /// Link Coulomb friction, N·m (MaPaMan 0.03, 3-RRR 0.02).
+    /// Link Coulomb friction, N·m (MaPaMan 0.03, 3-RRR 0.02: the first release's guess; the
+    /// `paper` preset fits it, see `presets`).
     pub tau_cl: f64,
+    /// Link Stribeck friction: the static friction's excess over `tau_cl`, N·m (0: none). The
+    /// friction level is τ_c + τ_s / (1 + (q̇/v_s)²), a rational Stribeck curve (one division
+    /// per step instead of an exponential; the same breakaway and the same fall to τ_c).
+    pub tau_sl: f64,
+    /// Stribeck velocity v_s, rad/s (0.02 rad/s ≈ 1.1°/s: typical for lubricated bearings).
+    pub w_s: f64,
     /// Platform mass, kg (MaPaMan 2.0, 3-RRR 0.3).
     pub m_p: f64,
     /// Platform inertia about its first task rotation axis (roll), kg·m² (0.015).
@@ -103,6 +110,17 @@ pub struct SensorParams {
     pub tablet_noise: f64,
     /// Tablet sample rate, Hz (100; assumed).
     pub tablet_rate: f64,
+    /// Rocker encoder zero errors per joint, rad (0: perfect homing). MaPaMan-I only.
+    pub rocker_zero: [f64; 3],
+    /// Joint zero errors per joint (the motor encoder's homing offset, at the link), rad.
+    /// 3-RRR only.
+    pub joint_zero: [f64; 3],
+    /// Tablet registration: rotation of the tablet's frame against the task frame, rad (0).
+    pub tablet_rot: f64,
+    /// Tablet registration: scale of the tablet's readings (1).
+    pub tablet_scale: f64,
+    /// Tablet registration: offset of the tablet's origin, m (0, 0).
+    pub tablet_offset: [f64; 2],
 }
 
 impl Default for SensorParams {
@@ -121,6 +139,11 @@ impl Default for SensorParams {
             tablet_res: 0.025e-3,
             tablet_noise: 0.05e-3,
             tablet_rate: 100.0,
+            rocker_zero: [0.0; 3],
+            joint_zero: [0.0; 3],
+            tablet_rot: 0.0,
+            tablet_scale: 1.0,
+            tablet_offset: [0.0; 2],
         }
     }
 }
@@ -141,6 +164,8 @@ pub struct MechParams {
 /// Everything the simulated plant needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantParams {
+    /// The rig these parameters describe (some parameters exist on one rig only).
+    pub kind: RigKind,
     /// Drives (the same model on every joint).
     pub drive: DriveParams,
     /// Link side and payload.
@@ -154,13 +179,21 @@ pub struct PlantParams {
 }
 
 impl PlantParams {
-    /// Defaults for a rig.
+    /// The default plant of a rig: the default preset ([`crate::presets::DEFAULT_PRESET`]).
     pub fn for_rig(kind: RigKind) -> PlantParams {
+        crate::presets::default_params(kind)
+    }
+
+    /// The first release's plant of a rig: every calibration parameter neutral (the `ideal`
+    /// preset).
+    pub fn ideal(kind: RigKind) -> PlantParams {
         let link = match kind {
             RigKind::Mapaman => LinkParams {
                 j_l: 5e-3,
                 b_l: 1e-3,
                 tau_cl: 0.03,
+                tau_sl: 0.0,
+                w_s: 0.02,
                 m_p: 2.0,
                 i_xx: 0.015,
                 i_yy: 0.015,
@@ -171,6 +204,8 @@ impl PlantParams {
                 j_l: 3e-3,
                 b_l: 1e-3,
                 tau_cl: 0.02,
+                tau_sl: 0.0,
+                w_s: 0.02,
                 m_p: 0.3,
                 i_xx: 0.0,
                 i_yy: 1.6e-3,
@@ -179,6 +214,7 @@ impl PlantParams {
             },
         };
         PlantParams {
+            kind,
             drive: DriveParams::default(),
             link,
             sensors: SensorParams::default(),
@@ -208,6 +244,24 @@ pub struct ParamDef {
     pub get: fn(&PlantParams) -> f64,
     /// Writes a value given in the edge unit.
     pub set: fn(&mut PlantParams, f64),
+    /// The one rig it exists on (`None`: both).
+    pub only: Option<RigKind>,
+}
+
+/// A per-joint zero error in degrees: `sensors.FIELD[K]`, on one rig.
+macro_rules! zero_error {
+    ($name:literal, $doc:literal, $field:ident, $k:literal, $rig:expr) => {
+        ParamDef {
+            name: $name,
+            unit: "deg",
+            doc: $doc,
+            min: -3.0,
+            max: 3.0,
+            get: |p| p.sensors.$field[$k].to_degrees(),
+            set: |p, v| p.sensors.$field[$k] = v.to_radians(),
+            only: Some($rig),
+        }
+    };
 }
 
 /// Every plant parameter that can be overridden by name.
@@ -220,6 +274,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 10.0,
         get: |p| p.drive.backlash.to_degrees(),
         set: |p, v| p.drive.backlash = v.to_radians(),
+        only: None,
     },
     ParamDef {
         name: "gear_ratio",
@@ -229,6 +284,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 500.0,
         get: |p| p.drive.n,
         set: |p, v| p.drive.n = v,
+        only: None,
     },
     ParamDef {
         name: "gear_efficiency",
@@ -238,6 +294,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 1.0,
         get: |p| p.drive.eta,
         set: |p, v| p.drive.eta = v,
+        only: None,
     },
     ParamDef {
         name: "gear_stiffness_nm_per_rad",
@@ -247,6 +304,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 20_000.0,
         get: |p| p.drive.k_g,
         set: |p, v| p.drive.k_g = v,
+        only: None,
     },
     ParamDef {
         name: "v_max",
@@ -256,6 +314,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 48.0,
         get: |p| p.drive.v_max,
         set: |p, v| p.drive.v_max = v,
+        only: None,
     },
     ParamDef {
         name: "link_inertia_kgm2",
@@ -265,6 +324,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 1.0,
         get: |p| p.link.j_l,
         set: |p, v| p.link.j_l = v,
+        only: None,
     },
     ParamDef {
         name: "link_coulomb_nm",
@@ -274,6 +334,27 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 2.0,
         get: |p| p.link.tau_cl,
         set: |p, v| p.link.tau_cl = v,
+        only: None,
+    },
+    ParamDef {
+        name: "link_stribeck_nm",
+        unit: "N·m",
+        doc: "link Stribeck friction: static friction's excess over the Coulomb level",
+        min: 0.0,
+        max: 2.0,
+        get: |p| p.link.tau_sl,
+        set: |p, v| p.link.tau_sl = v,
+        only: None,
+    },
+    ParamDef {
+        name: "stribeck_vel_deg_s",
+        unit: "deg/s",
+        doc: "Stribeck velocity: the rate at which friction has fallen halfway to Coulomb",
+        min: 0.01,
+        max: 100.0,
+        get: |p| p.link.w_s.to_degrees(),
+        set: |p, v| p.link.w_s = v.to_radians(),
+        only: None,
     },
     ParamDef {
         name: "payload_kg",
@@ -283,6 +364,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 20.0,
         get: |p| p.link.m_p,
         set: |p, v| p.link.m_p = v,
+        only: None,
     },
     ParamDef {
         name: "gravity_m_s2",
@@ -292,6 +374,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 20.0,
         get: |p| p.link.g,
         set: |p, v| p.link.g = v,
+        only: None,
     },
     ParamDef {
         name: "motor_counts",
@@ -301,6 +384,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 1e7,
         get: |p| p.sensors.motor_counts,
         set: |p, v| p.sensors.motor_counts = v,
+        only: None,
     },
     ParamDef {
         name: "motor_encoder_on_output",
@@ -310,6 +394,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 1.0,
         get: |p| f64::from(u8::from(p.sensors.motor_on_output)),
         set: |p, v| p.sensors.motor_on_output = v >= 0.5,
+        only: None,
     },
     ParamDef {
         name: "link_encoder_res_deg",
@@ -319,6 +404,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 5.0,
         get: |p| p.sensors.link_res.to_degrees(),
         set: |p, v| p.sensors.link_res = v.to_radians(),
+        only: None,
     },
     ParamDef {
         name: "imu_noise_deg",
@@ -328,6 +414,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 5.0,
         get: |p| p.sensors.imu_noise.to_degrees(),
         set: |p, v| p.sensors.imu_noise = v.to_radians(),
+        only: None,
     },
     ParamDef {
         name: "imu_bias_deg",
@@ -337,6 +424,109 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 5.0,
         get: |p| p.sensors.imu_bias_sd.to_degrees(),
         set: |p, v| p.sensors.imu_bias_sd = v.to_radians(),
+        only: None,
+    },
+    ParamDef {
+        name: "imu_lag_s",
+        unit: "s",
+        doc: "IMU first-order lag (time constant of its attitude filter)",
+        min: 0.0,
+        max: 1.0,
+        get: |p| p.sensors.imu_lag,
+        set: |p, v| p.sensors.imu_lag = v,
+        only: Some(RigKind::Mapaman),
+    },
+    ParamDef {
+        name: "imu_random_walk_deg_sqrt_s",
+        unit: "deg/√s",
+        doc: "IMU bias random walk",
+        min: 0.0,
+        max: 1.0,
+        get: |p| p.sensors.imu_walk.to_degrees(),
+        set: |p, v| p.sensors.imu_walk = v.to_radians(),
+        only: Some(RigKind::Mapaman),
+    },
+    zero_error!(
+        "rocker_zero_deg_1",
+        "rocker encoder 1 zero error (homing)",
+        rocker_zero,
+        0,
+        RigKind::Mapaman
+    ),
+    zero_error!(
+        "rocker_zero_deg_2",
+        "rocker encoder 2 zero error (homing)",
+        rocker_zero,
+        1,
+        RigKind::Mapaman
+    ),
+    zero_error!(
+        "rocker_zero_deg_3",
+        "rocker encoder 3 zero error (homing)",
+        rocker_zero,
+        2,
+        RigKind::Mapaman
+    ),
+    zero_error!(
+        "joint_zero_deg_1",
+        "joint 1 zero error (motor encoder homing)",
+        joint_zero,
+        0,
+        RigKind::Rrr3
+    ),
+    zero_error!(
+        "joint_zero_deg_2",
+        "joint 2 zero error (motor encoder homing)",
+        joint_zero,
+        1,
+        RigKind::Rrr3
+    ),
+    zero_error!(
+        "joint_zero_deg_3",
+        "joint 3 zero error (motor encoder homing)",
+        joint_zero,
+        2,
+        RigKind::Rrr3
+    ),
+    ParamDef {
+        name: "tablet_rotation_deg",
+        unit: "deg",
+        doc: "tablet registration: rotation of the tablet's frame",
+        min: -10.0,
+        max: 10.0,
+        get: |p| p.sensors.tablet_rot.to_degrees(),
+        set: |p, v| p.sensors.tablet_rot = v.to_radians(),
+        only: Some(RigKind::Rrr3),
+    },
+    ParamDef {
+        name: "tablet_scale",
+        unit: "1",
+        doc: "tablet registration: scale of its readings",
+        min: 0.8,
+        max: 1.2,
+        get: |p| p.sensors.tablet_scale,
+        set: |p, v| p.sensors.tablet_scale = v,
+        only: Some(RigKind::Rrr3),
+    },
+    ParamDef {
+        name: "tablet_offset_x_mm",
+        unit: "mm",
+        doc: "tablet registration: x offset of its origin",
+        min: -20.0,
+        max: 20.0,
+        get: |p| p.sensors.tablet_offset[0] * 1e3,
+        set: |p, v| p.sensors.tablet_offset[0] = v * 1e-3,
+        only: Some(RigKind::Rrr3),
+    },
+    ParamDef {
+        name: "tablet_offset_y_mm",
+        unit: "mm",
+        doc: "tablet registration: y offset of its origin",
+        min: -20.0,
+        max: 20.0,
+        get: |p| p.sensors.tablet_offset[1] * 1e3,
+        set: |p, v| p.sensors.tablet_offset[1] = v * 1e-3,
+        only: Some(RigKind::Rrr3),
     },
     ParamDef {
         name: "tablet_noise_mm",
@@ -346,6 +536,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 5.0,
         get: |p| p.sensors.tablet_noise * 1e3,
         set: |p, v| p.sensors.tablet_noise = v * 1e-3,
+        only: None,
     },
     ParamDef {
         name: "physics_hz",
@@ -355,6 +546,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 100_000.0,
         get: |p| p.physics_hz,
         set: |p, v| p.physics_hz = v,
+        only: None,
     },
     ParamDef {
         name: "mech_seed",
@@ -364,6 +556,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 4_294_967_295.0,
         get: |p| p.mech.seed as f64,
         set: |p, v| p.mech.seed = v as u64,
+        only: None,
     },
     ParamDef {
         name: "tol_mm",
@@ -373,6 +566,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 5.0,
         get: |p| p.mech.tol * 1e3,
         set: |p, v| p.mech.tol = v * 1e-3,
+        only: None,
     },
     ParamDef {
         name: "strut_zero_deg",
@@ -382,6 +576,7 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 5.0,
         get: |p| p.mech.strut_zero.to_degrees(),
         set: |p, v| p.mech.strut_zero = v.to_radians(),
+        only: None,
     },
 ];
 
@@ -395,6 +590,13 @@ impl PlantParams {
     /// on error.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), String> {
         let d = plant_param(name).ok_or_else(|| format!("unknown plant parameter `{name}`"))?;
+        if let Some(rig) = d.only.filter(|r| *r != self.kind) {
+            return Err(format!(
+                "`{name}` is a parameter of the {} rig, not of {}",
+                rig.name(),
+                self.kind.name()
+            ));
+        }
         check_range(name, value, d.min, d.max, d.unit)?;
         (d.set)(self, value);
         Ok(())
@@ -426,7 +628,10 @@ mod tests {
     #[test]
     fn every_parameter_round_trips_through_its_edge_unit() {
         for kind in RigKind::ALL {
-            for d in PLANT_PARAMS {
+            for d in PLANT_PARAMS
+                .iter()
+                .filter(|d| d.only.is_none_or(|r| r == kind))
+            {
                 let mut p = PlantParams::for_rig(kind);
                 let v = (d.get)(&p);
                 let target = if v + 1.0 <= d.max {
@@ -458,6 +663,34 @@ mod tests {
         assert!(p.set("backlash_deg", f64::NAN).is_err());
         assert!(p.set("backlash_deg", -1.0).is_err());
         assert!(p.set("no_such_thing", 1.0).is_err());
+        assert_eq!(p, before);
+        // A parameter of the other rig, and out-of-range or non-finite new parameters.
+        assert!(p
+            .set("tablet_scale", 1.01)
+            .unwrap_err()
+            .contains("of the rrr3 rig"));
+        for (name, bad) in [
+            ("link_stribeck_nm", f64::INFINITY),
+            ("stribeck_vel_deg_s", 0.0),
+            ("imu_lag_s", -0.1),
+            ("imu_random_walk_deg_sqrt_s", f64::NAN),
+            ("rocker_zero_deg_2", 4.0),
+        ] {
+            assert!(p.set(name, bad).is_err(), "{name} = {bad}");
+        }
+        let mut r = PlantParams::ideal(RigKind::Rrr3);
+        let r0 = r;
+        for (name, bad) in [
+            ("joint_zero_deg_1", f64::NAN),
+            ("tablet_rotation_deg", 11.0),
+            ("tablet_scale", 0.0),
+            ("tablet_offset_x_mm", -1e300),
+            ("tablet_offset_y_mm", f64::NEG_INFINITY),
+            ("rocker_zero_deg_1", 0.5),
+        ] {
+            assert!(r.set(name, bad).is_err(), "{name} = {bad}");
+        }
+        assert_eq!(r, r0);
         assert_eq!(p, before);
         p.set("backlash_deg", 1.2).unwrap();
         assert!((p.drive.backlash.to_degrees() - 1.2).abs() < 1e-12);

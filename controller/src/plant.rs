@@ -164,6 +164,19 @@ fn coulomb(w_trial: f64, dw: f64) -> f64 {
     }
 }
 
+/// The rate change that link friction takes in one step: Coulomb `dw_c` plus the Stribeck
+/// excess `dw_s` shaped by 1 / (1 + (w/v_s)²) at the rate `w` before the step. Used with
+/// [`coulomb`]'s implicit projection, stick holds against the full static level (w = 0) and a
+/// moving joint is never reversed by friction, whatever the level: the scheme stays stable.
+#[inline]
+fn friction_step(w: f64, dw_c: f64, dw_s: f64, inv_ws2: f64) -> f64 {
+    if dw_s > 0.0 {
+        dw_c + dw_s / (1.0 + w * w * inv_ws2)
+    } else {
+        dw_c
+    }
+}
+
 /// Gear torque at the output for a dead zone of total width `beta` (MODELS.md §4.1), with
 /// δ = q_m/N − q_l: zero inside the gap, a one-sided spring-damper in contact. (`Plant::step`
 /// inlines the same law with its constants hoisted; a test checks they agree.)
@@ -211,11 +224,15 @@ impl Plant {
         } else {
             2.0 * std::f64::consts::PI / s.motor_counts
         };
-        let enc_motor = [0, 1, 2].map(|_| Encoder::new(motor_res, &mut rng));
-        let enc_rocker = [0, 1, 2].map(|_| Encoder::new(s.link_res, &mut rng));
+        let mut enc_motor = [0, 1, 2].map(|_| Encoder::new(motor_res, &mut rng));
+        let mut enc_rocker = [0, 1, 2].map(|_| Encoder::new(s.link_res, &mut rng));
         let mut enc_strut = [0, 1, 2].map(|_| Encoder::new(s.link_res, &mut rng));
-        for (e, z) in enc_strut.iter_mut().zip(strut_zero) {
-            e.zero = z;
+        for k in 0..3 {
+            enc_strut[k].zero = strut_zero[k];
+            // Homing errors: the rocker's zero (MaPaMan-I) and the motor encoder's zero (a
+            // joint zero error, 3-RRR), the latter in motor-shaft units.
+            enc_rocker[k].zero = s.rocker_zero[k];
+            enc_motor[k].zero = s.joint_zero[k] * p.drive.n;
         }
         let imu_bias = [0, 1, 2]
             .map(|_| (s.imu_bias_sd * gauss(&mut rng)).clamp(-s.imu_bias_max, s.imu_bias_max));
@@ -406,6 +423,9 @@ impl Plant {
         // Constants of the step, so the inner loop multiplies instead of divides.
         let dw_m = h * d.tau_cm / d.j_m;
         let dw_l = self.mdiag.map(|m| h * lp.tau_cl / m);
+        // Stribeck excess per unit of the level's shape, and 1/v_s² (see `friction_step`).
+        let dw_s = self.mdiag.map(|m| h * lp.tau_sl / m);
+        let inv_ws2 = 1.0 / (lp.w_s * lp.w_s).max(1e-12);
         let inv_n = 1.0 / d.n;
         let inv_r = 1.0 / d.r;
         let drive_gain = 1.0 / (d.n * d.eta);
@@ -446,7 +466,7 @@ impl Plant {
             let f = tau_g - w * lp.b_l - grav;
             let wt = w + minv_h * f;
             for k in 0..3 {
-                w[k] = coulomb(wt[k], dw_l[k]);
+                w[k] = coulomb(wt[k], friction_step(w[k], dw_l[k], dw_s[k], inv_ws2));
             }
             q += w * h;
         }
@@ -491,8 +511,16 @@ impl Plant {
             }
             Kinematics::Rrr3(_) => {
                 if self.tablet.due(self.tick) {
+                    // Registration: the tablet's frame is rotated, scaled and offset
+                    // against the task frame (identity in the `ideal` preset).
+                    let (sn, cs) = s.tablet_rot.sin_cos();
+                    let (x, y) = (self.pose[0], self.pose[1]);
+                    let reg = [
+                        s.tablet_offset[0] + s.tablet_scale * (cs * x - sn * y),
+                        s.tablet_offset[1] + s.tablet_scale * (sn * x + cs * y),
+                    ];
                     let v = [0, 1].map(|k| {
-                        let raw = self.pose[k] + s.tablet_noise * gauss(&mut self.rng);
+                        let raw = reg[k] + s.tablet_noise * gauss(&mut self.rng);
                         quantise_round(raw, s.tablet_res)
                     });
                     self.tablet.take(t, v);
@@ -536,7 +564,7 @@ mod tests {
     /// lags the motor by the full backlash when the direction reverses (hysteresis).
     #[test]
     fn backlash_hysteresis_on_reversal() {
-        let mut p = PlantParams::for_rig(RigKind::Rrr3);
+        let mut p = PlantParams::ideal(RigKind::Rrr3);
         p.link.tau_cl = 0.05;
         let mut plant = Plant::new(RigKind::Rrr3, p, 1, 1000.0).unwrap();
         let n = p.drive.n;
@@ -563,7 +591,7 @@ mod tests {
 
     #[test]
     fn gravity_preload_rests_the_links_on_their_gears() {
-        let p = PlantParams::for_rig(RigKind::Mapaman);
+        let p = PlantParams::ideal(RigKind::Mapaman);
         let plant = Plant::new(RigKind::Mapaman, p, 1, 1000.0).unwrap();
         // MODELS.md §2.5: ≈ m g L1 / 3 = 0.78 N·m per crank at home.
         for k in 0..3 {
@@ -579,7 +607,7 @@ mod tests {
     fn step_uses_the_same_backlash_law() {
         // Hold the motor still at a gap beyond the dead zone; the link's first-step
         // acceleration equals M⁻¹ (τ_g − g) with τ_g from `backlash_torque`.
-        let p = PlantParams::for_rig(RigKind::Rrr3);
+        let p = PlantParams::ideal(RigKind::Rrr3);
         let mut plant = Plant::new(RigKind::Rrr3, p, 1, 10_000.0).unwrap();
         let beta = p.drive.backlash;
         plant.drive[0].q_m += 0.8 * beta * p.drive.n;
@@ -603,7 +631,7 @@ mod tests {
     /// encoders' count is 4.4e-3 rad) of the exact pose of the same link angles.
     #[test]
     fn linear_pose_updates_track_the_exact_solution() {
-        let p = PlantParams::for_rig(RigKind::Mapaman);
+        let p = PlantParams::ideal(RigKind::Mapaman);
         let mut plant = Plant::new(RigKind::Mapaman, p, 1, 1000.0).unwrap();
         let Kinematics::Mapaman(g) = *plant.kinematics() else {
             unreachable!()
@@ -659,7 +687,7 @@ mod tests {
 
     #[test]
     fn non_finite_input_is_quarantined() {
-        let p = PlantParams::for_rig(RigKind::Mapaman);
+        let p = PlantParams::ideal(RigKind::Mapaman);
         let mut plant = Plant::new(RigKind::Mapaman, p, 1, 1000.0).unwrap();
         plant.step([f64::NAN, f64::INFINITY, 0.0]).unwrap();
         assert!(plant.truth().link.iter().all(|v| v.is_finite()));
@@ -667,7 +695,7 @@ mod tests {
 
     #[test]
     fn rate_must_divide_the_physics_rate() {
-        let p = PlantParams::for_rig(RigKind::Rrr3);
+        let p = PlantParams::ideal(RigKind::Rrr3);
         assert!(Plant::new(RigKind::Rrr3, p, 1, 3000.0).is_err());
         assert!(Plant::new(RigKind::Rrr3, p, 1, 0.0).is_err());
         assert!(Plant::new(RigKind::Rrr3, p, 1, 2000.0).is_ok());
@@ -675,7 +703,7 @@ mod tests {
 
     #[test]
     fn same_seed_same_readings() {
-        let p = PlantParams::for_rig(RigKind::Mapaman);
+        let p = PlantParams::ideal(RigKind::Mapaman);
         let run = |seed| {
             let mut pl = Plant::new(RigKind::Mapaman, p, seed, 1000.0).unwrap();
             let mut out = Vec::new();

@@ -2,69 +2,14 @@
 //! the papers' reference values beside ours. SI → degrees and millimetres happens here.
 
 use controller::experiment::Experiment;
-use controller::rig::{RigKind, Strategy};
+use controller::rig::Strategy;
 use controller::trial::{sources, Metrics, Source, TrialResult};
 use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
-use trajectories::Spec;
 
 /// A paper's value for (strategy, source, channel): (max, rms), edge units.
-// Table V's max heave error is 3.14 mm; it is a measurement, not an approximation of π.
-#[allow(clippy::approx_constant)]
 fn paper(exp: &Experiment, s: Strategy, src: Source, channel: &str) -> Option<(f64, f64)> {
-    match exp.kind {
-        RigKind::Mapaman => {
-            // The paper's ride: the default bicycle8 (126 s).
-            if !matches!(exp.spec, Some(Spec::Bicycle8 { seed: 7, duration_s }) if duration_s == 126.0)
-            {
-                return None;
-            }
-            // MaPaMan-I paper, Tables III (single), IV (dual), V (double dual).
-            let (max, rms): ([f64; 3], [f64; 3]) = match (s, src) {
-                (Strategy::Single, Source::Computed) => ([3.01, 2.27, 4.00], [1.32, 0.83, 1.92]),
-                (Strategy::Dual, Source::Computed) => ([2.66, 1.91, 3.40], [1.01, 0.60, 1.51]),
-                (Strategy::DoubleDual, Source::Computed) => {
-                    ([2.19, 2.43, 3.14], [0.49, 0.49, 0.62])
-                }
-                (Strategy::Single, Source::Imu) => ([5.43, 3.98, f64::NAN], [2.51, 1.02, f64::NAN]),
-                (Strategy::Dual, Source::Imu) => ([4.63, 3.89, f64::NAN], [2.13, 1.14, f64::NAN]),
-                (Strategy::DoubleDual, Source::Imu) => {
-                    ([3.97, 4.22, f64::NAN], [1.66, 1.63, f64::NAN])
-                }
-                _ => return None,
-            };
-            let k = ["roll_deg", "pitch_deg", "heave_mm"]
-                .iter()
-                .position(|c| *c == channel)?;
-            Some((max[k], rms[k])).filter(|v| v.0.is_finite())
-        }
-        RigKind::Rrr3 => {
-            let Some(Spec::Circle {
-                radius_mm,
-                speed_mm_s,
-                ..
-            }) = exp.spec
-            else {
-                return None;
-            };
-            if src != Source::Tablet || channel != "path_mm" {
-                return None;
-            }
-            // 3-RRR paper, Table 1: (radius mm, speed mm/s) -> (no correction, dual loop),
-            // each (RMS, max) in mm, averaged over ten runs.
-            let table = [
-                ((80.0, 21.0), (4.71, 8.69), (0.37, 1.22)),
-                ((40.0, 21.0), (2.57, 4.80), (0.45, 1.21)),
-                ((80.0, 42.0), (4.72, 8.87), (0.58, 2.11)),
-                ((40.0, 42.0), (3.47, 6.32), (1.02, 2.09)),
-            ];
-            let (_, no, yes) = table
-                .iter()
-                .find(|((r, v), _, _)| *r == radius_mm && *v == speed_mm_s)?;
-            let (rms, max) = if s == Strategy::Single { *no } else { *yes };
-            Some((max, rms))
-        }
-    }
+    controller::reference::paper(exp.kind, exp.spec.as_ref(), s, src, channel)
 }
 
 /// Improvement of `x` over `base` in percent (positive = smaller error).
@@ -140,6 +85,7 @@ pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> Value {
         "repeats": exp.repeats,
         "seed": exp.seed,
         "paired": exp.paired,
+        "preset": exp.preset,
         "rate_hz": exp.rate_hz,
         "strategies": strategies,
     });

@@ -52,6 +52,9 @@ pub struct PostTrial {
     /// Whether every strategy sees the same sensor draws (default true); false gives each
     /// strategy its own, as separate sessions on a real rig would.
     pub paired: Option<bool>,
+    /// The simulated plant's preset: `paper` (default, calibrated) or `ideal` (the first
+    /// release's plant); plant `overrides` apply on top. Not on the live rig.
+    pub preset: Option<String>,
 }
 
 /// The base gains a trial request names.
@@ -121,6 +124,7 @@ fn plant_map(p: &controller::params::PlantParams) -> BTreeMap<String, Option<f64
 
 #[utoipa::path(post, path = "/api/trials", request_body = PostTrial,
     responses((status = 202, description = "Queued", body = TrialQueued),
+              (status = 400, description = "Unknown preset; nothing queued", body = Object),
               (status = 422, description = "Invalid request; nothing queued", body = Object),
               (status = 503, description = "The trial queue is full", body = Object)))]
 /// Queues a trial (one strategy, or a whole comparison).
@@ -163,6 +167,18 @@ pub async fn post_trial(
             ));
         }
     }
+    let preset = match b.preset.as_deref() {
+        Some(_) if on == On::Rig => {
+            return Err(ApiError::invalid(
+                "invalid_override",
+                "a preset names a simulated plant; the live rig's plant cannot be changed",
+            ))
+        }
+        Some(name) => controller::presets::preset(name)
+            .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "unknown_preset", e))?,
+        None => controller::presets::preset(controller::presets::DEFAULT_PRESET)
+            .map_err(ApiError::internal)?,
+    };
     let rate = s.live.rate_hz();
     let sample_hz = b.sample_hz.unwrap_or(100.0);
     if !(sample_hz.is_finite() && sample_hz > 0.0 && sample_hz <= rate) {
@@ -203,6 +219,7 @@ pub async fn post_trial(
                 overrides: &overrides,
                 base_gains,
                 paired,
+                preset: Some(preset.name),
             })
             .map_err(|e| ApiError::invalid("invalid_trial", e))
         })
@@ -223,6 +240,7 @@ pub async fn post_trial(
         repeats,
         seed: exp.seed,
         paired: Some(exp.paired),
+        preset: Some(exp.preset.to_string()),
         overrides: b.overrides.clone().unwrap_or_default(),
         on: match on {
             On::Sim => TrialOn::Sim,

@@ -50,6 +50,9 @@ pub struct TrialRequest {
     pub seed: u64,
     /// Whether every strategy saw the same sensor draws.
     pub paired: Option<bool>,
+    /// The plant preset the overrides applied to (absent: stored before presets, `ideal`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
     /// Plant parameter and `STRATEGY.GAIN` overrides.
     #[serde(default)]
     pub overrides: BTreeMap<String, f64>,
@@ -111,6 +114,9 @@ pub struct TrialResult {
     pub seed: u64,
     /// Whether every strategy saw the same sensor draws.
     pub paired: Option<bool>,
+    /// The plant preset (absent: stored before presets, `ideal`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Where it ran.

@@ -1,0 +1,263 @@
+//! `labconsole identify`: plant parameters fitted to a metrics table (`controller::identify`),
+//! the table being the papers' (`--target paper`) or a `compare --json` document.
+
+use crate::args::{parse_set, usage, CliError, IdentifyArgs};
+use controller::experiment::{build_spec, plan, workers, MAX_REPEATS};
+use controller::identify::{channel, fit, Cell, Compared, FitConfig, StatKind, Target};
+use controller::params::plant_param;
+use controller::rig::{RigKind, Strategy};
+use controller::trial::{sources, Source};
+use serde_json::Value;
+use std::io::Read;
+use std::process::ExitCode;
+
+/// Largest target document read, bytes.
+const MAX_DOC: u64 = 16 << 20;
+
+/// Most Nelder–Mead iterations.
+const MAX_ITERATIONS: u64 = 1000;
+
+/// `labconsole identify`.
+pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
+    let kind = RigKind::from_name(&a.rig)
+        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
+    if a.repeats == 0 || a.repeats > MAX_REPEATS {
+        return Err(usage(format!(
+            "--repeats must be between 1 and {MAX_REPEATS}, not {}",
+            a.repeats
+        )));
+    }
+    if a.iterations == 0 || a.iterations > MAX_ITERATIONS {
+        return Err(usage(format!(
+            "--iterations must be between 1 and {MAX_ITERATIONS}, not {}",
+            a.iterations
+        )));
+    }
+    let preset = a.preset.as_deref().unwrap_or("ideal");
+    let mut base = controller::presets::preset(preset)
+        .map_err(|e| usage(format!("--preset: {e}")))?
+        .params(kind);
+    for kv in &a.set {
+        let (k, v) = parse_set(kv)?;
+        base.set(k, v).map_err(|e| usage(format!("--set: {e}")))?;
+    }
+    let names: Vec<&str> = if a.fit.is_empty() {
+        controller::presets::PAPER_FITS
+            .iter()
+            .find(|(k, _)| *k == kind)
+            .map(|(_, n)| n.to_vec())
+            .unwrap_or_default()
+    } else {
+        a.fit.iter().map(|s| s.trim()).collect()
+    };
+    let mut defs = Vec::new();
+    for n in &names {
+        let d = plant_param(n).ok_or_else(|| {
+            usage(format!(
+                "--fit: `{}` is not a plant parameter (see docs/CLI.md)",
+                trajectories::quote(n)
+            ))
+        })?;
+        if d.only.is_some_and(|r| r != kind) {
+            return Err(usage(format!(
+                "--fit: `{n}` is not a parameter of the {} rig",
+                kind.name()
+            )));
+        }
+        if d.name == "mech_seed" || d.name == "physics_hz" || d.name == "motor_encoder_on_output" {
+            return Err(usage(format!("--fit: `{n}` is not a continuous parameter")));
+        }
+        if defs
+            .iter()
+            .any(|x: &&controller::params::ParamDef| x.name == d.name)
+        {
+            return Err(usage(format!("--fit: `{n}` is named twice")));
+        }
+        defs.push(d);
+    }
+    let mut strategies = Vec::new();
+    for s in &a.strategies {
+        let s = kind
+            .strategy(s.trim())
+            .map_err(|e| usage(format!("--strategies: {e}")))?;
+        if !strategies.contains(&s) {
+            strategies.push(s);
+        }
+    }
+    let target = if a.target == "paper" {
+        Target::paper(kind).map_err(CliError::Failed)?
+    } else {
+        target_file(kind, &a.target).map_err(|e| usage(format!("--target {}: {e}", a.target)))?
+    };
+    if !target
+        .cells
+        .iter()
+        .any(|c| strategies.contains(&c.strategy))
+    {
+        return Err(usage(format!(
+            "--target {}: it has no values for --strategies {}",
+            a.target,
+            a.strategies.join(",")
+        )));
+    }
+    let cfg = FitConfig {
+        base,
+        names: defs,
+        strategies,
+        repeats: a.repeats,
+        seed: a.seed,
+        rate_hz: 1000.0,
+        iterations: a.iterations,
+        workers: workers(),
+    };
+    let r = fit(&target, &cfg).map_err(CliError::Failed)?;
+    let fitted_names: Vec<&str> = cfg.strategies.iter().map(|s| s.name()).collect();
+    println!(
+        "identify: rig {}, base preset {preset}, target {}, fitted on {} ({} values), {} runs per \
+         strategy, seed {}, {} iterations, {} evaluations",
+        kind.name(),
+        a.target,
+        fitted_names.join(","),
+        r.fitted.len(),
+        cfg.repeats,
+        cfg.seed,
+        cfg.iterations,
+        r.evaluations
+    );
+    println!("fitted values:");
+    for (d, v) in cfg.names.iter().zip(&r.values) {
+        println!("  {} = {:.4}", d.name, v);
+    }
+    println!(
+        "residual: RMS of ln(simulated / target) over the {} fitted values: {:.4} (typically off \
+         by x{:.3}); at the start {:.4} (x{:.3})",
+        r.fitted.len(),
+        r.residual,
+        r.residual.exp(),
+        r.start_residual,
+        r.start_residual.exp()
+    );
+    print!("{}", table("fitted", &target, &r.fitted));
+    if !r.predicted.is_empty() {
+        print!("{}", table("predicted (not fitted)", &target, &r.predicted));
+        let p = controller::identify::residual(&r.predicted);
+        println!(
+            "prediction residual over the {} predicted values: {p:.4} (x{:.3})",
+            r.predicted.len(),
+            p.exp()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The cells as lines: trajectory, strategy, source.channel.stat, target, simulated, ratio.
+fn table(title: &str, target: &Target, cells: &[Compared]) -> String {
+    let mut o = format!(
+        "{title}:\n  {:<36} {:<12} {:<24} {:>8} {:>8} {:>7}\n",
+        "trajectory", "strategy", "value", "target", "sim", "ratio"
+    );
+    for c in cells {
+        let Cell {
+            traj,
+            strategy,
+            source,
+            channel,
+            stat,
+            value,
+        } = &c.cell;
+        o.push_str(&format!(
+            "  {:<36} {:<12} {:<24} {:>8.2} {:>8.2} {:>7.2}\n",
+            target.trajectories[*traj].0,
+            strategy.name(),
+            format!("{}.{}.{}", source.name(), channel, stat.name()),
+            value,
+            c.sim,
+            c.sim / value
+        ));
+    }
+    o
+}
+
+/// A target from a `compare --json` (or `trial --json`) document.
+fn target_file(kind: RigKind, path: &str) -> Result<Target, String> {
+    let f = std::fs::File::open(path).map_err(|e| format!("cannot read it ({e})"))?;
+    let mut text = String::new();
+    f.take(MAX_DOC)
+        .read_to_string(&mut text)
+        .map_err(|e| format!("cannot read it ({e})"))?;
+    let doc: Value =
+        serde_json::from_str(&text).map_err(|e| format!("not a compare --json document ({e})"))?;
+    let rig = doc.get("rig").and_then(Value::as_str).unwrap_or("");
+    if rig != kind.name() {
+        return Err(format!(
+            "its rig is `{}`, not {}",
+            trajectories::quote(rig),
+            kind.name()
+        ));
+    }
+    let name = doc
+        .get("trajectory")
+        .and_then(Value::as_str)
+        .ok_or("it has no `trajectory`")?;
+    let (_, traj) = build_spec(kind, name)?;
+    let plan = plan(kind, &traj)?;
+    let strategies = doc
+        .get("strategies")
+        .and_then(Value::as_object)
+        .ok_or("it has no `strategies` object")?;
+    let mut cells = Vec::new();
+    for (sname, sdoc) in strategies {
+        let strategy: Strategy = kind.strategy(sname)?;
+        let Some(metrics) = sdoc.get("metrics").and_then(Value::as_object) else {
+            return Err(format!("strategies.{sname} has no `metrics` object"));
+        };
+        for (srcname, chans) in metrics {
+            let source: Source = sources(kind)
+                .iter()
+                .map(|(s, _)| *s)
+                .find(|s| s.name() == srcname)
+                .ok_or_else(|| {
+                    format!(
+                        "`{}` is not an error source of this rig",
+                        trajectories::quote(srcname)
+                    )
+                })?;
+            let Some(chans) = chans.as_object() else {
+                return Err(format!("metrics.{srcname} is not an object"));
+            };
+            for (cname, stat) in chans {
+                let ch = channel(kind, source, cname).ok_or_else(|| {
+                    format!(
+                        "`{}` is not a channel of {srcname}",
+                        trajectories::quote(cname)
+                    )
+                })?;
+                for kind_ in [StatKind::Max, StatKind::Rms] {
+                    // null (a value that was not a number) is left out of the fit.
+                    let Some(v) = stat.get(kind_.name()).and_then(Value::as_f64) else {
+                        continue;
+                    };
+                    if !(v.is_finite() && v > 0.0 && v < 1e6) {
+                        return Err(format!(
+                            "{sname}.{srcname}.{cname}.{} = {v} is not a positive error",
+                            kind_.name()
+                        ));
+                    }
+                    cells.push(Cell {
+                        traj: 0,
+                        strategy,
+                        source,
+                        channel: ch.name,
+                        stat: kind_,
+                        value: v,
+                    });
+                }
+            }
+        }
+    }
+    Ok(Target {
+        kind,
+        trajectories: vec![(name.to_string(), plan)],
+        cells,
+    })
+}
