@@ -1,9 +1,9 @@
 //! Benchmark: one 126 s `bicycle8` trial under `double-dual` (and the other strategies, for
-//! ratios in the same run), on one core. Prints wall time per trial and the real-time factor.
+//! ratios in the same run), on one core, on the `ideal` and the calibrated `paper` plant side
+//! by side. Prints wall time per trial and the real-time factor.
 //!
 //! `cargo bench --bench trial` (set `LABCONSOLE_BENCH_RUNS` to change the number of runs).
 
-use controller::params::PlantParams;
 use controller::rig::{Kinematics, RigKind, Strategy};
 use controller::strategy::Gains;
 use controller::trial::{run_once, TrialSpec};
@@ -24,10 +24,14 @@ fn main() {
         ),
     ];
     println!(
-        "{:<10} {:<12} {:<36} {:>10} {:>10} {:>10}",
-        "rig", "strategy", "trajectory", "best ms", "median ms", "x realtime"
+        "{:<10} {:<12} {:<36} {:<7} {:>10} {:>10} {:>10}",
+        "rig", "strategy", "trajectory", "preset", "best ms", "median ms", "x realtime"
     );
-    for (kind, strategy, traj) in cases {
+    let presets = ["ideal", "paper"].map(|n| controller::presets::preset(n).expect("a preset"));
+    for ((kind, strategy, traj), preset) in cases
+        .into_iter()
+        .flat_map(|c| presets.iter().map(move |p| (c, p)))
+    {
         let spec: trajectories::Spec = traj.parse().expect("built-in spec");
         let tr = spec.build(&kind.frame()).expect("built-in trajectory");
         let plan = Kinematics::nominal(kind).plan(&tr).expect("feasible");
@@ -35,7 +39,7 @@ fn main() {
             kind,
             strategy,
             gains: Gains::default_for(kind, strategy),
-            params: PlantParams::for_rig(kind),
+            params: preset.params(kind),
             rate_hz: 1000.0,
             repeats: 1,
             seed: 1,
@@ -51,10 +55,11 @@ fn main() {
         let best = times[0];
         let median = times[times.len() / 2];
         println!(
-            "{:<10} {:<12} {:<36} {:>10.1} {:>10.1} {:>10.0}",
+            "{:<10} {:<12} {:<36} {:<7} {:>10.1} {:>10.1} {:>10.0}",
             kind.name(),
             strategy.name(),
             traj,
+            preset.name,
             best * 1e3,
             median * 1e3,
             tr.duration() / median

@@ -409,3 +409,59 @@ fn unpaired_trials_give_each_strategy_its_own_draws() {
     );
     util::assert_error(code, &doc, 422, "invalid_seed");
 }
+
+/// `"preset"` in a trial: `paper` runs on the calibrated plant (different metrics from
+/// `ideal`, the default) and the stored request records the preset and every plant parameter
+/// as used, overrides on top; an unknown preset is 400 `unknown_preset` and a preset on the
+/// live rig 422, nothing queued either way.
+#[test]
+fn trials_take_a_plant_preset() {
+    let s = Server::start("rrr3");
+    let traj = "sine:axis=x_mm,amplitude=3,freq_hz=1,cycles=1";
+    let run = |body: serde_json::Value| {
+        let (code, doc) = s.call("POST", "/api/trials", Some(body));
+        assert_eq!(code, 202, "{doc}");
+        let t = util::wait_trial(&s, doc["id"].as_i64().unwrap(), 60);
+        assert_eq!(t["state"], "done", "{t}");
+        t
+    };
+    let ideal = run(json!({"strategy": "single", "repeats": 1, "trajectory": traj}));
+    let paper = run(
+        json!({"strategy": "single", "repeats": 1, "trajectory": traj,
+                           "preset": "paper", "overrides": {"tablet_offset_x_mm": 0.5}}),
+    );
+    assert_eq!(ideal["request"]["preset"], "ideal");
+    assert_eq!(paper["request"]["preset"], "paper");
+    assert_eq!(paper["result"]["preset"], "paper");
+    let plant = &paper["request"]["plant"];
+    let want = controller::presets::preset("paper").unwrap().values;
+    for (name, v) in want(controller::rig::RigKind::Rrr3) {
+        assert_eq!(plant[*name].as_f64(), Some(*v), "{name}: {plant}");
+    }
+    assert_eq!(plant["tablet_offset_x_mm"].as_f64(), Some(0.5));
+    assert_eq!(
+        ideal["request"]["plant"]["tablet_scale"].as_f64(),
+        Some(1.0)
+    );
+    let m = |t: &serde_json::Value| t["result"]["strategies"]["single"]["metrics"].clone();
+    assert_ne!(m(&ideal), m(&paper));
+    let count = || {
+        s.get("/api/trials")["trials"]
+            .as_array()
+            .map_or(0, Vec::len)
+    };
+    let before = count();
+    let (code, doc) = s.call(
+        "POST",
+        "/api/trials",
+        Some(json!({"strategy": "single", "preset": "perfect"})),
+    );
+    util::assert_error(code, &doc, 400, "unknown_preset");
+    let (code, doc) = s.call(
+        "POST",
+        "/api/trials",
+        Some(json!({"strategy": "single", "preset": "paper", "on": "rig"})),
+    );
+    util::assert_error(code, &doc, 422, "invalid_override");
+    assert_eq!(count(), before);
+}

@@ -545,6 +545,10 @@ impl Plant {
 }
 
 #[cfg(test)]
+#[path = "plant_calib_tests.rs"]
+mod calib_tests;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 

@@ -12,9 +12,12 @@
 use crate::params::PlantParams;
 use crate::rig::RigKind;
 
-/// The preset used when none is named: the calibrated plant (README, "What the calibrated
-/// model says").
-pub const DEFAULT_PRESET: &str = "paper";
+/// The preset used when none is named: still the first release's plant. On `paper` the live
+/// loop's frozen-encoder check trips on small commanded moves (1.1 N·m of link friction plus
+/// gravity hold a crank against a 2.5° command for over a second), so seven live-loop tests
+/// fail with `DEFAULT_PRESET = "paper"`; trials name `--preset paper` (README, "What the
+/// calibrated model says").
+pub const DEFAULT_PRESET: &str = "ideal";
 
 /// A named set of plant parameters (edge units, as `--set` takes them) over [`PlantParams::ideal`].
 pub struct Preset {
