@@ -370,6 +370,15 @@ fn a_trial_url_that_fails_exits_2() {
     }
 }
 
+/// Queues a trial and waits until it is done.
+fn done_trial(s: &Server, body: serde_json::Value) -> serde_json::Value {
+    let (code, doc) = s.call("POST", "/api/trials", Some(body));
+    assert_eq!(code, 202, "{doc}");
+    let t = util::wait_trial(s, doc["id"].as_i64().unwrap(), 60);
+    assert_eq!(t["state"], "done", "{t}");
+    t
+}
+
 /// `"paired": false` gives each strategy its own sensor draws, derived from its place among
 /// the rig's strategies: a strategy run alone gets the draws it gets in the comparison, and
 /// they differ from the paired ones. The stored request and result say which.
@@ -377,13 +386,7 @@ fn a_trial_url_that_fails_exits_2() {
 fn unpaired_trials_give_each_strategy_its_own_draws() {
     let s = Server::start("rrr3");
     let traj = "sine:axis=x_mm,amplitude=3,freq_hz=1,cycles=1";
-    let run = |body: serde_json::Value| {
-        let (code, doc) = s.call("POST", "/api/trials", Some(body));
-        assert_eq!(code, 202, "{doc}");
-        let t = util::wait_trial(&s, doc["id"].as_i64().unwrap(), 60);
-        assert_eq!(t["state"], "done", "{t}");
-        t
-    };
+    let run = |body: serde_json::Value| done_trial(&s, body);
     let both = run(
         json!({"strategies": ["single", "dual"], "repeats": 2, "paired": false,
                           "trajectory": traj}),
@@ -418,13 +421,7 @@ fn unpaired_trials_give_each_strategy_its_own_draws() {
 fn trials_take_a_plant_preset() {
     let s = Server::start("rrr3");
     let traj = "sine:axis=x_mm,amplitude=3,freq_hz=1,cycles=1";
-    let run = |body: serde_json::Value| {
-        let (code, doc) = s.call("POST", "/api/trials", Some(body));
-        assert_eq!(code, 202, "{doc}");
-        let t = util::wait_trial(&s, doc["id"].as_i64().unwrap(), 60);
-        assert_eq!(t["state"], "done", "{t}");
-        t
-    };
+    let run = |body: serde_json::Value| done_trial(&s, body);
     let ideal = run(json!({"strategy": "single", "repeats": 1, "trajectory": traj}));
     let paper = run(
         json!({"strategy": "single", "repeats": 1, "trajectory": traj,

@@ -4,9 +4,9 @@
 
 use super::*;
 
-/// Link 1 of the horizontal 3-RRR pushed by a constant motor voltage (≈ 0.2 N·m at stall
-/// through the gears, no backlash, so no impact): how far it turns in 0.5 s.
-fn push_link(set: &[(&str, f64)]) -> f64 {
+/// Link 1 of the horizontal 3-RRR (no backlash, so no impact) driven by `volts` on motor 1 for
+/// `ticks` ms: how far it turns.
+fn drive_link(set: &[(&str, f64)], volts: f64, ticks: u32) -> f64 {
     let mut p = PlantParams::ideal(RigKind::Rrr3);
     p.drive.backlash = 0.0;
     for (k, v) in set {
@@ -14,10 +14,15 @@ fn push_link(set: &[(&str, f64)]) -> f64 {
     }
     let mut plant = Plant::new(RigKind::Rrr3, p, 1, 1000.0).unwrap();
     let q0 = plant.truth().link[0];
-    for _ in 0..500 {
-        plant.step([0.4, 0.0, 0.0]).unwrap();
+    for _ in 0..ticks {
+        plant.step([volts, 0.0, 0.0]).unwrap();
     }
-    (plant.truth().link[0] - q0).abs()
+    plant.truth().link[0] - q0
+}
+
+/// 0.4 V (≈ 0.2 N·m at stall through the gears) for 0.5 s.
+fn push_link(set: &[(&str, f64)]) -> f64 {
+    drive_link(set, 0.4, 500).abs()
 }
 
 #[test]
@@ -36,19 +41,7 @@ fn link_coulomb_and_stribeck_friction_hold_a_link_against_a_small_torque() {
 fn stribeck_friction_fades_with_speed() {
     // Moving well above the Stribeck velocity, the excess is nearly gone: the link turns
     // almost as far as with Coulomb friction alone; at a high Stribeck velocity it does not.
-    let driven = |set: &[(&str, f64)]| {
-        let mut p = PlantParams::ideal(RigKind::Rrr3);
-        p.drive.backlash = 0.0;
-        for (k, v) in set {
-            p.set(k, *v).unwrap();
-        }
-        let mut plant = Plant::new(RigKind::Rrr3, p, 1, 1000.0).unwrap();
-        let q0 = plant.truth().link[0];
-        for _ in 0..150 {
-            plant.step([2.0, 0.0, 0.0]).unwrap();
-        }
-        plant.truth().link[0] - q0
-    };
+    let driven = |set: &[(&str, f64)]| drive_link(set, 2.0, 150);
     let coulomb = driven(&[("link_coulomb_nm", 0.05)]);
     let slow = driven(&[("link_coulomb_nm", 0.05), ("link_stribeck_nm", 0.5)]);
     let fast = driven(&[
