@@ -82,6 +82,14 @@ fn bad_input_exits_2_with_a_sentence_and_no_output() {
             "cannot read",
         ),
         (&["trial", "--bogus"], "--bogus"),
+        (&["trial", "--preset", "perfect"], "unknown preset"),
+        (&["emulate", "--preset", "perfect"], "unknown preset"),
+        (
+            &["compare", "--rig", "rrr3", "--set", "rocker_zero_deg_1=1"],
+            "of the mapaman rig",
+        ),
+        (&["trial", "--set", "tablet_scale=1.01"], "of the rrr3 rig"),
+        (&["trial", "--set", "imu_lag_s=inf"], "finite"),
     ];
     for (args, needle) in cases {
         let out = labconsole(args);
