@@ -94,6 +94,22 @@ export async function api(method, path, body, { text = false } = {}) {
   throw e;
 }
 
+/**
+ * Whether the server takes `token` (`GET /api/auth`, which changes nothing): true, false on a
+ * 401; rejects with an ApiError when the server cannot say (down, rate limited).
+ */
+export async function checkToken(token) {
+  let res;
+  try {
+    res = await fetch('/api/auth', { headers: { Accept: 'application/json', Authorization: `Bearer ${token}` }, cache: 'no-store' });
+  } catch (e) {
+    throw new ApiError(0, 'network', `Cannot reach the console (${e.message}).`);
+  }
+  if (res.ok) return true;
+  if (res.status === 401) return false;
+  throw new ApiError(res.status, `http_${res.status}`, `The console could not check the token (HTTP ${res.status}).`);
+}
+
 /** The path of one trajectory (names may be spec strings with `:`, `=` and `,`). */
 export function trajectoryPath(spec) {
   return `/api/trajectories/${encodeURIComponent(spec)}`;

@@ -4,7 +4,7 @@
 // Sections: helpers · operator token · status · strategy and gains · trajectories · run ·
 // live scopes · trials · boot.
 
-import { api, auth, onAuthorized, onUnauthorized, trajectoryPath, Telemetry } from './api.js';
+import { api, auth, checkToken, onAuthorized, onUnauthorized, trajectoryPath, Telemetry } from './api.js';
 import { Ring, Scope, Placeholder, XYPlot, StaticPlot, decimate, fmt } from './scope.js';
 
 // ---------------------------------------------------------------------------------------
@@ -111,7 +111,14 @@ function applyEnabled() {
   $('estop').disabled = false; // open to everyone, always
 }
 
-$('token-form').addEventListener('submit', (ev) => {
+/** Clears the messages an earlier refused token left (a good token makes them stale). */
+function clearAuthMessages() {
+  banner('');
+  const run = $('run-msg');
+  if (/^Not authorised/.test(run.textContent)) setMsg('run-msg', '');
+}
+
+$('token-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
   const input = $('token-input');
   const token = input.value.trim();
@@ -119,11 +126,23 @@ $('token-form').addEventListener('submit', (ev) => {
     setMsg('token-msg', 'Enter a token, or use Forget to go read-only.');
     return;
   }
+  // Checked on entry, so that a wrong token is said wrong now, not when an action fails.
+  let good;
+  try {
+    good = await checkToken(token);
+  } catch (e) {
+    setMsg('token-msg', `Not kept: ${errorText(e)}`);
+    return;
+  }
+  if (!good) {
+    setMsg('token-msg', 'Wrong token: the server refused it (401). Nothing was kept.');
+    return;
+  }
   auth.set(token);
   S.tokenRefused = false;
   input.value = '';
-  setMsg('token-msg', 'Token kept for this tab only (sessionStorage).', 'ok');
-  banner('');
+  setMsg('token-msg', 'Token accepted by the server; kept for this tab only (sessionStorage).', 'ok');
+  clearAuthMessages();
   refreshAuth();
 });
 
@@ -145,8 +164,22 @@ onAuthorized(() => {
   if (!S.tokenRefused) return;
   S.tokenRefused = false;
   setMsg('token-msg', '');
+  clearAuthMessages();
   refreshAuth();
 });
+
+/** A token kept from earlier in this tab is checked again when the page loads. */
+async function recheckToken() {
+  const token = auth.token;
+  if (!token) return;
+  try {
+    S.tokenRefused = !(await checkToken(token));
+  } catch {
+    return; // the server cannot say now; the first action will
+  }
+  if (S.tokenRefused) setMsg('token-msg', 'The server refused the kept token (401): enter it again.');
+  refreshAuth();
+}
 
 // ---------------------------------------------------------------------------------------
 // Status: state, fault, run, loop statistics
@@ -1454,6 +1487,7 @@ setInterval(() => {
 }, 2000);
 
 refreshAuth();
+recheckToken();
 loadAll();
 telemetry.start();
 

@@ -35,6 +35,7 @@ pub async fn openapi_json(State(s): State<AppState>) -> impl IntoResponse {
 pub fn app(state: AppState) -> Router {
     let api = Router::new()
         .route("/api/health", get(api::health))
+        .route("/api/auth", get(api::auth))
         .route("/api/status", get(api::status))
         .route("/api/rig", get(api::rig))
         .route("/api/gains", get(api::get_gains).put(api::put_gains))

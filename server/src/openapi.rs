@@ -15,6 +15,7 @@ use utoipa::OpenApi;
     ),
     paths(
         api::health,
+        api::auth,
         api::status,
         api::rig,
         api::get_gains,
@@ -137,7 +138,7 @@ impl utoipa::Modify for ErrorResponses {
                 if path.contains('{') || names_trajectory {
                     codes.push(("404", "No such resource"));
                 }
-                if mutating && !estop {
+                if (mutating && !estop) || path == "/api/auth" {
                     codes.push(("401", "The operator token is missing or wrong"));
                     codes.push((
                         "429",
@@ -199,7 +200,7 @@ impl utoipa::Modify for Bearer {
             let estop = path == "/api/estop";
             for (op, mutating) in operations(item) {
                 let Some(op) = op else { continue };
-                if mutating {
+                if mutating || path == "/api/auth" {
                     op.security = Some(vec![if estop {
                         SecurityRequirement::default()
                     } else {

@@ -237,7 +237,9 @@ pub async fn guard(State(s): State<AppState>, req: Request, next: Next) -> Respo
         return r;
     }
     let estop = req.uri().path() == "/api/estop";
-    if mutating(&method) && !estop {
+    // `GET /api/auth` is the token's probe: checked and rate-limited as a mutation is, so it
+    // is no faster an oracle for guessing the token than a mutation.
+    if (mutating(&method) && !estop) || req.uri().path() == "/api/auth" {
         if let Some(ConnectInfo(peer)) = req.extensions().get::<ConnectInfo<SocketAddr>>() {
             if let Err(r) = s.rate.check(peer.ip()) {
                 return r;

@@ -460,7 +460,7 @@ test('an uploaded CSV trajectory is checked, previewed, selectable and deletable
   await closeDashboard(d);
 });
 
-test('without a token the page is read-only, except the e-stop; a wrong token gets a 401 message', { timeout: 60000 }, async () => {
+test('without a token the page is read-only, except the e-stop; a wrong token is refused on entry', { timeout: 60000 }, async () => {
   await ensureIdle();
   const d = await openDashboard({ token: null });
   const { page } = d;
@@ -480,15 +480,21 @@ test('without a token the page is read-only, except the e-stop; a wrong token ge
   await rest('POST', '/api/reset');
   await waitText(page, 'state', 'idle');
 
-  // A wrong token: controls unlock, and the server's 401 is explained.
+  // A wrong token is checked on entry (GET /api/auth): said wrong at once, nothing kept, the
+  // controls stay locked.
   await page.fill(tid('token-input'), 'not-the-token');
   await page.click(tid('token-save'));
+  await waitText(page, 'token-msg', /^Wrong token: the server refused it \(401\)/);
+  await waitText(page, 'auth-status', 'read-only');
+  assert.ok(await page.isDisabled(tid('run-start')), 'a wrong token unlocks nothing');
+  assert.equal(await page.evaluate(() => sessionStorage.length), 0, 'a wrong token is not kept');
+  // The right one is accepted and unlocks.
+  await page.fill(tid('token-input'), TOKEN);
+  await page.click(tid('token-save'));
   await waitText(page, 'auth-status', 'operator');
+  await waitText(page, 'token-msg', /^Token accepted by the server/);
   assert.ok(await page.isHidden(tid('readonly-notice')));
-  await page.click(tid('reset'));
-  await waitText(page, 'run-msg', /^Not authorised: the server refused the operator token/);
-  await waitText(page, 'auth-status', 'token refused');
-  assert.ok(await page.isVisible(tid('message')), 'the banner explains the 401');
+  assert.ok(await page.isEnabled(tid('run-start')));
   // Forget: back to read-only.
   await page.click(tid('token-clear'));
   await waitText(page, 'auth-status', 'read-only');

@@ -2,7 +2,7 @@
 
 use super::{status_now, ApiResult};
 use crate::state::AppState;
-use crate::wire::{self, Geometry, Health, PlantParam, Rig, Sources, Status};
+use crate::wire::{self, Auth, Geometry, Health, PlantParam, Rig, Sources, Status};
 use axum::extract::State;
 use axum::Json;
 use controller::params::PLANT_PARAMS;
@@ -12,6 +12,16 @@ use controller::rig::{Kinematics, RigKind};
 /// Liveness.
 pub async fn health() -> Json<Health> {
     Json(Health { status: "ok" })
+}
+
+#[utoipa::path(get, path = "/api/auth", responses((status = 200, description = "The request's operator token is the server's, or the server needs none (the token is checked as on a mutation: 401 when wrong)", body = Auth)))]
+/// Checks the request's operator token without changing anything: what the dashboard asks
+/// when a token is entered. The access guard checks the token (and counts the request against
+/// the rate limit) before this handler runs.
+pub async fn auth(State(s): State<AppState>) -> Json<Auth> {
+    Json(Auth {
+        token_required: s.access.token_required(),
+    })
 }
 
 #[utoipa::path(get, path = "/api/status", responses((status = 200, description = "Rig, plant, strategy, state, fault, trajectory, progress and loop statistics", body = Status)))]

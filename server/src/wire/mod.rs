@@ -24,7 +24,9 @@ pub use frames::{Frame, Hello, RunEvent, TelemetryBatch};
 pub use gains::{GainRange, GainsDoc, StrategyDoc};
 pub use names::{Source, State, Strategy, TrialState};
 pub use rig::{Axis, ChannelInfo, Geometry, PlantParam, Rig, Sources};
-pub use status::{Health, LoopStats, OpenApiDocument, Percentiles, Realtime, RunStarted, Status};
+pub use status::{
+    Auth, Health, LoopStats, OpenApiDocument, Percentiles, Realtime, RunStarted, Status,
+};
 pub use trajectories::{TrajectoryDoc, TrajectoryList, TrajectorySummary};
 pub use trials::{
     GainsFrom, RunDoc, SamplesDoc, Stat, StrategyResult, TrialDeleted, TrialDoc, TrialOn,

@@ -1,9 +1,16 @@
-//! `GET /api/health`, `GET /api/status` (also what run, stop, pause, resume, e-stop and reset
+//! `GET /api/health`, `GET /api/auth`, `GET /api/status` (also what run, stop, pause, resume, e-stop and reset
 //! answer, and the `status` frame), and `POST /api/run`'s answer.
 
 use super::{num, State, Strategy};
 use serde::Serialize;
 use utoipa::ToSchema;
+
+/// `GET /api/auth`: the token given is good.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Auth {
+    /// Whether the server has an operator token (false: every client may change things).
+    pub token_required: bool,
+}
 
 /// `GET /api/health`.
 #[derive(Debug, Clone, Serialize, ToSchema)]
