@@ -253,7 +253,8 @@ mod tests {
                 }
                 let mutating = method != "get";
                 let sec = &op["security"];
-                if mutating && path != "/api/estop" {
+                // The token's probe needs the token as a mutation does.
+                if (mutating && path != "/api/estop") || path == "/api/auth" {
                     assert_eq!(sec, &serde_json::json!([{"bearer": []}]), "{method} {path}");
                     assert!(op["responses"]["401"].is_object(), "{method} {path}");
                 } else if !mutating {
