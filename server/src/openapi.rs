@@ -15,6 +15,7 @@ use utoipa::OpenApi;
     ),
     paths(
         api::health,
+        api::auth,
         api::status,
         api::rig,
         api::get_gains,
@@ -143,7 +144,7 @@ impl utoipa::Modify for ErrorResponses {
                 if path.contains('{') || names_trajectory {
                     codes.push(("404", "No such resource"));
                 }
-                if mutating && !estop {
+                if (mutating && !estop) || path == "/api/auth" {
                     codes.push(("401", "The operator token is missing or wrong"));
                     codes.push((
                         "429",
@@ -205,7 +206,7 @@ impl utoipa::Modify for Bearer {
             let estop = path == "/api/estop";
             for (op, mutating) in operations(item) {
                 let Some(op) = op else { continue };
-                if mutating {
+                if mutating || path == "/api/auth" {
                     op.security = Some(vec![if estop {
                         SecurityRequirement::default()
                     } else {
@@ -258,7 +259,8 @@ mod tests {
                 }
                 let mutating = method != "get";
                 let sec = &op["security"];
-                if mutating && path != "/api/estop" {
+                // The token's probe needs the token as a mutation does.
+                if (mutating && path != "/api/estop") || path == "/api/auth" {
                     assert_eq!(sec, &serde_json::json!([{"bearer": []}]), "{method} {path}");
                     assert!(op["responses"]["401"].is_object(), "{method} {path}");
                 } else if !mutating {

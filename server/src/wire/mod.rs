@@ -26,7 +26,9 @@ pub use gains::{GainRange, GainsDoc, StrategyDoc};
 pub use names::{Source, State, Strategy, TrialState};
 pub use recordings::{RecordingDeleted, RecordingDoc, RecordingList};
 pub use rig::{Axis, ChannelInfo, Geometry, PlantParam, Rig, Sources};
-pub use status::{Health, LoopStats, OpenApiDocument, Percentiles, Realtime, RunStarted, Status};
+pub use status::{
+    Auth, Health, LoopStats, OpenApiDocument, Percentiles, Realtime, RunStarted, Status,
+};
 pub use trajectories::{TrajectoryDoc, TrajectoryList, TrajectorySummary};
 pub use trials::{
     GainsFrom, RunDoc, SamplesDoc, Stat, StrategyResult, TrialDeleted, TrialDoc, TrialOn,
