@@ -8,15 +8,15 @@ use crate::state::{lock, AppState};
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
 pub mod gains;
-pub mod recordings;
 pub mod plots;
+pub mod recordings;
 pub mod run;
 pub mod samples;
 pub mod status;
 pub mod trials;
 pub use gains::*;
-pub use recordings::*;
 pub use plots::*;
+pub use recordings::*;
 pub use run::*;
 pub use samples::*;
 pub use status::*;
