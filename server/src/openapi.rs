@@ -237,11 +237,17 @@ mod tests {
                             "{method} {path} {code}"
                         );
                     } else {
-                        let csv = r["content"]["text/csv"].is_object()
-                            || r["content"]["application/vnd.apache.parquet"].is_object()
+                        let file = [
+                            "text/csv",
+                            "application/vnd.apache.parquet",
+                            "image/svg+xml",
+                            "image/png",
+                        ]
+                        .iter()
+                        .any(|t| r["content"][t].is_object())
                             || code == "204";
                         let typed = schema["$ref"].is_string() || schema["properties"].is_object();
-                        assert!(csv || typed, "{method} {path} {code}: {r}");
+                        assert!(file || typed, "{method} {path} {code}: {r}");
                         if let Some(name) = schema["$ref"].as_str() {
                             let name = name.trim_start_matches("#/components/schemas/");
                             let c = &d["components"]["schemas"][name];
@@ -263,6 +269,11 @@ mod tests {
             }
         }
         assert!(ops >= 25, "{ops} operations");
+        for (ext, ct) in [("svg", "image/svg+xml"), ("png", "image/png")] {
+            let ok =
+                &d["paths"][format!("/api/trials/{{id}}/plot.{ext}")]["get"]["responses"]["200"];
+            assert!(ok["content"][ct].is_object(), "plot.{ext}: {ok}");
+        }
         assert_eq!(
             d["components"]["securitySchemes"]["bearer"]["scheme"],
             "bearer"
