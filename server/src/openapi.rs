@@ -128,9 +128,9 @@ impl utoipa::Modify for ErrorResponses {
                     (
                         "503",
                         if mutating {
-                            "A limit of the server is reached (connections, trajectory builds), or the control thread has stopped (`control_down`); try again"
+                            "A limit of the server is reached (connections, trajectory or figure builds), or the control thread has stopped (`control_down`); try again"
                         } else {
-                            "A limit of the server is reached (connections, trajectory builds); try again"
+                            "A limit of the server is reached (connections, trajectory or figure builds; no font for a PNG figure); try again"
                         },
                     ),
                 ];
