@@ -247,6 +247,7 @@ mod tests {
                             "application/vnd.apache.parquet",
                             "image/svg+xml",
                             "image/png",
+                            "application/x-mcap",
                         ]
                         .iter()
                         .any(|t| r["content"][t].is_object())
