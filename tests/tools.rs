@@ -30,7 +30,15 @@ fn repo(path: &str) -> String {
 fn schemathesis_finds_no_server_error_and_no_schema_violation() {
     let _one = serial();
     need("schemathesis", "pip install schemathesis==4.32.5");
-    let s = Server::start("mapaman");
+    // The mutation rate limit off: schemathesis sends bursts of mutations faster than the
+    // default 100/s, and a 429 would stand in for the answer under test (the limit has its own
+    // test in tests/security.rs).
+    let db = tempfile::tempdir().unwrap();
+    let s = Server::start_with(
+        "mapaman",
+        &db.path().join("t.sqlite"),
+        &["--mutation-rate-limit", "0"],
+    );
     // schemathesis keeps a cache in its working directory: give it a scratch one.
     let scratch = tempfile::tempdir().unwrap();
     let out = Command::new("schemathesis")

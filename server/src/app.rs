@@ -77,9 +77,9 @@ pub fn app(state: AppState) -> Router {
         .route("/api/trials/{id}/samples", get(api::samples_json))
         .route("/api/trials/{id}/recording.mcap", get(api::trial_recording))
         .route("/api/recordings", get(api::list_recordings))
-        .route("/api/runs/{run_id}/recording.mcap", get(api::run_recording))
+        .route("/api/runs/{run}/recording.mcap", get(api::run_recording))
         .route(
-            "/api/runs/{run_id}/recording",
+            "/api/runs/{run}/recording",
             axum::routing::delete(api::delete_recording),
         )
         .route("/api/trials/{id}/plot.svg", get(api::plot_svg))

@@ -129,7 +129,7 @@ pub(crate) fn drop_recorder(s: &AppState, id: u64) {
     }
 }
 
-#[utoipa::path(get, path = "/api/runs/{run_id}/recording.mcap", params(("run_id" = u64, Path, description = "Live run id")),
+#[utoipa::path(get, path = "/api/runs/{run}/recording.mcap", params(("run" = u64, Path, description = "Live run id (a run id: `run_id` of POST /api/run)")),
     responses((status = 200, description = "The run's recording as MCAP (`/labconsole/task|joints|controller|status|events`, log time = rig time; the run, gains and plant parameters as metadata)", content_type = "application/x-mcap", body = Vec<u8>),
               (status = 404, description = "The run was not recorded, or its recording was deleted", body = Object),
               (status = 409, description = "The run is still being recorded (`recording_in_progress`)", body = Object)))]
@@ -178,7 +178,7 @@ pub async fn list_recordings(State(s): State<AppState>) -> ApiResult<axum::Json<
     }))
 }
 
-#[utoipa::path(delete, path = "/api/runs/{run_id}/recording", params(("run_id" = u64, Path, description = "Live run id")),
+#[utoipa::path(delete, path = "/api/runs/{run}/recording", params(("run" = u64, Path, description = "Live run id (a run id: `run_id` of POST /api/run)")),
     responses((status = 200, description = "Deleted", body = RecordingDeleted),
               (status = 404, description = "No recording of that run", body = Object)))]
 /// Deletes a live run's recording.

@@ -24,7 +24,7 @@ pub struct PostRun {
     /// Switch to this strategy first.
     #[schema(value_type = Option<crate::wire::Strategy>)]
     pub strategy: Option<String>,
-    /// Record the run as an MCAP file (`GET /api/runs/{run_id}/recording.mcap` once it has
+    /// Record the run as an MCAP file (`GET /api/runs/{run}/recording.mcap` once it has
     /// ended; default false).
     pub record: Option<bool>,
 }

@@ -31,7 +31,7 @@ pub struct RecordingList {
     pub max_recordings: usize,
 }
 
-/// `DELETE /api/runs/{run_id}/recording`.
+/// `DELETE /api/runs/{run}/recording`.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct RecordingDeleted {
     /// The run.
