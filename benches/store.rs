@@ -96,6 +96,7 @@ async fn main() {
         tls: None,
         limits: server::limits::Limits::default(),
         foxglove: None,
+        params: controller::params::PlantParams::for_rig(controller::rig::RigKind::Mapaman),
     };
     let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
     let addr = listener.local_addr().expect("addr").to_string();

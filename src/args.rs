@@ -75,6 +75,20 @@ pub struct IdentifyArgs {
     /// Nelder–Mead iterations (1 to 1000).
     #[arg(long, default_value_t = controller::presets::PAPER_ITERATIONS)]
     pub iterations: u64,
+    /// Estimate each joint's backlash from a recording instead (motor-side against link-side
+    /// encoders); needs `--recording`.
+    #[arg(long)]
+    pub backlash: bool,
+    /// What `--backlash` reads: `trial:ID` (a stored trial in `--db`), `FILE.csv` (the
+    /// samples.csv columns) or `FILE.mcap` (a trial's or a live run's recording).
+    #[arg(long, value_name = "trial:ID|FILE.csv|FILE.mcap")]
+    pub recording: Option<String>,
+    /// The trial store `trial:ID` reads [default: labconsole.sqlite].
+    #[arg(long)]
+    pub db: Option<String>,
+    /// Print one JSON document (`--backlash`).
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug, Default, serde::Deserialize)]
@@ -86,6 +100,14 @@ pub struct ServeArgs {
     /// Rig: `mapaman` or `rrr3` [default: mapaman].
     #[arg(long)]
     pub rig: Option<String>,
+    /// The simulated plant's preset: `ideal` or `paper` [default: the default preset].
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// A simulated plant parameter over the preset, KEY=VALUE (repeatable; gains are set over
+    /// REST).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    #[serde(default)]
+    pub set: Vec<String>,
     /// `sim` or `udp://HOST:PORT` [default: sim].
     #[arg(long)]
     pub plant: Option<String>,
@@ -283,6 +305,24 @@ pub fn usage(msg: impl Into<String>) -> CliError {
 }
 
 /// Splits a `--set KEY=VALUE` into its key and its number.
+/// A plant: the preset `--preset` names (or `default`) with the `--set` plant parameters on
+/// top.
+pub fn preset_plant(
+    kind: RigKind,
+    preset: Option<&str>,
+    default: &str,
+    set: &[String],
+) -> Result<controller::params::PlantParams, CliError> {
+    let mut p = controller::presets::preset(preset.unwrap_or(default))
+        .map_err(|e| usage(format!("--preset: {e}")))?
+        .params(kind);
+    for kv in set {
+        let (k, v) = parse_set(kv)?;
+        p.set(k, v).map_err(|e| usage(format!("--set: {e}")))?;
+    }
+    Ok(p)
+}
+
 pub fn parse_set(kv: &str) -> Result<(&str, f64), CliError> {
     let (key, value) = kv
         .split_once('=')

@@ -1,7 +1,7 @@
 //! `labconsole identify`: plant parameters fitted to a metrics table (`controller::identify`),
 //! the table being the papers' (`--target paper`) or a `compare --json` document.
 
-use crate::args::{parse_set, usage, CliError, IdentifyArgs};
+use crate::args::{usage, CliError, IdentifyArgs};
 use controller::experiment::{build_spec, plan, workers, MAX_REPEATS};
 use controller::identify::{channel, fit, Cell, Compared, FitConfig, StatKind, Target};
 use controller::params::plant_param;
@@ -19,6 +19,14 @@ const MAX_ITERATIONS: u64 = 1000;
 
 /// `labconsole identify`.
 pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
+    if a.backlash {
+        return crate::backlash::run(a);
+    }
+    if a.recording.is_some() || a.db.is_some() || a.json {
+        return Err(usage(
+            "--recording, --db and --json go with --backlash (a fit prints tables)",
+        ));
+    }
     let kind = RigKind::from_name(&a.rig)
         .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
     if a.repeats == 0 || a.repeats > MAX_REPEATS {
@@ -34,13 +42,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         )));
     }
     let preset = a.preset.as_deref().unwrap_or("ideal");
-    let mut base = controller::presets::preset(preset)
-        .map_err(|e| usage(format!("--preset: {e}")))?
-        .params(kind);
-    for kv in &a.set {
-        let (k, v) = parse_set(kv)?;
-        base.set(k, v).map_err(|e| usage(format!("--set: {e}")))?;
-    }
+    let base = crate::args::preset_plant(kind, Some(preset), preset, &a.set)?;
     let names: Vec<&str> = if a.fit.is_empty() {
         controller::presets::PAPER_FITS
             .iter()

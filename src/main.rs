@@ -2,6 +2,7 @@
 //! validated config, then run it. The reusable parts are the library crates.
 
 mod args;
+mod backlash;
 mod cli;
 mod identify;
 mod live;

@@ -21,6 +21,12 @@ fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
         bind: a.bind.clone().or(file.bind),
         rig: a.rig.clone().or(file.rig),
         plant: a.plant.clone().or(file.plant),
+        preset: a.preset.clone().or(file.preset),
+        set: if a.set.is_empty() {
+            file.set
+        } else {
+            a.set.clone()
+        },
         rate_hz: a.rate_hz.or(file.rate_hz),
         db: a.db.clone().or(file.db),
         operator_token: a.operator_token.clone().or(file.operator_token),
@@ -67,14 +73,8 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
     if !(rate_hz.is_finite() && (100.0..=10_000.0).contains(&rate_hz)) {
         return Err(usage("--rate-hz must be between 100 and 10000"));
     }
-    if controller::plant::Plant::new(
-        rig,
-        controller::params::PlantParams::for_rig(rig),
-        0,
-        rate_hz,
-    )
-    .is_err()
-    {
+    let params = serve_plant(rig, m.preset.as_deref(), &m.set)?;
+    if controller::plant::Plant::new(rig, params, 0, rate_hz).is_err() {
         return Err(usage(format!(
             "--rate-hz {rate_hz} must divide the simulated plant's 10 kHz physics rate"
         )));
@@ -149,9 +149,29 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             tls,
             limits,
             foxglove,
+            params,
         },
         generated,
     ))
+}
+
+/// The simulated plant of `serve`: the preset (default: the default preset) with `--set` on
+/// top; gains are not plant parameters here (the console sets them over REST).
+fn serve_plant(
+    rig: RigKind,
+    preset: Option<&str>,
+    set: &[String],
+) -> Result<controller::params::PlantParams, CliError> {
+    for kv in set {
+        let (k, _) = crate::args::parse_set(kv)?;
+        if k.contains('.') {
+            return Err(usage(format!(
+                "--set {}: serve takes plant parameters; set gains with PUT /api/gains",
+                trajectories::quote(k)
+            )));
+        }
+    }
+    crate::args::preset_plant(rig, preset, controller::presets::DEFAULT_PRESET, set)
 }
 
 /// The operator token from a file: its first line, trimmed; empty or unreadable is a usage

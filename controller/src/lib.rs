@@ -6,6 +6,7 @@
 
 #![warn(missing_docs)]
 
+pub mod backlash;
 pub mod experiment;
 pub mod identify;
 pub mod limits;

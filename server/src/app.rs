@@ -77,6 +77,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/trials/{id}/samples", get(api::samples_json))
         .route("/api/trials/{id}/recording.mcap", get(api::trial_recording))
         .route("/api/recordings", get(api::list_recordings))
+        .route("/api/identify/backlash", get(api::identify_backlash))
         .route("/api/runs/{run}/recording.mcap", get(api::run_recording))
         .route(
             "/api/runs/{run}/recording",
@@ -370,7 +371,7 @@ pub async fn serve(
     }
     // Run ids continue after the last recorded run, so a recording is never overwritten.
     let last_run = store.last_recorded_run().map_err(|e| e.to_string())?;
-    let io = open_rig(&cfg, PlantParams::for_rig(cfg.rig), 1)?;
+    let io = open_rig(&cfg, cfg.params, 1)?;
     let mut live_cfg = LiveConfig::for_rig(cfg.rig);
     live_cfg.rate_hz = cfg.rate_hz;
     live_cfg.gains = api::default_gains(cfg.rig);
@@ -424,6 +425,7 @@ pub async fn serve(
         next_run: AtomicU64::new(last_run + 1),
         recording: Mutex::new(None),
         recordings_pending: Mutex::new(Default::default()),
+        backlash: Mutex::new(crate::backlash::LiveBacklash::new(&cfg.params)),
         trials_pending: AtomicUsize::new(0),
         trials: Mutex::new(tx),
         trial_cancels: Mutex::new(Default::default()),

@@ -9,6 +9,7 @@
 
 pub mod api;
 pub mod app;
+pub mod backlash;
 pub mod catalog;
 pub mod channels;
 pub mod error;

@@ -45,6 +45,7 @@ use utoipa::OpenApi;
         api::samples_json,
         api::trial_recording,
         api::list_recordings,
+        api::identify_backlash,
         api::run_recording,
         api::delete_recording,
         api::plot_svg,

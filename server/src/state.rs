@@ -57,6 +57,9 @@ pub struct Config {
     pub limits: crate::limits::Limits,
     /// The Foxglove WebSocket endpoint's address (`None`: off).
     pub foxglove: Option<SocketAddr>,
+    /// The simulated plant's parameters (`serve --preset`, `--set`); with a real rig, what the
+    /// console takes as its nominal model (the backlash estimate's drive constants).
+    pub params: controller::params::PlantParams,
 }
 
 /// The PEM files of `--tls-cert` and `--tls-key`.
@@ -212,6 +215,8 @@ pub struct Inner {
     pub trial_cancels: Mutex<std::collections::HashMap<i64, Arc<AtomicBool>>>,
     /// A rig trial's listener, while one runs.
     pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
+    /// The backlash estimate of the last live run, fed by the hub.
+    pub backlash: Mutex<crate::backlash::LiveBacklash>,
     /// The live run's recorder, while a run with `"record": true` lasts.
     pub recording: Mutex<Option<crate::recording::live::Recorder>>,
     /// Runs whose recording is being made or stored (the recorder thread removes its run
@@ -369,6 +374,15 @@ pub fn hub(state: AppState) {
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
             if let Some(r) = lock(&state.recording).as_ref() {
                 r.samples(&tel);
+            }
+            {
+                let mut b = lock(&state.backlash);
+                for e in &events {
+                    if let Event::RunStarted { id } = e {
+                        b.started(*id);
+                    }
+                }
+                b.feed(&tel);
             }
             if state.samples.receiver_count() > 0 {
                 let _ = state.samples.send(Arc::new(tel.clone()));

@@ -139,14 +139,16 @@ pub enum Fault {
         /// How long, ms.
         ms: f64,
     },
-    /// An encoder's reading stood still while its joint was commanded to move.
+    /// An encoder's reading stood still while its joint was commanded to move (motor
+    /// encoder) or while its motor turned (rocker encoder).
     Frozen {
         /// Which encoder.
         sensor: SensorKind,
         /// 0-based joint.
         joint: usize,
-        /// How far the joint was commanded meanwhile, rad.
-        commanded: f64,
+        /// How far the joint was commanded (motor encoder) or its motor encoder moved
+        /// (rocker encoder) meanwhile, rad.
+        moved: f64,
         /// For how long, ms.
         ms: f64,
     },
@@ -273,15 +275,20 @@ impl fmt::Display for Fault {
             Fault::Frozen {
                 sensor,
                 joint,
-                commanded,
+                moved,
                 ms,
             } => write!(
                 f,
-                "The {} of joint {} has not changed for {ms:.0} ms while the joint was \
-                 commanded {:.1}°: a frozen encoder.",
+                "The {} of joint {} has not changed for {ms:.0} ms while {} {:.1}°: a frozen \
+                 encoder.",
                 sensor.name(),
                 joint + 1,
-                deg(commanded)
+                if sensor == SensorKind::Rocker {
+                    "its motor encoder moved"
+                } else {
+                    "the joint was commanded"
+                },
+                deg(moved)
             ),
             Fault::Disagree {
                 sensor: SensorKind::Tablet,
@@ -401,11 +408,13 @@ pub struct Limits {
     pub stall_s: f64,
     /// ... with less motor-encoder motion than this, rad.
     pub stall_motion: f64,
-    /// Frozen encoder: a reading that has not changed while the joint was commanded this far
-    /// (motor encoder; rad) ...
+    /// Frozen encoder: a motor-encoder reading that has not changed while the joint was
+    /// commanded this far, rad ...
     pub frozen_motor: f64,
-    /// ... or this far (rocker encoder, whose link may rest while the motor crosses the
-    /// backlash; rad).
+    /// ... or a rocker-encoder reading that has not changed while the joint's motor encoder
+    /// moved this far (more than the backlash the motor crosses while its link rests), rad. Not
+    /// against the command: link friction can hold a healthy crank (and its motor) while the
+    /// command moves on, which is a following error, not a frozen encoder.
     pub frozen_rocker: f64,
     /// Largest motor-vs-rocker difference, rad (backlash plus deflection plus margin).
     pub disagree: f64,
@@ -677,33 +686,34 @@ impl Checker {
         let lim = self.lim;
         let t = f.t;
         // Frozen encoders: quantised readings of a moving joint change; a reading that stands
-        // still to the bit while the joint is commanded to move is not being read.
+        // still to the bit while the joint is commanded to move (motor encoder) or while its
+        // motor turns (rocker encoder; the redundant sensor) is not being read.
         let encoders = [
             (SensorKind::Motor, Some(f.motor)),
             (SensorKind::Rocker, f.rocker),
         ];
         for (e, (sensor, reading)) in encoders.into_iter().enumerate() {
             let Some(reading) = reading else { continue };
-            let limit = if sensor == SensorKind::Motor {
-                lim.frozen_motor
+            let (limit, reference) = if sensor == SensorKind::Motor {
+                (lim.frozen_motor, theta_d)
             } else {
-                lim.frozen_rocker
+                (lim.frozen_rocker, f.motor)
             };
             for k in 0..3 {
                 let slot = &mut self.still[3 * e + k];
                 match *slot {
                     Some((since, r, d0)) if r.to_bits() == reading[k].to_bits() => {
-                        let commanded = theta_d[k] - d0;
-                        if commanded.abs() > limit {
+                        let moved = reference[k] - d0;
+                        if moved.abs() > limit {
                             return Err(Fault::Frozen {
                                 sensor,
                                 joint: k,
-                                commanded,
+                                moved,
                                 ms: (t - since) * 1e3,
                             });
                         }
                     }
-                    _ => *slot = Some((t, reading[k], theta_d[k])),
+                    _ => *slot = Some((t, reading[k], reference[k])),
                 }
             }
         }

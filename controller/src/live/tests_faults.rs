@@ -553,3 +553,39 @@ fn every_injected_sensor_fault_trips_and_resets_cleanly() {
         assert_eq!(c.state(), State::Running, "{spec}: {:?}", c.status().fault);
     }
 }
+
+/// Regression: on a plant whose link friction holds a crank against small commands (the
+/// `paper` preset: 1.12 N·m of link friction against 0.78 N·m of gravity), the rocker stood
+/// still while the desired joint moved 2.5°, and the frozen-encoder check tripped a healthy
+/// rig ("has not changed for 4039 ms while the joint was commanded 2.5°"). A rocker encoder is
+/// frozen when its motor moves and it does not; a joint held by friction is the following
+/// error's business.
+#[test]
+fn stiction_is_not_a_frozen_encoder() {
+    let k = RigKind::Mapaman;
+    for strategy in [Strategy::Single, Strategy::Dual, Strategy::DoubleDual] {
+        for spec in [
+            "sine:axis=heave_mm,amplitude=20,freq_hz=0.25,cycles=2",
+            "bicycle8:duration_s=20",
+        ] {
+            let p = crate::presets::preset("paper").unwrap().params(k);
+            let io = Box::new(SimRig::new(k, p, 1, 1000.0).unwrap());
+            let (mut c, ep) = core(k, io);
+            ep.send(Command::SetStrategy(strategy)).unwrap();
+            start(&ep, k, spec);
+            ticks(&mut c, 100);
+            assert_eq!(c.state(), State::Running);
+            let mut n = 0;
+            while c.state() == State::Running && n < 40_000 {
+                assert!(c.tick(0));
+                n += 1;
+            }
+            assert_eq!(
+                c.state(),
+                State::Idle,
+                "{strategy:?} {spec}: {:?}",
+                c.status().fault.map(|f| f.to_string())
+            );
+        }
+    }
+}

@@ -8,6 +8,7 @@ use crate::state::{lock, AppState};
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
 pub mod gains;
+pub mod identify;
 pub mod plots;
 pub mod recordings;
 pub mod run;
@@ -15,6 +16,7 @@ pub mod samples;
 pub mod status;
 pub mod trials;
 pub use gains::*;
+pub use identify::*;
 pub use plots::*;
 pub use recordings::*;
 pub use run::*;

@@ -109,7 +109,7 @@ pub(crate) fn recorder(
         .collect();
     let mut meta = vec![("labconsole.run", run), ("labconsole.gains", gains)];
     if s.live.plant() == "sim" {
-        let params = controller::params::PlantParams::for_rig(kind);
+        let params = s.cfg.params;
         let plant = super::trials::plant_map(&params)
             .into_iter()
             .map(|(k, v)| (k, v.map_or("null".into(), |x| x.to_string())))

@@ -35,7 +35,7 @@ pub async fn status(State(s): State<AppState>) -> ApiResult<Json<Status>> {
 pub async fn rig(State(s): State<AppState>) -> Json<Rig> {
     let kind = s.kind();
     let frame = kind.frame();
-    let params = controller::params::PlantParams::for_rig(kind);
+    let params = s.cfg.params;
     let plant = PLANT_PARAMS
         .iter()
         .map(|d| {

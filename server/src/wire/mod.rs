@@ -13,6 +13,7 @@
 pub mod faults;
 pub mod frames;
 pub mod gains;
+pub mod identify;
 pub mod names;
 pub mod recordings;
 pub mod rig;
@@ -23,6 +24,7 @@ pub mod trials;
 pub use faults::{FaultListing, InjectedFault};
 pub use frames::{Frame, Hello, RunEvent, TelemetryBatch};
 pub use gains::{GainRange, GainsDoc, StrategyDoc};
+pub use identify::{BacklashJoint, BacklashReport};
 pub use names::{Source, State, Strategy, TrialState};
 pub use recordings::{RecordingDeleted, RecordingDoc, RecordingList};
 pub use rig::{Axis, ChannelInfo, Geometry, PlantParam, Rig, Sources};
