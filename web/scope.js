@@ -1,6 +1,7 @@
-// The oscilloscope side of the dashboard: ring buffers of samples, min/max decimation, and
-// the charts (uPlot time-series scopes with a frozen reference copy, an XY path plot on a
-// plain canvas, and static plots for previews and stored trials).
+// The oscilloscope side of the dashboard: ring buffers of samples, min/max decimation, tick
+// steps and labels, and the live time-series scope (uPlot) with a reference overlay on its own
+// axes, event markers, a shared cursor and drag-to-zoom. The XY path plot and the static plots
+// are in plots.js.
 //
 // uPlot is loaded as a classic script (window.uPlot) before the modules.
 
@@ -222,25 +223,47 @@ export function fmt(v) {
   return v.toExponential(2);
 }
 
+/**
+ * Tick steps: 1, 2 and 5 times a power of ten, from 1e-9 to 1e9 (no 2.5: its labels need one
+ * more decimal than its neighbours and read as rounded).
+ */
+export const INCRS = (() => {
+  const out = [];
+  for (let e = -9; e <= 9; e++) for (const m of [1, 2, 5]) out.push(Number((m * 10 ** e).toPrecision(1)));
+  return out;
+})();
+
+/** The decimals a tick spacing `incr` needs: 0 for 1, 2, 5, 10...; 1 for 0.1, 0.2, 0.5... */
+export function tickDecimals(incr) {
+  if (!(incr > 0)) return 0;
+  return Math.max(0, -Math.floor(Math.log10(incr) + 1e-9));
+}
+
 /** A tick label with as many decimals as the tick spacing `incr` needs. */
 export function tick(v, incr) {
   if (v == null || !Number.isFinite(v)) return '';
   if (!(incr > 0)) return fmt(v);
-  if (incr < 1e-4 || Math.abs(v) >= 1e6) return v.toExponential(1);
-  const d = Math.max(0, Math.ceil(-Math.log10(incr) - 1e-9));
-  return v.toFixed(Math.min(d, 6));
+  const d = tickDecimals(incr);
+  if (d > 6 || Math.abs(v) >= 1e6) {
+    // Enough significant digits that neighbouring ticks read differently.
+    const digits = Math.min(12, Math.max(1, Math.ceil(Math.log10(Math.max(Math.abs(v), incr) / incr) + 1e-9) + 1));
+    return v.toExponential(digits - 1);
+  }
+  // −0.0 reads as a different tick from 0.0.
+  const s = v.toFixed(Math.min(d, 6));
+  return /^-0(\.0*)?$/.test(s) ? s.slice(1) : s;
 }
 
-/** The y range for extents `ext` ({lo, hi} or null), padded 8 %. */
-function padded(ext) {
+/**
+ * The y range for extents `ext` ({lo, hi} or null), padded 8 %, and at least `minSpan` wide
+ * (so that a still rig's sensor noise draws as a thin line, not as a block filling the chart).
+ */
+export function padded(ext, minSpan = 0) {
   if (!ext) return [-1, 1];
-  let { lo, hi } = ext;
-  if (hi - lo < 1e-9) {
-    const d = Math.max(Math.abs(lo) * 0.05, 0.01);
-    return [lo - d, hi + d];
-  }
-  const pad = (hi - lo) * 0.08;
-  return [lo - pad, hi + pad];
+  const { lo, hi } = ext;
+  const span = Math.max((hi - lo) * 1.16, minSpan, 1e-9);
+  const mid = (lo + hi) / 2;
+  return [mid - span / 2, mid + span / 2];
 }
 
 function union(a, b) {
@@ -263,22 +286,23 @@ function steadyRange(cur, target) {
 }
 
 /** `#rrggbb` at 60 % opacity. */
-function fade(color) {
+export function fade(color) {
   return /^#[0-9a-f]{6}$/i.test(color) ? `${color}99` : color;
 }
 
-function axisOpts(th, size) {
+export function axisOpts(th, size) {
   return {
     stroke: th.axis,
     font: th.font,
     size,
+    incrs: INCRS,
     grid: { stroke: th.grid, width: 1 },
     ticks: { stroke: th.grid, width: 1, size: 4 },
     values: (u, vals, axisIdx, space, incr) => vals.map((v) => tick(v, incr)),
   };
 }
 
-function el(tag, cls, text) {
+export function el(tag, cls, text) {
   const e = document.createElement(tag);
   if (cls) e.className = cls;
   if (text != null) e.textContent = text;
@@ -288,74 +312,162 @@ function el(tag, cls, text) {
 // ---------------------------------------------------------------------------------------
 // Live time-series scope
 
+/** Marker colours by kind (strategy or gain change, e-stop, fault, run start and end). */
+export const MARKER_COLORS = { strategy: '#4ea1ff', gains: '#2ed573', estop: '#ff4d4f', fault: '#ffb02e', run: '#9aa4b2' };
+
+/** The index of the last x in `xs` (sorted) at or before `x`, -1 if none. */
+export function indexAt(xs, x) {
+  let lo = 0;
+  let hi = xs.length;
+  while (lo < hi) {
+    const mid = (lo + hi) >> 1;
+    if (xs[mid] <= x) lo = mid + 1;
+    else hi = mid;
+  }
+  return lo - 1;
+}
+
 /**
- * One live chart: the last window of some ring channels, decimated, redrawn on demand, plus
- * an optional frozen copy drawn under it on the same y scale for before/after comparison.
+ * Linear interpolation of the reference (`rx` sorted, `ry`) at the sorted times `xs` into
+ * `out` (null outside the reference or across a gap).
+ */
+function resample(rx, ry, xs, out) {
+  out.length = xs.length;
+  let j = 0;
+  const m = rx.length;
+  for (let i = 0; i < xs.length; i++) {
+    const x = xs[i];
+    while (j + 1 < m && rx[j + 1] < x) j++;
+    if (!m || x < rx[0] || x > rx[m - 1] || j + 1 >= m) {
+      out[i] = m && x === rx[m - 1] ? ry[m - 1] : null;
+      continue;
+    }
+    const a = ry[j];
+    const b = ry[j + 1];
+    if (a !== a || b !== b) {
+      out[i] = null;
+      continue;
+    }
+    const f = (x - rx[j]) / (rx[j + 1] - rx[j] || 1);
+    out[i] = a + f * (b - a);
+  }
+}
+
+/**
+ * One live chart: a window of some ring channels, decimated, redrawn on demand; a reference
+ * (a frozen run, a stored trial's repeat) drawn faded on the same axes; event markers; a
+ * legend with the newest values (the values under the cursor while it is over a chart).
  *
- * `series`: [{key (ring channel), label, color, dash?, width?}]. The scope's root element
- * carries `data-points` (points drawn) and `data-t-end` (time of the newest sample drawn)
- * for automation.
+ * `series`: [{key (ring channel), label, color, dash?, width?}]. The x axis is run time: ring
+ * time minus `view.offset`. The root element carries `data-points` (points drawn) and
+ * `data-t-end` (ring time of the newest sample drawn) for automation. `hooks`: {cursor(scope,
+ * x | null), select(x0, x1)} in run seconds.
  */
 export class Scope {
-  constructor(parent, { title, note = '', series, height = 150, testid }) {
+  constructor(parent, { title, note = '', series, height = 150, testid, hooks = {}, unit = '', minSpan = 0 }) {
+    this.minSpan = minSpan;
     this.series = series;
     this.keys = series.map((s) => s.key);
     this.height = height;
+    this.hooks = hooks;
+    this.title = title;
+    this.unit = unit;
     this.root = el('div', 'scope');
     if (testid) this.root.dataset.testid = testid;
     const head = el('div', 'scope-head');
     head.append(el('span', 'scope-title', title));
     this.noteEl = el('span', 'scope-note', note);
     head.append(this.noteEl);
+    this.legendEl = el('div', 'scope-legend');
+    this.valueEls = series.map((s) => {
+      const item = el('span', 'scope-key');
+      item.style.setProperty('--key', s.color);
+      if (s.dash) item.dataset.dash = 'true';
+      const v = el('b', 'scope-val', '–');
+      item.append(el('span', 'scope-swatch'), `${s.label} `, v);
+      this.legendEl.append(item);
+      return v;
+    });
+    this.refKeyEl = el('span', 'scope-key ref');
+    this.refKeyEl.hidden = true;
+    this.legendEl.append(this.refKeyEl);
     this.liveEl = el('div', 'scope-live');
-    this.frozenBox = el('div', 'scope-frozen');
-    this.frozenBox.hidden = true;
-    this.frozenLabel = el('div', 'scope-frozen-label');
-    this.frozenEl = el('div', 'scope-frozen-chart');
-    this.frozenBox.append(this.frozenLabel, this.frozenEl);
-    this.root.append(head, this.liveEl, this.frozenBox);
+    this.root.append(head, this.liveEl, this.legendEl);
     parent.append(this.root);
 
     this.scratch = { x: new Float64Array(0), ys: [] };
     this.out = { x: [], ys: [] };
+    this.refOut = series.map(() => []);
     this.xRange = [0, 10];
     this.yRange = null;
-    this.liveExt = null;
-    this.frozen = null; // {x, ys, n, out, ext, xRange}
+    this.ref = null; // {label, t, cols, ext}
+    this.markers = [];
+    this.cursorX = null;
     this.width = Math.max(200, this.liveEl.clientWidth || 400);
-    this.u = new uPlot(this.opts(false, this.width, height), this.emptyData(), this.liveEl);
-    this.fu = null;
+    this.u = new uPlot(this.opts(this.width, height), this.emptyData(), this.liveEl);
   }
 
   emptyData() {
-    return [[], ...this.series.map(() => [])];
+    return [[], ...this.series.map(() => []), ...this.series.map(() => [])];
   }
 
-  opts(frozen, width, height) {
+  opts(width, height) {
     const th = theme();
+    const self = this;
     return {
       width,
       height,
       scales: {
-        x: { time: false, range: () => (frozen ? this.frozen.xRange : this.xRange) },
+        x: { time: false, range: () => this.xRange },
         y: { range: () => this.yRange || [-1, 1] },
       },
-      axes: [axisOpts(th, 26), axisOpts(th, 54)],
+      axes: [{ ...axisOpts(th, 26), space: 60 }, { ...axisOpts(th, 54), space: 24 }],
       series: [
-        { label: 't s', value: (u, v) => (v == null ? '–' : v.toFixed(3)) },
+        {},
         ...this.series.map((s) => ({
           label: s.label,
-          // The frozen copy: the same colours, fainter (dashes turn noisy traces to mush).
-          stroke: frozen ? fade(s.color) : s.color,
+          stroke: s.color,
           width: s.width || 1.25,
           dash: s.dash,
           spanGaps: false,
           points: { show: false },
-          value: (u, v) => fmt(v),
+        })),
+        // The reference: the same colours, fainter and thicker, under the live traces.
+        ...this.series.map((s) => ({
+          label: `${s.label} (ref)`,
+          stroke: fade(s.color),
+          width: 2.5,
+          dash: s.dash,
+          spanGaps: false,
+          points: { show: false },
         })),
       ],
-      legend: { show: !frozen, live: true },
-      cursor: { drag: { x: false, y: false, setScale: false }, points: { show: false } },
+      legend: { show: false },
+      cursor: {
+        sync: { key: 'labconsole-scopes', setSeries: false },
+        drag: { x: true, y: false, setScale: false },
+        points: { show: false },
+      },
+      hooks: {
+        setCursor: [
+          (u) => {
+            const left = u.cursor.left;
+            self.cursorX = left == null || left < 0 ? null : u.posToVal(left, 'x');
+            self.showLegend();
+            if (self.hooks.cursor) self.hooks.cursor(self, self.cursorX);
+          },
+        ],
+        setSelect: [
+          (u) => {
+            if (u.select.width < 4) return;
+            const x0 = u.posToVal(u.select.left, 'x');
+            const x1 = u.posToVal(u.select.left + u.select.width, 'x');
+            u.setSelect({ left: 0, width: 0, top: 0, height: 0 }, false);
+            if (self.hooks.select) self.hooks.select(x0, x1);
+          },
+        ],
+        draw: [(u) => self.drawMarkers(u)],
+      },
     };
   }
 
@@ -363,68 +475,124 @@ export class Scope {
     this.noteEl.textContent = text;
   }
 
-  /** Decimation buckets: one per ~1.5 px, two points each, so lines stay crisp but cheap. */
+  /** Decimation buckets: one per ~2 px, two points each, so lines stay crisp but cheap. */
   buckets() {
-    return Math.max(50, Math.round(this.width / 1.5));
+    return Math.max(50, Math.round(this.width / 2));
   }
 
-  /** Redraws the live chart with the samples of `ring` in [t0, t1]. */
-  update(ring, t0, t1) {
-    const n = ring.copyWindow(this.keys, t0, t1, this.scratch);
-    this.liveExt = decimate(this.scratch.x, this.scratch.ys, n, this.buckets(), this.out);
-    this.xRange = [t0, t1];
-    const before = this.yRange;
-    this.yRange = steadyRange(this.yRange, padded(union(this.liveExt, this.frozen && this.frozen.ext)));
-    this.u.setData([this.out.x, ...this.out.ys]);
-    this.root.dataset.points = String(this.out.x.length);
-    this.root.dataset.tEnd = n ? String(this.scratch.x[n - 1]) : '';
-    if (this.fu && before !== this.yRange) this.fu.setData(this.fu.data);
+  /** The value of series `j` at run time `x` (the newest drawn at or before it), or null. */
+  valueAt(j, x) {
+    const xs = this.out.x;
+    let i = indexAt(xs, x);
+    if (i < 0) return null;
+    const y = this.out.ys[j];
+    for (; i >= 0 && y[i] == null; i--);
+    return i < 0 || x - xs[i] > 0.05 * (this.xRange[1] - this.xRange[0]) ? null : y[i];
   }
 
-  /** The newest drawn value of each series (null where absent), for automation. */
-  lastValues() {
-    return this.out.ys.map((y) => {
-      for (let i = y.length - 1; i >= 0; i--) if (y[i] != null) return y[i];
-      return null;
+  /** The reference's value of series `j` at run time `x`, or null. */
+  refValueAt(j, x) {
+    const r = this.ref;
+    const col = r && r.cols[this.keys[j]];
+    if (!col) return null;
+    const i = indexAt(r.t, x);
+    return i < 0 || !Number.isFinite(col[i]) ? null : col[i];
+  }
+
+  /** Legend values: under the cursor while it is over a chart, else the newest. */
+  showLegend() {
+    const last = this.cursorX == null;
+    this.series.forEach((s, j) => {
+      const v = last ? this.lastValues()[j] : this.valueAt(j, this.cursorX);
+      this.valueEls[j].textContent = fmt(v);
     });
   }
 
-  /** Keeps a copy of the current window of `ring`, drawn under the live chart. */
-  freeze(ring, t0, t1, label) {
-    const scratch = { x: new Float64Array(0), ys: [] };
-    const n = ring.copyWindow(this.keys, t0, t1, scratch);
-    this.frozen = {
-      x: scratch.x.slice(0, n),
-      ys: scratch.ys.map((y) => y.slice(0, n)),
-      n,
-      out: { x: [], ys: [] },
-      xRange: [t0, t1],
-      ext: null,
-    };
-    this.frozenLabel.textContent = label;
-    this.frozenBox.hidden = false;
-    this.drawFrozen();
+  /**
+   * Redraws the chart with the samples of `ring` in [t0, t1] (ring time); `view`: {offset
+   * (ring time of run time 0), markers [{t (ring time), kind, label}]}.
+   */
+  update(ring, t0, t1, view = {}) {
+    const off = view.offset || 0;
+    const n = ring.copyWindow(this.keys, t0, t1, this.scratch);
+    if (off) for (let i = 0; i < n; i++) this.scratch.x[i] -= off;
+    const ext = decimate(this.scratch.x, this.scratch.ys, n, this.buckets(), this.out);
+    this.xRange = [t0 - off, t1 - off];
+    this.markers = (view.markers || []).filter((m) => m.t >= t0 && m.t <= t1).map((m) => ({ ...m, x: m.t - off }));
+    const refExt = this.fillRef();
+    this.yRange = steadyRange(this.yRange, padded(union(ext, refExt), this.minSpan));
+    this.u.setData([this.out.x, ...this.out.ys, ...this.refOut]);
+    this.root.dataset.points = String(this.out.x.length);
+    this.root.dataset.tEnd = n ? String(this.scratch.x[n - 1] + off) : '';
+    this.root.dataset.markers = String(this.markers.length);
+    this._last = null;
+    this.showLegend();
   }
 
-  drawFrozen() {
-    const f = this.frozen;
-    if (!f) return;
-    f.ext = decimate(f.x, f.ys, f.n, this.buckets(), f.out);
-    this.yRange = padded(union(this.liveExt, f.ext));
-    const h = Math.round(this.height * 0.7);
-    if (!this.fu) this.fu = new uPlot(this.opts(true, this.width, h), this.emptyData(), this.frozenEl);
-    this.fu.setData([f.out.x, ...f.out.ys]);
-    this.u.setData(this.u.data);
+  /** The reference resampled at the drawn times; returns its extent there. */
+  fillRef() {
+    const r = this.ref;
+    let lo = Infinity;
+    let hi = -Infinity;
+    this.series.forEach((s, j) => {
+      const out = this.refOut[j];
+      const col = r && r.cols[s.key];
+      if (!col) {
+        out.length = this.out.x.length;
+        out.fill(null);
+        return;
+      }
+      resample(r.t, col, this.out.x, out);
+      for (const v of out) {
+        if (v == null) continue;
+        if (v < lo) lo = v;
+        if (v > hi) hi = v;
+      }
+    });
+    return lo <= hi ? { lo, hi } : null;
   }
 
-  clearFrozen() {
-    this.frozen = null;
-    this.frozenBox.hidden = true;
-    if (this.fu) {
-      this.fu.destroy();
-      this.fu = null;
-    }
+  /** Draws `ref` ({label, t (run s, sorted), cols {key: values}}) on these axes; null clears. */
+  setReference(ref) {
+    this.ref = ref && this.keys.some((k) => ref.cols[k]) ? ref : null;
+    this.refKeyEl.hidden = !this.ref;
+    this.refKeyEl.textContent = this.ref ? `faded: ${ref.label}` : '';
+    this.root.dataset.ref = this.ref ? 'true' : 'false';
     this.yRange = null;
+  }
+
+  drawMarkers(u) {
+    if (!this.markers.length) return;
+    const g = u.ctx;
+    const th = theme();
+    const top = u.bbox.top;
+    const bottom = u.bbox.top + u.bbox.height;
+    g.save();
+    g.font = th.font;
+    g.textBaseline = 'top';
+    for (const m of this.markers) {
+      const x = Math.round(u.valToPos(m.x, 'x', true)) + 0.5;
+      g.strokeStyle = MARKER_COLORS[m.kind] || th.axis;
+      g.fillStyle = g.strokeStyle;
+      g.lineWidth = 1;
+      g.setLineDash([3, 3]);
+      g.beginPath();
+      g.moveTo(x, top);
+      g.lineTo(x, bottom);
+      g.stroke();
+      g.fillText(m.label, x + 3, top + 2);
+    }
+    g.restore();
+  }
+
+  /** The newest drawn value of each series (null where absent). */
+  lastValues() {
+    if (this._last) return this._last;
+    this._last = this.out.ys.map((y) => {
+      for (let i = y.length - 1; i >= 0; i--) if (y[i] != null) return y[i];
+      return null;
+    });
+    return this._last;
   }
 
   /** Follows the container's width. Returns true if it changed. */
@@ -433,16 +601,11 @@ export class Scope {
     if (Math.abs(w - this.width) < 2) return false;
     this.width = w;
     this.u.setSize({ width: w, height: this.height });
-    if (this.fu) {
-      this.fu.setSize({ width: w, height: Math.round(this.height * 0.7) });
-      this.drawFrozen();
-    }
     return true;
   }
 
   destroy() {
     this.u.destroy();
-    if (this.fu) this.fu.destroy();
     this.root.remove();
   }
 }
@@ -458,279 +621,21 @@ export class Placeholder {
     const head = el('div', 'scope-head');
     head.append(el('span', 'scope-title', title), el('span', 'scope-note', note));
     this.root.append(head);
+    this.series = [];
     parent.append(this.root);
   }
   update() {}
-  freeze() {}
-  clearFrozen() {}
+  setReference() {}
   resize() {
     return false;
   }
   lastValues() {
     return [];
   }
+  valueAt() {
+    return null;
+  }
   destroy() {
-    this.root.remove();
-  }
-}
-
-// ---------------------------------------------------------------------------------------
-// XY path plot (3-RRR): equal aspect, on a plain canvas
-
-/** A "nice" grid step (1, 2 or 5 times a power of ten) giving about `count` lines. */
-function niceStep(span, count) {
-  const raw = span / Math.max(1, count);
-  const p = Math.pow(10, Math.floor(Math.log10(raw)));
-  const m = raw / p;
-  return (m < 1.5 ? 1 : m < 3.5 ? 2 : m < 7.5 ? 5 : 10) * p;
-}
-
-/**
- * The path in the plane over the last window: `pairs` [{x, y (ring channels), label,
- * color}], e.g. desired (x_d, y_d) and measured (x_tab, y_tab). The frozen copy is drawn
- * dashed and faded on the same axes.
- */
-export class XYPlot {
-  constructor(parent, { title, pairs, size = 320, testid }) {
-    this.pairs = pairs;
-    this.keys = pairs.flatMap((p) => [p.x, p.y]);
-    this.root = el('div', 'scope xy');
-    if (testid) this.root.dataset.testid = testid;
-    const head = el('div', 'scope-head');
-    head.append(el('span', 'scope-title', title));
-    this.noteEl = el('span', 'scope-note', '');
-    head.append(this.noteEl);
-    this.canvas = el('canvas', 'xy-canvas');
-    this.legend = el('div', 'xy-legend');
-    for (const p of pairs) {
-      const item = el('span', 'xy-key', p.label);
-      item.style.setProperty('--key', p.color);
-      this.legend.append(item);
-    }
-    this.root.append(head, this.canvas, this.legend);
-    parent.append(this.root);
-    this.size = size;
-    this.scratch = { x: new Float64Array(0), ys: [] };
-    this.live = null;
-    this.frozen = null;
-  }
-
-  setNote(text) {
-    this.noteEl.textContent = text;
-  }
-
-  grab(ring, t0, t1) {
-    const s = { x: new Float64Array(0), ys: [] };
-    const n = ring.copyWindow(this.keys, t0, t1, s);
-    return { n, ys: s.ys.map((y) => y.slice(0, n)) };
-  }
-
-  update(ring, t0, t1) {
-    const n = ring.copyWindow(this.keys, t0, t1, this.scratch);
-    this.live = { n, ys: this.scratch.ys };
-    this.root.dataset.points = String(n);
-    this.draw();
-  }
-
-  freeze(ring, t0, t1, label) {
-    this.frozen = this.grab(ring, t0, t1);
-    this.frozen.label = label;
-    this.setNote(label);
-    this.draw();
-  }
-
-  clearFrozen() {
-    this.frozen = null;
-    this.setNote('');
-    this.draw();
-  }
-
-  resize() {
-    const w = Math.max(200, Math.floor(this.root.clientWidth || this.size));
-    if (w === this.size) return false;
-    this.size = Math.min(w, 520);
-    return true;
-  }
-
-  draw() {
-    const th = theme();
-    const dpr = window.devicePixelRatio || 1;
-    const W = this.size;
-    const H = this.size;
-    const c = this.canvas;
-    if (c.width !== Math.round(W * dpr)) {
-      c.width = Math.round(W * dpr);
-      c.height = Math.round(H * dpr);
-      c.style.width = `${W}px`;
-      c.style.height = `${H}px`;
-    }
-    const g = c.getContext('2d');
-    g.setTransform(dpr, 0, 0, dpr, 0, 0);
-    g.clearRect(0, 0, W, H);
-    // Bounds over everything drawn.
-    let x0 = Infinity;
-    let x1 = -Infinity;
-    let y0 = Infinity;
-    let y1 = -Infinity;
-    const sets = [this.live, this.frozen].filter((s) => s && s.n);
-    for (const s of sets) {
-      for (let j = 0; j < this.pairs.length; j++) {
-        const xs = s.ys[2 * j];
-        const ys = s.ys[2 * j + 1];
-        for (let i = 0; i < s.n; i++) {
-          const a = xs[i];
-          const b = ys[i];
-          if (a !== a || b !== b) continue;
-          if (a < x0) x0 = a;
-          if (a > x1) x1 = a;
-          if (b < y0) y0 = b;
-          if (b > y1) y1 = b;
-        }
-      }
-    }
-    if (!(x0 <= x1)) {
-      g.fillStyle = th.axis;
-      g.font = th.font;
-      g.fillText('no samples yet', 12, 20);
-      return;
-    }
-    // Equal aspect: one mm is the same length along x and y.
-    const m = 34;
-    const span = Math.max(x1 - x0, y1 - y0, 1) * 1.1;
-    const cx = (x0 + x1) / 2;
-    const cy = (y0 + y1) / 2;
-    const k = (Math.min(W, H) - 2 * m) / span;
-    const px = (x) => m + (x - (cx - span / 2)) * k;
-    const py = (y) => H - m - (y - (cy - span / 2)) * k;
-    // Grid with labels.
-    const step = niceStep(span, 5);
-    g.strokeStyle = th.grid;
-    g.fillStyle = th.axis;
-    g.font = th.font;
-    g.lineWidth = 1;
-    g.beginPath();
-    for (let v = Math.ceil((cx - span / 2) / step) * step; v <= cx + span / 2; v += step) {
-      g.moveTo(px(v), m);
-      g.lineTo(px(v), H - m);
-      g.fillText(tick(v, step), px(v) - 10, H - m + 14);
-    }
-    for (let v = Math.ceil((cy - span / 2) / step) * step; v <= cy + span / 2; v += step) {
-      g.moveTo(m, py(v));
-      g.lineTo(W - m, py(v));
-      g.fillText(tick(v, step), 2, py(v) + 4);
-    }
-    g.stroke();
-    g.fillText('x mm →', W - m - 40, H - 4);
-    g.fillText('↑ y mm', 2, 12);
-    // Paths: frozen first (dashed, faded), then live.
-    const stroke = (s, dashed) => {
-      const stride = Math.max(1, Math.floor(s.n / 4000));
-      for (let j = 0; j < this.pairs.length; j++) {
-        const xs = s.ys[2 * j];
-        const ys = s.ys[2 * j + 1];
-        g.strokeStyle = this.pairs[j].color;
-        g.globalAlpha = dashed ? 0.55 : 1;
-        g.setLineDash(dashed ? [5, 3] : []);
-        g.lineWidth = 1.4;
-        g.beginPath();
-        let pen = false;
-        for (let i = 0; i < s.n; i += stride) {
-          const a = xs[i];
-          const b = ys[i];
-          if (a !== a || b !== b) {
-            pen = false;
-            continue;
-          }
-          if (pen) g.lineTo(px(a), py(b));
-          else g.moveTo(px(a), py(b));
-          pen = true;
-        }
-        g.stroke();
-        // The newest point as a dot.
-        if (!dashed) {
-          for (let i = s.n - 1; i >= 0; i--) {
-            if (xs[i] === xs[i] && ys[i] === ys[i]) {
-              g.fillStyle = this.pairs[j].color;
-              g.beginPath();
-              g.arc(px(xs[i]), py(ys[i]), 3, 0, 2 * Math.PI);
-              g.fill();
-              break;
-            }
-          }
-        }
-      }
-      g.globalAlpha = 1;
-      g.setLineDash([]);
-    };
-    if (this.frozen && this.frozen.n) stroke(this.frozen, true);
-    if (this.live && this.live.n) stroke(this.live, false);
-  }
-
-  destroy() {
-    this.root.remove();
-  }
-}
-
-// ---------------------------------------------------------------------------------------
-// Static plot (trajectory preview, stored trial samples)
-
-/**
- * A uPlot chart of fixed data. `series`: [{label, color, scale?}]; `scales`: names of the y
- * scales (e.g. ['deg', 'mm']): the first gets the left axis, the second the right one.
- */
-export class StaticPlot {
-  constructor(parent, { series, scales = ['y'], height = 140, testid, live = true }) {
-    this.root = el('div', 'static-plot');
-    if (testid) this.root.dataset.testid = testid;
-    parent.append(this.root);
-    const th = theme();
-    this.height = height;
-    this.width = Math.max(200, parent.clientWidth || 300);
-    const yScales = {};
-    for (const s of scales) yScales[s] = { auto: true };
-    const axes = [axisOpts(th, 24)];
-    scales.slice(0, 2).forEach((s, i) => {
-      axes.push({ ...axisOpts(th, 50), scale: s, side: i === 0 ? 3 : 1, grid: { show: i === 0, stroke: th.grid, width: 1 }, label: s === 'y' ? undefined : s, labelSize: 14, labelFont: th.font });
-    });
-    this.u = new uPlot(
-      {
-        width: this.width,
-        height,
-        scales: { x: { time: false }, ...yScales },
-        axes,
-        series: [
-          { label: 't s', value: (u, v) => (v == null ? '–' : v.toFixed(2)) },
-          ...series.map((s) => ({
-            label: s.label,
-            stroke: s.color,
-            width: 1.25,
-            scale: s.scale || scales[0],
-            spanGaps: false,
-            points: { show: false },
-            value: (u, v) => fmt(v),
-          })),
-        ],
-        cursor: { drag: { x: true, y: false } },
-        legend: { show: true, live },
-      },
-      [[], ...series.map(() => [])],
-      this.root,
-    );
-  }
-
-  set(x, ys) {
-    this.u.setData([x, ...ys]);
-  }
-
-  resize() {
-    const w = Math.max(200, Math.floor(this.root.parentElement ? this.root.parentElement.clientWidth : this.width));
-    if (Math.abs(w - this.width) < 2) return;
-    this.width = w;
-    this.u.setSize({ width: w, height: this.height });
-  }
-
-  destroy() {
-    this.u.destroy();
     this.root.remove();
   }
 }

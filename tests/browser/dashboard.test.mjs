@@ -234,16 +234,24 @@ test('a run moves the plots; freeze keeps a copy; stop ends it', { timeout: 9000
   await sleep(2500); // a fuller window for the picture
   await page.screenshot({ path: SCREENSHOT });
 
-  // Freeze trace: a copy of the window appears under every chart and stays put.
+  // Freeze trace: a copy of the window becomes the reference, drawn on every chart's own axes,
+  // and stays put while the live traces move on.
   await page.click(tid('freeze-trace'));
-  const frozen = await page.locator(`${tid('plot-tracking')} .scope-frozen:not([hidden])`).count();
-  assert.equal(frozen, rig.axes.length, 'a frozen copy under each tracking chart');
-  const f1 = await page.evaluate(() => window.labconsole.scope.charts.tracking[0].fu.data[0].at(-1));
+  assert.equal(await page.inputValue(tid('overlay-select')), 'frozen', 'the frozen run is the reference');
+  const overlaid = await page.locator(`${tid('plot-tracking')} .scope[data-ref="true"]`).count();
+  assert.equal(overlaid, rig.axes.length, 'the frozen copy is drawn on each tracking chart');
+  const refEnd = () => page.evaluate(() => window.labconsole.scope.charts.tracking[0].ref.t.at(-1));
+  const f1 = await refEnd();
   await sleep(1000);
-  const f2 = await page.evaluate(() => window.labconsole.scope.charts.tracking[0].fu.data[0].at(-1));
-  assert.equal(f1, f2, 'the frozen copy does not move');
+  assert.equal(await refEnd(), f1, 'the frozen copy does not move');
+  // Drawn on the live x axis: its series hold values at the live chart's own times.
+  const drawn = await page.evaluate(() => {
+    const c = window.labconsole.scope.charts.tracking[0];
+    return c.u.data[1 + c.series.length].filter((v) => v != null).length;
+  });
+  assert.ok(drawn > 10, `the reference is drawn on the live axes (${drawn} points)`);
   await page.click(tid('freeze-clear'));
-  assert.equal(await page.locator('.scope-frozen:not([hidden])').count(), 0, 'clear removes the frozen copies');
+  assert.equal(await page.locator('.scope[data-ref="true"]').count(), 0, 'clear removes the frozen copies');
 
   await page.click(tid('run-stop'));
   await waitText(page, 'state', 'idle', 15000);
@@ -335,6 +343,8 @@ test('a bad gain is refused with the server message inline; a good one is applie
   const message = refusal.json.error.message;
 
   const input = tid(`gain-${strategy}-${name}`);
+  // The active strategy's gains are docked beside the plots; the others are folded below.
+  if (!(await page.isVisible(input))) await page.click(`${tid('gains-others')} summary`);
   await page.fill(input, String(bad));
   await page.press(input, 'Enter');
   await waitText(page, `gain-msg-${strategy}-${name}`, message);

@@ -6,7 +6,7 @@ use crate::state::{lock, AppState};
 use crate::wire::{self, GainRange, GainsDoc, StrategyDoc};
 use axum::extract::State;
 use controller::live::Command;
-use controller::strategy::gain_defs;
+use controller::strategy::{gain_defs, GainSet};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use utoipa::ToSchema;
@@ -14,6 +14,7 @@ use utoipa::ToSchema;
 fn gains_doc(s: &AppState) -> GainsDoc {
     let kind = s.kind();
     let gains = *lock(&s.gains);
+    let defaults = GainSet::defaults(kind);
     let (mut values, mut schema) = (BTreeMap::new(), BTreeMap::new());
     for &st in kind.strategies() {
         let g = gains[st];
@@ -35,6 +36,7 @@ fn gains_doc(s: &AppState) -> GainsDoc {
                     min: d.min,
                     max: d.max,
                     doc: d.doc,
+                    default: wire::num(defaults[st].get(kind, st, d.name).unwrap_or(f64::NAN)),
                 };
                 (d.name, r)
             })

@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 #[derive(Debug, Clone, Serialize, ToSchema)]
 #[schema(example = json!({"active": "dual",
     "gains": {"single": {"kp": 70.0, "kd": 1.0}, "dual": {"kp": 70.0, "kd": 1.0, "kpo": 0.5, "kdo": 0.0}},
-    "schema": {"dual": {"kpo": {"unit": "1", "min": 0.0, "max": 5.0, "doc": "outer-loop proportional gain"}}}}))]
+    "schema": {"dual": {"kpo": {"unit": "1", "min": 0.0, "max": 5.0, "doc": "outer-loop proportional gain", "default": 0.5}}}}))]
 pub struct GainsDoc {
     /// The active strategy.
     pub active: Option<Strategy>,
@@ -30,6 +30,8 @@ pub struct GainRange {
     pub max: f64,
     /// What it is.
     pub doc: &'static str,
+    /// The rig's default value (what `gains-diff` on the dashboard compares against).
+    pub default: Option<f64>,
 }
 
 /// The active strategy and the rig's strategies.

@@ -1,0 +1,73 @@
+// The step run of the tuning dock: the rig's default step (`step` trajectory) as a one-repeat
+// trial of the active strategy with the current gains, on the simulated plant; its rise time,
+// overshoot and settling time per axis (`step-metrics`) as the server computed them from the
+// run's samples (controller::step).
+
+import { fmt } from '../scope.js';
+import { sourceLabel } from '../channels.js';
+
+export function init(ctx) {
+  const { $, h, setMsg, errorText } = ctx;
+  let busy = false;
+
+  /** The step metrics of a trial document: per source, per axis (from `runs[0].step`). */
+  function render(doc) {
+    const box = $('step-metrics');
+    const run = (doc.runs || [])[0];
+    const step = run && run.step;
+    box.dataset.trialId = String(doc.id);
+    if (!step || !Object.keys(step).length) {
+      box.replaceChildren(h('p', { class: 'hint', text: `Trial ${doc.id}: no step response in its samples.` }));
+      return;
+    }
+    const rows = [];
+    for (const [src, axes] of Object.entries(step)) {
+      for (const [axis, m] of Object.entries(axes)) {
+        const unit = axis.split('_').pop();
+        rows.push(
+          h(
+            'tr',
+            { dataset: { source: src, axis } },
+            h('th', { text: `${axis.replace(/_[^_]+$/, '')} · ${sourceLabel(src)}` }),
+            h('td', { dataset: { stat: 'amplitude' }, text: `${fmt(m.amplitude)} ${unit}` }),
+            h('td', { dataset: { stat: 'rise_s' }, text: m.rise_s == null ? '–' : `${fmt(m.rise_s)} s` }),
+            h('td', { dataset: { stat: 'overshoot_pct' }, text: m.overshoot_pct == null ? '–' : `${fmt(m.overshoot_pct)} %` }),
+            h('td', { dataset: { stat: 'settling_s' }, text: m.settling_s == null ? 'not settled' : `${fmt(m.settling_s)} s` }),
+          ),
+        );
+      }
+    }
+    const st = doc.request && (doc.request.strategies || [])[0];
+    box.replaceChildren(
+      h(
+        'table',
+        { class: 'results-table step-table' },
+        h('caption', { text: `step response · ${st || ''} · trial ${doc.id} (10–90 % rise, settling within 2 %)` }),
+        h('thead', {}, h('tr', {}, h('th', { text: 'axis' }), h('th', { text: 'step' }), h('th', { text: 'rise' }), h('th', { text: 'overshoot' }), h('th', { text: 'settling' }))),
+        h('tbody', {}, ...rows),
+      ),
+    );
+  }
+
+  $('step-run').addEventListener('click', async () => {
+    if (busy) return;
+    const strategy = ctx.gains.active();
+    if (!strategy) return setMsg('step-msg', 'No active strategy yet.');
+    busy = true;
+    setMsg('step-msg', `step run of ${strategy} with the current gains…`, 'info');
+    try {
+      const q = await ctx.trials.start({ trajectory: 'step', strategy, repeats: 1, seed: 1, on: 'sim', gains: 'live' });
+      const doc = await ctx.trials.whenDone(q.id);
+      const full = doc.runs ? doc : await ctx.api('GET', `/api/trials/${q.id}`);
+      if (full.state !== 'done') throw new Error(`The step run ended ${full.state}: ${full.error || ''}`);
+      render(full);
+      setMsg('step-msg', '');
+    } catch (e) {
+      setMsg('step-msg', errorText(e));
+    } finally {
+      busy = false;
+    }
+  });
+
+  ctx.tuning = { render };
+}
