@@ -134,8 +134,15 @@ fn the_dashboard_in_headless_chromium() {
     let out = Command::new("node")
         .args(["--test", "--test-concurrency=1"])
         .arg(repo("tests/browser/dashboard.test.mjs"))
+        .arg(repo("tests/browser/scope.test.mjs"))
         .env("LABCONSOLE_URL", format!("http://{}", s.addr))
         .env("LABCONSOLE_TOKEN", TOKEN)
+        // The tuning and 400 px pictures go to LABCONSOLE_SCREENSHOT_DIR (docs/ to refresh them).
+        .env(
+            "LABCONSOLE_SCREENSHOT_DIR",
+            std::env::var("LABCONSOLE_SCREENSHOT_DIR")
+                .unwrap_or_else(|_| std::env::temp_dir().display().to_string()),
+        )
         // The README's screenshot is refreshed only on request
         // (LABCONSOLE_SCREENSHOT=docs/screenshot.png), so a test run leaves the tree clean.
         .env(

@@ -427,7 +427,7 @@ export class Scope {
         ...this.series.map((s) => ({
           label: s.label,
           stroke: s.color,
-          width: s.width || 1.25,
+          width: s.width || 1,
           dash: s.dash,
           spanGaps: false,
           points: { show: false },
@@ -436,7 +436,7 @@ export class Scope {
         ...this.series.map((s) => ({
           label: `${s.label} (ref)`,
           stroke: fade(s.color),
-          width: 2.5,
+          width: 2,
           dash: s.dash,
           spanGaps: false,
           points: { show: false },
@@ -477,7 +477,7 @@ export class Scope {
 
   /** Decimation buckets: one per ~2 px, two points each, so lines stay crisp but cheap. */
   buckets() {
-    return Math.max(50, Math.round(this.width / 2));
+    return Math.max(50, Math.round(this.width / (this.pxPerBucket || 2)));
   }
 
   /** The value of series `j` at run time `x` (the newest drawn at or before it), or null. */

@@ -19,6 +19,7 @@ pub mod reference;
 pub mod rig;
 pub mod rrr3;
 pub mod sensors;
+pub mod step;
 pub mod strategy;
 pub mod trial;
 

@@ -595,6 +595,24 @@ impl Controller {
         &self.kin
     }
 
+    /// The measured pose this controller feeds back (the `x_fb` of [`Controller::tick`]) from
+    /// a frame, without running the control law: what the loop shows while it holds in a safe
+    /// state. `None` without the sensors it needs. Does not allocate.
+    pub fn feedback(&mut self, s: &SensorFrame) -> Option<[f64; 3]> {
+        match &self.kin {
+            Kinematics::Mapaman(geo) => {
+                let (rocker, strut) = (s.rocker?, s.strut?);
+                for k in 0..3 {
+                    self.trig[k].update(rocker[k]);
+                    self.trig[3 + k].update(strut[k]);
+                }
+                let t = &self.trig;
+                Some(geo.fk_links_cs([t[0].cs, t[1].cs, t[2].cs], [t[3].cs, t[4].cs, t[5].cs]))
+            }
+            Kinematics::Rrr3(_) => s.tablet.map(|tab| [tab.value[0], tab.value[1], 0.0]),
+        }
+    }
+
     /// One control tick: desired task pose `x_d` (SI) with its joint targets
     /// `theta_d` = IK(x_d) (from a [`Plan`](crate::rig::Plan), or [`Self::kinematics`]), and the
     /// sensors' frame in; voltages out. Does not allocate.

@@ -26,6 +26,7 @@ pub mod report_html;
 pub mod security;
 pub mod series;
 pub mod state;
+pub mod step;
 pub mod store;
 pub mod subscribe;
 pub mod trials;

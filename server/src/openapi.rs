@@ -62,7 +62,8 @@ use utoipa::OpenApi;
         crate::error::ErrorDetail,
         crate::wire::Frame,
         crate::wire::Source,
-        crate::wire::TrialState
+        crate::wire::TrialState,
+        crate::wire::trials::StepDoc
     )),
     modifiers(&ErrorResponses, &Bearer)
 )]

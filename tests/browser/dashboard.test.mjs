@@ -18,67 +18,11 @@ import assert from 'node:assert/strict';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
+import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid } from './helpers.mjs';
 
 const BASE = (process.env.LABCONSOLE_URL || '').replace(/\/+$/, '');
 const TOKEN = process.env.LABCONSOLE_TOKEN || '';
-const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const SCREENSHOT = process.env.LABCONSOLE_SCREENSHOT || join(tmpdir(), 'labconsole-dashboard.png');
-
-if (!BASE) throw new Error('LABCONSOLE_URL is not set: start `labconsole serve` and point the tests at it');
-if (!TOKEN) throw new Error('LABCONSOLE_TOKEN is not set: the server under test must have an operator token');
-
-const tid = (id) => `[data-testid="${id}"]`;
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-
-// ---------------------------------------------------------------------------------------
-// REST from the test process (setup, cross-checks)
-
-async function rest(method, path, body, token = TOKEN) {
-  const headers = {};
-  if (token) headers.Authorization = `Bearer ${token}`;
-  if (body !== undefined) headers['Content-Type'] = 'application/json';
-  const res = await fetch(BASE + path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-  const text = await res.text();
-  let json = null;
-  try {
-    json = text ? JSON.parse(text) : null;
-  } catch {
-    /* CSV or empty */
-  }
-  return { status: res.status, json, text, headers: res.headers };
-}
-
-/** Polls `fn` (async, returns truthy when done) until `ms` pass; fails with `what`. */
-async function until(fn, ms, what) {
-  const t0 = Date.now();
-  let last;
-  while (Date.now() - t0 < ms) {
-    last = await fn();
-    if (last) return last;
-    await sleep(150);
-  }
-  assert.fail(`timed out after ${ms} ms waiting for ${what}`);
-}
-
-/** Stops any run and clears any stop or fault, then waits for `idle`. */
-async function ensureIdle() {
-  await rest('POST', '/api/run/stop');
-  await rest('POST', '/api/reset');
-  let last = null;
-  await until(
-    async () => {
-      const s = (await rest('GET', '/api/status')).json;
-      last = s;
-      if (s && (s.state === 'estop' || s.state === 'fault')) await rest('POST', '/api/reset');
-      if (s && (s.state === 'running' || s.state === 'paused')) await rest('POST', '/api/run/stop');
-      return s && s.state === 'idle';
-    },
-    20000,
-    'the rig to be idle',
-  ).catch((e) => {
-    throw new Error(`${e.message}; the server says state ${last && last.state}, fault: ${last && last.fault}`);
-  });
-}
 
 // ---------------------------------------------------------------------------------------
 // Browser helpers
@@ -91,36 +35,13 @@ before(async () => {
   assert.equal(health.status, 200, `GET /api/health at ${BASE}`);
   rig = (await rest('GET', '/api/rig')).json;
   // playwright's launch() gives the browser a fresh temporary profile (--user-data-dir).
-  browser = await chromium.launch({
-    executablePath: CHROMIUM,
-    headless: true,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-  });
+  browser = await chromium.launch(launchArgs());
 });
 
 after(async () => {
   if (browser) await browser.close();
   await ensureIdle().catch(() => {});
 });
-
-/** Waits until the text of test id `id` satisfies `want` (a string or a RegExp). */
-async function waitText(page, id, want, ms = 10000) {
-  try {
-    await page.waitForFunction(
-      ([sel, w, isRe]) => {
-        const el = document.querySelector(sel);
-        if (!el) return false;
-        const t = el.textContent.trim();
-        return isRe ? new RegExp(w).test(t) : t === w;
-      },
-      [tid(id), want instanceof RegExp ? want.source : want, want instanceof RegExp],
-      { timeout: ms, polling: 100 },
-    );
-  } catch {
-    const actual = await page.locator(tid(id)).first().textContent().catch(() => '(missing)');
-    assert.fail(`[${id}] should be ${want} within ${ms} ms, it says "${actual && actual.trim()}"`);
-  }
-}
 
 /**
  * A fresh browser context on the dashboard (1400x900), connected; with `token` entered
@@ -145,19 +66,6 @@ async function openDashboard({ token = TOKEN } = {}) {
 async function closeDashboard({ context, errors }) {
   await context.close();
   assert.deepEqual(errors, [], 'the page threw');
-}
-
-/** The trajectory (select value and parameters) for a short live run or trial on this rig. */
-function shortTrajectory(names, seconds) {
-  if (names.includes('bicycle8')) return { name: 'bicycle8', params: `duration_s=${seconds}` };
-  const circle = names.filter((n) => n.startsWith('circle')).sort((a, b) => a.length - b.length || a.localeCompare(b));
-  const small = circle.find((n) => /radius_mm=40/.test(n) && /speed_mm_s=42/.test(n)) || circle[0];
-  if (small) return { name: small, params: '' };
-  return { name: names[0], params: '' };
-}
-
-async function trajectoryNames() {
-  return (await rest('GET', '/api/trajectories')).json.trajectories.map((t) => t.name);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -270,10 +178,9 @@ async function mainThreadShare(page, ms) {
   return (b.TaskDuration - a.TaskDuration) / (b.Timestamp - a.Timestamp);
 }
 
-// The main thread's share is measured and printed, not asserted: on this 2-core machine shared
-// with other builds it is far above the 25 % target (see the README), and it varies with the
-// machine's load; the bytes/s do not, and are asserted.
-test('the page subscribes to what it shows: under 64 KiB/s during a run', { timeout: 90000 }, async () => {
+// Both are asserted: the stream under 64 KiB/s, the main thread busy under 25 % of the time
+// with the 10 s window during a run (DevTools Performance.getMetrics, TaskDuration / wall time).
+test('the page subscribes to what it shows: under 64 KiB/s and a main thread mostly idle during a run', { timeout: 90000 }, async () => {
   await ensureIdle();
   const d = await openDashboard();
   const { page } = d;
@@ -292,6 +199,7 @@ test('the page subscribes to what it shows: under 64 KiB/s during a run', { time
   const kib = (await page.evaluate(() => window.labconsole.telemetry.bytes) - bytes0) / 1024 / ((Date.now() - t0) / 1000);
   console.log(`# page: WebSocket ${kib.toFixed(1)} KiB/s during a run; main thread busy ${(100 * share).toFixed(1)} % during the run, ${(100 * idle).toFixed(1)} % with the rig idle (10 s window)`);
   assert.ok(kib <= 64, `the page takes ${kib.toFixed(1)} KiB/s (at most 64)`);
+  assert.ok(share < 0.25, `the main thread is busy ${(100 * share).toFixed(1)} % of the time during the run (under 25 %)`);
   const rate = await page.evaluate(() => window.labconsole.scope.rateHz);
   assert.ok(rate > 0 && rate <= sub.max_rate_hz, `the server confirmed ${rate} samples/s`);
   // Opening the joint charts subscribes to their channels too.

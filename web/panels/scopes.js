@@ -39,6 +39,7 @@ export function init(ctx) {
     all: [],
     dirty: false,
     lastDraw: 0,
+    maxFps: 15,
     drawMs: 0,
     frames: 0,
     seq: null,
@@ -258,7 +259,7 @@ export function init(ctx) {
   function frame(now) {
     requestAnimationFrame(frame);
     if (!scope.dirty) return;
-    const interval = Math.max(1000 / 20, 4 * scope.drawMs);
+    const interval = Math.max(1000 / scope.maxFps, 4 * scope.drawMs);
     if (now - scope.lastDraw < interval) return;
     scope.lastDraw = now;
     scope.dirty = false;

@@ -122,6 +122,9 @@ pub struct LoopCore {
     /// Setpoint held while idle or paused: (pose, joints).
     pub(super) hold: ([f64; 3], [f64; 3]),
     pub(super) safe: SafeHold,
+    /// The safe hold's target (pose, joints): what the desired traces show in fault and
+    /// e-stop; NaN when the hold is at 0 V.
+    pub(super) safe_target: ([f64; 3], [f64; 3]),
     /// The newest frame that passed every check.
     pub(super) frame: Option<SensorFrame>,
     /// The newest frame with finite motor readings (for the safe hold).
@@ -195,6 +198,7 @@ impl LoopCore {
             metrics: MetricsAcc::new(cfg.kind),
             checker: Checker::new(cfg.kind, cfg.limits, dt, cfg.v_max),
             safe: SafeHold::new(cfg.kind),
+            safe_target: ([f64::NAN; 3], [f64::NAN; 3]),
             io,
             rings,
             shared,
@@ -415,9 +419,13 @@ impl LoopCore {
                 }
                 (x, th)
             }
+            // Fault and e-stop: the safe hold's target (NaN at 0 V: nothing is held).
+            State::Fault | State::Estop => self.safe_target,
             _ => self.hold,
         };
-        self.x_seed = x_d;
+        if x_d.iter().all(|v| v.is_finite()) {
+            self.x_seed = x_d;
+        }
         (x_d, theta_d, finished)
     }
 
@@ -459,6 +467,8 @@ impl LoopCore {
         let hold = self.safe_state();
         if hold {
             out.u = self.safe.volts(Some(frame), self.dt, self.cfg.v_max);
+            // Shown while holding: the measured pose goes on, from the newest usable frame.
+            out.x_fb = self.ctl.feedback(frame);
         }
         self.actuate(out.u, hold);
         self.last_out = out;
@@ -529,6 +539,13 @@ impl LoopCore {
     ) {
         let nan3 = [f64::NAN; 3];
         let truth = self.io.truth();
+        // Under the hold flag the drives apply their own voltages, not `out.u`: show what they
+        // apply where the rig says, nothing where it cannot.
+        let u = if self.sent_hold {
+            self.io.applied().unwrap_or(nan3)
+        } else {
+            out.u
+        };
         let sample = Telemetry {
             tick: self.tick,
             t_s: self.tick as f64 * self.dt,
@@ -548,7 +565,7 @@ impl LoopCore {
             imu: frame.imu.map_or(nan3, |i| i.value),
             tablet: frame.tablet.map_or([f64::NAN; 2], |t| t.value),
             truth: truth.map_or(nan3, |t| t.pose),
-            u: out.u,
+            u,
         };
         if self.rings.telemetry.push(sample).is_err() {
             self.telemetry_dropped += 1;
@@ -592,6 +609,8 @@ impl LoopCore {
                 .map(|c| c.motor)
         };
         self.safe.engage(at);
+        let nan3 = [f64::NAN; 3];
+        self.safe_target = self.safe.at.map_or((nan3, nan3), |a| (self.fk(a), a));
         self.recovery = None;
         self.awaiting_fresh = false;
         self.end_run(RunOutcome::Faulted);

@@ -30,6 +30,11 @@ pub trait RigIo: Send {
     fn truth(&self) -> Option<Truth> {
         None
     }
+    /// The voltages the drives apply now, where the rig can tell (a simulation can; under the
+    /// hold flag a drive applies its own, not the console's).
+    fn applied(&self) -> Option<[f64; 3]> {
+        None
+    }
     /// After the rig itself failed: start over at home if it can (a simulation can, by
     /// rebuilding its plant outside the hot path of a tick; hardware cannot).
     fn recover(&mut self) -> Result<(), Fault> {
@@ -188,6 +193,10 @@ impl RigIo for SimRig {
 
     fn truth(&self) -> Option<Truth> {
         Some(self.plant.truth())
+    }
+
+    fn applied(&self) -> Option<[f64; 3]> {
+        Some(self.last)
     }
 
     fn recover(&mut self) -> Result<(), Fault> {

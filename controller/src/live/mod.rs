@@ -44,3 +44,5 @@ pub use thread::{Endpoint, LiveHandle, COMMAND_QUEUE};
 mod tests;
 #[cfg(test)]
 mod tests_faults;
+#[cfg(test)]
+mod tests_stop;

@@ -401,9 +401,27 @@ pub async fn get_trial(
     let mut doc = trial_doc(&row);
     let reps = s.store.repeats(id)?;
     doc.stored_bytes = Some(reps.iter().map(|r| r.bytes).sum());
+    let is_step = doc
+        .request
+        .as_ref()
+        .is_some_and(|r| r.trajectory == "step" || r.trajectory.starts_with("step:"));
+    let steps = if is_step {
+        let keys: Vec<(String, u32)> = reps
+            .iter()
+            .map(|r| (r.strategy.clone(), r.repeat))
+            .collect();
+        let st = s.clone();
+        tokio::task::spawn_blocking(move || crate::step::of_repeats(&st, id, &keys))
+            .await
+            .map_err(|e| ApiError::internal(e.to_string()))??
+    } else {
+        vec![None; reps.len()]
+    };
     doc.runs = Some(
         reps.into_iter()
-            .map(|r| RunDoc {
+            .zip(steps)
+            .map(|(r, step)| RunDoc {
+                step,
                 metrics: r
                     .metrics
                     .as_deref()

@@ -139,6 +139,25 @@ pub struct RunDoc {
     /// Its metrics (none for repeats converted from a first-release store).
     #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
     pub metrics: Option<MetricsDoc>,
+    /// A step trajectory's response, by error source then axis (only for `step` trials):
+    /// computed from the repeat's samples by `controller::step`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, StepDoc>>>)]
+    pub step: Option<BTreeMap<String, BTreeMap<String, StepDoc>>>,
+}
+
+/// A step's response on one axis (edge units: the axis' degrees or millimetres, seconds).
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct StepDoc {
+    /// The step: target minus start.
+    pub amplitude: Option<f64>,
+    /// 10 % to 90 % rise time, s (null: never reached 90 %).
+    pub rise_s: Option<f64>,
+    /// Largest excursion beyond the target, % of the step.
+    pub overshoot_pct: Option<f64>,
+    /// Time from the step's start until it stays within 2 % of the step, s (null: not within
+    /// the hold).
+    pub settling_s: Option<f64>,
 }
 
 /// A trial.
