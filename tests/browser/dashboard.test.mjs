@@ -18,67 +18,11 @@ import assert from 'node:assert/strict';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
+import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid } from './helpers.mjs';
 
 const BASE = (process.env.LABCONSOLE_URL || '').replace(/\/+$/, '');
 const TOKEN = process.env.LABCONSOLE_TOKEN || '';
-const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const SCREENSHOT = process.env.LABCONSOLE_SCREENSHOT || join(tmpdir(), 'labconsole-dashboard.png');
-
-if (!BASE) throw new Error('LABCONSOLE_URL is not set: start `labconsole serve` and point the tests at it');
-if (!TOKEN) throw new Error('LABCONSOLE_TOKEN is not set: the server under test must have an operator token');
-
-const tid = (id) => `[data-testid="${id}"]`;
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-
-// ---------------------------------------------------------------------------------------
-// REST from the test process (setup, cross-checks)
-
-async function rest(method, path, body, token = TOKEN) {
-  const headers = {};
-  if (token) headers.Authorization = `Bearer ${token}`;
-  if (body !== undefined) headers['Content-Type'] = 'application/json';
-  const res = await fetch(BASE + path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-  const text = await res.text();
-  let json = null;
-  try {
-    json = text ? JSON.parse(text) : null;
-  } catch {
-    /* CSV or empty */
-  }
-  return { status: res.status, json, text, headers: res.headers };
-}
-
-/** Polls `fn` (async, returns truthy when done) until `ms` pass; fails with `what`. */
-async function until(fn, ms, what) {
-  const t0 = Date.now();
-  let last;
-  while (Date.now() - t0 < ms) {
-    last = await fn();
-    if (last) return last;
-    await sleep(150);
-  }
-  assert.fail(`timed out after ${ms} ms waiting for ${what}`);
-}
-
-/** Stops any run and clears any stop or fault, then waits for `idle`. */
-async function ensureIdle() {
-  await rest('POST', '/api/run/stop');
-  await rest('POST', '/api/reset');
-  let last = null;
-  await until(
-    async () => {
-      const s = (await rest('GET', '/api/status')).json;
-      last = s;
-      if (s && (s.state === 'estop' || s.state === 'fault')) await rest('POST', '/api/reset');
-      if (s && (s.state === 'running' || s.state === 'paused')) await rest('POST', '/api/run/stop');
-      return s && s.state === 'idle';
-    },
-    20000,
-    'the rig to be idle',
-  ).catch((e) => {
-    throw new Error(`${e.message}; the server says state ${last && last.state}, fault: ${last && last.fault}`);
-  });
-}
 
 // ---------------------------------------------------------------------------------------
 // Browser helpers
@@ -91,36 +35,13 @@ before(async () => {
   assert.equal(health.status, 200, `GET /api/health at ${BASE}`);
   rig = (await rest('GET', '/api/rig')).json;
   // playwright's launch() gives the browser a fresh temporary profile (--user-data-dir).
-  browser = await chromium.launch({
-    executablePath: CHROMIUM,
-    headless: true,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-  });
+  browser = await chromium.launch(launchArgs());
 });
 
 after(async () => {
   if (browser) await browser.close();
   await ensureIdle().catch(() => {});
 });
-
-/** Waits until the text of test id `id` satisfies `want` (a string or a RegExp). */
-async function waitText(page, id, want, ms = 10000) {
-  try {
-    await page.waitForFunction(
-      ([sel, w, isRe]) => {
-        const el = document.querySelector(sel);
-        if (!el) return false;
-        const t = el.textContent.trim();
-        return isRe ? new RegExp(w).test(t) : t === w;
-      },
-      [tid(id), want instanceof RegExp ? want.source : want, want instanceof RegExp],
-      { timeout: ms, polling: 100 },
-    );
-  } catch {
-    const actual = await page.locator(tid(id)).first().textContent().catch(() => '(missing)');
-    assert.fail(`[${id}] should be ${want} within ${ms} ms, it says "${actual && actual.trim()}"`);
-  }
-}
 
 /**
  * A fresh browser context on the dashboard (1400x900), connected; with `token` entered
@@ -147,19 +68,6 @@ async function closeDashboard({ context, errors }) {
   assert.deepEqual(errors, [], 'the page threw');
 }
 
-/** The trajectory (select value and parameters) for a short live run or trial on this rig. */
-function shortTrajectory(names, seconds) {
-  if (names.includes('bicycle8')) return { name: 'bicycle8', params: `duration_s=${seconds}` };
-  const circle = names.filter((n) => n.startsWith('circle')).sort((a, b) => a.length - b.length || a.localeCompare(b));
-  const small = circle.find((n) => /radius_mm=40/.test(n) && /speed_mm_s=42/.test(n)) || circle[0];
-  if (small) return { name: small, params: '' };
-  return { name: names[0], params: '' };
-}
-
-async function trajectoryNames() {
-  return (await rest('GET', '/api/trajectories')).json.trajectories.map((t) => t.name);
-}
-
 // ---------------------------------------------------------------------------------------
 // Tests
 
@@ -172,6 +80,8 @@ test('connects, says connected, and shows the rig from the server', { timeout: 6
   await waitText(page, 'state', 'idle');
   const options = await page.$$eval(`${tid('strategy')} option`, (os) => os.map((o) => o.value));
   assert.deepEqual(options, rig.strategies, 'strategy options are the rig strategies');
+  // The list arrives after the page connects: wait for it rather than read it at once.
+  await page.waitForFunction((sel) => document.querySelectorAll(sel).length > 0, `${tid('trajectory')} option`, { timeout: 15000 });
   const trajs = await page.$$eval(`${tid('trajectory')} option`, (os) => os.map((o) => o.value));
   assert.deepEqual(trajs.sort(), (await trajectoryNames()).sort(), 'trajectory options are the server list');
   // One tracking and one error chart per task axis.
@@ -234,23 +144,36 @@ test('a run moves the plots; freeze keeps a copy; stop ends it', { timeout: 9000
   await sleep(2500); // a fuller window for the picture
   await page.screenshot({ path: SCREENSHOT });
 
-  // Freeze trace: a copy of the window appears under every chart and stays put.
+  // Freeze trace: a copy of the window becomes the reference, drawn on every chart's own axes,
+  // and stays put while the live traces move on.
   await page.click(tid('freeze-trace'));
-  const frozen = await page.locator(`${tid('plot-tracking')} .scope-frozen:not([hidden])`).count();
-  assert.equal(frozen, rig.axes.length, 'a frozen copy under each tracking chart');
-  const f1 = await page.evaluate(() => window.labconsole.scope.charts.tracking[0].fu.data[0].at(-1));
+  assert.equal(await page.inputValue(tid('overlay-select')), 'frozen', 'the frozen run is the reference');
+  const overlaid = await page.locator(`${tid('plot-tracking')} .scope[data-ref="true"]`).count();
+  assert.equal(overlaid, rig.axes.length, 'the frozen copy is drawn on each tracking chart');
+  const refEnd = () => page.evaluate(() => window.labconsole.scope.charts.tracking[0].ref.t.at(-1));
+  const f1 = await refEnd();
   await sleep(1000);
-  const f2 = await page.evaluate(() => window.labconsole.scope.charts.tracking[0].fu.data[0].at(-1));
-  assert.equal(f1, f2, 'the frozen copy does not move');
+  assert.equal(await refEnd(), f1, 'the frozen copy does not move');
+  // Drawn on the live x axis: its series hold values at the live chart's own times.
+  const drawn = await page.evaluate(() => {
+    const c = window.labconsole.scope.charts.tracking[0];
+    return c.u.data[1 + c.series.length].filter((v) => v != null).length;
+  });
+  assert.ok(drawn > 10, `the reference is drawn on the live axes (${drawn} points)`);
   await page.click(tid('freeze-clear'));
-  assert.equal(await page.locator('.scope-frozen:not([hidden])').count(), 0, 'clear removes the frozen copies');
+  assert.equal(await page.locator('.scope[data-ref="true"]').count(), 0, 'clear removes the frozen copies');
 
   await page.click(tid('run-stop'));
   await waitText(page, 'state', 'idle', 15000);
   await closeDashboard(d);
 });
 
-/** The page's main-thread share over `ms` (DevTools Performance.getMetrics: TaskDuration). */
+/**
+ * The page's main-thread share over `ms` (DevTools Performance.getMetrics): `cpu`, the main
+ * thread's CPU time (ThreadTime) over wall time, what the page itself costs; `task`, the time
+ * its tasks took (TaskDuration) over wall time, which also counts the time the thread waited
+ * for a core that other processes held (on a loaded 2-core machine, most of the difference).
+ */
 async function mainThreadShare(page, ms) {
   const cdp = await page.context().newCDPSession(page);
   await cdp.send('Performance.enable');
@@ -259,13 +182,13 @@ async function mainThreadShare(page, ms) {
   await sleep(ms);
   const b = await read();
   await cdp.detach();
-  return (b.TaskDuration - a.TaskDuration) / (b.Timestamp - a.Timestamp);
+  const wall = b.Timestamp - a.Timestamp;
+  return { cpu: (b.ThreadTime - a.ThreadTime) / wall, task: (b.TaskDuration - a.TaskDuration) / wall };
 }
 
-// The main thread's share is measured and printed, not asserted: on this 2-core machine shared
-// with other builds it is far above the 25 % target (see the README), and it varies with the
-// machine's load; the bytes/s do not, and are asserted.
-test('the page subscribes to what it shows: under 64 KiB/s during a run', { timeout: 90000 }, async () => {
+// Both are asserted: the stream under 64 KiB/s, the main thread busy (its CPU time) under 25 %
+// of the time with the 10 s window during a run.
+test('the page subscribes to what it shows: under 64 KiB/s and a main thread mostly idle during a run', { timeout: 90000 }, async () => {
   await ensureIdle();
   const d = await openDashboard();
   const { page } = d;
@@ -282,8 +205,10 @@ test('the page subscribes to what it shows: under 64 KiB/s during a run', { time
   const t0 = Date.now();
   const share = await mainThreadShare(page, 5000);
   const kib = (await page.evaluate(() => window.labconsole.telemetry.bytes) - bytes0) / 1024 / ((Date.now() - t0) / 1000);
-  console.log(`# page: WebSocket ${kib.toFixed(1)} KiB/s during a run; main thread busy ${(100 * share).toFixed(1)} % during the run, ${(100 * idle).toFixed(1)} % with the rig idle (10 s window)`);
+  const pc = (x) => (100 * x).toFixed(1);
+  console.log(`# page: WebSocket ${kib.toFixed(1)} KiB/s during a run; main thread busy ${pc(share.cpu)} % of the time during the run (its tasks' wall time ${pc(share.task)} %), ${pc(idle.cpu)} % (${pc(idle.task)} %) with the rig idle (10 s window)`);
   assert.ok(kib <= 64, `the page takes ${kib.toFixed(1)} KiB/s (at most 64)`);
+  assert.ok(share.cpu < 0.25, `the main thread is busy ${pc(share.cpu)} % of the time during the run (under 25 %)`);
   const rate = await page.evaluate(() => window.labconsole.scope.rateHz);
   assert.ok(rate > 0 && rate <= sub.max_rate_hz, `the server confirmed ${rate} samples/s`);
   // Opening the joint charts subscribes to their channels too.
@@ -335,6 +260,8 @@ test('a bad gain is refused with the server message inline; a good one is applie
   const message = refusal.json.error.message;
 
   const input = tid(`gain-${strategy}-${name}`);
+  // The active strategy's gains are docked beside the plots; the others are folded below.
+  if (!(await page.isVisible(input))) await page.click(`${tid('gains-others')} summary`);
   await page.fill(input, String(bad));
   await page.press(input, 'Enter');
   await waitText(page, `gain-msg-${strategy}-${name}`, message);
