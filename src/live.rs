@@ -49,6 +49,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     cfg.strategy = strategy;
     cfg.gains[strategy] = gains;
     cfg.v_max = exp.params.drive.v_max;
+    cfg.limits.imu_lag_s = exp.params.sensors.imu_lag;
     let injections = parse_injections(&a.inject, exp.kind, false)?;
     let handle = LiveHandle::spawn(cfg, io).map_err(CliError::Failed)?;
     for spec in injections {

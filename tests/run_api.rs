@@ -411,16 +411,21 @@ fn unpaired_trials_give_each_strategy_its_own_draws() {
     util::assert_error(code, &doc, 422, "invalid_seed");
 }
 
-/// `"preset"` in a trial: `paper` runs on the calibrated plant (different metrics from
-/// `ideal`, the default) and the stored request records the preset and every plant parameter
-/// as used, overrides on top; an unknown preset is 400 `unknown_preset` and a preset on the
-/// live rig 422, nothing queued either way.
+/// `"preset"` in a trial: `paper` (the default) runs on the calibrated plant, `ideal` on the
+/// first release's (different metrics), and the stored request records the preset and every
+/// plant parameter as used, overrides on top; an unknown preset is 400 `unknown_preset` and a
+/// preset on the live rig 422, nothing queued either way.
 #[test]
 fn trials_take_a_plant_preset() {
     let s = Server::start("rrr3");
     let traj = "sine:axis=x_mm,amplitude=3,freq_hz=1,cycles=1";
     let run = |body: serde_json::Value| done_trial(&s, body);
-    let ideal = run(json!({"strategy": "single", "repeats": 1, "trajectory": traj}));
+    let default = run(json!({"strategy": "single", "repeats": 1, "trajectory": traj}));
+    assert_eq!(default["request"]["preset"], "paper");
+    let ideal = run(
+        json!({"strategy": "single", "repeats": 1, "trajectory": traj,
+                           "preset": "ideal"}),
+    );
     let paper = run(
         json!({"strategy": "single", "repeats": 1, "trajectory": traj,
                            "preset": "paper", "overrides": {"tablet_offset_x_mm": 0.5}}),

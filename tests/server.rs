@@ -33,7 +33,15 @@ fn reads_describe_the_rig() {
     let rig = s.get("/api/rig");
     assert_eq!(rig["strategies"], json!(["single", "dual", "double-dual"]));
     assert_eq!(rig["axes"][0]["name"], "roll_deg");
-    assert_eq!(rig["plant"]["backlash_deg"]["value"], 1.0);
+    // The default preset's plant (`paper`), as the simulated rig runs it.
+    let backlash = controller::params::PlantParams::for_rig(controller::rig::RigKind::Mapaman)
+        .drive
+        .backlash
+        .to_degrees();
+    let shown = rig["plant"]["backlash_deg"]["value"].as_f64().unwrap();
+    assert!((shown - backlash).abs() < 1e-6, "{shown} vs {backlash}");
+    assert_eq!(controller::presets::DEFAULT_PRESET, "paper");
+    assert!((shown - 0.2141).abs() < 1e-9, "{shown}");
     let g = s.get("/api/gains");
     assert_eq!(g["gains"]["dual"]["kpo"], 0.5);
     assert_eq!(g["schema"]["dual"]["kpo"]["max"], 5.0);

@@ -12,12 +12,11 @@
 use crate::params::PlantParams;
 use crate::rig::RigKind;
 
-/// The preset used when none is named: still the first release's plant. On `paper` the live
-/// loop's frozen-encoder check trips on small commanded moves (1.1 N·m of link friction plus
-/// gravity hold a crank against a 2.5° command for over a second), so seven live-loop tests
-/// fail with `DEFAULT_PRESET = "paper"`; trials name `--preset paper` (README, "What the
-/// calibrated model says").
-pub const DEFAULT_PRESET: &str = "ideal";
+/// The preset used when none is named: the calibrated plant (README, "What the calibrated
+/// model says"). The live loop's frozen-rocker check compares with the motor encoder's motion
+/// and its IMU cross-check lags the FK pose as the IMU lags, so its friction and its slow IMU
+/// filter do not trip a healthy rig (`live::tests_faults`).
+pub const DEFAULT_PRESET: &str = "paper";
 
 /// A named set of plant parameters (edge units, as `--set` takes them) over [`PlantParams::ideal`].
 pub struct Preset {

@@ -375,6 +375,8 @@ pub async fn serve(
     let mut live_cfg = LiveConfig::for_rig(cfg.rig);
     live_cfg.rate_hz = cfg.rate_hz;
     live_cfg.gains = api::default_gains(cfg.rig);
+    // The IMU cross-check lags the FK pose as the IMU lags (the nominal model's time constant).
+    live_cfg.limits.imu_lag_s = cfg.params.sensors.imu_lag;
     let live = Arc::new(LiveHandle::spawn(live_cfg, io)?);
     let (frames, _) = broadcast::channel(CLIENT_QUEUE);
     let (samples, _) = broadcast::channel(CLIENT_QUEUE);

@@ -420,6 +420,10 @@ pub struct Limits {
     pub disagree: f64,
     /// Largest IMU-vs-FK roll/pitch difference, rad.
     pub disagree_imu: f64,
+    /// The IMU's own lag (its attitude filter's time constant), s: the FK pose it is checked
+    /// against goes through the same first-order lag, so that a healthy IMU behind a slow
+    /// filter (the `paper` preset's 0.19 s) does not disagree on a fast move.
+    pub imu_lag_s: f64,
     /// Largest tablet-vs-FK position difference, m.
     pub disagree_tablet: f64,
     /// How long a disagreement must last before it trips, s (filters single noisy samples).
@@ -455,6 +459,7 @@ impl Limits {
             frozen_rocker: 2.5f64.to_radians(),
             disagree: 3f64.to_radians(),
             disagree_imu: 6f64.to_radians(),
+            imu_lag_s: crate::params::PlantParams::for_rig(kind).sensors.imu_lag,
             disagree_tablet: 0.015,
             disagree_s: 0.02,
             stale_s: 0.25,
@@ -530,6 +535,8 @@ pub struct Checker {
     still: [Option<(f64, f64, f64)>; 6],
     /// Since when (rig s) each cross-check has been failing: rocker (3), IMU (2), tablet (2).
     disagree_since: [Option<f64>; 7],
+    /// The FK roll and pitch through the IMU's lag (NaN until the first).
+    fk_lagged: [f64; 2],
     /// Per joint, how far beyond its range a joint may be while it returns after a reset.
     pub slack: [f64; 3],
 }
@@ -548,6 +555,7 @@ impl Checker {
             stall: [None; 3],
             still: [None; 6],
             disagree_since: [None; 7],
+            fk_lagged: [f64::NAN; 2],
             slack: [0.0; 3],
         }
     }
@@ -559,6 +567,7 @@ impl Checker {
         self.stall = [None; 3];
         self.still = [None; 6];
         self.disagree_since = [None; 7];
+        self.fk_lagged = [f64::NAN; 2];
     }
 
     /// The previous accepted frame's time, s.
@@ -740,9 +749,25 @@ impl Checker {
                 limits[k] = lim.disagree;
             }
         }
-        if let (Some(i), Some(x)) = (f.imu, x_fb) {
+        if let Some(x) = x_fb {
+            // The IMU's first-order lag applied to the FK pose, exactly discretised.
+            let a = if lim.imu_lag_s > 0.0 {
+                1.0 - (-self.dt / lim.imu_lag_s).exp()
+            } else {
+                1.0
+            };
             for k in 0..2 {
-                diffs[3 + k] = i.value[k] - x[k];
+                let y = &mut self.fk_lagged[k];
+                *y = if y.is_finite() {
+                    *y + a * (x[k] - *y)
+                } else {
+                    x[k]
+                };
+            }
+        }
+        if let (Some(i), Some(_)) = (f.imu, x_fb) {
+            for k in 0..2 {
+                diffs[3 + k] = i.value[k] - self.fk_lagged[k];
                 limits[3 + k] = lim.disagree_imu;
             }
         }

@@ -396,7 +396,10 @@ fn consecutive_missed_periods_fault() {
 #[test]
 fn the_hold_has_fixed_gains_and_gains_wait_for_a_reset() {
     let k = RigKind::Mapaman;
-    let (mut c, ep) = core(k, sim(k));
+    // The first release's plant, whose link friction (0.03 N·m) is below gravity (0.78 N·m):
+    // the hold has gravity to push against (on `paper` friction holds the cranks by itself).
+    let io = Box::new(SimRig::new(k, PlantParams::ideal(k), 1, 1000.0).unwrap());
+    let (mut c, ep) = core(k, io);
     ticks(&mut c, 100);
     let mut zero = crate::strategy::Gains::default_for(k, Strategy::Dual);
     zero.kp = 0.0;
@@ -588,4 +591,36 @@ fn stiction_is_not_a_frozen_encoder() {
             );
         }
     }
+}
+
+/// Regression: the IMU-vs-FK cross-check compared the IMU with the FK pose of the same tick; an
+/// IMU behind a 0.19 s attitude filter (the `paper` preset's fitted lag) lags a 0.5 Hz, 10° roll
+/// sine by about 6° and "disagreed" on a healthy rig. The FK pose now goes through the IMU's
+/// own lag first; a stuck IMU still trips (`every_injected_sensor_fault_trips_and_resets_cleanly`).
+#[test]
+fn a_slow_imu_filter_is_not_a_disagreement() {
+    let k = RigKind::Mapaman;
+    let mut p = crate::presets::preset("paper").unwrap().params(k);
+    p.set("imu_lag_s", 0.25).unwrap();
+    let io = Box::new(SimRig::new(k, p, 1, 1000.0).unwrap());
+    let mut cfg = LiveConfig::for_rig(k);
+    cfg.limits.imu_lag_s = 0.25;
+    let (mut c, ep) = LoopCore::detached(cfg, io).unwrap();
+    start(
+        &ep,
+        k,
+        "sine:axis=roll_deg,amplitude=10,freq_hz=0.5,cycles=3",
+    );
+    let (mut n, mut ran) = (0, 0);
+    while c.state() != State::Idle || n < 100 {
+        assert!(c.tick(0));
+        n += 1;
+        ran += usize::from(c.state() == State::Running);
+        assert!(
+            n < 20_000 && c.state() != State::Fault,
+            "{:?}",
+            c.status().fault
+        );
+    }
+    assert!(ran >= 6000, "the run lasted {ran} ticks");
 }
