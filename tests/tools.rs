@@ -130,13 +130,21 @@ fn the_dashboard_in_headless_chromium() {
         std::path::Path::new(&repo("tests/browser/node_modules/playwright-core")).exists(),
         "playwright-core is missing: npm ci --prefix tests/browser (scripts/test does)"
     );
-    let s = Server::start("mapaman");
+    // The calibrated plant with a backlash the estimate on the page must find (the
+    // `backlash-estimate` test in scope.test.mjs checks each joint within 25 % of it).
+    let db = tempfile::tempdir().unwrap();
+    let s = Server::start_with(
+        "mapaman",
+        &db.path().join("t.sqlite"),
+        &["--preset", "paper", "--set", "backlash_deg=1.2"],
+    );
     let out = Command::new("node")
         .args(["--test", "--test-concurrency=1"])
         .arg(repo("tests/browser/dashboard.test.mjs"))
         .arg(repo("tests/browser/scope.test.mjs"))
         .env("LABCONSOLE_URL", format!("http://{}", s.addr))
         .env("LABCONSOLE_TOKEN", TOKEN)
+        .env("LABCONSOLE_BACKLASH_DEG", "1.2")
         // The tuning and 400 px pictures go to LABCONSOLE_SCREENSHOT_DIR (docs/ to refresh them).
         .env(
             "LABCONSOLE_SCREENSHOT_DIR",

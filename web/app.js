@@ -2,7 +2,7 @@
 // the server says (GET /api/rig, the WebSocket hello) rather than from per-rig code.
 //
 // This file builds the shared context (context.js), starts each panel (panels/*.js: auth,
-// status, gains, trajectories, run, scopes, tuning, trials), routes the WebSocket frames to them
+// status, gains, trajectories, run, scopes, tuning, trials, backlash), routes the WebSocket frames to them
 // and boots. scope.js and plots.js are the plotting library.
 
 import { api, Telemetry } from './api.js';
@@ -16,6 +16,7 @@ import * as runPanel from './panels/run.js';
 import * as scopesPanel from './panels/scopes.js';
 import * as tuningPanel from './panels/tuning.js';
 import * as trialsPanel from './panels/trials.js';
+import * as backlashPanel from './panels/backlash.js';
 
 const ctx = createContext();
 ctx.api = api;
@@ -68,6 +69,7 @@ function onFrame(m) {
         banner(`Run ${m.run_id} ${m.event}.`, m.event === 'fault' ? 'error' : 'info');
       }
       if (m.event === 'started') ctx.emit('marker', 'run', `run ${m.run_id}`);
+      ctx.backlash.onRun(m);
       ctx.status.load();
       break;
     case 'trial':
@@ -103,7 +105,7 @@ ctx.telemetry = new Telemetry({
   },
 });
 
-for (const panel of [authPanel, statusPanel, gainsPanel, trajectoriesPanel, runPanel, scopesPanel, tuningPanel, trialsPanel]) panel.init(ctx);
+for (const panel of [authPanel, statusPanel, gainsPanel, trajectoriesPanel, runPanel, scopesPanel, tuningPanel, trialsPanel, backlashPanel]) panel.init(ctx);
 $('connection').addEventListener('click', () => ctx.telemetry.retryNow());
 
 async function loadRig() {

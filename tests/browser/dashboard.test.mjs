@@ -349,16 +349,25 @@ test('a comparison with one repeat on a short trajectory fills the results table
   await closeDashboard(d);
 });
 
-test('an uploaded CSV trajectory is checked, previewed, selectable and deletable', { timeout: 60000 }, async () => {
-  const d = await openDashboard();
-  const { page } = d;
-  // A reachable trajectory: the preview of a built-in one, written back as CSV.
+/**
+ * A short built-in trajectory's preview (`pv`, over the rig's task `axes`) and `csvOf(scale)`:
+ * it written back as an upload's CSV, its times stretched by `scale`.
+ */
+async function builtinAsCsv() {
   const builtin = shortTrajectory(await trajectoryNames(), 20);
   const spec = builtin.params ? `${builtin.name}:${builtin.params}` : builtin.name;
   const pv = (await rest('GET', `/api/trajectories/${encodeURIComponent(spec)}`)).json.preview;
   const axes = rig.axes.map((a) => a.name);
-  const rows = pv.t_s.map((t, i) => [t, ...axes.map((a) => pv[a][i])].join(','));
-  const csv = [['t_s', ...axes].join(','), ...rows].join('\n') + '\n';
+  const csvOf = (scale = 1) => [['t_s', ...axes].join(','), ...pv.t_s.map((t, i) => [t * scale, ...axes.map((a) => pv[a][i])].join(','))].join('\n') + '\n';
+  return { builtin, pv, axes, csvOf };
+}
+
+test('an uploaded CSV trajectory is checked, previewed, selectable and deletable', { timeout: 60000 }, async () => {
+  const d = await openDashboard();
+  const { page } = d;
+  // A reachable trajectory: the preview of a built-in one, written back as CSV.
+  const { pv, axes, csvOf } = await builtinAsCsv();
+  const csv = csvOf();
   const name = `ui_test_${Date.now() % 100000}`;
   await page.click('.upload summary');
   await page.setInputFiles(tid('trajectory-file'), { name: `${name}.csv`, mimeType: 'text/csv', buffer: Buffer.from(csv) });
@@ -384,6 +393,31 @@ test('an uploaded CSV trajectory is checked, previewed, selectable and deletable
   await waitText(page, 'upload-msg', `Deleted ${name}.`);
   assert.ok(!(await trajectoryNames()).includes(name), 'the server no longer lists it');
   assert.ok(!(await page.$$eval(`${tid('trajectory')} option`, (os) => os.map((o) => o.value))).includes(name));
+  await closeDashboard(d);
+});
+
+test('an upload under a name that exists is refused with a sentence and changes nothing', { timeout: 60000 }, async () => {
+  const d = await openDashboard();
+  const { page } = d;
+  const { builtin, csvOf } = await builtinAsCsv();
+  // One uploaded by another client after the page loaded its list, and a built-in one.
+  const name = `ui_dup_${Date.now() % 100000}`;
+  const first = await rest('POST', '/api/trajectories', { name, csv: csvOf(1) });
+  assert.ok(first.status >= 200 && first.status < 300, first.text);
+  const stored = (await rest('GET', `/api/trajectories/${name}`)).text;
+  const posts = [];
+  page.on('request', (r) => r.method() === 'POST' && r.url().endsWith('/api/trajectories') && posts.push(r.url()));
+  await page.click('.upload summary');
+  for (const taken of [name, builtin.name]) {
+    await page.setInputFiles(tid('trajectory-file'), { name: 'other.csv', mimeType: 'text/csv', buffer: Buffer.from(csvOf(2)) });
+    await page.fill(tid('trajectory-name'), taken);
+    await page.click(tid('trajectory-upload'));
+    await waitText(page, 'upload-msg', `A trajectory named ${taken} exists already: give another name, or delete that one first.`);
+    assert.equal(await page.getAttribute(tid('upload-msg'), 'data-kind'), 'error');
+  }
+  assert.deepEqual(posts, [], 'nothing was uploaded');
+  assert.equal((await rest('GET', `/api/trajectories/${name}`)).text, stored, 'the stored trajectory is unchanged');
+  assert.equal((await rest('DELETE', `/api/trajectories/${name}`)).status < 300, true);
   await closeDashboard(d);
 });
 

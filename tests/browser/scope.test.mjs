@@ -1,7 +1,8 @@
 // Real-browser tests of the dashboard as a scope and a tuner (issue "The dashboard as a scope
 // and a tuner"): the shared cursor and its read-out, tick labels, markers, a stored trial drawn
 // on the live axes, an e-stop that keeps the measured traces, the step response and its
-// metrics, gains diff and undo, a trial with the current gains, the 400 px layout.
+// metrics, gains diff and undo, a trial with the current gains, the backlash estimate after a
+// live run, zoom and back to live, the 400 px layout.
 //
 // Same environment as dashboard.test.mjs (LABCONSOLE_URL, LABCONSOLE_TOKEN, CHROMIUM,
 // LABCONSOLE_SCREENSHOT_DIR for the tuning and 400 px pictures).
@@ -239,6 +240,37 @@ test('a trial runs with the current gains by default and shows the gains it used
   await close(d);
 });
 
+// The server under test simulates a plant with 1.2° of backlash (`--preset paper --set
+// backlash_deg=1.2`, tests/tools.rs): a heave sine reverses every joint's load.
+const BACKLASH_DEG = Number(process.env.LABCONSOLE_BACKLASH_DEG || 1.2);
+
+// Before the step test: its picture of the dock shows this run's estimate.
+test('after a live run the backlash estimate per joint, within 25 % of the plant’s', { timeout: 120000 }, async () => {
+  await ensureIdle();
+  const d = await open();
+  const { page } = d;
+  await page.waitForFunction((sel) => document.querySelector(sel).dataset.state, tid('backlash-estimate'), { timeout: 10000 });
+  const run = await rest('POST', '/api/run', { trajectory: 'sine:axis=heave_mm,amplitude=20,freq_hz=0.25,cycles=3' });
+  assert.equal(run.status, 202, run.text);
+  const id = run.json.run_id;
+  await waitText(page, 'state', 'running', 10000);
+  // The estimate of this run, once its `run` end frame arrived.
+  await page.waitForFunction(([sel, src]) => document.querySelector(sel).dataset.source === src, [tid('backlash-estimate'), `live run ${id}`], { timeout: 90000 });
+  const joints = await page.$$eval(`${tid('backlash-estimate')} li[data-joint]`, (els) =>
+    els.map((e) => ({ joint: e.dataset.joint, observable: e.dataset.observable, b: Number(e.dataset.backlashDeg), u: Number(e.dataset.uncertaintyDeg), text: e.querySelector('.bl-value').textContent })),
+  );
+  const rest_ = (await rest('GET', '/api/identify/backlash')).json;
+  assert.equal(rest_.source, `live run ${id}`);
+  assert.equal(joints.length, 3, `three joints shown: ${JSON.stringify(joints)}`);
+  for (const [k, j] of joints.entries()) {
+    assert.equal(j.observable, 'true', `joint ${j.joint} observable`);
+    assert.ok(Math.abs(j.b - BACKLASH_DEG) <= 0.25 * BACKLASH_DEG, `joint ${j.joint}: ${j.b}° within 25 % of ${BACKLASH_DEG}°`);
+    const r = rest_.joints[k];
+    assert.equal(j.text, `${r.backlash_deg.toFixed(2)}° ± ${r.uncertainty_deg.toFixed(2)}°`, `joint ${j.joint} as the server says`);
+  }
+  await close(d);
+});
+
 test('the default step with its rise, overshoot and settling per axis, as the server computed them', { timeout: 180000 }, async () => {
   await ensureIdle();
   const d = await open();
@@ -259,6 +291,8 @@ test('the default step with its rise, overshoot and settling per axis, as the se
       assert.ok(rise.startsWith(String(m.rise_s).slice(0, 4)), `${src} ${axis} rise shown ${rise}, REST ${m.rise_s}`);
     }
   }
+  // The dock's backlash line has its answer (the last live run's estimate) before the picture.
+  await page.waitForFunction((sel) => document.querySelector(sel).dataset.state, tid('backlash-estimate'), { timeout: 10000 });
   await page.screenshot({ path: join(SHOTS, 'labconsole-tuning.png'), clip: { x: 0, y: 0, width: 1400, height: 1000 } });
   await close(d);
 });
@@ -280,5 +314,50 @@ test('at 400 px: state, e-stop and plots first, controls below; the trials table
   assert.equal(widths.wrap.overflow, 'auto');
   assert.ok(widths.wrap.right <= 400, 'the table box fits the screen');
   await page.screenshot({ path: join(SHOTS, 'labconsole-400px.png') });
+  await close(d);
+});
+
+test('zooming changes the time axis and says the plots are not live; back to live follows again', { timeout: 60000 }, async () => {
+  await ensureIdle();
+  const d = await open();
+  const { page } = d;
+  await page.waitForFunction(() => window.labconsole.scope.charts.tracking.every((c) => c.u.data[0].length > 20), null, { timeout: 10000 });
+  const xRange = () => page.evaluate(() => {
+    const u = window.labconsole.scope.charts.tracking[0].u;
+    return [u.scales.x.min, u.scales.x.max];
+  });
+  // Following: the axis moves on by itself.
+  const live0 = await xRange();
+  await page.waitForFunction((m) => window.labconsole.scope.charts.tracking[0].u.scales.x.max > m + 0.5, live0[1], { timeout: 10000 });
+  assert.ok(await page.isHidden(tid('scope-live')), 'no "Back to live" while live');
+  // A drag across the middle of the first chart zooms to what it spans.
+  const box = await page.locator(`${tid(`plot-tracking-${rig.axes[0].name}`)} .u-over`).boundingBox();
+  const y = box.y + box.height / 2;
+  await page.mouse.move(box.x + box.width * 0.3, y);
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width * 0.5, y, { steps: 5 });
+  await page.mouse.move(box.x + box.width * 0.6, y, { steps: 5 });
+  await page.mouse.up();
+  await waitText(page, 'scope-note', /^zoomed: /, 5000);
+  assert.ok(await page.isVisible(tid('scope-live')), '"Back to live" is offered');
+  const z = await xRange();
+  const span = (r) => r[1] - r[0];
+  assert.ok(span(z) < 0.5 * span(live0), `the window narrows (${span(live0).toFixed(2)} s → ${span(z).toFixed(2)} s)`);
+  // Zoomed, the axis stays put while the data goes on.
+  const batches = await page.evaluate(() => window.labconsole.scope.batches);
+  await page.waitForFunction((n) => window.labconsole.scope.batches > n + 10, batches, { timeout: 10000 });
+  assert.deepEqual(await xRange(), z, 'the zoomed axis does not follow');
+  // The wheel zooms out about the cursor.
+  await page.mouse.move(box.x + box.width * 0.5, y);
+  await page.mouse.wheel(0, 200);
+  await page.waitForFunction((s) => { const x = window.labconsole.scope.charts.tracking[0].u.scales.x; return x.max - x.min > s * 1.1; }, span(z), { timeout: 5000 });
+  await waitText(page, 'scope-note', /^zoomed: /);
+  // Back to live: the full window, following the newest data again.
+  await page.click(tid('scope-live'));
+  await waitText(page, 'scope-note', '');
+  assert.ok(await page.isHidden(tid('scope-live')));
+  const l1 = await xRange();
+  assert.ok(Math.abs(span(l1) - span(live0)) < 0.05 * span(live0), `the live window again (${span(l1).toFixed(2)} s)`);
+  await page.waitForFunction((m) => window.labconsole.scope.charts.tracking[0].u.scales.x.max > m + 0.5, l1[1], { timeout: 10000 });
   await close(d);
 });

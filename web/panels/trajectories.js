@@ -133,8 +133,15 @@ export function init(ctx) {
     const name = $('trajectory-name').value.trim();
     if (!f) return setMsg('upload-msg', 'Choose a CSV file first.');
     if (!name) return setMsg('upload-msg', 'Give the trajectory a name.');
-    // The server would replace one of the same name: say so instead, nothing is sent.
-    if (S.trajectories.some((t) => t.name === name)) {
+    // The server would replace one of the same name: say so instead, nothing is sent. Asked of
+    // the server's list as it is now (another client may have uploaded since the page loaded).
+    let known = S.trajectories;
+    try {
+      known = (await api('GET', '/api/trajectories')).trajectories || known;
+    } catch {
+      /* the POST below says what is wrong with the console */
+    }
+    if (known.some((t) => t.name === name)) {
       return setMsg('upload-msg', `A trajectory named ${name} exists already: give another name, or delete that one first.`);
     }
     setMsg('upload-msg', 'checking against the workspace…', 'info');
