@@ -138,42 +138,54 @@ fn the_dashboard_in_headless_chromium() {
         &db.path().join("t.sqlite"),
         &["--preset", "paper", "--set", "backlash_deg=1.2"],
     );
-    let out = Command::new("node")
-        .args(["--test", "--test-concurrency=1"])
-        .arg(repo("tests/browser/dashboard.test.mjs"))
-        .arg(repo("tests/browser/scope.test.mjs"))
-        .env("LABCONSOLE_URL", format!("http://{}", s.addr))
-        .env("LABCONSOLE_TOKEN", TOKEN)
-        .env("LABCONSOLE_BACKLASH_DEG", "1.2")
-        // The tuning and 400 px pictures go to LABCONSOLE_SCREENSHOT_DIR (docs/ to refresh them).
-        .env(
-            "LABCONSOLE_SCREENSHOT_DIR",
-            std::env::var("LABCONSOLE_SCREENSHOT_DIR")
-                .unwrap_or_else(|_| std::env::temp_dir().display().to_string()),
-        )
-        // The README's screenshot is refreshed only on request
-        // (LABCONSOLE_SCREENSHOT=docs/screenshot.png), so a test run leaves the tree clean.
-        .env(
-            "LABCONSOLE_SCREENSHOT",
-            std::env::var("LABCONSOLE_SCREENSHOT").unwrap_or_else(|_| {
-                std::env::temp_dir()
-                    .join("labconsole-dashboard.png")
-                    .display()
-                    .to_string()
-            }),
-        )
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "browser tests failed:\n{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    let screenshot_dir = std::env::var("LABCONSOLE_SCREENSHOT_DIR")
+        .unwrap_or_else(|_| std::env::temp_dir().display().to_string());
+    let screenshot = std::env::var("LABCONSOLE_SCREENSHOT").unwrap_or_else(|_| {
+        std::env::temp_dir()
+            .join("labconsole-dashboard.png")
+            .display()
+            .to_string()
+    });
+    let text = browser_tests(
+        &s,
+        &["dashboard.test.mjs", "scope.test.mjs"],
+        &[
+            ("LABCONSOLE_BACKLASH_DEG", "1.2"),
+            // The tuning and 400 px pictures go to LABCONSOLE_SCREENSHOT_DIR (docs/ to refresh
+            // them).
+            ("LABCONSOLE_SCREENSHOT_DIR", screenshot_dir.as_str()),
+            // The README's screenshot is refreshed only on request
+            // (LABCONSOLE_SCREENSHOT=docs/screenshot.png), so a test run leaves the tree clean.
+            ("LABCONSOLE_SCREENSHOT", screenshot.as_str()),
+        ],
     );
-    assert!(text.contains("# pass"), "{text}");
-    assert!(text.contains("# fail 0"), "{text}");
     // The measured page load (bytes/s, main-thread share), for the log.
     for line in text.lines().filter(|l| l.contains("page: WebSocket")) {
         println!("{line}");
     }
+    drop(s);
+    // What the page shows differently on the 3-RRR, against a server of that rig.
+    browser_tests(&Server::start("rrr3"), &["rrr3.test.mjs"], &[]);
+}
+
+/// Runs these files of `tests/browser/` in node's test runner against `s`; fails unless every
+/// test passed. Returns the runner's output.
+fn browser_tests(s: &Server, files: &[&str], env: &[(&str, &str)]) -> String {
+    let out = Command::new("node")
+        .args(["--test", "--test-concurrency=1"])
+        .args(files.iter().map(|f| repo(&format!("tests/browser/{f}"))))
+        .env("LABCONSOLE_URL", format!("http://{}", s.addr))
+        .env("LABCONSOLE_TOKEN", TOKEN)
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "browser tests {files:?} failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("# pass"), "{text}");
+    assert!(text.contains("# fail 0"), "{text}");
+    text
 }

@@ -106,3 +106,17 @@ export async function shortSpec(seconds) {
   const t = shortTrajectory(await trajectoryNames(), seconds);
   return t.params ? `${t.name}:${t.params}` : t.name;
 }
+
+/**
+ * A fresh browser context on the dashboard at `BASE`, connected, without a token; uncaught page
+ * errors collected in `errors`.
+ */
+export async function openPage(browser, { width = 1400, height = 1000 } = {}) {
+  const context = await browser.newContext({ viewport: { width, height } });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(e.message));
+  await page.goto(`${BASE}/`);
+  await waitText(page, 'connection', 'connected', 15000);
+  return { page, context, errors };
+}

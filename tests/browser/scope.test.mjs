@@ -12,10 +12,9 @@ import assert from 'node:assert/strict';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
-import { rest, until, ensureIdle, waitText, launchArgs, shortSpec, sleep, tid } from './helpers.mjs';
+import { rest, until, ensureIdle, waitText, launchArgs, openPage, shortSpec, sleep, tid } from './helpers.mjs';
 
 const TOKEN = process.env.LABCONSOLE_TOKEN || '';
-const BASE = (process.env.LABCONSOLE_URL || '').replace(/\/+$/, '');
 const SHOTS = process.env.LABCONSOLE_SCREENSHOT_DIR || tmpdir();
 
 let browser;
@@ -32,12 +31,7 @@ after(async () => {
 });
 
 async function open({ width = 1400, height = 1000, token = TOKEN } = {}) {
-  const context = await browser.newContext({ viewport: { width, height } });
-  const page = await context.newPage();
-  const errors = [];
-  page.on('pageerror', (e) => errors.push(e.message));
-  await page.goto(`${BASE}/`);
-  await waitText(page, 'connection', 'connected', 15000);
+  const { page, context, errors } = await openPage(browser, { width, height });
   await page.waitForFunction(() => window.labconsole && window.labconsole.S.rig && window.labconsole.S.gains && window.labconsole.scope.all.length > 0, null, { timeout: 10000 });
   if (token) {
     await page.fill(tid('token-input'), token);
@@ -287,8 +281,17 @@ test('the default step with its rise, overshoot and settling per axis, as the se
       const row = `${tid('step-metrics')} tr[data-source="${src}"][data-axis="${axis}"]`;
       assert.ok(Number.isFinite(m.rise_s) && m.rise_s > 0, `${src} ${axis} rise ${m.rise_s}`);
       assert.ok(m.overshoot_pct >= 0, `${src} ${axis} overshoot ${m.overshoot_pct}`);
-      const rise = (await page.textContent(`${row} td[data-stat="rise_s"]`)).trim();
-      assert.ok(rise.startsWith(String(m.rise_s).slice(0, 4)), `${src} ${axis} rise shown ${rise}, REST ${m.rise_s}`);
+      // Each number as the server computed it, to the digits shown (a missing one says so).
+      for (const [stat, none] of [['amplitude', '–'], ['rise_s', '–'], ['overshoot_pct', '–'], ['settling_s', 'not settled']]) {
+        const shown = (await page.textContent(`${row} td[data-stat="${stat}"]`)).trim();
+        const want = m[stat];
+        if (want == null) {
+          assert.equal(shown, none, `${src} ${axis} ${stat}: none`);
+          continue;
+        }
+        const v = Number(shown.replace('−', '-').split(' ')[0]);
+        assert.ok(Math.abs(v - want) <= 0.006 * Math.abs(want) + 1e-3, `${src} ${axis} ${stat} shown "${shown}", REST ${want}`);
+      }
     }
   }
   // The dock's backlash line has its answer (the last live run's estimate) before the picture.
