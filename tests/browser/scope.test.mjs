@@ -239,7 +239,7 @@ test('a trial runs with the current gains by default and shows the gains it used
 const BACKLASH_DEG = Number(process.env.LABCONSOLE_BACKLASH_DEG || 1.2);
 
 // Before the step test: its picture of the dock shows this run's estimate.
-test('after a live run the backlash estimate per joint, within 25 % of the plant’s', { timeout: 120000 }, async () => {
+test('after a live run the backlash estimate per joint, within 25 % of the plant’s; a joint never reversed said not observable', { timeout: 120000 }, async () => {
   await ensureIdle();
   const d = await open();
   const { page } = d;
@@ -262,6 +262,19 @@ test('after a live run the backlash estimate per joint, within 25 % of the plant
     const r = rest_.joints[k];
     assert.equal(j.text, `${r.backlash_deg.toFixed(2)}° ± ${r.uncertainty_deg.toFixed(2)}°`, `joint ${j.joint} as the server says`);
   }
+  // A joint whose load never reversed comes as `observable: false` with null values (API.md):
+  // the server's answer with joint 2 made so, and the page reloaded (it asks on load).
+  await page.route('**/api/identify/backlash', async (route) => {
+    const doc = await (await route.fetch()).json();
+    Object.assign(doc.joints[1], { observable: false, backlash_deg: null, uncertainty_deg: null, lost_motion_deg: null, reversals: 0 });
+    await route.fulfill({ json: doc });
+  });
+  await page.reload();
+  await page.waitForFunction((sel) => document.querySelectorAll(`${sel} li[data-joint]`).length === 3, tid('backlash-estimate'), { timeout: 15000 });
+  const shown = await page.$$eval(`${tid('backlash-estimate')} li[data-joint] .bl-value`, (els) => els.map((e) => e.textContent));
+  assert.equal(shown[1], 'not observable (load never reversed)');
+  assert.match(shown[0], /^\d+\.\d\d° ± \d+\.\d\d°$/);
+  assert.match(shown[2], /^\d+\.\d\d° ± \d+\.\d\d°$/);
   await close(d);
 });
 
