@@ -65,11 +65,15 @@ impl Gains {
                 kdo: kdo(0.5),
                 ..zero
             },
+            // The paper's per-axis ratios (MaPaMan-I: K_p1 10:10:1, K_i 10:2:2 for roll, pitch,
+            // heave). Each axis's gain maps that axis's error to its own correction (K_p
+            // dimensionless, K_i in 1/s), so the ratios are unit-free and carry over; scaled to
+            // the first release's roll gains (K_p1 0.2, K_i 10/s).
             (RigKind::Mapaman, Strategy::DoubleDual) => Gains {
                 kpo: 0.5,
                 kdo: kdo(0.5),
-                kp_task: [0.2, 0.2, 0.2],
-                ki: [10.0, 10.0, 10.0],
+                kp_task: [0.2, 0.2, 0.02],
+                ki: [10.0, 2.0, 2.0],
                 i_limit: [5.0 * deg, 5.0 * deg, 0.01],
                 ..zero
             },
@@ -714,6 +718,14 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn double_dual_defaults_keep_the_papers_per_axis_ratios() {
+        let g = Gains::default_for(RigKind::Mapaman, Strategy::DoubleDual);
+        let r = |v: [f64; 3]| [v[0] / v[2], v[1] / v[2]];
+        assert_eq!(r(g.kp_task), [10.0, 10.0]);
+        assert_eq!(r(g.ki), [5.0, 1.0]);
+    }
 
     #[test]
     fn gains_by_name_and_bad_values_change_nothing() {
