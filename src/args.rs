@@ -44,6 +44,99 @@ pub enum Command {
     Emulate(EmulateArgs),
     /// Fit plant parameters to a metrics table (the papers' or a `compare --json` document).
     Identify(IdentifyArgs),
+    /// Run a sweep over gains, plant parameters, trajectories and seeds (docs/SWEEPS.md);
+    /// `sweep merge` joins the shards of one.
+    Sweep(SweepArgs),
+    /// Tune a strategy's gains for the worst (or mean) truth RMS over a robustness set of
+    /// plant variants, never proposing gains that trip the live rig's safety checks.
+    Tune(TuneArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TuneArgs {
+    /// Rig: `mapaman` or `rrr3`.
+    #[arg(long, default_value = "mapaman")]
+    pub rig: String,
+    /// The strategy whose gains are tuned.
+    #[arg(long, default_value = "dual")]
+    pub strategy: String,
+    /// Trajectory spec (default as for `trial`).
+    #[arg(long)]
+    pub trajectory: Option<String>,
+    /// The robustness set: plant parameters over ranges, `KEY=LO..HI,KEY=V` (e.g.
+    /// `backlash_deg=0.5..2,mech_seed=1..3`).
+    #[arg(long, value_name = "KEY=LO..HI,...")]
+    pub robust: String,
+    /// `worst` or `mean` truth RMS over the variants.
+    #[arg(long, default_value = "worst")]
+    pub objective: String,
+    /// The gains tuned, comma-separated [default: the strategy's outer-loop gains].
+    #[arg(long, value_delimiter = ',', value_name = "G1,G2,...")]
+    pub gains: Vec<String>,
+    /// Nelder–Mead iterations (1 to 500).
+    #[arg(long, default_value_t = 20)]
+    pub iterations: u64,
+    /// Runs per variant and candidate.
+    #[arg(long, default_value_t = 1)]
+    pub repeats: u32,
+    /// Seed of the search's runs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Held-out variants, drawn in the ranges with other seeds (1 to 100).
+    #[arg(long = "held-out", default_value_t = 4)]
+    pub held_out: usize,
+    /// Plant preset the variants vary [default: the default preset].
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Plant override or start gain, KEY=VALUE (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print one JSON document (with the whole trace) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct SweepArgs {
+    #[command(subcommand)]
+    pub command: Option<SweepCommand>,
+    /// The sweep spec (TOML; see docs/SWEEPS.md).
+    #[arg(value_name = "SPEC.toml")]
+    pub spec: Option<std::path::PathBuf>,
+    /// Output directory (created if missing): `results.parquet` and `summary.txt`; points
+    /// already in it are skipped (resume).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<std::path::PathBuf>,
+    /// Run only shard I of N (0 <= I < N): the points whose index is I modulo N.
+    #[arg(long, value_name = "I/N", conflicts_with = "slurm")]
+    pub shard: Option<String>,
+    /// Write `DIR/submit.sh` (a Slurm job array of `--shards` tasks and the merge as a
+    /// dependent job) instead of running.
+    #[arg(long)]
+    pub slurm: bool,
+    /// Shards of the Slurm job array, with `--slurm`.
+    #[arg(long, default_value_t = 4, requires = "slurm")]
+    pub shards: u32,
+    /// Worker threads [default: every core].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SweepCommand {
+    /// Merge shards' output directories (same spec, same version) into one.
+    Merge(SweepMergeArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SweepMergeArgs {
+    /// Output directory of the merged table.
+    #[arg(long, value_name = "DIR")]
+    pub out: std::path::PathBuf,
+    /// The shards' output directories.
+    #[arg(value_name = "PART_DIR", required = true)]
+    pub parts: Vec<std::path::PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -280,6 +373,27 @@ pub struct TrialArgs {
 /// A usage error (exit code 2).
 pub fn usage(msg: impl Into<String>) -> CliError {
     CliError::Usage(msg.into())
+}
+
+/// The rig of `--rig NAME`.
+pub fn rig(name: &str) -> Result<RigKind, CliError> {
+    RigKind::from_name(name)
+        .ok_or_else(|| usage(format!("unknown rig `{name}`; rigs: mapaman, rrr3")))
+}
+
+/// Refuses `--OPTION v` outside `lo..=hi`.
+pub fn in_range<T: PartialOrd + std::fmt::Display>(
+    option: &str,
+    v: T,
+    lo: T,
+    hi: T,
+) -> Result<(), CliError> {
+    if v < lo || v > hi {
+        return Err(usage(format!(
+            "--{option} must be between {lo} and {hi}, not {v}"
+        )));
+    }
+    Ok(())
 }
 
 /// Splits a `--set KEY=VALUE` into its key and its number.

@@ -36,6 +36,8 @@ pub fn main() -> Result<ExitCode, CliError> {
         Some(Command::Run(r)) => return crate::live::run(r),
         Some(Command::Emulate(e)) => return crate::live::emulate(e),
         Some(Command::Identify(a)) => return crate::identify::run(a),
+        Some(Command::Sweep(a)) => return crate::sweep::run(a),
+        Some(Command::Tune(a)) => return crate::tune::run(a),
     };
     let results = exp.run(workers(), |_, _| {}).map_err(CliError::Failed)?;
     let json = match &cli.command {

@@ -19,20 +19,9 @@ const MAX_ITERATIONS: u64 = 1000;
 
 /// `labconsole identify`.
 pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
-    let kind = RigKind::from_name(&a.rig)
-        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
-    if a.repeats == 0 || a.repeats > MAX_REPEATS {
-        return Err(usage(format!(
-            "--repeats must be between 1 and {MAX_REPEATS}, not {}",
-            a.repeats
-        )));
-    }
-    if a.iterations == 0 || a.iterations > MAX_ITERATIONS {
-        return Err(usage(format!(
-            "--iterations must be between 1 and {MAX_ITERATIONS}, not {}",
-            a.iterations
-        )));
-    }
+    let kind = crate::args::rig(&a.rig)?;
+    crate::args::in_range("repeats", a.repeats, 1, MAX_REPEATS)?;
+    crate::args::in_range("iterations", a.iterations, 1, MAX_ITERATIONS)?;
     let preset = a.preset.as_deref().unwrap_or("ideal");
     let mut base = controller::presets::preset(preset)
         .map_err(|e| usage(format!("--preset: {e}")))?

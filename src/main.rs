@@ -8,6 +8,8 @@ mod live;
 mod replay;
 mod report;
 mod serve;
+mod sweep;
+mod tune;
 
 use std::process::ExitCode;
 

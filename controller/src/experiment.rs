@@ -133,28 +133,7 @@ impl Experiment {
                 (s, g)
             })
             .collect();
-        for (key, v) in input.overrides {
-            let key = key.trim();
-            if let Some((sname, gname)) = key.split_once('.') {
-                let s = kind.strategy(sname)?;
-                let Some(entry) = gains.iter_mut().find(|(st, _)| *st == s) else {
-                    return Err(format!(
-                        "{key}: strategy {sname} is not part of this experiment"
-                    ));
-                };
-                entry.1.set(kind, s, gname, *v)?;
-            } else if crate::params::plant_param(key).is_some() {
-                params.set(key, *v)?;
-            } else if gains.len() == 1 {
-                let (s, g) = &mut gains[0];
-                g.set(kind, *s, key, *v)
-                    .map_err(|e| format!("{key}: not a plant parameter, and {e}"))?;
-            } else {
-                return Err(format!(
-                    "{key}: not a plant parameter; gains are set as STRATEGY.NAME"
-                ));
-            }
-        }
+        apply_overrides(kind, &mut gains, &mut params, input.overrides)?;
         // The control rate must divide the physics rate.
         crate::plant::Plant::new(kind, params, 0, input.rate_hz).map_err(|e| e.to_string())?;
         Ok(Experiment {
@@ -169,6 +148,16 @@ impl Experiment {
             rate_hz: input.rate_hz,
             paired: input.paired,
         })
+    }
+
+    /// This experiment with further overrides (the same names and refusals as in
+    /// [`Experiment::new`]) on its plant and gains; the plan is kept, nothing is re-planned.
+    pub fn with_overrides(&self, overrides: &[(String, f64)]) -> Result<Experiment, String> {
+        let mut out = self.clone();
+        apply_overrides(self.kind, &mut out.strategies, &mut out.params, overrides)?;
+        crate::plant::Plant::new(self.kind, out.params, 0, self.rate_hz)
+            .map_err(|e| e.to_string())?;
+        Ok(out)
     }
 
     /// Runs every strategy in turn on up to `workers` threads. `progress(done, total)` counts
@@ -221,6 +210,39 @@ impl Experiment {
             .unwrap_or(0) as u32;
         crate::trial::run_seed(self.seed ^ 0x756e_7061_6972_6564, 1_000 + k)
     }
+}
+
+/// Applies overrides: a plant parameter (`backlash_deg`), `STRATEGY.GAIN`, or (with one
+/// strategy) a bare gain name. On error the caller drops what was half-applied.
+fn apply_overrides(
+    kind: RigKind,
+    gains: &mut [(Strategy, Gains)],
+    params: &mut PlantParams,
+    overrides: &[(String, f64)],
+) -> Result<(), String> {
+    for (key, v) in overrides {
+        let key = key.trim();
+        if let Some((sname, gname)) = key.split_once('.') {
+            let s = kind.strategy(sname)?;
+            let Some(entry) = gains.iter_mut().find(|(st, _)| *st == s) else {
+                return Err(format!(
+                    "{key}: strategy {sname} is not part of this experiment"
+                ));
+            };
+            entry.1.set(kind, s, gname, *v)?;
+        } else if crate::params::plant_param(key).is_some() {
+            params.set(key, *v)?;
+        } else if gains.len() == 1 {
+            let (s, g) = &mut gains[0];
+            g.set(kind, *s, key, *v)
+                .map_err(|e| format!("{key}: not a plant parameter, and {e}"))?;
+        } else {
+            return Err(format!(
+                "{key}: not a plant parameter; gains are set as STRATEGY.NAME"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Worker threads for trial runs: the machine's cores.

@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod experiment;
+pub mod guarded;
 pub mod identify;
 pub mod limits;
 pub mod live;
@@ -21,6 +22,7 @@ pub mod rrr3;
 pub mod sensors;
 pub mod strategy;
 pub mod trial;
+pub mod tune;
 
 /// Why a pose or a path is refused by a rig's kinematics.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]

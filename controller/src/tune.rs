@@ -1,0 +1,522 @@
+//! Auto-tuning of a strategy's gains: a robust objective (the worst or the mean `truth` RMS
+//! over a set of plant variants) minimised by Nelder–Mead (`argmin`) in log-scaled gain
+//! coordinates, where a candidate that would trip the live rig's safety checks on any variant
+//! is infeasible ([`crate::guarded`]). The result is checked on held-out variants that the
+//! search never saw.
+
+use crate::guarded::{run_guarded, Guarded};
+use crate::params::{ParamDef, PlantParams};
+use crate::rig::{Plan, RigKind, Strategy};
+use crate::strategy::{gain_defs, GainDef, Gains};
+use crate::trial::{sources, Metrics, Source, TrialSpec};
+use argmin::core::{CostFunction, Executor};
+use argmin::solver::neldermead::NelderMead;
+use rand::{Rng, SeedableRng};
+use std::sync::Mutex;
+
+/// The `truth` channels whose RMS (edge units) is the headline figure: MaPaMan-I roll and
+/// pitch (deg), the 3-RRR path (mm).
+pub fn truth_channels(kind: RigKind) -> &'static [&'static str] {
+    match kind {
+        RigKind::Mapaman => &["roll_deg", "pitch_deg"],
+        RigKind::Rrr3 => &["path_mm"],
+    }
+}
+
+/// The headline `truth` RMS of a trial, edge units: the mean over [`truth_channels`] of
+/// their RMS. A sweep's summary ranks by it; the tuner minimises it. `None` without truth.
+pub fn truth_rms(kind: RigKind, m: &Metrics) -> Option<f64> {
+    let chans = sources(kind)
+        .iter()
+        .find(|(s, _)| *s == Source::Truth)
+        .map(|(_, c)| *c)?;
+    let names = truth_channels(kind);
+    let mut sum = 0.0;
+    for name in names {
+        let ch = chans.iter().find(|c| c.name == *name)?;
+        sum += ch.unit.from_si(m.get(Source::Truth, name)?.rms);
+    }
+    Some(sum / names.len() as f64)
+}
+
+/// What [`truth_rms`] measures, for reports.
+pub fn truth_rms_name(kind: RigKind) -> &'static str {
+    match kind {
+        RigKind::Mapaman => "truth RMS, mean of roll and pitch (deg)",
+        RigKind::Rrr3 => "truth RMS of the path error (mm)",
+    }
+}
+
+/// How the variants' values combine into the objective.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Aggregate {
+    /// The largest.
+    Worst,
+    /// The mean.
+    Mean,
+}
+
+impl Aggregate {
+    /// The public name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Aggregate::Worst => "worst",
+            Aggregate::Mean => "mean",
+        }
+    }
+
+    fn of(self, v: &[f64]) -> f64 {
+        match self {
+            Aggregate::Worst => v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            Aggregate::Mean => v.iter().sum::<f64>() / v.len() as f64,
+        }
+    }
+}
+
+/// One robustness axis: a plant parameter over a closed range (edge units).
+#[derive(Clone, Copy)]
+pub struct Robust {
+    /// The parameter.
+    pub def: &'static ParamDef,
+    /// Lower end.
+    pub lo: f64,
+    /// Upper end.
+    pub hi: f64,
+}
+
+impl Robust {
+    fn integer(&self) -> bool {
+        matches!(
+            self.def.name,
+            "mech_seed" | "motor_encoder_on_output" | "physics_hz"
+        )
+    }
+
+    /// The levels the search uses: every whole number of a short integer range (at most
+    /// five), otherwise the two ends (and the middle of an integer range).
+    fn levels(&self) -> Vec<f64> {
+        if self.lo == self.hi {
+            return vec![self.lo];
+        }
+        if self.integer() {
+            let n = (self.hi - self.lo) as u64 + 1;
+            if n <= 5 {
+                return (0..n).map(|i| self.lo + i as f64).collect();
+            }
+            return vec![self.lo, ((self.lo + self.hi) / 2.0).round(), self.hi];
+        }
+        vec![self.lo, self.hi]
+    }
+
+    /// A value drawn from the range (whole numbers for integer parameters).
+    fn draw(&self, u: f64) -> f64 {
+        if self.integer() {
+            (self.lo + (u * (self.hi - self.lo + 1.0)).floor()).min(self.hi)
+        } else {
+            self.lo + u * (self.hi - self.lo)
+        }
+    }
+}
+
+/// A plant variant: one value per robustness axis and the runs' seed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variant {
+    /// Values, in the order of [`TuneConfig::robust`].
+    pub values: Vec<f64>,
+    /// Base seed of its runs.
+    pub seed: u64,
+}
+
+/// What to tune and how.
+#[derive(Clone)]
+pub struct TuneConfig {
+    /// The rig.
+    pub kind: RigKind,
+    /// The strategy whose gains are tuned.
+    pub strategy: Strategy,
+    /// The planned trajectory.
+    pub plan: Plan,
+    /// The plant the variants vary.
+    pub base: PlantParams,
+    /// The gains the search starts from (the others stay as they are).
+    pub start: Gains,
+    /// The gains tuned (each with a positive start value).
+    pub gains: Vec<&'static GainDef>,
+    /// The robustness set's axes.
+    pub robust: Vec<Robust>,
+    /// Worst or mean over the variants.
+    pub aggregate: Aggregate,
+    /// Nelder–Mead iterations.
+    pub iterations: u64,
+    /// Runs per variant.
+    pub repeats: u32,
+    /// Seed of the search's runs (held-out runs get other seeds).
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Held-out variants drawn at random in the ranges.
+    pub held_out: usize,
+    /// Worker threads.
+    pub workers: usize,
+}
+
+/// The gains a strategy's tuning varies by default: its own loops' gains (not the shared
+/// inner PD nor the filter cut-off); for the single loop, the inner PD. Gains at zero stay.
+pub fn default_gains(kind: RigKind, s: Strategy) -> Vec<&'static GainDef> {
+    let g = Gains::default_for(kind, s);
+    let defs = gain_defs(kind, s);
+    let positive = |d: &&GainDef| g.get(kind, s, d.name).is_some_and(|v| v > 0.0);
+    let own: Vec<&GainDef> = defs
+        .iter()
+        .filter(|d| !matches!(d.name, "kp" | "kd" | "deriv_cutoff_hz"))
+        .filter(positive)
+        .collect();
+    if !own.is_empty() {
+        return own;
+    }
+    defs.iter()
+        .filter(|d| matches!(d.name, "kp" | "kd"))
+        .filter(positive)
+        .collect()
+}
+
+/// One evaluation of the search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The candidate's tuned gains, in the order of [`TuneConfig::gains`].
+    pub values: Vec<f64>,
+    /// Its objective, or `None` when it is infeasible.
+    pub objective: Option<f64>,
+    /// Why it is infeasible (a fault's sentence, with the variant).
+    pub fault: Option<String>,
+}
+
+/// The result of a tuning.
+#[derive(Debug, Clone)]
+pub struct Tuned {
+    /// The proposed gains (all of the strategy's).
+    pub gains: Gains,
+    /// The tuned gains' start values.
+    pub start_values: Vec<f64>,
+    /// Their proposed values.
+    pub values: Vec<f64>,
+    /// The objective at the start gains over the search's variants (`None`: they fault).
+    pub before: Option<f64>,
+    /// ... and at the proposed gains.
+    pub after: f64,
+    /// The same aggregate over the held-out variants, at the start gains ...
+    pub held_before: Option<f64>,
+    /// ... and at the proposed gains.
+    pub held_after: f64,
+    /// The search's variants.
+    pub training: Vec<Variant>,
+    /// The held-out variants.
+    pub held: Vec<Variant>,
+    /// Every evaluation, in order.
+    pub trace: Vec<Step>,
+}
+
+impl TuneConfig {
+    /// The search's variants: every combination of the axes' levels, on the search seed.
+    pub fn training(&self) -> Vec<Variant> {
+        let mut out = vec![Vec::new()];
+        for r in &self.robust {
+            out = out
+                .into_iter()
+                .flat_map(|v: Vec<f64>| {
+                    r.levels().into_iter().map(move |x| {
+                        let mut v = v.clone();
+                        v.push(x);
+                        v
+                    })
+                })
+                .collect();
+        }
+        out.into_iter()
+            .map(|values| Variant {
+                values,
+                seed: self.seed,
+            })
+            .collect()
+    }
+
+    /// The held-out variants: values drawn uniformly in the ranges (seeded) and seeds the
+    /// search does not use.
+    pub fn held_out(&self) -> Vec<Variant> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed ^ 0x6865_6c64_2d6f_7574);
+        (0..self.held_out)
+            .map(|i| Variant {
+                values: self.robust.iter().map(|r| r.draw(rng.random())).collect(),
+                seed: crate::trial::run_seed(self.seed ^ 0x6865_6c64, 7_000 + i as u32),
+            })
+            .collect()
+    }
+
+    /// The strategy's gains with the tuned ones set to `values` (clamped to their ranges).
+    pub fn gains_at(&self, values: &[f64]) -> Gains {
+        let mut g = self.start;
+        for (d, v) in self.gains.iter().zip(values) {
+            let _ = g.set(self.kind, self.strategy, d.name, v.clamp(d.min, d.max));
+        }
+        g
+    }
+
+    fn start_values(&self) -> Vec<f64> {
+        self.gains
+            .iter()
+            .map(|d| {
+                self.start
+                    .get(self.kind, self.strategy, d.name)
+                    .unwrap_or(0.0)
+            })
+            .collect()
+    }
+
+    /// Evaluates gains on variants (in parallel): the aggregate truth RMS, or the first fault.
+    pub fn evaluate(&self, gains: Gains, variants: &[Variant]) -> Result<f64, String> {
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let results: Mutex<Vec<(usize, Result<f64, String>)>> = Mutex::new(Vec::new());
+        std::thread::scope(|s| {
+            for _ in 0..self.workers.clamp(1, variants.len().max(1)) {
+                s.spawn(|| loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(v) = variants.get(i) else { break };
+                    let r = self.evaluate_one(gains, v);
+                    if r.is_err() {
+                        next.store(variants.len(), std::sync::atomic::Ordering::Relaxed);
+                    }
+                    if let Ok(mut out) = results.lock() {
+                        out.push((i, r));
+                    }
+                });
+            }
+        });
+        let mut results = results.into_inner().unwrap_or_default();
+        results.sort_by_key(|(i, _)| *i);
+        let mut values = Vec::new();
+        for (_, r) in results {
+            values.push(r?);
+        }
+        Ok(self.aggregate.of(&values))
+    }
+
+    fn evaluate_one(&self, gains: Gains, v: &Variant) -> Result<f64, String> {
+        let mut params = self.base;
+        for (r, x) in self.robust.iter().zip(&v.values) {
+            params.set(r.def.name, *x)?;
+        }
+        let spec = TrialSpec {
+            kind: self.kind,
+            strategy: self.strategy,
+            gains,
+            params,
+            rate_hz: self.rate_hz,
+            repeats: self.repeats,
+            seed: v.seed,
+        };
+        let what = || {
+            self.robust
+                .iter()
+                .zip(&v.values)
+                .map(|(r, x)| format!("{}={x}", r.def.name))
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        match run_guarded(&spec, &self.plan) {
+            Guarded::Ok(m) => truth_rms(self.kind, &m).ok_or_else(|| "no truth".to_string()),
+            Guarded::Fault(f) => Err(format!("faults on variant {{{}}}: {f}", what())),
+            Guarded::Failed(e) => Err(format!("fails on variant {{{}}}: {e}", what())),
+        }
+    }
+}
+
+/// The cost of a point z (log of value over start value per gain): the objective, or a large
+/// value for an infeasible candidate, so the simplex moves away from it.
+struct Objective<'a> {
+    cfg: &'a TuneConfig,
+    training: &'a [Variant],
+    trace: Mutex<Vec<Step>>,
+}
+
+const INFEASIBLE: f64 = 1e6;
+
+impl Objective<'_> {
+    fn values(&self, z: &[f64]) -> Vec<f64> {
+        self.cfg
+            .gains
+            .iter()
+            .zip(self.cfg.start_values())
+            .zip(z)
+            .map(|((d, v0), z)| {
+                let z = if z.is_finite() {
+                    z.clamp(-10.0, 10.0)
+                } else {
+                    0.0
+                };
+                (v0 * z.exp()).clamp(d.min, d.max)
+            })
+            .collect()
+    }
+}
+
+impl CostFunction for Objective<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, z: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        let values = self.values(z);
+        let r = self.cfg.evaluate(self.cfg.gains_at(&values), self.training);
+        let step = Step {
+            values,
+            objective: r.as_ref().ok().copied(),
+            fault: r.as_ref().err().cloned(),
+        };
+        if let Ok(mut t) = self.trace.lock() {
+            t.push(step);
+        }
+        Ok(r.unwrap_or(INFEASIBLE))
+    }
+}
+
+/// Tunes the gains. The proposal is the best candidate of the search that is also feasible on
+/// every held-out variant (of the five best, else the start gains): the tuner never proposes
+/// gains that fault on a variant it ran.
+pub fn tune(cfg: &TuneConfig) -> Result<Tuned, String> {
+    if cfg.gains.is_empty() {
+        return Err("no gains to tune (each needs a positive start value)".into());
+    }
+    let training = cfg.training();
+    let held = cfg.held_out();
+    let z0 = vec![0.0; cfg.gains.len()];
+    let mut simplex = vec![z0.clone()];
+    for i in 0..z0.len() {
+        let mut v = z0.clone();
+        // A step of ×1.5 on each gain.
+        v[i] = 1.5f64.ln();
+        simplex.push(v);
+    }
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(1e-4)
+        .map_err(|e| e.to_string())?;
+    let objective = Objective {
+        cfg,
+        training: &training,
+        trace: Mutex::new(Vec::new()),
+    };
+    let res = Executor::new(objective, solver)
+        .configure(|s| s.max_iters(cfg.iterations))
+        .run()
+        .map_err(|e| format!("the optimiser failed: {e}"))?;
+    let trace = res
+        .problem
+        .problem
+        .map(|o| o.trace.into_inner().unwrap_or_default())
+        .unwrap_or_default();
+    let start_values = cfg.start_values();
+    let before = cfg.evaluate(cfg.start, &training).ok();
+    let held_before = cfg.evaluate(cfg.start, &held).ok();
+    let mut ranked: Vec<&Step> = trace.iter().filter(|s| s.objective.is_some()).collect();
+    ranked.sort_by(|a, b| {
+        a.objective
+            .unwrap_or(f64::MAX)
+            .total_cmp(&b.objective.unwrap_or(f64::MAX))
+    });
+    ranked.dedup_by(|a, b| a.values == b.values);
+    let mut proposal = None;
+    for s in ranked.iter().take(5) {
+        // Never worse than the start on the search's variants.
+        if before.is_some_and(|b| s.objective.is_some_and(|o| o >= b)) {
+            break;
+        }
+        let g = cfg.gains_at(&s.values);
+        if let Ok(h) = cfg.evaluate(g, &held) {
+            proposal = Some((g, s.values.clone(), s.objective.unwrap_or(f64::MAX), h));
+            break;
+        }
+    }
+    let (gains, values, after, held_after) = match proposal {
+        Some(p) => p,
+        None => {
+            let (Some(b), Some(h)) = (before, held_before) else {
+                return Err(format!(
+                    "no candidate is feasible on every variant, the start gains included ({})",
+                    cfg.evaluate(cfg.start, &training)
+                        .err()
+                        .or_else(|| cfg.evaluate(cfg.start, &held).err())
+                        .unwrap_or_default()
+                ));
+            };
+            (cfg.start, start_values.clone(), b, h)
+        }
+    };
+    Ok(Tuned {
+        gains,
+        start_values,
+        values,
+        before,
+        after,
+        held_before,
+        held_after,
+        training,
+        held,
+        trace,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn robust(name: &str, lo: f64, hi: f64) -> Robust {
+        Robust {
+            def: crate::params::plant_param(name).unwrap(),
+            lo,
+            hi,
+        }
+    }
+
+    #[test]
+    fn the_search_uses_the_levels_and_holds_out_interior_draws() {
+        let (_, traj) = crate::experiment::build_spec(RigKind::Mapaman, "step").unwrap();
+        let cfg = TuneConfig {
+            kind: RigKind::Mapaman,
+            strategy: Strategy::Dual,
+            plan: crate::experiment::plan(RigKind::Mapaman, &traj).unwrap(),
+            base: PlantParams::for_rig(RigKind::Mapaman),
+            start: Gains::default_for(RigKind::Mapaman, Strategy::Dual),
+            gains: default_gains(RigKind::Mapaman, Strategy::Dual),
+            robust: vec![
+                robust("backlash_deg", 0.5, 2.0),
+                robust("mech_seed", 1.0, 3.0),
+            ],
+            aggregate: Aggregate::Worst,
+            iterations: 1,
+            repeats: 1,
+            seed: 1,
+            rate_hz: 1000.0,
+            held_out: 4,
+            workers: 1,
+        };
+        let t = cfg.training();
+        assert_eq!(t.len(), 6);
+        assert_eq!(t[0].values, vec![0.5, 1.0]);
+        assert_eq!(t[5].values, vec![2.0, 3.0]);
+        let h = cfg.held_out();
+        assert_eq!(h.len(), 4);
+        for v in &h {
+            assert!(v.values[0] > 0.5 && v.values[0] < 2.0, "{v:?}");
+            assert!([1.0, 2.0, 3.0].contains(&v.values[1]));
+            assert_ne!(v.seed, cfg.seed);
+        }
+        assert_eq!(h, cfg.held_out());
+        let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
+        assert_eq!(names, ["kpo", "kdo"]);
+        assert_eq!(
+            default_gains(RigKind::Rrr3, Strategy::Single)
+                .iter()
+                .map(|d| d.name)
+                .collect::<Vec<_>>(),
+            ["kp", "kd"]
+        );
+    }
+}

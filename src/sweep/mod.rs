@@ -1,0 +1,279 @@
+//! `labconsole sweep`: a spec's points × strategies run on all cores, one Parquet table of
+//! results and a summary, resumable; `--shard I/N` runs one slice, `--slurm` writes the job
+//! array that runs them all on a cluster, `sweep merge` joins the slices.
+
+mod exec;
+mod slurm;
+pub mod spec;
+mod summary;
+pub mod table;
+
+use crate::args::{usage, CliError, SweepArgs, SweepCommand, SweepMergeArgs};
+use spec::SweepSpec;
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use table::{Row, Table};
+
+/// The version written into every row and checked on resume and merge.
+pub const VERSION: &str = server::VERSION;
+
+/// A slice of the points: those whose index is `index` modulo `count`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// 0-based.
+    pub index: u64,
+    /// How many slices.
+    pub count: u64,
+}
+
+impl Shard {
+    /// Every point.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// Parses `I/N`.
+    pub fn parse(s: &str) -> Result<Shard, String> {
+        let bad = || {
+            format!(
+                "--shard takes I/N with 0 <= I < N, not `{}`",
+                trajectories::quote(s)
+            )
+        };
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count): (u64, u64) = (
+            i.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// Whether point `p` is in this slice.
+    pub fn has(&self, p: u64) -> bool {
+        p % self.count == self.index
+    }
+}
+
+/// `labconsole sweep`.
+pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
+    if let Some(SweepCommand::Merge(m)) = &a.command {
+        return merge(m);
+    }
+    let path = a
+        .spec
+        .as_ref()
+        .ok_or_else(|| usage("sweep takes a SPEC.toml (or `sweep merge --out DIR PART_DIR...`)"))?;
+    let out = a
+        .out
+        .as_ref()
+        .ok_or_else(|| usage("sweep: --out DIR is required (where results.parquet goes)"))?;
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        usage(format!(
+            "cannot read the sweep spec {}: {e}",
+            path.display()
+        ))
+    })?;
+    let spec = SweepSpec::parse(&text).map_err(|e| usage(format!("{}: {e}", path.display())))?;
+    let shard = a
+        .shard
+        .as_deref()
+        .map(Shard::parse)
+        .transpose()
+        .map_err(usage)?
+        .unwrap_or(Shard::ALL);
+    let jobs = match a.jobs {
+        Some(0) => return Err(usage("--jobs must be at least 1")),
+        Some(n) => n,
+        None => controller::experiment::workers(),
+    };
+    if a.slurm {
+        if a.shards == 0 || u64::from(a.shards) > spec.points_total() {
+            return Err(usage(format!(
+                "--shards must be between 1 and the sweep's {} points, not {}",
+                spec.points_total(),
+                a.shards
+            )));
+        }
+        let dir = prepare_dir(out)?;
+        let script = slurm::write(&dir, &text, &spec, a.shards).map_err(CliError::Failed)?;
+        println!(
+            "sweep {}: wrote {} ({} shards, {} points); submit with: sh {}",
+            spec.hash,
+            script.display(),
+            a.shards,
+            spec.points_total(),
+            script.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let existing = Table::read(out).map_err(usage)?;
+    if let Some(t) = &existing {
+        same_sweep(t, &spec.hash, &out.display().to_string())?;
+    }
+    let dir = prepare_dir(out)?;
+    let mut table = existing.unwrap_or_else(|| Table {
+        spec_text: text.clone(),
+        hash: spec.hash.clone(),
+        version: VERSION.to_string(),
+        rows: Vec::new(),
+    });
+    let done: HashSet<(u64, String)> = table
+        .rows
+        .iter()
+        .map(|r| (r.point, r.strategy.clone()))
+        .collect();
+    let points = spec.points();
+    let mut todo = Vec::new();
+    for (p, _) in points
+        .iter()
+        .enumerate()
+        .filter(|(p, _)| shard.has(*p as u64))
+    {
+        for (s, name) in spec.strategies.iter().enumerate() {
+            if !done.contains(&(p as u64, name.clone())) {
+                todo.push((p as u64, s));
+            }
+        }
+    }
+    let skipped = points
+        .iter()
+        .enumerate()
+        .filter(|(p, _)| shard.has(*p as u64))
+        .count()
+        * spec.strategies.len()
+        - todo.len();
+    let t0 = std::time::Instant::now();
+    let mut last_write = std::time::Instant::now();
+    let mut write_cost = std::time::Duration::ZERO;
+    let computed = todo.len();
+    let stats = exec::compute(&spec, &points, &todo, jobs, |row| {
+        table.rows.push(row);
+        // A checkpoint now and then, so an interrupted sweep resumes from it; never more than
+        // a tenth of the time on writing.
+        if last_write.elapsed() > (write_cost * 10).max(std::time::Duration::from_secs(5)) {
+            let w = std::time::Instant::now();
+            table.sort(&spec);
+            table.write(&spec, &dir)?;
+            write_cost = w.elapsed();
+            last_write = std::time::Instant::now();
+        }
+        Ok(())
+    })
+    .map_err(CliError::Failed)?;
+    table.sort(&spec);
+    table.write(&spec, &dir).map_err(CliError::Failed)?;
+    let report = summary::text(&spec, &table, Some(shard));
+    std::fs::write(dir.join("summary.txt"), &report)
+        .map_err(|e| CliError::Failed(format!("cannot write summary.txt: {e}")))?;
+    print!("{report}");
+    eprintln!(
+        "sweep {}: {computed} rows computed ({} trials, {skipped} rows already there) in {:.1} s on {jobs} workers",
+        spec.hash,
+        stats.trials,
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Creates the output directory.
+fn prepare_dir(out: &Path) -> Result<PathBuf, CliError> {
+    std::fs::create_dir_all(out)
+        .map_err(|e| usage(format!("--out {}: cannot create it ({e})", out.display())))?;
+    Ok(out.to_path_buf())
+}
+
+/// Refuses a table of another spec or another version.
+fn same_sweep(t: &Table, hash: &str, what: &str) -> Result<(), CliError> {
+    if t.hash != hash {
+        return Err(usage(format!(
+            "{what} holds results of another sweep spec (digest {}, not {hash}); use another --out",
+            t.hash
+        )));
+    }
+    if t.version != VERSION {
+        return Err(usage(format!(
+            "{what} holds results of labconsole {}, not {VERSION}; rows of two versions are not \
+             merged (use another --out)",
+            t.version
+        )));
+    }
+    Ok(())
+}
+
+/// Whether two rows have the same inputs and results (the wall time aside).
+fn same_result(a: &Row, b: &Row) -> bool {
+    let bits = |v: &[Option<f64>]| v.iter().map(|x| x.map(f64::to_bits)).collect::<Vec<_>>();
+    a.trajectory == b.trajectory
+        && a.seed == b.seed
+        && a.axes
+            .iter()
+            .map(|x| x.to_bits())
+            .eq(b.axes.iter().map(|x| x.to_bits()))
+        && bits(&a.metrics) == bits(&b.metrics)
+        && a.error == b.error
+}
+
+/// `labconsole sweep merge --out DIR PART_DIR...`.
+fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
+    let mut tables = Vec::new();
+    for part in &m.parts {
+        let t = Table::read(part)
+            .map_err(usage)?
+            .ok_or_else(|| usage(format!("{} has no {}", part.display(), table::RESULTS)))?;
+        tables.push((part.display().to_string(), t));
+    }
+    if let Some(t) = Table::read(&m.out).map_err(usage)? {
+        tables.push((m.out.display().to_string(), t));
+    }
+    let (first_name, first) = &tables[0];
+    for (name, t) in &tables[1..] {
+        if t.hash != first.hash {
+            return Err(usage(format!(
+                "{name} comes from another sweep spec than {first_name} (digest {}, not {})",
+                t.hash, first.hash
+            )));
+        }
+        if t.version != first.version {
+            return Err(usage(format!(
+                "{name} was computed by labconsole {}, {first_name} by {}; shards of two \
+                 versions are not merged",
+                t.version, first.version
+            )));
+        }
+    }
+    let spec = SweepSpec::parse(&first.spec_text).map_err(CliError::Failed)?;
+    let mut rows: BTreeMap<(u64, String), Row> = BTreeMap::new();
+    for (name, t) in &tables {
+        for r in &t.rows {
+            let key = (r.point, r.strategy.clone());
+            match rows.get(&key) {
+                Some(prev) if !same_result(prev, r) => {
+                    return Err(CliError::Failed(format!(
+                        "{name}: point {} ({}) differs from the same point in another part",
+                        r.point, r.strategy
+                    )))
+                }
+                Some(_) => {}
+                None => {
+                    rows.insert(key, r.clone());
+                }
+            }
+        }
+    }
+    let mut merged = Table {
+        spec_text: first.spec_text.clone(),
+        hash: first.hash.clone(),
+        version: first.version.clone(),
+        rows: rows.into_values().collect(),
+    };
+    merged.sort(&spec);
+    let dir = prepare_dir(&m.out)?;
+    merged.write(&spec, &dir).map_err(CliError::Failed)?;
+    let report = summary::text(&spec, &merged, None);
+    std::fs::write(dir.join("summary.txt"), &report)
+        .map_err(|e| CliError::Failed(format!("cannot write summary.txt: {e}")))?;
+    print!("{report}");
+    Ok(ExitCode::SUCCESS)
+}
