@@ -13,8 +13,10 @@ use crate::trial::{run_once, Metrics, Sample, TrialError, TrialSpec};
 pub enum Guarded {
     /// It ran to the end without a fault: the averaged metrics.
     Ok(Metrics),
-    /// The live loop would have faulted: the first run's fault, as its sentence.
-    Fault(String),
+    /// The live loop would have faulted: the first fault, as its sentence, and how far the
+    /// trial got (0 to 1, over its runs), which tells a search which infeasible gains are
+    /// nearer to feasible.
+    Fault(String, f64),
     /// The simulation itself failed (the mechanism left its workspace).
     Failed(String),
 }
@@ -77,16 +79,19 @@ pub fn run_guarded(spec: &TrialSpec, plan: &Plan) -> Guarded {
     for run in 0..spec.repeats {
         let mut watch = Watch::new(spec);
         let mut fault = None;
+        let duration = plan.traj.duration().max(1e-9);
         let r = run_once(spec, plan, run, |s| match watch.check(s) {
             Ok(()) => true,
             Err(f) => {
-                fault = Some(format!("run {run} at t = {:.3} s: {f}", s.t));
+                let done = (f64::from(run) + (s.t / duration).clamp(0.0, 1.0))
+                    / f64::from(spec.repeats.max(1));
+                fault = Some((format!("run {run} at t = {:.3} s: {f}", s.t), done));
                 false
             }
         });
         match (r, fault) {
             (Ok(m), _) => runs.push(m),
-            (Err(TrialError::Cancelled), Some(f)) => return Guarded::Fault(f),
+            (Err(TrialError::Cancelled), Some((f, done))) => return Guarded::Fault(f, done),
             (Err(e), _) => return Guarded::Failed(e.to_string()),
         }
     }
@@ -132,7 +137,7 @@ mod tests {
             soft.kp = 1.0;
             soft.kd = 0.0;
             match run_guarded(&spec(kind, soft), &plan) {
-                Guarded::Fault(f) => {
+                Guarded::Fault(f, _) => {
                     assert!(
                         f.contains("ollowing") || f.contains("frozen"),
                         "{kind:?}: {f}"

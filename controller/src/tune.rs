@@ -272,10 +272,11 @@ impl TuneConfig {
             .collect()
     }
 
-    /// Evaluates gains on variants (in parallel): the aggregate truth RMS, or the first fault.
-    pub fn evaluate(&self, gains: Gains, variants: &[Variant]) -> Result<f64, String> {
+    /// Evaluates gains on variants (in parallel): the aggregate truth RMS, or the first fault
+    /// (stopping the other variants).
+    pub fn evaluate(&self, gains: Gains, variants: &[Variant]) -> Result<f64, Infeasible> {
         let next = std::sync::atomic::AtomicUsize::new(0);
-        let results: Mutex<Vec<(usize, Result<f64, String>)>> = Mutex::new(Vec::new());
+        let results: Mutex<Vec<(usize, Result<f64, Infeasible>)>> = Mutex::new(Vec::new());
         std::thread::scope(|s| {
             for _ in 0..self.workers.clamp(1, variants.len().max(1)) {
                 s.spawn(|| loop {
@@ -300,10 +301,12 @@ impl TuneConfig {
         Ok(self.aggregate.of(&values))
     }
 
-    fn evaluate_one(&self, gains: Gains, v: &Variant) -> Result<f64, String> {
+    fn evaluate_one(&self, gains: Gains, v: &Variant) -> Result<f64, Infeasible> {
         let mut params = self.base;
         for (r, x) in self.robust.iter().zip(&v.values) {
-            params.set(r.def.name, *x)?;
+            params
+                .set(r.def.name, *x)
+                .map_err(|why| Infeasible { why, progress: 0.0 })?;
         }
         let spec = TrialSpec {
             kind: self.kind,
@@ -323,11 +326,29 @@ impl TuneConfig {
                 .join(",")
         };
         match run_guarded(&spec, &self.plan) {
-            Guarded::Ok(m) => truth_rms(self.kind, &m).ok_or_else(|| "no truth".to_string()),
-            Guarded::Fault(f) => Err(format!("faults on variant {{{}}}: {f}", what())),
-            Guarded::Failed(e) => Err(format!("fails on variant {{{}}}: {e}", what())),
+            Guarded::Ok(m) => truth_rms(self.kind, &m).ok_or_else(|| Infeasible {
+                why: "the trial has no truth".into(),
+                progress: 1.0,
+            }),
+            Guarded::Fault(f, progress) => Err(Infeasible {
+                why: format!("faults on variant {{{}}}: {f}", what()),
+                progress,
+            }),
+            Guarded::Failed(e) => Err(Infeasible {
+                why: format!("fails on variant {{{}}}: {e}", what()),
+                progress: 0.0,
+            }),
         }
     }
+}
+
+/// Why gains are infeasible, and how far the trial got before (0 to 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Infeasible {
+    /// The fault's sentence, with the variant.
+    pub why: String,
+    /// The share of the trial that ran before it.
+    pub progress: f64,
 }
 
 /// The cost of a point z (log of value over start value per gain): the objective, or a large
@@ -338,6 +359,8 @@ struct Objective<'a> {
     trace: Mutex<Vec<Step>>,
 }
 
+/// The cost of infeasible gains: above any truth RMS, and lower the later they fault, so that
+/// a simplex of infeasible points still moves towards feasible ones.
 const INFEASIBLE: f64 = 1e6;
 
 impl Objective<'_> {
@@ -366,15 +389,19 @@ impl CostFunction for Objective<'_> {
     fn cost(&self, z: &Vec<f64>) -> Result<f64, argmin::core::Error> {
         let values = self.values(z);
         let r = self.cfg.evaluate(self.cfg.gains_at(&values), self.training);
+        let cost = match &r {
+            Ok(v) => *v,
+            Err(e) => INFEASIBLE * (2.0 - e.progress),
+        };
         let step = Step {
             values,
             objective: r.as_ref().ok().copied(),
-            fault: r.as_ref().err().cloned(),
+            fault: r.err().map(|e| e.why),
         };
         if let Ok(mut t) = self.trace.lock() {
             t.push(step);
         }
-        Ok(r.unwrap_or(INFEASIBLE))
+        Ok(cost)
     }
 }
 
@@ -443,6 +470,7 @@ pub fn tune(cfg: &TuneConfig) -> Result<Tuned, String> {
                     cfg.evaluate(cfg.start, &training)
                         .err()
                         .or_else(|| cfg.evaluate(cfg.start, &held).err())
+                        .map(|e| e.why)
                         .unwrap_or_default()
                 ));
             };
@@ -518,5 +546,46 @@ mod tests {
                 .collect::<Vec<_>>(),
             ["kp", "kd"]
         );
+    }
+
+    /// Started below the stiffness the step needs (the live loop would trip on the following
+    /// error), the search climbs out of the infeasible region and proposes gains that pass
+    /// every variant, search and held out alike.
+    #[test]
+    fn infeasible_candidates_are_never_proposed() {
+        let kind = RigKind::Mapaman;
+        let (_, traj) = crate::experiment::build_spec(kind, "step").unwrap();
+        let mut start = Gains::default_for(kind, Strategy::Single);
+        start.kp = 20.0;
+        let kp = gain_defs(kind, Strategy::Single)
+            .iter()
+            .find(|d| d.name == "kp")
+            .unwrap();
+        let cfg = TuneConfig {
+            kind,
+            strategy: Strategy::Single,
+            plan: crate::experiment::plan(kind, &traj).unwrap(),
+            base: PlantParams::for_rig(kind),
+            start,
+            gains: vec![kp],
+            robust: vec![robust("backlash_deg", 1.0, 1.5)],
+            aggregate: Aggregate::Mean,
+            iterations: 4,
+            repeats: 1,
+            seed: 3,
+            rate_hz: 1000.0,
+            held_out: 1,
+            workers: 2,
+        };
+        assert!(cfg.evaluate(start, &cfg.training()).is_err());
+        let t = tune(&cfg).unwrap();
+        assert!(t.before.is_none());
+        assert!(t.trace.iter().any(|s| s.fault.is_some()), "{:?}", t.trace);
+        assert!(t.values[0] > 20.0);
+        let all: Vec<Variant> = t.training.iter().chain(&t.held).cloned().collect();
+        assert!(cfg.evaluate(t.gains, &all).is_ok());
+        for s in t.trace.iter().filter(|s| s.fault.is_some()) {
+            assert_ne!(s.values, t.values);
+        }
     }
 }
