@@ -28,6 +28,12 @@ fn shards_merged_and_a_resume_equal_the_local_run_bit_for_bit() {
     assert_eq!(column(&want, "point").len(), 24);
     let summary = std::fs::read_to_string(local.join("summary.txt")).unwrap();
     assert!(summary.contains("rows: 24 of 24; failed: 0"), "{summary}");
+    // A heat map per strategy over the two axes: 4 backlash values × 3 gains.
+    for s in ["dual", "double-dual"] {
+        let svg = std::fs::read_to_string(local.join(format!("heatmap-{s}.svg"))).unwrap();
+        assert_eq!(svg.matches("class=\"cell\"").count(), 12, "{s}");
+        assert_eq!(svg.matches("class=\"value\"").count(), 12, "{s}");
+    }
     // The gain axis acts on its own strategy only.
     let (strategy, kpo, truth) = (
         column(&want, "strategy"),

@@ -3,6 +3,7 @@
 //! array that runs them all on a cluster, `sweep merge` joins the slices.
 
 mod exec;
+mod figure;
 mod slurm;
 pub mod spec;
 mod summary;
@@ -164,6 +165,7 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
     .map_err(CliError::Failed)?;
     table.sort(&spec);
     table.write(&spec, &dir).map_err(CliError::Failed)?;
+    figure::write(&spec, &table, &dir).map_err(CliError::Failed)?;
     let report = summary::text(&spec, &table, Some(shard));
     std::fs::write(dir.join("summary.txt"), &report)
         .map_err(|e| CliError::Failed(format!("cannot write summary.txt: {e}")))?;
@@ -271,6 +273,7 @@ fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
     merged.sort(&spec);
     let dir = prepare_dir(&m.out)?;
     merged.write(&spec, &dir).map_err(CliError::Failed)?;
+    figure::write(&spec, &merged, &dir).map_err(CliError::Failed)?;
     let report = summary::text(&spec, &merged, None);
     std::fs::write(dir.join("summary.txt"), &report)
         .map_err(|e| CliError::Failed(format!("cannot write summary.txt: {e}")))?;

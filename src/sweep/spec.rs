@@ -438,7 +438,8 @@ impl SweepSpec {
 }
 
 impl Axis {
-    fn grid_len(&self) -> u64 {
+    /// How many values the axis has on a grid.
+    pub fn grid_len(&self) -> u64 {
         match &self.values {
             Values::List(v) => v.len() as u64,
             Values::Range { steps, .. } => u64::from(steps.unwrap_or(1)),
@@ -448,6 +449,13 @@ impl Axis {
     fn grid_value(&self, i: u64) -> AxisValue {
         match &self.values {
             Values::List(v) => v[i as usize].clone(),
+            Values::Range { .. } => AxisValue::Num(self.grid_num(i)),
+        }
+    }
+
+    /// Grid value `i` of a range.
+    pub fn grid_num(&self, i: u64) -> f64 {
+        match &self.values {
             Values::Range { from, to, steps } => {
                 let steps = steps.unwrap_or(1);
                 let x = if steps == 1 {
@@ -455,8 +463,16 @@ impl Axis {
                 } else {
                     from + (to - from) * i as f64 / f64::from(steps - 1)
                 };
-                AxisValue::Num(if self.integer { x.round() } else { x })
+                if self.integer {
+                    x.round()
+                } else {
+                    x
+                }
             }
+            Values::List(v) => match v.get(i as usize) {
+                Some(AxisValue::Num(x)) => *x,
+                _ => f64::NAN,
+            },
         }
     }
 

@@ -8,7 +8,7 @@ use controller::tune::{truth_channels, truth_rms_name};
 use std::fmt::Write;
 
 /// The headline truth RMS of a row, from its metric columns.
-fn truth_rms(spec: &SweepSpec, cols: &[String], r: &Row) -> Option<f64> {
+pub fn row_truth_rms(spec: &SweepSpec, cols: &[String], r: &Row) -> Option<f64> {
     let names = truth_channels(spec.rig);
     let mut sum = 0.0;
     for n in names {
@@ -86,7 +86,7 @@ pub fn text(spec: &SweepSpec, t: &Table, shard: Option<Shard>) -> String {
             .rows
             .iter()
             .filter(|r| &r.strategy == s)
-            .filter_map(|r| truth_rms(spec, &cols, r).map(|v| (v, r)))
+            .filter_map(|r| row_truth_rms(spec, &cols, r).map(|v| (v, r)))
             .min_by(|a, b| a.0.total_cmp(&b.0));
         let Some((v, r)) = best else {
             let _ = writeln!(o, "  {s:<12} no rows");

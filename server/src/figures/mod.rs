@@ -22,6 +22,7 @@
 //! `legend`. The output depends only on the samples and the title (no clock, no fonts), so the
 //! same trial always gives the same bytes.
 
+pub mod heatmap;
 pub mod png;
 pub mod svg;
 

@@ -1,0 +1,62 @@
+//! Benchmark: the sweep command's throughput, in points (rows) per second, on one core and on
+//! all cores: a 16-point seed sweep of double-dual on the full 126 s `bicycle8` on the
+//! calibrated plant, run by the built binary with `--jobs 1` and `--jobs N` (N: this machine's
+//! cores) into fresh directories. Wall time includes planning and the Parquet writes.
+//!
+//! `cargo bench --bench sweep` (set `LABCONSOLE_BENCH_POINTS` to change the number of points).
+
+use std::process::Command;
+use std::time::Instant;
+
+fn main() {
+    let points: u32 = std::env::var("LABCONSOLE_BENCH_POINTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(16);
+    let tmp = std::env::temp_dir().join(format!("labconsole-sweep-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).expect("a temporary directory");
+    let spec = tmp.join("spec.toml");
+    std::fs::write(
+        &spec,
+        format!(
+            "rig = \"mapaman\"\ntrajectory = \"bicycle8\"\nstrategies = [\"double-dual\"]\n\
+             preset = \"paper\"\n[axes]\nseed = {{ from = 1, to = {points} }}\n"
+        ),
+    )
+    .expect("the spec");
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!(
+        "{:<8} {:>8} {:>10} {:>10} {:>12}",
+        "jobs", "points", "wall s", "points/s", "x realtime"
+    );
+    let mut rates = Vec::new();
+    for jobs in [1, cores] {
+        let out = tmp.join(format!("out-{jobs}"));
+        let t0 = Instant::now();
+        let status = Command::new(env!("CARGO_BIN_EXE_labconsole"))
+            .arg("sweep")
+            .arg(&spec)
+            .arg("--out")
+            .arg(&out)
+            .args(["--jobs", &jobs.to_string()])
+            .stdout(std::process::Stdio::null())
+            .status()
+            .expect("the binary runs");
+        let wall = t0.elapsed().as_secs_f64();
+        assert!(status.success(), "the sweep failed");
+        let rate = f64::from(points) / wall;
+        // Simulated time per point: the 126 s trajectory (the 1 s settle not counted).
+        println!(
+            "{jobs:<8} {points:>8} {wall:>10.2} {rate:>10.2} {:>12.0}",
+            rate * 126.0
+        );
+        rates.push(rate);
+    }
+    if rates.len() == 2 {
+        println!(
+            "all cores / one core: {:.2}x on {cores} cores",
+            rates[1] / rates[0]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
