@@ -3,6 +3,9 @@
 //! calibrated plant, run by the built binary with `--jobs 1` and `--jobs N` (N: this machine's
 //! cores) into fresh directories. Wall time includes planning and the Parquet writes.
 //!
+//! Then the same on one core with `[set] physics_hz = 2000`, the coarsest physics step whose
+//! RMS errors stay within 1 % of the 10 kHz reference (`controller/tests/physics_step.rs`).
+//!
 //! `cargo bench --bench sweep` (set `LABCONSOLE_BENCH_POINTS` to change the number of points).
 
 use std::process::Command;
@@ -15,27 +18,33 @@ fn main() {
         .unwrap_or(16);
     let tmp = std::env::temp_dir().join(format!("labconsole-sweep-bench-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).expect("a temporary directory");
-    let spec = tmp.join("spec.toml");
-    std::fs::write(
-        &spec,
+    let spec_text = |set: &str| {
         format!(
             "rig = \"mapaman\"\ntrajectory = \"bicycle8\"\nstrategies = [\"double-dual\"]\n\
-             preset = \"paper\"\n[axes]\nseed = {{ from = 1, to = {points} }}\n"
-        ),
-    )
-    .expect("the spec");
+             preset = \"paper\"\n{set}[axes]\nseed = {{ from = 1, to = {points} }}\n"
+        )
+    };
+    let spec = tmp.join("spec.toml");
+    std::fs::write(&spec, spec_text("")).expect("the spec");
+    let coarse = tmp.join("spec-2khz.toml");
+    std::fs::write(&coarse, spec_text("[set]\nphysics_hz = 2000\n")).expect("the spec");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
         "{:<8} {:>8} {:>10} {:>10} {:>12}",
         "jobs", "points", "wall s", "points/s", "x realtime"
     );
     let mut rates = Vec::new();
-    for jobs in [1, cores] {
-        let out = tmp.join(format!("out-{jobs}"));
+    let runs = [
+        (1, &spec, "10 kHz"),
+        (cores, &spec, "10 kHz"),
+        (1, &coarse, "2 kHz"),
+    ];
+    for (jobs, spec, physics) in runs {
+        let out = tmp.join(format!("out-{jobs}-{}", rates.len()));
         let t0 = Instant::now();
         let status = Command::new(env!("CARGO_BIN_EXE_labconsole"))
             .arg("sweep")
-            .arg(&spec)
+            .arg(spec)
             .arg("--out")
             .arg(&out)
             .args(["--jobs", &jobs.to_string()])
@@ -47,7 +56,7 @@ fn main() {
         let rate = f64::from(points) / wall;
         // Simulated time per point: the 126 s trajectory (the 1 s settle not counted).
         println!(
-            "{jobs:<8} {points:>8} {wall:>10.2} {rate:>10.2} {:>12.0}",
+            "{jobs:<8} {physics:<10} {points:>8} {wall:>10.2} {rate:>10.2} {:>12.0}",
             rate * 126.0
         );
         rates.push(rate);

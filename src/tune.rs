@@ -6,10 +6,8 @@
 use crate::args::{in_range, parse_set, rig, usage, CliError, TuneArgs};
 use controller::experiment::{build_spec, default_trajectory, plan, workers, MAX_REPEATS};
 use controller::params::plant_param;
-use controller::rig::RigKind;
-use controller::strategy::{gain_defs, Gains};
-use controller::tune::{default_gains, truth_rms_name, tune, Aggregate, Robust, TuneConfig};
-use serde_json::json;
+use controller::strategy::Gains;
+use controller::tune::{parse_robust, resolve_gains, truth_rms_name, tune, Aggregate, TuneConfig};
 use std::process::ExitCode;
 
 /// Most Nelder–Mead iterations.
@@ -17,46 +15,6 @@ const MAX_ITERATIONS: u64 = 500;
 
 /// Most held-out variants.
 const MAX_HELD_OUT: usize = 100;
-
-/// Parses `KEY=LO..HI,KEY=V` into robustness axes of a rig, each checked as `--set` checks it.
-pub fn robust(kind: RigKind, text: &str) -> Result<Vec<Robust>, String> {
-    let mut out: Vec<Robust> = Vec::new();
-    for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (key, range) = item
-            .split_once('=')
-            .ok_or_else(|| format!("`{}` is not KEY=LO..HI", trajectories::quote(item)))?;
-        let key = key.trim();
-        let def = plant_param(key).ok_or_else(|| {
-            format!(
-                "`{}` is not a plant parameter (see docs/CLI.md)",
-                trajectories::quote(key)
-            )
-        })?;
-        let (lo, hi) = match range.split_once("..") {
-            Some((a, b)) => (a.trim(), b.trim()),
-            None => (range.trim(), range.trim()),
-        };
-        let num = |s: &str| {
-            s.parse::<f64>()
-                .map_err(|_| format!("{key}: `{}` is not a number", trajectories::quote(s)))
-        };
-        let (lo, hi) = (num(lo)?, num(hi)?);
-        if hi < lo {
-            return Err(format!("{key}: the range {lo}..{hi} is empty"));
-        }
-        let mut p = controller::params::PlantParams::for_rig(kind);
-        p.set(key, lo).map_err(|e| format!("{key}: {e}"))?;
-        p.set(key, hi).map_err(|e| format!("{key}: {e}"))?;
-        if out.iter().any(|r| r.def.name == def.name) {
-            return Err(format!("{key} is named twice"));
-        }
-        out.push(Robust { def, lo, hi });
-    }
-    if out.is_empty() {
-        return Err("name at least one KEY=LO..HI".into());
-    }
-    Ok(out)
-}
 
 /// `labconsole tune`.
 pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
@@ -77,7 +35,7 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
             )))
         }
     };
-    let robust = robust(kind, &a.robust).map_err(|e| usage(format!("--robust: {e}")))?;
+    let robust = parse_robust(kind, &a.robust).map_err(|e| usage(format!("--robust: {e}")))?;
     let text = a
         .trajectory
         .clone()
@@ -105,31 +63,8 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
                 .map_err(|e| usage(format!("--set {k}: not a plant parameter, and {e}")))?;
         }
     }
-    let gains = if a.gains.is_empty() {
-        default_gains(kind, strategy)
-    } else {
-        let mut out = Vec::new();
-        for n in &a.gains {
-            let d = gain_defs(kind, strategy)
-                .iter()
-                .find(|d| d.name == n.trim())
-                .ok_or_else(|| {
-                    usage(format!(
-                        "--gains: strategy {} has no gain `{}`",
-                        strategy.name(),
-                        trajectories::quote(n)
-                    ))
-                })?;
-            if start.get(kind, strategy, d.name).is_none_or(|v| v <= 0.0) {
-                return Err(usage(format!(
-                    "--gains: {} starts at 0; the search scales gains from a positive start",
-                    d.name
-                )));
-            }
-            out.push(d);
-        }
-        out
-    };
+    let gains = resolve_gains(kind, strategy, &start, &a.gains)
+        .map_err(|e| usage(format!("--gains: {e}")))?;
     let cfg = TuneConfig {
         kind,
         strategy,
@@ -148,35 +83,9 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
     };
     let t = tune(&cfg).map_err(CliError::Failed)?;
     let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
-    let variant = |v: &controller::tune::Variant| {
-        let mut o = serde_json::Map::new();
-        for (r, x) in cfg.robust.iter().zip(&v.values) {
-            o.insert(r.def.name.into(), json!(x));
-        }
-        o.insert("seed".into(), json!(v.seed));
-        serde_json::Value::Object(o)
-    };
     if a.json {
-        let doc = json!({
-            "rig": kind.name(),
-            "strategy": strategy.name(),
-            "trajectory": text,
-            "objective": { "aggregate": aggregate.name(), "of": truth_rms_name(kind) },
-            "gains": names.iter().zip(&t.start_values).zip(&t.values)
-                .map(|((n, s), v)| (n.to_string(), json!({ "start": s, "tuned": v })))
-                .collect::<serde_json::Map<_, _>>(),
-            "before": t.before,
-            "after": t.after,
-            "held_out": { "before": t.held_before, "after": t.held_after,
-                          "variants": t.held.iter().map(variant).collect::<Vec<_>>() },
-            "training": t.training.iter().map(variant).collect::<Vec<_>>(),
-            "trace": t.trace.iter().map(|s| json!({
-                "gains": names.iter().zip(&s.values).map(|(n, v)| (n.to_string(), json!(v)))
-                    .collect::<serde_json::Map<_, _>>(),
-                "objective": s.objective,
-                "infeasible": s.fault,
-            })).collect::<Vec<_>>(),
-        });
+        let doc = server::wire::tunes::TuneResult::of(&cfg, &text, &t);
+        let doc = serde_json::to_value(doc).map_err(|e| CliError::Failed(e.to_string()))?;
         println!("{}", server::report::pretty(&doc));
         return Ok(ExitCode::SUCCESS);
     }

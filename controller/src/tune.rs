@@ -180,6 +180,83 @@ pub fn default_gains(kind: RigKind, s: Strategy) -> Vec<&'static GainDef> {
         .collect()
 }
 
+/// Parses a robustness set, `KEY=LO..HI,KEY=V`, each parameter and end checked on the rig as
+/// `--set` checks it.
+pub fn parse_robust(kind: RigKind, text: &str) -> Result<Vec<Robust>, String> {
+    let mut out: Vec<Robust> = Vec::new();
+    for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (key, range) = item
+            .split_once('=')
+            .ok_or_else(|| format!("`{}` is not KEY=LO..HI", trajectories::quote(item)))?;
+        let key = key.trim();
+        let def = crate::params::plant_param(key).ok_or_else(|| {
+            format!(
+                "`{}` is not a plant parameter (see docs/CLI.md)",
+                trajectories::quote(key)
+            )
+        })?;
+        let (lo, hi) = match range.split_once("..") {
+            Some((a, b)) => (a.trim(), b.trim()),
+            None => (range.trim(), range.trim()),
+        };
+        let num = |s: &str| {
+            s.parse::<f64>()
+                .map_err(|_| format!("{key}: `{}` is not a number", trajectories::quote(s)))
+        };
+        let (lo, hi) = (num(lo)?, num(hi)?);
+        if hi < lo {
+            return Err(format!("{key}: the range {lo}..{hi} is empty"));
+        }
+        let mut p = PlantParams::for_rig(kind);
+        p.set(key, lo).map_err(|e| format!("{key}: {e}"))?;
+        p.set(key, hi).map_err(|e| format!("{key}: {e}"))?;
+        if out.iter().any(|r| r.def.name == def.name) {
+            return Err(format!("{key} is named twice"));
+        }
+        out.push(Robust { def, lo, hi });
+    }
+    if out.is_empty() {
+        return Err("name at least one KEY=LO..HI".into());
+    }
+    Ok(out)
+}
+
+/// The gains to tune by name (none: [`default_gains`]), each a gain of the strategy with a
+/// positive start value.
+pub fn resolve_gains(
+    kind: RigKind,
+    s: Strategy,
+    start: &Gains,
+    names: &[String],
+) -> Result<Vec<&'static GainDef>, String> {
+    if names.is_empty() {
+        return Ok(default_gains(kind, s));
+    }
+    let mut out: Vec<&'static GainDef> = Vec::new();
+    for n in names {
+        let d = gain_defs(kind, s)
+            .iter()
+            .find(|d| d.name == n.trim())
+            .ok_or_else(|| {
+                format!(
+                    "strategy {} has no gain `{}`",
+                    s.name(),
+                    trajectories::quote(n)
+                )
+            })?;
+        if start.get(kind, s, d.name).is_none_or(|v| v <= 0.0) {
+            return Err(format!(
+                "{} starts at 0; the search scales gains from a positive start",
+                d.name
+            ));
+        }
+        if !out.iter().any(|x| x.name == d.name) {
+            out.push(d);
+        }
+    }
+    Ok(out)
+}
+
 /// One evaluation of the search.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Step {
@@ -357,6 +434,7 @@ struct Objective<'a> {
     cfg: &'a TuneConfig,
     training: &'a [Variant],
     trace: Mutex<Vec<Step>>,
+    on_step: &'a (dyn Fn(usize) -> bool + Sync),
 }
 
 /// The cost of infeasible gains: above any truth RMS, and lower the later they fault, so that
@@ -398,8 +476,15 @@ impl CostFunction for Objective<'_> {
             objective: r.as_ref().ok().copied(),
             fault: r.err().map(|e| e.why),
         };
-        if let Ok(mut t) = self.trace.lock() {
-            t.push(step);
+        let n = match self.trace.lock() {
+            Ok(mut t) => {
+                t.push(step);
+                t.len()
+            }
+            Err(_) => 0,
+        };
+        if !(self.on_step)(n) {
+            return Err(argmin::core::Error::msg("cancelled"));
         }
         Ok(cost)
     }
@@ -409,6 +494,15 @@ impl CostFunction for Objective<'_> {
 /// every held-out variant (of the five best, else the start gains): the tuner never proposes
 /// gains that fault on a variant it ran.
 pub fn tune(cfg: &TuneConfig) -> Result<Tuned, String> {
+    tune_with(cfg, &|_| true)
+}
+
+/// [`tune`], calling `on_step(evaluations so far)` after each evaluation of the search
+/// (return false to cancel: the tuning then fails with "cancelled").
+pub fn tune_with(
+    cfg: &TuneConfig,
+    on_step: &(dyn Fn(usize) -> bool + Sync),
+) -> Result<Tuned, String> {
     if cfg.gains.is_empty() {
         return Err("no gains to tune (each needs a positive start value)".into());
     }
@@ -429,6 +523,7 @@ pub fn tune(cfg: &TuneConfig) -> Result<Tuned, String> {
         cfg,
         training: &training,
         trace: Mutex::new(Vec::new()),
+        on_step,
     };
     let res = Executor::new(objective, solver)
         .configure(|s| s.max_iters(cfg.iterations))

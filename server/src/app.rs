@@ -84,6 +84,8 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/api/trials/{id}/plot.svg", get(api::plot_svg))
         .route("/api/trials/{id}/plot.png", get(api::plot_png))
+        .route("/api/tunes", get(api::list_tunes).post(api::post_tune))
+        .route("/api/tunes/{id}", get(api::get_tune))
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(crate::metrics::metrics))
@@ -428,6 +430,7 @@ pub async fn serve(
         trials: Mutex::new(tx),
         trial_cancels: Mutex::new(Default::default()),
         rig_trial: Mutex::new(None),
+        tunes: Default::default(),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),
         injected: Mutex::new(Vec::new()),

@@ -29,6 +29,7 @@ pub mod state;
 pub mod store;
 pub mod subscribe;
 pub mod trials;
+pub mod tunes;
 pub mod web;
 pub mod wire;
 

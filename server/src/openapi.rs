@@ -49,6 +49,9 @@ use utoipa::OpenApi;
         api::delete_recording,
         api::plot_svg,
         api::plot_png,
+        api::post_tune,
+        api::list_tunes,
+        api::get_tune,
         crate::app::openapi_json
     ),
     components(schemas(
@@ -57,6 +60,7 @@ use utoipa::OpenApi;
         catalog::PostTrajectory,
         api::PostRun,
         api::PostTrial,
+        api::PostTune,
         crate::faults::PostFault,
         crate::error::ErrorBody,
         crate::error::ErrorDetail,

@@ -177,6 +177,8 @@ pub struct RunInfo {
 
 /// Everything the handlers share.
 pub struct Inner {
+    /// The tunings of `POST /api/tunes`.
+    pub tunes: crate::tunes::Tunes,
     /// Configuration.
     pub cfg: Config,
     /// The control thread.

@@ -14,6 +14,7 @@ pub mod run;
 pub mod samples;
 pub mod status;
 pub mod trials;
+pub mod tunes;
 pub use gains::*;
 pub use plots::*;
 pub use recordings::*;
@@ -21,6 +22,7 @@ pub use run::*;
 pub use samples::*;
 pub use status::*;
 pub use trials::*;
+pub use tunes::*;
 
 /// The status now, or 503 before the control thread's first report.
 pub(crate) fn status_now(s: &AppState) -> ApiResult<crate::wire::Status> {

@@ -19,6 +19,7 @@ pub mod rig;
 pub mod status;
 pub mod trajectories;
 pub mod trials;
+pub mod tunes;
 
 pub use faults::{FaultListing, InjectedFault};
 pub use frames::{Frame, Hello, RunEvent, TelemetryBatch};

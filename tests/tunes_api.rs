@@ -1,0 +1,110 @@
+//! `POST /api/tunes` on the running console: queued, its progress, the result (gains that
+//! improve the held-out truth RMS, never an infeasible candidate), the result applied to the
+//! live gains with `PUT /api/gains`, and refusals (422, 404, 401 without the token).
+
+mod util;
+
+use serde_json::{json, Value};
+use util::{assert_error, Server};
+
+fn wait_tune(s: &Server, id: u64) -> Value {
+    for _ in 0..1200 {
+        let d = s.get(&format!("/api/tunes/{id}"));
+        match d["state"].as_str() {
+            Some("done") | Some("failed") => return d,
+            _ => std::thread::sleep(std::time::Duration::from_millis(250)),
+        }
+    }
+    panic!("tuning {id} did not finish");
+}
+
+#[test]
+fn a_tuning_is_queued_run_and_applied_to_the_live_gains() {
+    let s = Server::start("mapaman");
+    let (st, q) = s.call(
+        "POST",
+        "/api/tunes",
+        Some(json!({
+            "strategy": "dual",
+            "trajectory": "step",
+            "robust": "backlash_deg=0.8..1.8",
+            "iterations": 4,
+            "held_out": 2,
+        })),
+    );
+    assert_eq!(st, 202, "{q}");
+    assert_eq!(q["state"], "queued");
+    let id = q["id"].as_u64().unwrap();
+    let d = wait_tune(&s, id);
+    assert_eq!(d["state"], "done", "{d}");
+    assert!(d["evaluations"].as_u64().unwrap() >= 4, "{d}");
+    let r = &d["result"];
+    assert_eq!(r["strategy"], "dual");
+    assert!(
+        r["after"].as_f64().unwrap() <= r["before"].as_f64().unwrap(),
+        "{r}"
+    );
+    assert!(r["held_out"]["after"].is_number(), "{r}");
+    let gains = r["gains"].as_object().unwrap();
+    assert!(gains.contains_key("kpo"), "{r}");
+    // The proposal is a feasible point of the trace.
+    let trace = r["trace"].as_array().unwrap();
+    assert!(trace.iter().any(|step| step["infeasible"].is_null()
+        && gains.iter().all(|(k, v)| step["gains"][k] == v["tuned"])));
+    assert!(s.get("/api/tunes")["tunes"][0]["id"] == id);
+    // One click: the tuned gains onto the live rig.
+    let apply: serde_json::Map<String, Value> = gains
+        .iter()
+        .map(|(k, v)| (k.clone(), v["tuned"].clone()))
+        .collect();
+    let (st, g) = s.call("PUT", "/api/gains", Some(json!({ "dual": apply })));
+    assert_eq!(st, 200, "{g}");
+    let live = s.get("/api/gains");
+    for (k, v) in gains {
+        let got = live["gains"]["dual"][k].as_f64().unwrap();
+        assert!(
+            (got - v["tuned"].as_f64().unwrap()).abs() < 1e-5,
+            "{k}: {got}"
+        );
+    }
+}
+
+#[test]
+fn bad_tunings_are_refused_and_change_nothing() {
+    let s = Server::start("mapaman");
+    for (body, code) in [
+        (
+            json!({"strategy": "dual", "robust": "backlash=1..2"}),
+            "invalid_tune",
+        ),
+        (
+            json!({"strategy": "triple", "robust": "backlash_deg=1"}),
+            "invalid_strategy",
+        ),
+        (
+            json!({"strategy": "dual", "robust": "backlash_deg=1", "iterations": 500}),
+            "invalid_tune",
+        ),
+        (
+            json!({"strategy": "dual", "robust": "backlash_deg=1", "gains": ["ki"]}),
+            "invalid_tune",
+        ),
+        (
+            json!({"strategy": "dual", "robust": "backlash_deg=1", "objective": "median"}),
+            "invalid_tune",
+        ),
+    ] {
+        let (st, b) = s.call("POST", "/api/tunes", Some(body.clone()));
+        assert_error(st, &b, 422, code);
+    }
+    assert_eq!(s.get("/api/tunes")["tunes"], json!([]));
+    let (st, b) = s.call("GET", "/api/tunes/7", None);
+    assert_error(st, &b, 404, "not_found");
+    let (st, _) = s.call_as(
+        "POST",
+        "/api/tunes",
+        Some(json!({"strategy": "dual", "robust": "backlash_deg=1"})),
+        None,
+    );
+    assert_eq!(st, 401);
+}
