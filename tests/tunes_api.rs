@@ -93,6 +93,11 @@ fn bad_tunings_are_refused_and_change_nothing() {
             json!({"strategy": "dual", "robust": "backlash_deg=1", "objective": "median"}),
             "invalid_tune",
         ),
+        // About 77 000 s of simulation: over the budget of a tuning over REST.
+        (
+            json!({"strategy": "dual", "robust": "backlash_deg=0.5..2,mech_seed=1..3", "iterations": 50}),
+            "invalid_tune",
+        ),
     ] {
         let (st, b) = s.call("POST", "/api/tunes", Some(body.clone()));
         assert_error(st, &b, 422, code);

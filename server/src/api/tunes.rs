@@ -23,6 +23,10 @@ pub const MAX_HELD_OUT: usize = 10;
 pub const MAX_REPEATS: u32 = 5;
 /// Most variants in the search over REST.
 pub const MAX_VARIANTS: usize = 27;
+/// Most simulated time a tuning over REST may ask for, s: (2 × iterations + 2) evaluations of
+/// every search variant, and the start and proposal on the held-out ones, each run
+/// `repeats` times over the trajectory and its settling second (about a minute of one core).
+pub const MAX_SIMULATED_S: f64 = 60_000.0;
 
 /// `POST /api/tunes`.
 #[derive(Deserialize, ToSchema)]
@@ -143,13 +147,25 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
         seed,
         rate_hz: s.live.rate_hz(),
         held_out,
-        workers: controller::experiment::workers(),
+        // One core stays with the control thread and the server.
+        workers: controller::experiment::workers().saturating_sub(1).max(1),
     };
     let variants = cfg.training().len();
     if variants > MAX_VARIANTS {
         return Err(bad(
             "invalid_tune",
             format!("robust: {variants} variants is more than the {MAX_VARIANTS} a tuning over REST may search"),
+        ));
+    }
+    let runs =
+        ((2 * iterations + 2) as usize * variants + 2 * held_out) as f64 * f64::from(repeats);
+    let simulated = runs * (cfg.plan.traj.duration() + controller::trial::SETTLE_S);
+    if simulated > MAX_SIMULATED_S {
+        return Err(bad(
+            "invalid_tune",
+            format!(
+                "this tuning would simulate about {simulated:.0} s (runs × trajectory), more than                  the {MAX_SIMULATED_S:.0} s a tuning over REST may; use fewer iterations,                  variants or a shorter trajectory, or `labconsole tune`"
+            ),
         ));
     }
     let doc = s.tunes.submit(cfg, name).map_err(ApiError::busy)?;
