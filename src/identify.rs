@@ -27,20 +27,9 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
             "--recording, --db and --json go with --backlash (a fit prints tables)",
         ));
     }
-    let kind = RigKind::from_name(&a.rig)
-        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
-    if a.repeats == 0 || a.repeats > MAX_REPEATS {
-        return Err(usage(format!(
-            "--repeats must be between 1 and {MAX_REPEATS}, not {}",
-            a.repeats
-        )));
-    }
-    if a.iterations == 0 || a.iterations > MAX_ITERATIONS {
-        return Err(usage(format!(
-            "--iterations must be between 1 and {MAX_ITERATIONS}, not {}",
-            a.iterations
-        )));
-    }
+    let kind = crate::args::rig(&a.rig)?;
+    crate::args::in_range("repeats", a.repeats, 1, MAX_REPEATS)?;
+    crate::args::in_range("iterations", a.iterations, 1, MAX_ITERATIONS)?;
     let preset = a.preset.as_deref().unwrap_or("ideal");
     let base = crate::args::preset_plant(kind, Some(preset), preset, &a.set)?;
     let names: Vec<&str> = if a.fit.is_empty() {

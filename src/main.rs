@@ -9,6 +9,8 @@ mod live;
 mod replay;
 mod report;
 mod serve;
+mod sweep;
+mod tune;
 
 use std::process::ExitCode;
 

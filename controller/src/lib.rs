@@ -8,6 +8,7 @@
 
 pub mod backlash;
 pub mod experiment;
+pub mod guarded;
 pub mod identify;
 pub mod limits;
 pub mod live;
@@ -23,6 +24,7 @@ pub mod sensors;
 pub mod step;
 pub mod strategy;
 pub mod trial;
+pub mod tune;
 
 /// Why a pose or a path is refused by a rig's kinematics.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]

@@ -31,6 +31,7 @@ pub mod step;
 pub mod store;
 pub mod subscribe;
 pub mod trials;
+pub mod tunes;
 pub mod web;
 pub mod wire;
 
