@@ -2,7 +2,7 @@
 // the server says (GET /api/rig, the WebSocket hello) rather than from per-rig code.
 //
 // This file builds the shared context (context.js), starts each panel (panels/*.js: auth,
-// status, gains, trajectories, run, scopes, tuning, trials, backlash), routes the WebSocket frames to them
+// status, gains, trajectories, run, scopes, tuning, tune, trials, backlash), routes the WebSocket frames to them
 // and boots. scope.js and plots.js are the plotting library.
 
 import { api, Telemetry } from './api.js';
@@ -15,6 +15,7 @@ import * as trajectoriesPanel from './panels/trajectories.js';
 import * as runPanel from './panels/run.js';
 import * as scopesPanel from './panels/scopes.js';
 import * as tuningPanel from './panels/tuning.js';
+import * as tunePanel from './panels/tune.js';
 import * as trialsPanel from './panels/trials.js';
 import * as backlashPanel from './panels/backlash.js';
 
@@ -105,7 +106,7 @@ ctx.telemetry = new Telemetry({
   },
 });
 
-for (const panel of [authPanel, statusPanel, gainsPanel, trajectoriesPanel, runPanel, scopesPanel, tuningPanel, trialsPanel, backlashPanel]) panel.init(ctx);
+for (const panel of [authPanel, statusPanel, gainsPanel, trajectoriesPanel, runPanel, scopesPanel, tuningPanel, tunePanel, trialsPanel, backlashPanel]) panel.init(ctx);
 $('connection').addEventListener('click', () => ctx.telemetry.retryNow());
 
 async function loadRig() {
@@ -127,7 +128,7 @@ function loadAll() {
   if (loading) return loading;
   loading = (async () => {
     await loadRig();
-    await Promise.allSettled([ctx.status.load(), ctx.gains.load(), ctx.trajectories.load(), ctx.trials.load()]);
+    await Promise.allSettled([ctx.status.load(), ctx.gains.load(), ctx.trajectories.load(), ctx.trials.load(), ctx.tune.load()]);
   })().finally(() => (loading = null));
   return loading;
 }

@@ -31,6 +31,8 @@ export function init(ctx) {
       'run-pause': st === 'running',
       'run-resume': st === 'paused',
       'run-stop': st === 'running' || st === 'paused',
+      'tune-start': !ctx.tune || ctx.tune.canStart(),
+      'tune-apply': !!ctx.tune && ctx.tune.canApply(),
     };
     for (const el of document.querySelectorAll('[data-mutating]')) {
       const id = el.dataset.testid;
