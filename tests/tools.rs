@@ -164,8 +164,13 @@ fn the_dashboard_in_headless_chromium() {
         println!("{line}");
     }
     drop(s);
-    // What the page shows differently on the 3-RRR, against a server of that rig.
-    browser_tests(&Server::start("rrr3"), &["rrr3.test.mjs"], &[]);
+    // What the page shows differently on the 3-RRR, against a server of that rig, and its
+    // tune action (the path RMS objective).
+    browser_tests(
+        &Server::start("rrr3"),
+        &["rrr3.test.mjs", "tune.test.mjs"],
+        &[],
+    );
 }
 
 /// Runs these files of `tests/browser/` in node's test runner against `s`; fails unless every
