@@ -282,11 +282,18 @@ test('the default step with its rise, overshoot and settling per axis, as the se
   await ensureIdle();
   const d = await open();
   const { page } = d;
+  // Double-dual, the strategy with integral action: on the calibrated plant the PD loops
+  // (single, dual) stall short of 90 % of the 5° step against the link friction, so their rise
+  // time is none (shown "–"); double-dual's integral reaches the target.
+  const before = (await rest('GET', '/api/strategy')).json.strategy;
+  assert.equal((await rest('PUT', '/api/strategy', { strategy: 'double-dual' })).status, 200);
+  await page.waitForFunction(([sel, v]) => document.querySelector(sel).value === v, [tid('strategy'), 'double-dual'], { timeout: 10000 });
   await page.click(tid('step-run'));
   await page.waitForSelector(`${tid('step-metrics')} table tbody tr`, { timeout: 150000 });
   const id = Number(await page.getAttribute(tid('step-metrics'), 'data-trial-id'));
   const doc = (await rest('GET', `/api/trials/${id}`)).json;
   assert.match(doc.request.trajectory, /^step/);
+  assert.deepEqual(doc.request.strategies, ['double-dual']);
   const step = doc.runs[0].step;
   assert.ok(step && Object.keys(step).length, `the run's step metrics over REST: ${JSON.stringify(doc.runs[0])}`);
   for (const [src, axes] of Object.entries(step)) {
@@ -310,6 +317,7 @@ test('the default step with its rise, overshoot and settling per axis, as the se
   // The dock's backlash line has its answer (the last live run's estimate) before the picture.
   await page.waitForFunction((sel) => document.querySelector(sel).dataset.state, tid('backlash-estimate'), { timeout: 10000 });
   await page.screenshot({ path: join(SHOTS, 'labconsole-tuning.png'), clip: { x: 0, y: 0, width: 1400, height: 1000 } });
+  assert.equal((await rest('PUT', '/api/strategy', { strategy: before })).status, 200);
   await close(d);
 });
 
