@@ -284,7 +284,7 @@ test('the default step with its rise, overshoot and settling per axis, as the se
   const { page } = d;
   // Double-dual, the strategy with integral action: on the calibrated plant the PD loops
   // (single, dual) stall short of 90 % of the 5° step against the link friction, so their rise
-  // time is none (shown "–"); double-dual's integral reaches the target.
+  // time is none (shown "not reached"); double-dual's integral reaches the target.
   const before = (await rest('GET', '/api/strategy')).json.strategy;
   assert.equal((await rest('PUT', '/api/strategy', { strategy: 'double-dual' })).status, 200);
   await page.waitForFunction(([sel, v]) => document.querySelector(sel).value === v, [tid('strategy'), 'double-dual'], { timeout: 10000 });
@@ -302,7 +302,7 @@ test('the default step with its rise, overshoot and settling per axis, as the se
       assert.ok(Number.isFinite(m.rise_s) && m.rise_s > 0, `${src} ${axis} rise ${m.rise_s}`);
       assert.ok(m.overshoot_pct >= 0, `${src} ${axis} overshoot ${m.overshoot_pct}`);
       // Each number as the server computed it, to the digits shown (a missing one says so).
-      for (const [stat, none] of [['amplitude', '–'], ['rise_s', '–'], ['overshoot_pct', '–'], ['settling_s', 'not settled']]) {
+      for (const [stat, none] of [['amplitude', '–'], ['rise_s', 'not reached'], ['overshoot_pct', '–'], ['settling_s', 'not settled']]) {
         const shown = (await page.textContent(`${row} td[data-stat="${stat}"]`)).trim();
         const want = m[stat];
         if (want == null) {

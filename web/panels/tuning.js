@@ -30,7 +30,9 @@ export function init(ctx) {
             { dataset: { source: src, axis } },
             h('th', { text: `${axis.replace(/_[^_]+$/, '')} · ${sourceLabel(src)}` }),
             h('td', { dataset: { stat: 'amplitude' }, text: `${fmt(m.amplitude)} ${unit}` }),
-            h('td', { dataset: { stat: 'rise_s' }, text: m.rise_s == null ? '–' : `${fmt(m.rise_s)} s` }),
+            // No rise time: the response never reached 90 % of the step (a PD loop held short
+            // of the target by friction, say).
+            h('td', { dataset: { stat: 'rise_s' }, text: m.rise_s == null ? 'not reached' : `${fmt(m.rise_s)} s` }),
             h('td', { dataset: { stat: 'overshoot_pct' }, text: m.overshoot_pct == null ? '–' : `${fmt(m.overshoot_pct)} %` }),
             h('td', { dataset: { stat: 'settling_s' }, text: m.settling_s == null ? 'not settled' : `${fmt(m.settling_s)} s` }),
           ),
