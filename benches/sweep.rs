@@ -3,7 +3,7 @@
 //! calibrated plant, run by the built binary with `--jobs 1` and `--jobs N` (N: this machine's
 //! cores) into fresh directories. Wall time includes planning and the Parquet writes.
 //!
-//! Then the same on one core with `[set] physics_hz = 2000`, the coarsest physics step whose
+//! Then the same on one core with `[set] physics_hz = 3000`, the coarsest physics step whose
 //! RMS errors stay within 1 % of the 10 kHz reference (`controller/tests/physics_step.rs`).
 //!
 //! `cargo bench --bench sweep` (set `LABCONSOLE_BENCH_POINTS` to change the number of points).
@@ -27,7 +27,7 @@ fn main() {
     let spec = tmp.join("spec.toml");
     std::fs::write(&spec, spec_text("")).expect("the spec");
     let coarse = tmp.join("spec-2khz.toml");
-    std::fs::write(&coarse, spec_text("[set]\nphysics_hz = 2000\n")).expect("the spec");
+    std::fs::write(&coarse, spec_text("[set]\nphysics_hz = 3000\n")).expect("the spec");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
         "{:<8} {:>8} {:>10} {:>10} {:>12}",
@@ -37,7 +37,7 @@ fn main() {
     let runs = [
         (1, &spec, "10 kHz"),
         (cores, &spec, "10 kHz"),
-        (1, &coarse, "2 kHz"),
+        (1, &coarse, "3 kHz"),
     ];
     for (jobs, spec, physics) in runs {
         let out = tmp.join(format!("out-{jobs}-{}", rates.len()));

@@ -660,7 +660,9 @@ mod tests {
             kind,
             strategy: Strategy::Single,
             plan: crate::experiment::plan(kind, &traj).unwrap(),
-            base: PlantParams::for_rig(kind),
+            // The first release's plant: on it a stiffer inner loop alone clears the
+            // following-error limit (on `paper` the link friction needs more than K_p).
+            base: PlantParams::ideal(kind),
             start,
             gains: vec![kp],
             robust: vec![robust("backlash_deg", 1.0, 1.5)],

@@ -1,7 +1,9 @@
 //! The physics step a sweep may take: the plant's discretisation (exact current update,
 //! implicit friction projections) keeps every RMS error within 1 % of the 10 kHz reference at
-//! a 2 kHz physics rate (`[set] physics_hz = 2000` in a sweep spec), on the calibrated plant of
-//! both rigs, for each strategy.
+//! a 3 kHz physics rate (`[set] physics_hz = 3000` in a sweep spec), on the calibrated plant of
+//! both rigs, for each strategy. (2 kHz held it with the first double-dual gains; with the
+//! paper's per-axis ratios, K_i 2/s on pitch, it is off by 2.0 % on the true pitch, so 3 kHz,
+//! whose largest difference is 0.24 %.)
 
 use controller::experiment::{build_spec, plan};
 use controller::params::PlantParams;
@@ -27,7 +29,7 @@ fn metrics(kind: RigKind, strategy: Strategy, traj: &str, physics_hz: f64) -> Me
 }
 
 #[test]
-fn a_2_khz_physics_step_keeps_every_rms_within_1_percent_of_10_khz() {
+fn a_3_khz_physics_step_keeps_every_rms_within_1_percent_of_10_khz() {
     let cases = [
         (
             RigKind::Mapaman,
@@ -49,13 +51,13 @@ fn a_2_khz_physics_step_keeps_every_rms_within_1_percent_of_10_khz() {
     ];
     for (kind, strategy, traj) in cases {
         let reference = metrics(kind, strategy, traj, 10_000.0);
-        let coarse = metrics(kind, strategy, traj, 2_000.0);
+        let coarse = metrics(kind, strategy, traj, 3_000.0);
         for ((src, chans), (_, chans2)) in reference.sources.iter().zip(&coarse.sources) {
             for ((c, s), (_, s2)) in chans.iter().zip(chans2) {
                 let rel = (s2.rms - s.rms).abs() / s.rms;
                 assert!(
                     rel < 0.01,
-                    "{kind:?} {strategy:?} {}.{}: {:.5} at 2 kHz, {:.5} at 10 kHz ({:.2} %)",
+                    "{kind:?} {strategy:?} {}.{}: {:.5} at 3 kHz, {:.5} at 10 kHz ({:.2} %)",
                     src.name(),
                     c.name,
                     s2.rms,
