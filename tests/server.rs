@@ -338,20 +338,26 @@ async fn websocket_hello_telemetry_events_and_origin() {
     for c in ["x_d_mm", "x_tab_mm", "x_true_mm", "j1_motor_deg", "u3_v"] {
         assert!(names.contains(&c), "{c} missing: {names:?}");
     }
-    // Telemetry: consecutive seq, every sample at the loop rate.
+    // Telemetry: consecutive seq, every sample at the loop rate. The rate is timed from the
+    // first batch on, without its samples: that batch may carry what the hub held since the
+    // client connected, which made a short window read 1,470 samples/s on a loaded machine.
     let mut seqs = Vec::new();
     let mut samples = 0;
-    let t0 = Instant::now();
-    while seqs.len() < 20 {
+    let mut t0 = None;
+    while seqs.len() < 40 {
         let f = next(ws.next().await.unwrap().unwrap());
         if f["type"] == "telemetry" {
             seqs.push(f["seq"].as_u64().unwrap());
             let n = f["t_s"].as_array().unwrap().len();
             assert_eq!(f["channels"]["x_d_mm"].as_array().unwrap().len(), n);
-            samples += n;
+            if t0.is_some() {
+                samples += n;
+            } else {
+                t0 = Some(Instant::now());
+            }
         }
     }
-    let wall = t0.elapsed().as_secs_f64();
+    let wall = t0.unwrap().elapsed().as_secs_f64();
     for w in seqs.windows(2) {
         assert_eq!(w[1], w[0] + 1, "{seqs:?}");
     }
