@@ -537,6 +537,8 @@ pub struct Checker {
     disagree_since: [Option<f64>; 7],
     /// The FK roll and pitch through the IMU's lag (NaN until the first).
     fk_lagged: [f64; 2],
+    /// That lag's coefficient per period, 1 − exp(−dt/τ) (1 without a lag), computed once.
+    imu_alpha: f64,
     /// Per joint, how far beyond its range a joint may be while it returns after a reset.
     pub slack: [f64; 3],
 }
@@ -556,6 +558,11 @@ impl Checker {
             still: [None; 6],
             disagree_since: [None; 7],
             fk_lagged: [f64::NAN; 2],
+            imu_alpha: if lim.imu_lag_s > 0.0 {
+                1.0 - (-dt / lim.imu_lag_s).exp()
+            } else {
+                1.0
+            },
             slack: [0.0; 3],
         }
     }
@@ -751,11 +758,7 @@ impl Checker {
         }
         if let Some(x) = x_fb {
             // The IMU's first-order lag applied to the FK pose, exactly discretised.
-            let a = if lim.imu_lag_s > 0.0 {
-                1.0 - (-self.dt / lim.imu_lag_s).exp()
-            } else {
-                1.0
-            };
+            let a = self.imu_alpha;
             for k in 0..2 {
                 let y = &mut self.fk_lagged[k];
                 *y = if y.is_finite() {
