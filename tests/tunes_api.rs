@@ -113,3 +113,64 @@ fn bad_tunings_are_refused_and_change_nothing() {
     );
     assert_eq!(st, 401);
 }
+
+/// A tuning is stored with the trials: after a restart on the same store the finished one is
+/// served as it was, one that was queued or running when the server stopped is `failed` with
+/// the reason, new ids continue after the stored ones, and a finished tuning can be deleted
+/// (an active one cannot).
+#[test]
+fn tunings_are_stored_and_survive_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("trials.sqlite");
+    let mut s = Server::start_with("mapaman", &db, &[]);
+    let body = json!({"strategy": "dual", "trajectory": "step", "robust": "backlash_deg=0.8..1.8",
+                      "iterations": 2, "held_out": 1});
+    let (st, q) = s.call("POST", "/api/tunes", Some(body.clone()));
+    assert_eq!(st, 202, "{q}");
+    let done_id = q["id"].as_u64().unwrap();
+    let done = wait_tune(&s, done_id);
+    assert_eq!(done["state"], "done", "{done}");
+    // A long one, stopped by the server's end while it searches or waits.
+    let long = json!({"strategy": "dual", "trajectory": "bicycle8", "robust": "backlash_deg=0.5..2",
+                      "iterations": 20, "held_out": 3});
+    let (st, q) = s.call("POST", "/api/tunes", Some(long));
+    assert_eq!(st, 202, "{q}");
+    let cut_id = q["id"].as_u64().unwrap();
+    // Not deletable while active.
+    let (st, b) = s.call("DELETE", &format!("/api/tunes/{cut_id}"), None);
+    assert_error(st, &b, 409, "tune_active");
+    s.stop();
+
+    let mut s = Server::start_with("mapaman", &db, &[]);
+    assert_eq!(s.get(&format!("/api/tunes/{done_id}")), done);
+    let cut = s.get(&format!("/api/tunes/{cut_id}"));
+    assert_eq!(cut["state"], "failed", "{cut}");
+    assert!(
+        cut["error"].as_str().unwrap().contains("server stopped"),
+        "{cut}"
+    );
+    let list = s.get("/api/tunes")["tunes"].clone();
+    let ids: Vec<u64> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["id"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ids, vec![cut_id, done_id], "newest first: {list}");
+    let (st, q) = s.call("POST", "/api/tunes", Some(body));
+    assert_eq!(st, 202, "{q}");
+    let new_id = q["id"].as_u64().unwrap();
+    assert!(new_id > cut_id, "ids continue: {new_id} after {cut_id}");
+    wait_tune(&s, new_id);
+    // Deleting: the viewer may not, the operator may; then it is gone.
+    let path = format!("/api/tunes/{done_id}");
+    let (st, _) = s.call_as("DELETE", &path, None, None);
+    assert_eq!(st, 401);
+    let (st, b) = s.call("DELETE", &path, None);
+    assert_eq!((st, &b), (200, &json!({"deleted": done_id})), "{b}");
+    let (st, b) = s.call("GET", &path, None);
+    assert_error(st, &b, 404, "not_found");
+    let (st, b) = s.call("DELETE", &path, None);
+    assert_error(st, &b, 404, "not_found");
+    s.stop();
+}

@@ -86,7 +86,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/trials/{id}/plot.svg", get(api::plot_svg))
         .route("/api/trials/{id}/plot.png", get(api::plot_png))
         .route("/api/tunes", get(api::list_tunes).post(api::post_tune))
-        .route("/api/tunes/{id}", get(api::get_tune))
+        .route(
+            "/api/tunes/{id}",
+            get(api::get_tune).delete(api::delete_tune),
+        )
         .route("/api/openapi.json", get(openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(crate::metrics::metrics))
@@ -415,7 +418,7 @@ pub async fn serve(
     let state = AppState(Arc::new(Inner {
         gains: Mutex::new(api::default_gains(cfg.rig)),
         live: live.clone(),
-        store,
+        store: Arc::new(store),
         frames,
         samples,
         foxglove_access,

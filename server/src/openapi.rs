@@ -53,6 +53,7 @@ use utoipa::OpenApi;
         api::post_tune,
         api::list_tunes,
         api::get_tune,
+        api::delete_tune,
         crate::app::openapi_json
     ),
     components(schemas(

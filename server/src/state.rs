@@ -187,7 +187,7 @@ pub struct Inner {
     /// The control thread.
     pub live: Arc<LiveHandle>,
     /// The trial store.
-    pub store: Store,
+    pub store: Arc<Store>,
     /// Telemetry batches to WebSocket clients (shared bytes: a client's send copies nothing).
     pub frames: broadcast::Sender<FrameBytes>,
     /// The same batches as samples, for clients that build their own messages (Foxglove);

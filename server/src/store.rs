@@ -3,14 +3,16 @@
 //! metrics and its sample series (a [`Series`] in its compressed Parquet form), in one
 //! transaction (a trial's `completed_repeats` is the count of those rows): whatever happens to
 //! the server later, a repeat that finished is kept. On open, trials that were queued or running when the server
-//! stopped are marked `aborted`, with what they had completed. Uploaded trajectories are kept
-//! too.
+//! stopped are marked `aborted`, with what they had completed. Uploaded trajectories, live
+//! runs' recordings and tunings (`store/tunes.rs`) are kept too.
 
 use crate::series::Series;
 use controller::rig::RigKind;
 use rusqlite::{params, Connection, OptionalExtension, Transaction};
 use std::path::Path;
 use std::sync::Mutex;
+
+mod tunes;
 
 /// Why the store failed.
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +38,9 @@ pub enum StoreError {
         /// Ours.
         ours: usize,
     },
+    /// A stored document is not the JSON it was written as.
+    #[error("a stored document is damaged: {0}")]
+    Damaged(String),
     /// A stored sample series could not be read or written.
     #[error("{0}")]
     Series(String),
@@ -86,6 +91,8 @@ const MIGRATIONS: &[Migration] = &[
         mcap BLOB NOT NULL
     );",
     ),
+    // Schema 5: the tunings of `POST /api/tunes` (`store/tunes.rs`).
+    Migration::Sql(tunes::TABLE),
 ];
 
 /// Schema 3: one row per finished repeat, with its metrics and its series in the binary
@@ -264,6 +271,7 @@ impl Store {
              trials.id) || ' finished repeats were kept' WHERE state IN ('queued', 'running')",
             [],
         )?;
+        tunes::abort_unfinished(&conn)?;
         Ok(Store {
             conn: Mutex::new(conn),
             aborted_on_open: aborted,

@@ -1,38 +1,40 @@
 //! The tunings of `POST /api/tunes`: a bounded queue run one at a time by a worker thread of
-//! their own (`controller::tune`, on all cores), their progress (evaluations so far) and their
-//! results, kept in memory for this server's run (the newest [`KEPT`]).
+//! their own (`controller::tune`, on all cores), and their documents in the store
+//! (`store/tunes.rs`). A queued or running tuning is also held here, with its progress
+//! (evaluations so far, which the store does not follow); the store has every document, the
+//! result and trace of a finished one included. Should the store fail to take a finished
+//! document, it is kept here for this server's run instead of being lost.
 
 use crate::state::lock;
+use crate::store::{Store, StoreError};
 use crate::wire::tunes::{TuneDoc, TuneResult, TuneState};
 use controller::tune::{tune_with, TuneConfig};
-use std::collections::VecDeque;
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 
 /// Tunings waiting behind the running one, at most.
 pub const MAX_WAITING: usize = 2;
 
-/// Finished tunings kept.
-pub const KEPT: usize = 32;
+/// Tunings `GET /api/tunes` lists, the newest (older ones stay readable by id).
+pub const LISTED: usize = 32;
 
-struct Entry {
-    id: u64,
+/// A queued or running tuning.
+struct Active {
     state: TuneState,
     evaluations: Arc<AtomicUsize>,
     iterations: u64,
-    error: Option<String>,
-    result: Option<TuneResult>,
 }
 
-impl Entry {
-    fn doc(&self) -> TuneDoc {
+impl Active {
+    fn doc(&self, id: u64) -> TuneDoc {
         TuneDoc {
-            id: self.id,
+            id,
             state: self.state,
             evaluations: self.evaluations.load(Ordering::Relaxed),
             iterations: self.iterations,
-            error: self.error.clone(),
-            result: self.result.clone(),
+            error: None,
+            result: None,
         }
     }
 }
@@ -46,122 +48,193 @@ struct Job {
 
 #[derive(Default)]
 struct Shared {
-    entries: Mutex<VecDeque<Entry>>,
+    active: Mutex<BTreeMap<u64, Active>>,
+    /// Finished documents the store would not take (its error was logged).
+    unsaved: Mutex<BTreeMap<u64, TuneDoc>>,
 }
 
 /// The queue and the tunings.
+#[derive(Default)]
 pub struct Tunes {
     shared: Arc<Shared>,
     tx: Mutex<Option<mpsc::Sender<Job>>>,
-    next: std::sync::atomic::AtomicU64,
 }
 
-impl Default for Tunes {
-    fn default() -> Self {
-        Tunes {
-            shared: Arc::default(),
-            tx: Mutex::new(None),
-            next: 1.into(),
-        }
-    }
+/// Why a tuning was not queued.
+#[derive(Debug)]
+pub enum SubmitError {
+    /// The queue is full (the sentence says so).
+    Busy(String),
+    /// The store could not take it.
+    Store(StoreError),
 }
 
-fn set(shared: &Shared, id: u64, f: impl FnOnce(&mut Entry)) {
-    if let Some(e) = lock(&shared.entries).iter_mut().find(|e| e.id == id) {
-        f(e);
-    }
+/// What [`Tunes::delete`] did.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Deleted {
+    /// It is gone.
+    Yes,
+    /// There is no such tuning.
+    NotFound,
+    /// It is queued or running.
+    Active,
 }
 
-fn worker(shared: Arc<Shared>, rx: mpsc::Receiver<Job>) {
+fn text(doc: &TuneDoc) -> String {
+    // A TuneDoc has string keys and numbers only (NaN becomes null): it always serialises.
+    serde_json::to_string(doc).unwrap_or_default()
+}
+
+fn parse(text: &str) -> Result<TuneDoc, StoreError> {
+    serde_json::from_str(text).map_err(|e| StoreError::Damaged(e.to_string()))
+}
+
+fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
     for job in rx {
-        set(&shared, job.id, |e| e.state = TuneState::Running);
+        let iterations = job.cfg.iterations;
+        if let Some(a) = lock(&shared.active).get_mut(&job.id) {
+            a.state = TuneState::Running;
+            let doc = a.doc(job.id);
+            if let Err(e) = store.update_tune(job.id as i64, "running", &text(&doc)) {
+                tracing::warn!("tuning {}: the store did not take its start: {e}", job.id);
+            }
+        }
         let evaluations = job.evaluations.clone();
         let r = tune_with(&job.cfg, &|n| {
             evaluations.store(n, Ordering::Relaxed);
             true
         });
-        set(&shared, job.id, |e| match r {
-            Ok(t) => {
-                e.state = TuneState::Done;
-                e.result = Some(TuneResult::of(&job.cfg, &job.trajectory, &t));
-            }
+        let mut doc = TuneDoc {
+            id: job.id,
+            state: TuneState::Done,
+            evaluations: job.evaluations.load(Ordering::Relaxed),
+            iterations,
+            error: None,
+            result: None,
+        };
+        match r {
+            Ok(t) => doc.result = Some(TuneResult::of(&job.cfg, &job.trajectory, &t)),
             Err(err) => {
-                e.state = TuneState::Failed;
-                e.error = Some(err);
+                doc.state = TuneState::Failed;
+                doc.error = Some(err);
             }
-        });
+        }
+        let state = if doc.result.is_some() {
+            "done"
+        } else {
+            "failed"
+        };
+        if let Err(e) = store.update_tune(job.id as i64, state, &text(&doc)) {
+            tracing::warn!(
+                "tuning {}: the store did not take its result (kept in memory): {e}",
+                job.id
+            );
+            lock(&shared.unsaved).insert(job.id, doc);
+        }
+        lock(&shared.active).remove(&job.id);
     }
 }
 
 impl Tunes {
-    /// Queues a tuning; `Err` (with the sentence) when the queue is full.
-    pub fn submit(&self, cfg: TuneConfig, trajectory: String) -> Result<TuneDoc, String> {
-        let mut entries = lock(&self.shared.entries);
-        let waiting = entries
-            .iter()
-            .filter(|e| matches!(e.state, TuneState::Queued | TuneState::Running))
-            .count();
-        if waiting > MAX_WAITING {
-            return Err(format!(
-                "{waiting} tunings are queued or running; the limit is {}",
+    /// Queues a tuning of rig `rig` (stored first, so it has its id); nothing is queued or
+    /// stored when the queue is full or the store fails.
+    pub fn submit(
+        &self,
+        store: &Arc<Store>,
+        rig: &str,
+        cfg: TuneConfig,
+        trajectory: String,
+    ) -> Result<TuneDoc, SubmitError> {
+        let mut active = lock(&self.shared.active);
+        if active.len() > MAX_WAITING {
+            return Err(SubmitError::Busy(format!(
+                "{} tunings are queued or running; the limit is {}",
+                active.len(),
                 MAX_WAITING + 1
-            ));
+            )));
         }
-        let id = self.next.fetch_add(1, Ordering::Relaxed);
-        let evaluations = Arc::new(AtomicUsize::new(0));
-        let entry = Entry {
-            id,
+        let entry = Active {
             state: TuneState::Queued,
-            evaluations: evaluations.clone(),
+            evaluations: Arc::new(AtomicUsize::new(0)),
             iterations: cfg.iterations,
-            error: None,
-            result: None,
         };
-        let doc = entry.doc();
+        let id = store
+            .insert_tune(rig, "queued", |id| text(&entry.doc(id as u64)))
+            .map_err(SubmitError::Store)? as u64;
         let job = Job {
             id,
             cfg,
             trajectory,
-            evaluations,
+            evaluations: entry.evaluations.clone(),
         };
+        let doc = entry.doc(id);
         let mut tx = lock(&self.tx);
         let sender = tx.get_or_insert_with(|| {
             let (tx, rx) = mpsc::channel();
-            let shared = self.shared.clone();
+            let (shared, store) = (self.shared.clone(), store.clone());
             let _ = std::thread::Builder::new()
                 .name("tunes".into())
-                .spawn(move || worker(shared, rx));
+                .spawn(move || worker(shared, store, rx));
             tx
         });
-        sender
-            .send(job)
-            .map_err(|_| "the tuning worker has stopped".to_string())?;
-        entries.push_front(entry);
-        // Forget the oldest finished ones beyond what is kept.
-        while entries.len() > KEPT + MAX_WAITING + 1 {
-            match entries
-                .iter()
-                .rposition(|e| matches!(e.state, TuneState::Done | TuneState::Failed))
-            {
-                Some(i) => {
-                    entries.remove(i);
-                }
-                None => break,
-            }
+        if sender.send(job).is_err() {
+            let why = "the tuning worker has stopped";
+            let failed = TuneDoc {
+                state: TuneState::Failed,
+                error: Some(why.into()),
+                ..doc
+            };
+            let _ = store.update_tune(id as i64, "failed", &text(&failed));
+            return Err(SubmitError::Busy(why.into()));
         }
+        active.insert(id, entry);
         Ok(doc)
     }
 
-    /// A tuning by id.
-    pub fn get(&self, id: u64) -> Option<TuneDoc> {
-        lock(&self.shared.entries)
-            .iter()
-            .find(|e| e.id == id)
-            .map(Entry::doc)
+    /// A tuning's document by id: its live progress while active, else as stored.
+    pub fn get(&self, store: &Store, id: u64) -> Result<Option<TuneDoc>, StoreError> {
+        if let Some(a) = lock(&self.shared.active).get(&id) {
+            return Ok(Some(a.doc(id)));
+        }
+        if let Some(v) = lock(&self.shared.unsaved).get(&id) {
+            return Ok(Some(v.clone()));
+        }
+        let Ok(row) = i64::try_from(id) else {
+            return Ok(None);
+        };
+        store.tune(row)?.map(|(_, t)| parse(&t)).transpose()
     }
 
-    /// Every tuning kept, newest first.
-    pub fn list(&self) -> Vec<TuneDoc> {
-        lock(&self.shared.entries).iter().map(Entry::doc).collect()
+    /// The newest [`LISTED`] tunings, newest first.
+    pub fn list(&self, store: &Store) -> Result<Vec<TuneDoc>, StoreError> {
+        let mut by_id: BTreeMap<u64, TuneDoc> = BTreeMap::new();
+        for t in store.tunes(LISTED)? {
+            let d = parse(&t)?;
+            by_id.insert(d.id, d);
+        }
+        by_id.extend(lock(&self.shared.unsaved).clone());
+        for (id, a) in lock(&self.shared.active).iter() {
+            by_id.insert(*id, a.doc(*id));
+        }
+        Ok(by_id.into_values().rev().take(LISTED).collect())
+    }
+
+    /// Deletes a finished tuning.
+    pub fn delete(&self, store: &Store, id: u64) -> Result<Deleted, StoreError> {
+        if lock(&self.shared.active).contains_key(&id) {
+            return Ok(Deleted::Active);
+        }
+        let in_memory = lock(&self.shared.unsaved).remove(&id).is_some();
+        let Ok(row) = i64::try_from(id) else {
+            return Ok(Deleted::NotFound);
+        };
+        if store.delete_tune(row)? || in_memory {
+            return Ok(Deleted::Yes);
+        }
+        // Still there: another console on the same store is running it.
+        Ok(match store.tune(row)? {
+            Some(_) => Deleted::Active,
+            None => Deleted::NotFound,
+        })
     }
 }

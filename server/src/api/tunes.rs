@@ -1,12 +1,13 @@
 //! `POST /api/tunes` (queue a tuning of a strategy's gains on the simulated twin), `GET
-//! /api/tunes` and `GET /api/tunes/{id}` (progress and result). The result's gains apply to
-//! the live rig through `PUT /api/gains`.
+//! /api/tunes` and `GET /api/tunes/{id}` (progress and result, from the store), `DELETE
+//! /api/tunes/{id}`. The result's gains apply to the live rig through `PUT /api/gains`.
 
 use super::ApiResult;
 use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json, Path};
 use crate::state::{lock, AppState};
-use crate::wire::tunes::{TuneDoc, TuneList};
+use crate::tunes::{Deleted, SubmitError};
+use crate::wire::tunes::{TuneDeleted, TuneDoc, TuneList};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
@@ -168,17 +169,23 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
             ),
         ));
     }
-    let doc = s.tunes.submit(cfg, name).map_err(ApiError::busy)?;
+    let doc = s
+        .tunes
+        .submit(&s.store, kind.name(), cfg, name)
+        .map_err(|e| match e {
+            SubmitError::Busy(m) => ApiError::busy(m),
+            SubmitError::Store(e) => e.into(),
+        })?;
     Ok((StatusCode::ACCEPTED, axum::Json(doc)).into_response())
 }
 
 #[utoipa::path(get, path = "/api/tunes",
-    responses((status = 200, description = "The tunings of this server's run, newest first", body = TuneList)))]
-/// The tunings queued, running and finished (kept in memory for this server's run).
-pub async fn list_tunes(State(s): State<AppState>) -> axum::Json<TuneList> {
-    axum::Json(TuneList {
-        tunes: s.tunes.list(),
-    })
+    responses((status = 200, description = "The newest 32 tunings in the store, newest first", body = TuneList)))]
+/// The newest 32 tunings, queued, running and finished, newest first (older ones by id).
+pub async fn list_tunes(State(s): State<AppState>) -> ApiResult<axum::Json<TuneList>> {
+    Ok(axum::Json(TuneList {
+        tunes: s.tunes.list(&s.store)?,
+    }))
 }
 
 #[utoipa::path(get, path = "/api/tunes/{id}", params(("id" = u64, Path, description = "Tuning id")),
@@ -190,7 +197,26 @@ pub async fn get_tune(
     Path(id): Path<u64>,
 ) -> ApiResult<axum::Json<TuneDoc>> {
     s.tunes
-        .get(id)
+        .get(&s.store, id)?
         .map(axum::Json)
         .ok_or_else(|| ApiError::not_found(format!("no tuning {id}")))
+}
+
+#[utoipa::path(delete, path = "/api/tunes/{id}", params(("id" = u64, Path, description = "Tuning id")),
+    responses((status = 200, description = "Deleted", body = TuneDeleted),
+              (status = 404, description = "No such tuning", body = Object),
+              (status = 409, description = "The tuning is queued or running", body = Object)))]
+/// Deletes a finished tuning from the store.
+pub async fn delete_tune(
+    State(s): State<AppState>,
+    Path(id): Path<u64>,
+) -> ApiResult<axum::Json<TuneDeleted>> {
+    match s.tunes.delete(&s.store, id)? {
+        Deleted::Yes => Ok(axum::Json(TuneDeleted { deleted: id })),
+        Deleted::NotFound => Err(ApiError::not_found(format!("no tuning {id}"))),
+        Deleted::Active => Err(ApiError::conflict(
+            "tune_active",
+            format!("tuning {id} is queued or running; only a finished tuning can be deleted"),
+        )),
+    }
 }

@@ -2,12 +2,12 @@
 //! and a queued, running or finished tuning of `POST /api/tunes`.
 
 use controller::tune::{truth_rms_name, TuneConfig, Tuned, Variant};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use utoipa::ToSchema;
 
 /// A tuned gain: where the search started and what it proposes.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct GainChange {
     /// The start value.
     pub start: f64,
@@ -16,7 +16,7 @@ pub struct GainChange {
 }
 
 /// The objective: how the variants combine, and of what.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Objective {
     /// `worst` or `mean`.
     pub aggregate: String,
@@ -25,7 +25,7 @@ pub struct Objective {
 }
 
 /// The held-out check.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct HeldOut {
     /// The objective's aggregate over them at the start gains (`null`: they fault).
     pub before: Option<f64>,
@@ -36,7 +36,7 @@ pub struct HeldOut {
 }
 
 /// One evaluation of the search.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TuneStep {
     /// The candidate's tuned gains.
     pub gains: BTreeMap<String, f64>,
@@ -47,7 +47,7 @@ pub struct TuneStep {
 }
 
 /// A tuning's result.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TuneResult {
     /// The rig.
     pub rig: String,
@@ -136,7 +136,7 @@ impl TuneResult {
 }
 
 /// Where a tuning is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TuneState {
     /// Waiting for the one before it.
@@ -150,9 +150,9 @@ pub enum TuneState {
 }
 
 /// A tuning of `POST /api/tunes`, as `GET /api/tunes/{id}` answers.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TuneDoc {
-    /// Its id (in this server's run).
+    /// Its id in the store (ids continue across restarts).
     pub id: u64,
     /// Where it is.
     pub state: TuneState,
@@ -166,9 +166,16 @@ pub struct TuneDoc {
     pub result: Option<TuneResult>,
 }
 
-/// `GET /api/tunes`: the tunings this server has run and queued, newest first.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+/// `GET /api/tunes`: the newest 32 tunings in the store, newest first.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TuneList {
     /// The tunings.
     pub tunes: Vec<TuneDoc>,
+}
+
+/// `DELETE /api/tunes/{id}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TuneDeleted {
+    /// The id deleted.
+    pub deleted: u64,
 }

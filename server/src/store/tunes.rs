@@ -1,0 +1,130 @@
+//! The tunings of `POST /api/tunes` in the store (schema 5): one row per tuning, its state and
+//! its whole document (`TuneDoc` as JSON, result and trace included), rewritten when it starts
+//! and when it ends. Ids are the store's, so they continue across restarts; on open, a tuning
+//! that was queued or running when the server stopped is marked `failed` with that reason.
+
+use super::{now, Store, StoreError};
+use rusqlite::{params, Connection, OptionalExtension};
+
+/// Schema 5.
+pub(super) const TABLE: &str = "CREATE TABLE tunes (
+        id INTEGER PRIMARY KEY AUTOINCREMENT,
+        created TEXT NOT NULL,
+        rig TEXT NOT NULL,
+        state TEXT NOT NULL,
+        doc TEXT NOT NULL
+    );";
+
+/// Marks the tunings the last server left queued or running as failed; returns how many.
+pub(super) fn abort_unfinished(c: &Connection) -> Result<usize, StoreError> {
+    Ok(c.execute(
+        "UPDATE tunes SET doc = json_set(doc, '$.state', 'failed', '$.error', \
+         'the server stopped while the tuning was ' || state), state = 'failed' \
+         WHERE state IN ('queued', 'running')",
+        [],
+    )?)
+}
+
+impl Store {
+    /// Stores a new tuning of `rig`; `doc(id)` makes its document once the id is known (the
+    /// row and its document are written in one transaction). Returns the id.
+    pub fn insert_tune(
+        &self,
+        rig: &str,
+        state: &str,
+        doc: impl FnOnce(i64) -> String,
+    ) -> Result<i64, StoreError> {
+        self.with(|c| {
+            let tx = c.unchecked_transaction()?;
+            tx.execute(
+                "INSERT INTO tunes (created, rig, state, doc) VALUES (?1, ?2, ?3, '{}')",
+                params![now(), rig, state],
+            )?;
+            let id = tx.last_insert_rowid();
+            tx.execute(
+                "UPDATE tunes SET doc = ?2 WHERE id = ?1",
+                params![id, doc(id)],
+            )?;
+            tx.commit()?;
+            Ok(id)
+        })
+    }
+
+    /// Rewrites a tuning's state and document.
+    pub fn update_tune(&self, id: i64, state: &str, doc: &str) -> Result<(), StoreError> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE tunes SET state = ?2, doc = ?3 WHERE id = ?1",
+                params![id, state, doc],
+            )?;
+            Ok(())
+        })
+    }
+
+    /// A tuning's state and document.
+    pub fn tune(&self, id: i64) -> Result<Option<(String, String)>, StoreError> {
+        self.with(|c| {
+            Ok(c.query_row(
+                "SELECT state, doc FROM tunes WHERE id = ?1",
+                params![id],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .optional()?)
+        })
+    }
+
+    /// The documents of the newest `limit` tunings, newest first.
+    pub fn tunes(&self, limit: usize) -> Result<Vec<String>, StoreError> {
+        self.with(|c| {
+            let mut st = c.prepare("SELECT doc FROM tunes ORDER BY id DESC LIMIT ?1")?;
+            let rows = st.query_map(params![limit as i64], |r| r.get(0))?;
+            Ok(rows.collect::<Result<_, _>>()?)
+        })
+    }
+
+    /// Deletes a tuning that is no longer queued or running; false if there is none such.
+    pub fn delete_tune(&self, id: i64) -> Result<bool, StoreError> {
+        self.with(|c| {
+            Ok(c.execute(
+                "DELETE FROM tunes WHERE id = ?1 AND state NOT IN ('queued', 'running')",
+                params![id],
+            )? > 0)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tuning_left_running_is_failed_on_open_and_ids_continue() {
+        let dir = std::env::temp_dir().join(format!("lc-store-tunes-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.sqlite");
+        let s = Store::open(&path).unwrap();
+        let doc = |state: &'static str| {
+            move |id: i64| format!(r#"{{"id":{id},"state":"{state}","error":null}}"#)
+        };
+        let a = s.insert_tune("mapaman", "done", doc("done")).unwrap();
+        let b = s.insert_tune("mapaman", "running", doc("running")).unwrap();
+        assert!(!s.delete_tune(b).unwrap(), "an active tuning is kept");
+        drop(s);
+        let s = Store::open(&path).unwrap();
+        let (state, text) = s.tune(b).unwrap().unwrap();
+        assert_eq!(state, "failed");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["state"], "failed");
+        assert_eq!(v["id"], b);
+        assert!(v["error"].as_str().unwrap().contains("was running"), "{v}");
+        assert_eq!(s.tune(a).unwrap().unwrap().0, "done");
+        let c = s.insert_tune("mapaman", "queued", doc("queued")).unwrap();
+        assert!(c > b);
+        assert_eq!(s.tunes(2).unwrap().len(), 2);
+        assert!(s.delete_tune(a).unwrap());
+        assert!(s.tune(a).unwrap().is_none());
+        drop(s);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
