@@ -60,7 +60,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     let t0 = Instant::now();
     let run = Box::new(LiveRun {
         id: 1,
-        plan: exp.plan.clone(),
+        plan: controller::rig::Plan::clone(&exp.plan),
         strategy: None,
     });
     handle

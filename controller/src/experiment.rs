@@ -48,8 +48,9 @@ pub struct Experiment {
     pub kind: RigKind,
     /// The trajectory's spec, where it has one.
     pub spec: Option<Spec>,
-    /// The trajectory, checked and planned.
-    pub plan: Plan,
+    /// The trajectory, checked and planned; shared, so the variants a sweep or a tuning makes
+    /// with [`Experiment::with_overrides`] do not copy its samples (megabytes on a long one).
+    pub plan: std::sync::Arc<Plan>,
     /// The strategies to run, with their gains.
     pub strategies: Vec<(Strategy, Gains)>,
     /// The plant preset, by name.
@@ -139,7 +140,7 @@ impl Experiment {
         Ok(Experiment {
             kind,
             spec: input.spec,
-            plan,
+            plan: std::sync::Arc::new(plan),
             strategies: gains,
             preset: preset.name,
             params,

@@ -231,7 +231,7 @@ fn run_rig(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
                 state,
                 Command::Start(Box::new(LiveRun {
                     id: run_id,
-                    plan: exp.plan.clone(),
+                    plan: controller::rig::Plan::clone(&exp.plan),
                     strategy: None,
                 })),
             )?;
