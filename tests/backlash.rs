@@ -124,6 +124,39 @@ fn a_trials_backlash_is_identified_over_rest_and_from_its_files() {
             assert!((a - b).abs() < 0.01, "{name}: {doc} vs {rest}");
         }
     }
+    // The MCAP recording damaged after its valid start: cut short (a copy that stopped
+    // half-way), or with bytes flipped inside a chunk. Exit 2 with a sentence, no estimate.
+    let mcap = std::fs::read(dir.path().join("t.mcap")).unwrap();
+    let mut flipped = mcap.clone();
+    let mid = mcap.len() / 2;
+    for b in &mut flipped[mid..mid + 64] {
+        *b ^= 0x5a;
+    }
+    for (name, bytes, why) in [
+        ("cut.mcap", mcap[..mid].to_vec(), "a broken MCAP file"),
+        (
+            "cut-end.mcap",
+            mcap[..mcap.len() - 3].to_vec(),
+            "a broken MCAP file",
+        ),
+        ("flipped.mcap", flipped, "a broken MCAP file"),
+    ] {
+        let file = dir.path().join(name);
+        std::fs::write(&file, bytes).unwrap();
+        let out = labconsole()
+            .args(["identify", "--backlash", "--json", "--recording"])
+            .arg(&file)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(why), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(
+            out.stdout.is_empty(),
+            "{name}: no estimate from a damaged file"
+        );
+    }
     let doc = json_of(labconsole().args([
         "identify",
         "--backlash",
