@@ -15,6 +15,8 @@ const MAX_ITERATIONS: u64 = 500;
 
 /// Most held-out variants.
 const MAX_HELD_OUT: usize = 100;
+/// Most variants in the search (each one runs at every evaluation).
+const MAX_VARIANTS: u64 = 4096;
 
 /// `labconsole tune`.
 pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
@@ -81,6 +83,16 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
         held_out: a.held_out,
         workers: workers(),
     };
+    // Counted before any is made: a robustness set over every parameter has millions.
+    let variants = cfg.training_len();
+    if variants > MAX_VARIANTS {
+        return Err(usage(format!(
+            "--robust: {variants} variants is more than the {MAX_VARIANTS} a tuning may search \
+             (each runs at every evaluation)"
+        )));
+    }
+    cfg.check_variants()
+        .map_err(|e| usage(format!("--robust: {e}")))?;
     let t = tune(&cfg).map_err(CliError::Failed)?;
     let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
     if a.json {

@@ -110,6 +110,14 @@ fn bad_tune_arguments_exit_2() {
             vec!["--robust", "backlash_deg=1", "--strategy", "triple"],
             "--strategy",
         ),
+        // Refused before the search, not after it: a physics rate the loop does not divide
+        // (as a level, or in the held-out draws), a fraction of a whole-number parameter.
+        (vec!["--robust", "physics_hz=1500"], "physics_hz=1500"),
+        (
+            vec!["--robust", "physics_hz=1000..3000"],
+            "held-out variant",
+        ),
+        (vec!["--robust", "mech_seed=1.5..2.5"], "whole numbers"),
     ] {
         let mut a = vec!["tune", "--trajectory", "step"];
         a.extend(args.iter().copied());

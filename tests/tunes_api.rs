@@ -69,6 +69,23 @@ fn a_tuning_is_queued_run_and_applied_to_the_live_gains() {
     }
 }
 
+/// `KEY=MIN..MAX` over every MaPaMan-I float plant parameter.
+fn every_parameter() -> String {
+    controller::params::PLANT_PARAMS
+        .iter()
+        .filter(|d| {
+            !matches!(
+                d.name,
+                "mech_seed" | "motor_encoder_on_output" | "physics_hz"
+            ) && d.min < d.max
+                && d.only
+                    .is_none_or(|k| k == controller::rig::RigKind::Mapaman)
+        })
+        .map(|d| format!("{}={}..{}", d.name, d.min, d.max))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
 #[test]
 fn bad_tunings_are_refused_and_change_nothing() {
     let s = Server::start("mapaman");
@@ -98,9 +115,30 @@ fn bad_tunings_are_refused_and_change_nothing() {
             json!({"strategy": "dual", "robust": "backlash_deg=0.5..2,mech_seed=1..3", "iterations": 50}),
             "invalid_tune",
         ),
+        // A physics rate the 1 kHz loop does not divide, as a level or in the held-out draws;
+        // fractions of a whole-number parameter.
+        (
+            json!({"strategy": "dual", "robust": "physics_hz=1500"}),
+            "invalid_tune",
+        ),
+        (
+            json!({"strategy": "dual", "robust": "physics_hz=1000..3000"}),
+            "invalid_tune",
+        ),
+        (
+            json!({"strategy": "dual", "robust": "mech_seed=1.5..2.5"}),
+            "invalid_tune",
+        ),
+        // Every float parameter over its range: millions of variants, counted, not made.
+        (
+            json!({"strategy": "dual", "robust": every_parameter()}),
+            "invalid_tune",
+        ),
     ] {
         let (st, b) = s.call("POST", "/api/tunes", Some(body.clone()));
         assert_error(st, &b, 422, code);
+        let m = b["error"]["message"].as_str().unwrap();
+        assert!(!m.contains("  "), "{m}");
     }
     assert_eq!(s.get("/api/tunes")["tunes"], json!([]));
     let (st, b) = s.call("GET", "/api/tunes/7", None);

@@ -84,12 +84,25 @@ pub struct Robust {
     pub hi: f64,
 }
 
+/// Plant parameters whose values are whole numbers: their levels and draws are too.
+const INTEGER_PARAMS: [&str; 3] = ["mech_seed", "motor_encoder_on_output", "physics_hz"];
+
 impl Robust {
     fn integer(&self) -> bool {
-        matches!(
-            self.def.name,
-            "mech_seed" | "motor_encoder_on_output" | "physics_hz"
-        )
+        INTEGER_PARAMS.contains(&self.def.name)
+    }
+
+    /// How many levels [`Robust::levels`] gives, without making them.
+    fn level_count(&self) -> u64 {
+        if self.lo == self.hi {
+            1
+        } else if self.integer() && self.hi - self.lo < 5.0 {
+            (self.hi - self.lo) as u64 + 1
+        } else if self.integer() {
+            3
+        } else {
+            2
+        }
     }
 
     /// The levels the search uses: every whole number of a short integer range (at most
@@ -161,9 +174,10 @@ pub struct TuneConfig {
 }
 
 /// The gains a strategy's tuning varies by default: its own loops' gains (not the shared
-/// inner PD nor the filter cut-off); for the single loop, the inner PD. Gains at zero stay.
-pub fn default_gains(kind: RigKind, s: Strategy) -> Vec<&'static GainDef> {
-    let g = Gains::default_for(kind, s);
+/// inner PD nor the filter cut-off); for the single loop, the inner PD. Gains that start at
+/// zero in `start` stay (the search scales gains from a positive start).
+pub fn default_gains(kind: RigKind, s: Strategy, start: &Gains) -> Vec<&'static GainDef> {
+    let g = *start;
     let defs = gain_defs(kind, s);
     let positive = |d: &&GainDef| g.get(kind, s, d.name).is_some_and(|v| v > 0.0);
     let own: Vec<&GainDef> = defs
@@ -207,6 +221,9 @@ pub fn parse_robust(kind: RigKind, text: &str) -> Result<Vec<Robust>, String> {
         if hi < lo {
             return Err(format!("{key}: the range {lo}..{hi} is empty"));
         }
+        if INTEGER_PARAMS.contains(&def.name) && (lo.fract() != 0.0 || hi.fract() != 0.0) {
+            return Err(format!("{key} takes whole numbers, not {lo}..{hi}"));
+        }
         let mut p = PlantParams::for_rig(kind);
         p.set(key, lo).map_err(|e| format!("{key}: {e}"))?;
         p.set(key, hi).map_err(|e| format!("{key}: {e}"))?;
@@ -230,7 +247,14 @@ pub fn resolve_gains(
     names: &[String],
 ) -> Result<Vec<&'static GainDef>, String> {
     if names.is_empty() {
-        return Ok(default_gains(kind, s));
+        let d = default_gains(kind, s, start);
+        if d.is_empty() {
+            return Err(format!(
+                "every gain of {} that a tuning varies starts at 0; name the gains to tune",
+                s.name()
+            ));
+        }
+        return Ok(d);
     }
     let mut out: Vec<&'static GainDef> = Vec::new();
     for n in names {
@@ -294,6 +318,47 @@ pub struct Tuned {
 }
 
 impl TuneConfig {
+    /// How many variants [`TuneConfig::training`] makes (saturating), so that a caller can
+    /// refuse a set too large before any is made.
+    pub fn training_len(&self) -> u64 {
+        self.robust
+            .iter()
+            .fold(1u64, |n, r| n.saturating_mul(r.level_count()))
+    }
+
+    /// Checks that every variant, of the search and held out, makes a plant that runs (a
+    /// physics rate that the control rate divides, say), before anything runs; the error names
+    /// the variant. Call after [`TuneConfig::training_len`] is known to be small.
+    pub fn check_variants(&self) -> Result<(), String> {
+        for (what, v) in self
+            .training()
+            .into_iter()
+            .map(|v| ("a search variant", v))
+            .chain(
+                self.held_out()
+                    .into_iter()
+                    .map(|v| ("a held-out variant", v)),
+            )
+        {
+            let mut p = self.base;
+            let named = || {
+                self.robust
+                    .iter()
+                    .zip(&v.values)
+                    .map(|(r, x)| format!("{}={x}", r.def.name))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            };
+            for (r, x) in self.robust.iter().zip(&v.values) {
+                p.set(r.def.name, *x)
+                    .map_err(|e| format!("{what} {{{}}}: {e}", named()))?;
+            }
+            crate::plant::Plant::new(self.kind, p, 0, self.rate_hz)
+                .map_err(|e| format!("{what} {{{}}} cannot run: {e}", named()))?;
+        }
+        Ok(())
+    }
+
     /// The search's variants: every combination of the axes' levels, on the search seed.
     pub fn training(&self) -> Vec<Variant> {
         let mut out = vec![Vec::new()];
@@ -607,7 +672,11 @@ mod tests {
             plan: crate::experiment::plan(RigKind::Mapaman, &traj).unwrap(),
             base: PlantParams::for_rig(RigKind::Mapaman),
             start: Gains::default_for(RigKind::Mapaman, Strategy::Dual),
-            gains: default_gains(RigKind::Mapaman, Strategy::Dual),
+            gains: default_gains(
+                RigKind::Mapaman,
+                Strategy::Dual,
+                &Gains::default_for(RigKind::Mapaman, Strategy::Dual),
+            ),
             robust: vec![
                 robust("backlash_deg", 0.5, 2.0),
                 robust("mech_seed", 1.0, 3.0),
@@ -622,6 +691,7 @@ mod tests {
         };
         let t = cfg.training();
         assert_eq!(t.len(), 6);
+        assert_eq!(cfg.training_len(), 6);
         assert_eq!(t[0].values, vec![0.5, 1.0]);
         assert_eq!(t[5].values, vec![2.0, 3.0]);
         let h = cfg.held_out();
@@ -634,13 +704,86 @@ mod tests {
         assert_eq!(h, cfg.held_out());
         let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
         assert_eq!(names, ["kpo", "kdo"]);
+        let rrr3 = Gains::default_for(RigKind::Rrr3, Strategy::Single);
         assert_eq!(
-            default_gains(RigKind::Rrr3, Strategy::Single)
+            default_gains(RigKind::Rrr3, Strategy::Single, &rrr3)
                 .iter()
                 .map(|d| d.name)
                 .collect::<Vec<_>>(),
             ["kp", "kd"]
         );
+        // A gain that starts at 0 is not varied by default.
+        let mut g = cfg.start;
+        g.set(RigKind::Mapaman, Strategy::Dual, "kpo", 0.0).unwrap();
+        let names: Vec<&str> = default_gains(RigKind::Mapaman, Strategy::Dual, &g)
+            .iter()
+            .map(|d| d.name)
+            .collect();
+        assert_eq!(names, ["kdo"]);
+        // Without its own loop's gains, the inner PD's, as for the single loop; without those
+        // either, a sentence.
+        g.set(RigKind::Mapaman, Strategy::Dual, "kdo", 0.0).unwrap();
+        let names: Vec<&str> = default_gains(RigKind::Mapaman, Strategy::Dual, &g)
+            .iter()
+            .map(|d| d.name)
+            .collect();
+        assert_eq!(names, ["kp", "kd"]);
+        g.set(RigKind::Mapaman, Strategy::Dual, "kp", 0.0).unwrap();
+        g.set(RigKind::Mapaman, Strategy::Dual, "kd", 0.0).unwrap();
+        let e = resolve_gains(RigKind::Mapaman, Strategy::Dual, &g, &[]).err();
+        assert!(e.unwrap().contains("starts at 0"));
+    }
+
+    #[test]
+    fn variant_counts_are_known_before_the_variants_and_bad_variants_are_refused_up_front() {
+        let (_, traj) = crate::experiment::build_spec(RigKind::Mapaman, "step").unwrap();
+        let mut cfg = TuneConfig {
+            kind: RigKind::Mapaman,
+            strategy: Strategy::Dual,
+            plan: crate::experiment::plan(RigKind::Mapaman, &traj).unwrap(),
+            base: PlantParams::for_rig(RigKind::Mapaman),
+            start: Gains::default_for(RigKind::Mapaman, Strategy::Dual),
+            gains: Vec::new(),
+            robust: Vec::new(),
+            aggregate: Aggregate::Worst,
+            iterations: 1,
+            repeats: 1,
+            seed: 1,
+            rate_hz: 1000.0,
+            held_out: 3,
+            workers: 1,
+        };
+        for (set, n) in [
+            ("backlash_deg=1", 1),
+            ("backlash_deg=0.5..2", 2),
+            ("mech_seed=1..4", 4),
+            ("mech_seed=1..5", 5),
+            ("mech_seed=1..9,backlash_deg=0.5..2", 6),
+        ] {
+            cfg.robust = parse_robust(RigKind::Mapaman, set).unwrap();
+            assert_eq!(cfg.training_len(), n, "{set}");
+            assert_eq!(cfg.training().len() as u64, n, "{set}");
+            cfg.check_variants().unwrap();
+        }
+        // Every float parameter at once: counted in no time, far too many to make.
+        let all: Vec<String> = crate::params::PLANT_PARAMS
+            .iter()
+            .filter(|d| !INTEGER_PARAMS.contains(&d.name))
+            .filter(|d| d.min < d.max && d.only.is_none_or(|k| k == RigKind::Mapaman))
+            .map(|d| format!("{}={}..{}", d.name, d.min, d.max))
+            .collect();
+        cfg.robust = parse_robust(RigKind::Mapaman, &all.join(",")).unwrap();
+        assert!(cfg.training_len() >= 1 << 15, "{}", cfg.training_len());
+        // A physics rate the control rate does not divide, at a level or in a held-out draw.
+        for set in ["physics_hz=1500", "physics_hz=1000..3000"] {
+            cfg.robust = parse_robust(RigKind::Mapaman, set).unwrap();
+            let e = cfg.check_variants().unwrap_err();
+            assert!(e.contains("variant {physics_hz="), "{set}: {e}");
+        }
+        for set in ["mech_seed=1.5..2.5", "physics_hz=2000.5"] {
+            let e = parse_robust(RigKind::Mapaman, set).err().unwrap();
+            assert!(e.contains("whole numbers"), "{set}: {e}");
+        }
     }
 
     /// Started below the stiffness the step needs (the live loop would trip on the following

@@ -151,13 +151,17 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
         // One core stays with the control thread and the server.
         workers: controller::experiment::workers().saturating_sub(1).max(1),
     };
-    let variants = cfg.training().len();
-    if variants > MAX_VARIANTS {
+    // Counted before any is made: a robustness set over every parameter has millions.
+    let variants = cfg.training_len();
+    if variants > MAX_VARIANTS as u64 {
         return Err(bad(
             "invalid_tune",
             format!("robust: {variants} variants is more than the {MAX_VARIANTS} a tuning over REST may search"),
         ));
     }
+    let variants = variants as usize;
+    cfg.check_variants()
+        .map_err(|e| bad("invalid_tune", format!("robust: {e}")))?;
     let runs =
         ((2 * iterations + 2) as usize * variants + 2 * held_out) as f64 * f64::from(repeats);
     let simulated = runs * (cfg.plan.traj.duration() + controller::trial::SETTLE_S);
@@ -165,7 +169,9 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
         return Err(bad(
             "invalid_tune",
             format!(
-                "this tuning would simulate about {simulated:.0} s (runs × trajectory), more than                  the {MAX_SIMULATED_S:.0} s a tuning over REST may; use fewer iterations,                  variants or a shorter trajectory, or `labconsole tune`"
+                "this tuning would simulate about {simulated:.0} s (runs × trajectory), more than \
+                 the {MAX_SIMULATED_S:.0} s a tuning over REST may; use fewer iterations, \
+                 variants or a shorter trajectory, or `labconsole tune`"
             ),
         ));
     }
