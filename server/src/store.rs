@@ -38,9 +38,6 @@ pub enum StoreError {
         /// Ours.
         ours: usize,
     },
-    /// A stored document is not the JSON it was written as.
-    #[error("a stored document is damaged: {0}")]
-    Damaged(String),
     /// A stored sample series could not be read or written.
     #[error("{0}")]
     Series(String),

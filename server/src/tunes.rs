@@ -85,8 +85,22 @@ fn text(doc: &TuneDoc) -> String {
     serde_json::to_string(doc).unwrap_or_default()
 }
 
-fn parse(text: &str) -> Result<TuneDoc, StoreError> {
-    serde_json::from_str(text).map_err(|e| StoreError::Damaged(e.to_string()))
+/// A stored document; a damaged one reads as a failed tuning that says so, so that one bad
+/// row neither hides the others nor stops the server.
+fn parse(id: u64, text: &str) -> TuneDoc {
+    match serde_json::from_str::<TuneDoc>(text) {
+        Ok(d) => TuneDoc { id, ..d },
+        Err(e) => TuneDoc {
+            id,
+            state: TuneState::Failed,
+            evaluations: 0,
+            iterations: 0,
+            error: Some(format!(
+                "the stored document of this tuning is damaged: {e}"
+            )),
+            result: None,
+        },
+    }
 }
 
 fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
@@ -202,15 +216,15 @@ impl Tunes {
         let Ok(row) = i64::try_from(id) else {
             return Ok(None);
         };
-        store.tune(row)?.map(|(_, t)| parse(&t)).transpose()
+        Ok(store.tune(row)?.map(|(_, t)| parse(id, &t)))
     }
 
     /// The newest [`LISTED`] tunings, newest first.
     pub fn list(&self, store: &Store) -> Result<Vec<TuneDoc>, StoreError> {
         let mut by_id: BTreeMap<u64, TuneDoc> = BTreeMap::new();
-        for t in store.tunes(LISTED)? {
-            let d = parse(&t)?;
-            by_id.insert(d.id, d);
+        for (id, t) in store.tunes(LISTED)? {
+            let id = id as u64;
+            by_id.insert(id, parse(id, &t));
         }
         by_id.extend(lock(&self.shared.unsaved).clone());
         for (id, a) in lock(&self.shared.active).iter() {
@@ -236,5 +250,43 @@ impl Tunes {
             Some(_) => Deleted::Active,
             None => Deleted::NotFound,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_damaged_stored_tuning_reads_as_failed_and_hides_nothing() {
+        let dir = std::env::temp_dir().join(format!("lc-tunes-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(&dir.join("s.sqlite")).unwrap();
+        let good = |id: i64| {
+            text(&TuneDoc {
+                id: id as u64,
+                state: TuneState::Failed,
+                evaluations: 3,
+                iterations: 4,
+                error: Some("it faulted".into()),
+                result: None,
+            })
+        };
+        let a = store.insert_tune("mapaman", "failed", good).unwrap() as u64;
+        let b = store
+            .insert_tune("mapaman", "done", |_| r#"{"id": 1, "state": "do"#.into())
+            .unwrap() as u64;
+        let tunes = Tunes::default();
+        let list = tunes.list(&store).unwrap();
+        assert_eq!(list.iter().map(|d| d.id).collect::<Vec<_>>(), [b, a]);
+        assert_eq!(list[0].state, TuneState::Failed);
+        assert!(list[0].error.as_deref().unwrap().contains("damaged"));
+        assert_eq!(list[1].error.as_deref(), Some("it faulted"));
+        assert_eq!(tunes.get(&store, b).unwrap().unwrap(), list[0]);
+        assert_eq!(tunes.delete(&store, b).unwrap(), Deleted::Yes);
+        assert_eq!(tunes.delete(&store, b).unwrap(), Deleted::NotFound);
+        drop(store);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

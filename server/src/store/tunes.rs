@@ -18,9 +18,9 @@ pub(super) const TABLE: &str = "CREATE TABLE tunes (
 /// Marks the tunings the last server left queued or running as failed; returns how many.
 pub(super) fn abort_unfinished(c: &Connection) -> Result<usize, StoreError> {
     Ok(c.execute(
-        "UPDATE tunes SET doc = json_set(doc, '$.state', 'failed', '$.error', \
-         'the server stopped while the tuning was ' || state), state = 'failed' \
-         WHERE state IN ('queued', 'running')",
+        "UPDATE tunes SET doc = CASE WHEN json_valid(doc) THEN json_set(doc, '$.state', \
+         'failed', '$.error', 'the server stopped while the tuning was ' || state) ELSE doc END, \
+         state = 'failed' WHERE state IN ('queued', 'running')",
         [],
     )?)
 }
@@ -73,11 +73,11 @@ impl Store {
         })
     }
 
-    /// The documents of the newest `limit` tunings, newest first.
-    pub fn tunes(&self, limit: usize) -> Result<Vec<String>, StoreError> {
+    /// The ids and documents of the newest `limit` tunings, newest first.
+    pub fn tunes(&self, limit: usize) -> Result<Vec<(i64, String)>, StoreError> {
         self.with(|c| {
-            let mut st = c.prepare("SELECT doc FROM tunes ORDER BY id DESC LIMIT ?1")?;
-            let rows = st.query_map(params![limit as i64], |r| r.get(0))?;
+            let mut st = c.prepare("SELECT id, doc FROM tunes ORDER BY id DESC LIMIT ?1")?;
+            let rows = st.query_map(params![limit as i64], |r| Ok((r.get(0)?, r.get(1)?)))?;
             Ok(rows.collect::<Result<_, _>>()?)
         })
     }
@@ -119,9 +119,20 @@ mod tests {
         assert_eq!(v["id"], b);
         assert!(v["error"].as_str().unwrap().contains("was running"), "{v}");
         assert_eq!(s.tune(a).unwrap().unwrap().0, "done");
+        // A damaged document left running: the store still opens, the row is failed.
+        let d = s
+            .insert_tune("mapaman", "running", |_| "{not json".into())
+            .unwrap();
+        drop(s);
+        let s = Store::open(&path).unwrap();
+        assert_eq!(
+            s.tune(d).unwrap().unwrap(),
+            ("failed".into(), "{not json".into())
+        );
         let c = s.insert_tune("mapaman", "queued", doc("queued")).unwrap();
         assert!(c > b);
         assert_eq!(s.tunes(2).unwrap().len(), 2);
+        assert_eq!(s.tunes(9).unwrap()[0].0, c);
         assert!(s.delete_tune(a).unwrap());
         assert!(s.tune(a).unwrap().is_none());
         drop(s);
