@@ -15,6 +15,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 pub struct Stats {
     /// Trials run (rows computed may be more: see the module doc).
     pub trials: usize,
+    /// Worker threads used (no more than there were trials).
+    pub workers: usize,
 }
 
 /// One trial to run and the rows that take its result.
@@ -110,7 +112,10 @@ pub fn compute(
         Ok(())
     });
     bar.finish_and_clear();
-    result.map(|()| Stats { trials: work.len() })
+    result.map(|()| Stats {
+        trials: work.len(),
+        workers,
+    })
 }
 
 /// The progress bar: on stderr when it is a terminal, hidden otherwise.
@@ -140,14 +145,9 @@ fn trial(base: &Experiment, w: &Work) -> Result<(Metrics, f64), String> {
     Ok((r.metrics, r.wall_s))
 }
 
-fn row(
-    spec: &SweepSpec,
-    point: &[AxisValue],
-    p: u64,
-    s: usize,
-    w: &Work,
-    r: &Result<(Metrics, f64), String>,
-) -> Row {
+/// A point's inputs as its rows hold them: trajectory, seed, and the numeric axes' values.
+pub fn inputs(spec: &SweepSpec, point: &[AxisValue]) -> (String, u64, Vec<f64>) {
+    let (_, trajectory, seed) = resolve(spec, point);
     let axes = spec
         .axes
         .iter()
@@ -158,6 +158,18 @@ fn row(
             AxisValue::Text(_) => f64::NAN,
         })
         .collect();
+    (trajectory.to_string(), seed, axes)
+}
+
+fn row(
+    spec: &SweepSpec,
+    point: &[AxisValue],
+    p: u64,
+    s: usize,
+    w: &Work,
+    r: &Result<(Metrics, f64), String>,
+) -> Row {
+    let (_, _, axes) = inputs(spec, point);
     let ncols = super::table::metric_columns(spec.rig).len();
     let (metrics, error, wall_s) = match r {
         Ok((m, wall)) => (metric_values(spec.rig, m), None, *wall),

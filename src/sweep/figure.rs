@@ -68,8 +68,9 @@ pub fn write(spec: &SweepSpec, t: &Table, dir: &Path) -> Result<Vec<PathBuf>, St
             },
             cells: &cells,
         })?;
-        let path = dir.join(format!("heatmap-{s}.svg"));
-        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        let name = format!("heatmap-{s}.svg");
+        super::write_file(dir, &name, text.as_bytes())?;
+        let path = dir.join(name);
         out.push(path);
     }
     Ok(out)

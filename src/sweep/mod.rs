@@ -70,12 +70,7 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         .out
         .as_ref()
         .ok_or_else(|| usage("sweep: --out DIR is required (where results.parquet goes)"))?;
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        usage(format!(
-            "cannot read the sweep spec {}: {e}",
-            path.display()
-        ))
-    })?;
+    let text = read_spec(path)?;
     let spec = SweepSpec::parse(&text).map_err(|e| usage(format!("{}: {e}", path.display())))?;
     let shard = a
         .shard
@@ -90,6 +85,7 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         None => controller::experiment::workers(),
     };
     if a.slurm {
+        no_control_chars(out)?;
         if a.shards == 0 || u64::from(a.shards) > spec.points_total() {
             return Err(usage(format!(
                 "--shards must be between 1 and the sweep's {} points, not {}",
@@ -97,7 +93,22 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
                 a.shards
             )));
         }
+        // The same refusals as a local run: a directory of another sweep is not rewritten.
+        if let Some(t) = Table::read(out).map_err(usage)? {
+            same_sweep(&t, &spec.hash, &out.display().to_string())?;
+        }
+        let copy = out.join("spec.toml");
+        if copy.exists() {
+            let theirs = read_spec(&copy)?;
+            if SweepSpec::parse(&theirs).map(|s| s.hash) != Ok(spec.hash.clone()) {
+                return Err(usage(format!(
+                    "{} holds the scripts of another sweep spec; use another --out",
+                    out.display()
+                )));
+            }
+        }
         let dir = prepare_dir(out)?;
+        let _lock = lock_dir(&dir)?;
         let script = slurm::write(&dir, &text, &spec, a.shards).map_err(CliError::Failed)?;
         println!(
             "sweep {}: wrote {} ({} shards, {} points); submit with: sh {}",
@@ -109,11 +120,17 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         );
         return Ok(ExitCode::SUCCESS);
     }
+    if let Some(t) = Table::read(out).map_err(usage)? {
+        same_sweep(&t, &spec.hash, &out.display().to_string())?;
+    }
+    let dir = prepare_dir(out)?;
+    // One sweep at a time in a directory; read again under the lock, so that a sweep that
+    // finished meanwhile is resumed from, not overwritten.
+    let _lock = lock_dir(&dir)?;
     let existing = Table::read(out).map_err(usage)?;
     if let Some(t) = &existing {
         same_sweep(t, &spec.hash, &out.display().to_string())?;
     }
-    let dir = prepare_dir(out)?;
     let mut table = existing.unwrap_or_else(|| Table {
         spec_text: text.clone(),
         hash: spec.hash.clone(),
@@ -167,16 +184,102 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
     table.write(&spec, &dir).map_err(CliError::Failed)?;
     figure::write(&spec, &table, &dir).map_err(CliError::Failed)?;
     let report = summary::text(&spec, &table, Some(shard));
-    std::fs::write(dir.join("summary.txt"), &report)
-        .map_err(|e| CliError::Failed(format!("cannot write summary.txt: {e}")))?;
+    write_file(&dir, "summary.txt", report.as_bytes()).map_err(CliError::Failed)?;
     print!("{report}");
     eprintln!(
-        "sweep {}: {computed} rows computed ({} trials, {skipped} rows already there) in {:.1} s on {jobs} workers",
+        "sweep {}: {computed} rows computed ({} trials, {skipped} rows already there) in {:.1} s on {} workers",
         spec.hash,
         stats.trials,
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        stats.workers
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The most a spec file may hold.
+const MAX_SPEC_BYTES: u64 = 1 << 20;
+
+/// Reads a spec file, at most [`MAX_SPEC_BYTES`].
+fn read_spec(path: &Path) -> Result<String, CliError> {
+    use std::io::Read;
+    let cannot = |e: std::io::Error| {
+        usage(format!(
+            "cannot read the sweep spec {}: {e}",
+            path.display()
+        ))
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_SPEC_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(cannot)?;
+    if bytes.len() as u64 > MAX_SPEC_BYTES {
+        return Err(usage(format!(
+            "the sweep spec {} is larger than 1 MiB",
+            path.display()
+        )));
+    }
+    String::from_utf8(bytes).map_err(|_| {
+        usage(format!(
+            "the sweep spec {} is not UTF-8 text",
+            path.display()
+        ))
+    })
+}
+
+/// Refuses a directory whose path holds control characters: the Slurm scripts name it, and a
+/// line break in it would end a comment line and start a command.
+fn no_control_chars(out: &Path) -> Result<(), CliError> {
+    if out.to_string_lossy().chars().any(char::is_control) {
+        return Err(usage(format!(
+            "--out {:?}: a path with control characters (a line break, say) cannot go into \
+             the Slurm scripts",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Locks `dir` for this process (`DIR/.lock`, an advisory lock the OS drops when the
+/// process ends, however it ends); refuses when another sweep or merge holds it.
+fn lock_dir(dir: &Path) -> Result<std::fs::File, CliError> {
+    let path = dir.join(".lock");
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| usage(format!("--out {}: cannot lock it ({e})", dir.display())))?;
+    match f.try_lock() {
+        Ok(()) => Ok(f),
+        Err(std::fs::TryLockError::WouldBlock) => Err(usage(format!(
+            "--out {}: another sweep or merge is writing there; wait for it or use another \
+             --out",
+            dir.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => Err(usage(format!(
+            "--out {}: cannot lock it ({e})",
+            dir.display()
+        ))),
+    }
+}
+
+/// Writes `dir/name` through a new temporary file renamed over it: a symbolic link there is
+/// replaced, never followed, and a reader sees the old file or the new one.
+pub fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), String> {
+    use std::io::Write;
+    let path = dir.join(name);
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    let r = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+        .and_then(|()| std::fs::rename(&tmp, &path));
+    r.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        format!("cannot write {}: {e}", path.display())
+    })
 }
 
 /// Creates the output directory.
@@ -245,14 +348,16 @@ fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
             )));
         }
     }
-    let spec = SweepSpec::parse(&first.spec_text).map_err(CliError::Failed)?;
+    // A table of another version could not be resumed or merged into later.
+    same_sweep(first, &first.hash, first_name)?;
+    let spec = SweepSpec::parse(&first.spec_text).map_err(usage)?;
     let mut rows: BTreeMap<(u64, String), Row> = BTreeMap::new();
     for (name, t) in &tables {
         for r in &t.rows {
             let key = (r.point, r.strategy.clone());
             match rows.get(&key) {
                 Some(prev) if !same_result(prev, r) => {
-                    return Err(CliError::Failed(format!(
+                    return Err(usage(format!(
                         "{name}: point {} ({}) differs from the same point in another part",
                         r.point, r.strategy
                     )))
@@ -272,11 +377,11 @@ fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
     };
     merged.sort(&spec);
     let dir = prepare_dir(&m.out)?;
+    let _lock = lock_dir(&dir)?;
     merged.write(&spec, &dir).map_err(CliError::Failed)?;
     figure::write(&spec, &merged, &dir).map_err(CliError::Failed)?;
     let report = summary::text(&spec, &merged, None);
-    std::fs::write(dir.join("summary.txt"), &report)
-        .map_err(|e| CliError::Failed(format!("cannot write summary.txt: {e}")))?;
+    write_file(&dir, "summary.txt", report.as_bytes()).map_err(CliError::Failed)?;
     print!("{report}");
     Ok(ExitCode::SUCCESS)
 }

@@ -32,9 +32,14 @@ pub fn write(
     let exe =
         std::env::current_exe().map_err(|e| format!("cannot find the labconsole binary: {e}"))?;
     let (d, exe) = (path_str(&dir)?, path_str(&exe)?);
-    let io = |name: &str, text: &str| {
-        std::fs::write(dir.join(name), text).map_err(|e| format!("cannot write {name}: {e}"))
-    };
+    for p in [&d, &exe] {
+        if p.chars().any(char::is_control) {
+            return Err(format!(
+                "{p:?}: a path with control characters cannot go into the Slurm scripts"
+            ));
+        }
+    }
+    let io = |name: &str, text: &str| super::write_file(&dir, name, text.as_bytes());
     std::fs::create_dir_all(dir.join("logs")).map_err(|e| format!("cannot create logs/: {e}"))?;
     io("spec.toml", spec_text)?;
     let q = |s: &str| quote(s);

@@ -6,7 +6,7 @@ use controller::experiment::{build_spec, Experiment, ExperimentInput, MAX_REPEAT
 use controller::rig::RigKind;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use toml::Value as Toml;
 
 /// Most points a sweep may have (a bound on memory and on a typo's cost).
@@ -258,6 +258,12 @@ impl SweepSpec {
         let mut axes = Vec::new();
         if let Some(v) = doc.get("axes") {
             for (k, v) in table("axes", v)? {
+                if set.iter().any(|(s, _)| s == k) {
+                    return Err(bad(
+                        &format!("set.{k}"),
+                        "is also an axis; give it in one place",
+                    ));
+                }
                 axes.push(axis(k, v)?);
             }
         }
@@ -507,16 +513,31 @@ fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
                 return Err(bad(&path, "lists no values"));
             }
             let mut out = Vec::new();
+            // Seen values (numbers by their bits, -0 as 0): a long list is checked in linear
+            // time.
+            let mut seen: HashSet<Result<u64, &str>> = HashSet::new();
             for (i, item) in items.iter().enumerate() {
                 let k = format!("{path}[{i}]");
-                out.push(match kind {
+                let v = match kind {
                     AxisKind::Trajectory => AxisValue::Text(text(&k, item)?.to_string()),
                     AxisKind::Seed => AxisValue::Num(whole(&k, item, 0, 1 << 53)? as f64),
-                    AxisKind::Override => AxisValue::Num(number(&k, item)?),
-                });
-            }
-            if let Some(i) = (1..out.len()).find(|&i| out[..i].contains(&out[i])) {
-                return Err(bad(&format!("{path}[{i}]"), "is listed twice"));
+                    AxisKind::Override => {
+                        let x = number(&k, item)?;
+                        if integer && x.fract() != 0.0 {
+                            return Err(bad(&k, format!("{key} takes whole numbers, not {x}")));
+                        }
+                        AxisValue::Num(x)
+                    }
+                };
+                let fresh = match (&v, item) {
+                    (AxisValue::Num(x), _) => seen.insert(Ok((x + 0.0).to_bits())),
+                    (AxisValue::Text(_), Toml::String(t)) => seen.insert(Err(t.as_str())),
+                    (AxisValue::Text(_), _) => true,
+                };
+                if !fresh {
+                    return Err(bad(&k, "is listed twice"));
+                }
+                out.push(v);
             }
             Values::List(out)
         }
@@ -540,6 +561,10 @@ fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
             if integer && (from.fract() != 0.0 || to.fract() != 0.0) {
                 return Err(bad(&path, "takes whole numbers for from and to"));
             }
+            // Seeds as the list form takes them: 0 to 2^53 (every one exact as a float).
+            if kind == AxisKind::Seed && (from < 0.0 || to > (1u64 << 53) as f64) {
+                return Err(bad(&path, "takes seeds from 0 to 2^53"));
+            }
             let steps = match t.get("steps") {
                 Some(s) => Some(whole(&format!("{path}.steps"), s, 1, 100_000)? as u32),
                 // An integer range without steps: every whole number in it.
@@ -553,6 +578,20 @@ fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
                     &format!("{path}.steps"),
                     "is more than 1 on an empty range",
                 ));
+            }
+            // Whole numbers on a grid: every step whole, or the rounded values repeat.
+            if let Some(n) = steps.filter(|&n| integer && n > 1) {
+                let step = (to - from) / f64::from(n - 1);
+                if step.fract() != 0.0 {
+                    return Err(bad(
+                        &format!("{path}.steps"),
+                        format!(
+                            "{n} steps from {from} to {to} are not whole numbers apart; \
+                             use steps = {} (every whole number) or a divisor of it",
+                            to - from + 1.0
+                        ),
+                    ));
+                }
             }
             Values::Range { from, to, steps }
         }

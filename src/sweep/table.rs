@@ -20,6 +20,9 @@ pub const RESULTS: &str = "results.parquet";
 const META_HASH: &str = "labconsole.sweep.spec_hash";
 const META_VERSION: &str = "labconsole.sweep.version";
 const META_SPEC: &str = "labconsole.sweep.spec";
+/// SHA-256 of the rows (every column, floats by their bits): a table changed or damaged
+/// after it was written is refused, not resumed from or merged.
+const META_ROWS: &str = "labconsole.sweep.rows_sha256";
 
 /// One row: a point's inputs, its metrics (edge units; `None` when the trial failed or the
 /// source has no such value), the wall time of its trial and the version that ran it.
@@ -165,6 +168,7 @@ impl Table {
             KeyValue::new(META_HASH.into(), self.hash.clone()),
             KeyValue::new(META_VERSION.into(), self.version.clone()),
             KeyValue::new(META_SPEC.into(), self.spec_text.clone()),
+            KeyValue::new(META_ROWS.into(), rows_digest(&self.rows)),
         ]));
         let path = dir.join(RESULTS);
         let tmp = dir.join(format!(".{RESULTS}.{}.tmp", std::process::id()));
@@ -208,6 +212,7 @@ impl Table {
                 .ok_or_else(|| bad(format!("no `{k}` in its metadata")))
         };
         let (hash, version, spec_text) = (get(META_HASH)?, get(META_VERSION)?, get(META_SPEC)?);
+        let digest = get(META_ROWS)?;
         let spec = SweepSpec::parse(&spec_text).map_err(|e| bad(format!("its spec: {e}")))?;
         if spec.hash != hash {
             return Err(bad("its spec does not match its digest".into()));
@@ -221,6 +226,13 @@ impl Table {
             }
             rows.extend(batch_rows(&batch, &spec));
         }
+        if rows_digest(&rows) != digest {
+            return Err(bad(
+                "its rows were changed or damaged after it was written (their digest differs)"
+                    .into(),
+            ));
+        }
+        belongs(&rows, &spec, &version).map_err(bad)?;
         Ok(Some(Table {
             spec_text,
             hash,
@@ -231,6 +243,76 @@ impl Table {
 }
 
 /// The rows of a batch whose schema was checked.
+/// The SHA-256 of rows, over a length-prefixed encoding of every field.
+fn rows_digest(rows: &[Row]) -> String {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    let text = |h: &mut sha2::Sha256, s: &str| {
+        h.update((s.len() as u64).to_le_bytes());
+        h.update(s.as_bytes());
+    };
+    for r in rows {
+        h.update(r.point.to_le_bytes());
+        text(&mut h, &r.strategy);
+        text(&mut h, &r.trajectory);
+        h.update(r.seed.to_le_bytes());
+        for a in &r.axes {
+            h.update(a.to_bits().to_le_bytes());
+        }
+        for m in &r.metrics {
+            match m {
+                Some(v) => {
+                    h.update([1]);
+                    h.update(v.to_bits().to_le_bytes());
+                }
+                None => h.update([0]),
+            }
+        }
+        match &r.error {
+            Some(e) => {
+                h.update([1]);
+                text(&mut h, e);
+            }
+            None => h.update([0]),
+        }
+        h.update(r.wall_s.to_bits().to_le_bytes());
+        text(&mut h, &r.version);
+    }
+    format!("{:x}", h.finalize())
+}
+
+/// Checks that every row is one of the spec's: a point it has, with that point's inputs, a
+/// strategy it runs, once, and the table's version.
+fn belongs(rows: &[Row], spec: &SweepSpec, version: &str) -> Result<(), String> {
+    let points = spec.points();
+    let mut seen = std::collections::HashSet::new();
+    for (i, r) in rows.iter().enumerate() {
+        let what = |why: &str| format!("row {i} (point {}, {}) {why}", r.point, r.strategy);
+        let p = points
+            .get(r.point as usize)
+            .ok_or_else(|| what("is not a point of its spec"))?;
+        if !spec.strategies.contains(&r.strategy) {
+            return Err(what("names a strategy its spec does not run"));
+        }
+        let (trajectory, seed, axes) = super::exec::inputs(spec, p);
+        let same_axes = axes.len() == r.axes.len()
+            && axes
+                .iter()
+                .zip(&r.axes)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        if trajectory != r.trajectory || seed != r.seed || !same_axes {
+            return Err(what("has inputs that are not its point's"));
+        }
+        if r.version != version {
+            return Err(what("is of another version than its table"));
+        }
+        if !seen.insert((r.point, r.strategy.as_str())) {
+            return Err(what("appears twice"));
+        }
+    }
+    Ok(())
+}
+
 fn batch_rows(b: &RecordBatch, spec: &SweepSpec) -> Vec<Row> {
     let col = |i: usize| b.column(i).clone();
     let u64s = |i: usize| col(i).as_any().downcast_ref::<UInt64Array>().cloned();
