@@ -26,12 +26,12 @@ fn main() {
     };
     let spec = tmp.join("spec.toml");
     std::fs::write(&spec, spec_text("")).expect("the spec");
-    let coarse = tmp.join("spec-2khz.toml");
+    let coarse = tmp.join("spec-3khz.toml");
     std::fs::write(&coarse, spec_text("[set]\nphysics_hz = 3000\n")).expect("the spec");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
-        "{:<8} {:>8} {:>10} {:>10} {:>12}",
-        "jobs", "points", "wall s", "points/s", "x realtime"
+        "{:<8} {:<10} {:>8} {:>10} {:>10} {:>12}",
+        "jobs", "physics", "points", "wall s", "points/s", "x realtime"
     );
     let mut rates = Vec::new();
     let runs = [
@@ -49,6 +49,7 @@ fn main() {
             .arg(&out)
             .args(["--jobs", &jobs.to_string()])
             .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
             .status()
             .expect("the binary runs");
         let wall = t0.elapsed().as_secs_f64();
@@ -61,11 +62,10 @@ fn main() {
         );
         rates.push(rate);
     }
-    if rates.len() == 2 {
-        println!(
-            "all cores / one core: {:.2}x on {cores} cores",
-            rates[1] / rates[0]
-        );
-    }
+    println!(
+        "all cores / one core: {:.2}x on {cores} cores; 3 kHz / 10 kHz on one core: {:.2}x",
+        rates[1] / rates[0],
+        rates[2] / rates[0]
+    );
     let _ = std::fs::remove_dir_all(&tmp);
 }

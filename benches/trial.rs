@@ -1,6 +1,7 @@
 //! Benchmark: one 126 s `bicycle8` trial under `double-dual` (and the other strategies, for
 //! ratios in the same run), on one core, on the `ideal` and the calibrated `paper` plant side
-//! by side. Prints wall time per trial and the real-time factor.
+//! by side; then double-dual on `paper` at the 3 kHz physics step a sweep may choose
+//! (`controller/tests/physics_step.rs`). Prints wall time per trial and the real-time factor.
 //!
 //! `cargo bench --bench trial` (set `LABCONSOLE_BENCH_RUNS` to change the number of runs).
 
@@ -24,14 +25,16 @@ fn main() {
         ),
     ];
     println!(
-        "{:<10} {:<12} {:<36} {:<7} {:>10} {:>10} {:>10}",
+        "{:<10} {:<12} {:<36} {:<8} {:>10} {:>10} {:>10}",
         "rig", "strategy", "trajectory", "preset", "best ms", "median ms", "x realtime"
     );
     let presets = ["ideal", "paper"].map(|n| controller::presets::preset(n).expect("a preset"));
-    for ((kind, strategy, traj), preset) in cases
+    let paper = presets[1];
+    let rows = cases
         .into_iter()
-        .flat_map(|c| presets.iter().map(move |p| (c, p)))
-    {
+        .flat_map(|c| presets.iter().map(move |p| (c, *p, None)))
+        .chain([(cases[0], paper, Some(3000.0))]);
+    for ((kind, strategy, traj), preset, physics_hz) in rows {
         let spec: trajectories::Spec = traj.parse().expect("built-in spec");
         let tr = spec.build(&kind.frame()).expect("built-in trajectory");
         let plan = Kinematics::nominal(kind).plan(&tr).expect("feasible");
@@ -39,7 +42,11 @@ fn main() {
             kind,
             strategy,
             gains: Gains::default_for(kind, strategy),
-            params: preset.params(kind),
+            params: {
+                let mut p = preset.params(kind);
+                p.physics_hz = physics_hz.unwrap_or(p.physics_hz);
+                p
+            },
             rate_hz: 1000.0,
             repeats: 1,
             seed: 1,
@@ -55,11 +62,14 @@ fn main() {
         let best = times[0];
         let median = times[times.len() / 2];
         println!(
-            "{:<10} {:<12} {:<36} {:<7} {:>10.1} {:>10.1} {:>10.0}",
+            "{:<10} {:<12} {:<36} {:<8} {:>10.1} {:>10.1} {:>10.0}",
             kind.name(),
             strategy.name(),
             traj,
-            preset.name,
+            match physics_hz {
+                Some(_) => "paper@3k",
+                None => preset.name,
+            },
             best * 1e3,
             median * 1e3,
             tr.duration() / median
