@@ -62,6 +62,30 @@ fn values_that_would_run_other_points_are_refused() {
     let never = tmp.path().join("never");
     let never = never.to_str().unwrap();
     refused(&["sweep", &spec, "--out", never], "set.backlash_deg");
+    // The same with a bare gain name, which is the one strategy's gain.
+    let spec = spec_file(
+        tmp.path(),
+        "trajectory = \"step\"\nstrategies = [\"dual\"]\n[set]\nkpo = 0.4\n[axes]\n\"dual.kpo\" = [0.3, 0.5]\n",
+    );
+    refused(&["sweep", &spec, "--out", never], "set.kpo");
+    // The grid's advice names step counts that work; random and LHS ignore steps.
+    let spec = spec_file(
+        tmp.path(),
+        &format!("{SMALL}[axes]\nmech_seed = {{ from = 1, to = 6, steps = 4 }}\n"),
+    );
+    refused(&["sweep", &spec, "--out", never], "n - 1 dividing 5");
+    let lhs = spec_file(
+        tmp.path(),
+        &format!(
+            "{SMALL}[axes]\nmech_seed = {{ from = 1, to = 5, steps = 4 }}\n[sampling]\nmethod = \"lhs\"\nn = 2\n"
+        ),
+    );
+    ok(&[
+        "sweep",
+        &lhs,
+        "--out",
+        tmp.path().join("lhs").to_str().unwrap(),
+    ]);
     // A spec larger than 1 MiB (a device of zeros filled memory).
     let big = tmp.path().join("big.toml");
     std::fs::write(&big, format!("{SMALL}#{}\n", "x".repeat(2 << 20))).unwrap();

@@ -173,9 +173,10 @@ pub struct TuneConfig {
     pub workers: usize,
 }
 
-/// The gains a strategy's tuning varies by default: its own loops' gains (not the shared
-/// inner PD nor the filter cut-off); for the single loop, the inner PD. Gains that start at
-/// zero in `start` stay (the search scales gains from a positive start).
+/// The gains a strategy's tuning varies by default: its own loops' gains that start above 0
+/// in `start` (not the shared inner PD nor the filter cut-off); for the single loop, or when
+/// none of its own starts above 0, the inner PD's (the search scales gains from a positive
+/// start).
 pub fn default_gains(kind: RigKind, s: Strategy, start: &Gains) -> Vec<&'static GainDef> {
     let g = *start;
     let defs = gain_defs(kind, s);

@@ -114,10 +114,14 @@ fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
             }
         }
         let evaluations = job.evaluations.clone();
-        let r = tune_with(&job.cfg, &|n| {
-            evaluations.store(n, Ordering::Relaxed);
-            true
-        });
+        // A panic in the search fails this tuning, not the worker and the ones behind it.
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            tune_with(&job.cfg, &|n| {
+                evaluations.store(n, Ordering::Relaxed);
+                true
+            })
+        }))
+        .unwrap_or_else(|_| Err("the tuning stopped on an internal error".into()));
         let mut doc = TuneDoc {
             id: job.id,
             state: TuneState::Done,
@@ -150,8 +154,9 @@ fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
 }
 
 impl Tunes {
-    /// Queues a tuning of rig `rig` (stored first, so it has its id); nothing is queued or
-    /// stored when the queue is full or the store fails.
+    /// Queues a tuning of rig `rig` (stored first, so it has its id). Nothing is queued or
+    /// stored when the queue is full or the store fails; should the worker have stopped, the
+    /// stored tuning is marked failed and the call answers busy.
     pub fn submit(
         &self,
         store: &Arc<Store>,
@@ -221,14 +226,25 @@ impl Tunes {
 
     /// The newest [`LISTED`] tunings, newest first.
     pub fn list(&self, store: &Store) -> Result<Vec<TuneDoc>, StoreError> {
+        // The active ones first: one that ends meanwhile is finished in the store, and the
+        // store's finished document then wins over the snapshot.
+        let active: Vec<(u64, TuneDoc)> = lock(&self.shared.active)
+            .iter()
+            .map(|(id, a)| (*id, a.doc(*id)))
+            .collect();
         let mut by_id: BTreeMap<u64, TuneDoc> = BTreeMap::new();
         for (id, t) in store.tunes(LISTED)? {
             let id = id as u64;
             by_id.insert(id, parse(id, &t));
         }
         by_id.extend(lock(&self.shared.unsaved).clone());
-        for (id, a) in lock(&self.shared.active).iter() {
-            by_id.insert(*id, a.doc(*id));
+        for (id, d) in active {
+            let finished = by_id
+                .get(&id)
+                .is_some_and(|s| matches!(s.state, TuneState::Done | TuneState::Failed));
+            if !finished {
+                by_id.insert(id, d);
+            }
         }
         Ok(by_id.into_values().rev().take(LISTED).collect())
     }
@@ -238,11 +254,17 @@ impl Tunes {
         if lock(&self.shared.active).contains_key(&id) {
             return Ok(Deleted::Active);
         }
-        let in_memory = lock(&self.shared.unsaved).remove(&id).is_some();
         let Ok(row) = i64::try_from(id) else {
             return Ok(Deleted::NotFound);
         };
-        if store.delete_tune(row)? || in_memory {
+        // Finished here but not in the store (it would not take the result): its row still
+        // reads as running, and goes with it.
+        let unsaved = lock(&self.shared.unsaved).contains_key(&id);
+        if store.delete_tune(row, unsaved)? {
+            lock(&self.shared.unsaved).remove(&id);
+            return Ok(Deleted::Yes);
+        }
+        if lock(&self.shared.unsaved).remove(&id).is_some() {
             return Ok(Deleted::Yes);
         }
         // Still there: another console on the same store is running it.
@@ -285,6 +307,13 @@ mod tests {
         assert_eq!(list[1].error.as_deref(), Some("it faulted"));
         assert_eq!(tunes.get(&store, b).unwrap().unwrap(), list[0]);
         assert_eq!(tunes.delete(&store, b).unwrap(), Deleted::Yes);
+        // Finished in memory only (the store would not take it): its row, still running, goes.
+        let c = store.insert_tune("mapaman", "running", good).unwrap() as u64;
+        let mut done = tunes.get(&store, a).unwrap().unwrap();
+        done.id = c;
+        lock(&tunes.shared.unsaved).insert(c, done);
+        assert_eq!(tunes.delete(&store, c).unwrap(), Deleted::Yes);
+        assert!(tunes.get(&store, c).unwrap().is_none());
         assert_eq!(tunes.delete(&store, b).unwrap(), Deleted::NotFound);
         drop(store);
         let _ = std::fs::remove_dir_all(&dir);

@@ -93,22 +93,28 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
                 a.shards
             )));
         }
-        // The same refusals as a local run: a directory of another sweep is not rewritten.
-        if let Some(t) = Table::read(out).map_err(usage)? {
-            same_sweep(&t, &spec.hash, &out.display().to_string())?;
-        }
-        let copy = out.join("spec.toml");
-        if copy.exists() {
-            let theirs = read_spec(&copy)?;
-            if SweepSpec::parse(&theirs).map(|s| s.hash) != Ok(spec.hash.clone()) {
-                return Err(usage(format!(
-                    "{} holds the scripts of another sweep spec; use another --out",
-                    out.display()
-                )));
+        // The same refusals as a local run: a directory of another sweep is not rewritten
+        // (checked before anything is created, and again under the lock).
+        let ours = |dir: &Path| -> Result<(), CliError> {
+            if let Some(t) = Table::read(dir).map_err(usage)? {
+                same_sweep(&t, &spec.hash, &dir.display().to_string())?;
             }
-        }
+            let copy = dir.join("spec.toml");
+            if copy.exists() {
+                let theirs = read_spec(&copy)?;
+                if SweepSpec::parse(&theirs).map(|s| s.hash) != Ok(spec.hash.clone()) {
+                    return Err(usage(format!(
+                        "{} holds the scripts of another sweep spec; use another --out",
+                        dir.display()
+                    )));
+                }
+            }
+            Ok(())
+        };
+        ours(out)?;
         let dir = prepare_dir(out)?;
         let _lock = lock_dir(&dir)?;
+        ours(&dir)?;
         let script = slurm::write(&dir, &text, &spec, a.shards).map_err(CliError::Failed)?;
         println!(
             "sweep {}: wrote {} ({} shards, {} points); submit with: sh {}",
@@ -243,6 +249,12 @@ fn no_control_chars(out: &Path) -> Result<(), CliError> {
 /// process ends, however it ends); refuses when another sweep or merge holds it.
 fn lock_dir(dir: &Path) -> Result<std::fs::File, CliError> {
     let path = dir.join(".lock");
+    if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(usage(format!(
+            "--out {}: its .lock is a symbolic link; remove it",
+            dir.display()
+        )));
+    }
     let f = std::fs::OpenOptions::new()
         .create(true)
         .truncate(false)
@@ -256,10 +268,15 @@ fn lock_dir(dir: &Path) -> Result<std::fs::File, CliError> {
              --out",
             dir.display()
         ))),
-        Err(std::fs::TryLockError::Error(e)) => Err(usage(format!(
-            "--out {}: cannot lock it ({e})",
-            dir.display()
-        ))),
+        // A file system without locks (some cluster mounts): go on unlocked, and say so.
+        Err(std::fs::TryLockError::Error(e)) => {
+            eprintln!(
+                "labconsole: warning: --out {}: cannot lock it ({e}); make sure no other sweep \
+                 or merge writes there",
+                dir.display()
+            );
+            Ok(f)
+        }
     }
 }
 
@@ -329,6 +346,13 @@ fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
             .ok_or_else(|| usage(format!("{} has no {}", part.display(), table::RESULTS)))?;
         tables.push((part.display().to_string(), t));
     }
+    // The output's own table is read under its lock (a sweep may be finishing there).
+    let existed = m.out.is_dir();
+    let held = if existed {
+        Some(lock_dir(&m.out)?)
+    } else {
+        None
+    };
     if let Some(t) = Table::read(&m.out).map_err(usage)? {
         tables.push((m.out.display().to_string(), t));
     }
@@ -377,7 +401,19 @@ fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
     };
     merged.sort(&spec);
     let dir = prepare_dir(&m.out)?;
-    let _lock = lock_dir(&dir)?;
+    let _lock = match held {
+        Some(l) => l,
+        None => {
+            let l = lock_dir(&dir)?;
+            if Table::read(&dir).map_err(usage)?.is_some() {
+                return Err(usage(format!(
+                    "{}: a results table appeared there while merging; merge again",
+                    dir.display()
+                )));
+            }
+            l
+        }
+    };
     merged.write(&spec, &dir).map_err(CliError::Failed)?;
     figure::write(&spec, &merged, &dir).map_err(CliError::Failed)?;
     let report = summary::text(&spec, &merged, None);

@@ -257,11 +257,22 @@ impl SweepSpec {
         }
         let mut axes = Vec::new();
         if let Some(v) = doc.get("axes") {
+            // Keys as the overrides read them: trimmed, a bare gain name being the one
+            // strategy's.
+            let canonical = |k: &str| {
+                let k = k.trim();
+                match (&strategies[..], k.contains('.')) {
+                    ([one], false) if controller::params::plant_param(k).is_none() => {
+                        format!("{one}.{k}")
+                    }
+                    _ => k.to_string(),
+                }
+            };
             for (k, v) in table("axes", v)? {
-                if set.iter().any(|(s, _)| s == k) {
+                if let Some((s, _)) = set.iter().find(|(s, _)| canonical(s) == canonical(k)) {
                     return Err(bad(
-                        &format!("set.{k}"),
-                        "is also an axis; give it in one place",
+                        &format!("set.{}", s.trim()),
+                        format!("is also the axis `{}`; give it in one place", k.trim()),
                     ));
                 }
                 axes.push(axis(k, v)?);
@@ -272,6 +283,27 @@ impl SweepSpec {
             None => Sampling::Grid,
         };
         if sampling == Sampling::Grid {
+            // Whole numbers on a grid: every step whole, or the rounded values repeat.
+            for a in &axes {
+                if let Values::Range {
+                    from,
+                    to,
+                    steps: Some(n),
+                } = a.values
+                {
+                    if a.integer && n > 1 && ((to - from) / f64::from(n - 1)).fract() != 0.0 {
+                        return Err(bad(
+                            &format!("axes.{}.steps", a.key),
+                            format!(
+                                "{n} steps from {from} to {to} are not whole numbers apart; \
+                                 use steps = {} (every whole number), or n with n - 1 dividing {}",
+                                to - from + 1.0,
+                                to - from
+                            ),
+                        ));
+                    }
+                }
+            }
             if let Some(a) = axes
                 .iter()
                 .find(|a| matches!(a.values, Values::Range { steps: None, .. }))
@@ -506,7 +538,7 @@ fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
         "seed" => AxisKind::Seed,
         _ => AxisKind::Override,
     };
-    let integer = kind == AxisKind::Seed || INTEGER_PARAMS.contains(&key);
+    let integer = kind == AxisKind::Seed || INTEGER_PARAMS.contains(&key.trim());
     let values = match v {
         Toml::Array(items) => {
             if items.is_empty() {
@@ -579,20 +611,7 @@ fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
                     "is more than 1 on an empty range",
                 ));
             }
-            // Whole numbers on a grid: every step whole, or the rounded values repeat.
-            if let Some(n) = steps.filter(|&n| integer && n > 1) {
-                let step = (to - from) / f64::from(n - 1);
-                if step.fract() != 0.0 {
-                    return Err(bad(
-                        &format!("{path}.steps"),
-                        format!(
-                            "{n} steps from {from} to {to} are not whole numbers apart; \
-                             use steps = {} (every whole number) or a divisor of it",
-                            to - from + 1.0
-                        ),
-                    ));
-                }
-            }
+
             Values::Range { from, to, steps }
         }
         other => {

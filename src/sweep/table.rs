@@ -173,7 +173,13 @@ impl Table {
         let path = dir.join(RESULTS);
         let tmp = dir.join(format!(".{RESULTS}.{}.tmp", std::process::id()));
         let write = || -> Result<(), String> {
-            let file = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
+            // A new file: a link planted at the temporary name is not followed.
+            let _ = std::fs::remove_file(&tmp);
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&tmp)
+                .map_err(|e| e.to_string())?;
             let mut w = ArrowWriter::try_new(file, schema.clone(), Some(props.build()))
                 .map_err(|e| e.to_string())?;
             w.write(&batch).map_err(|e| e.to_string())?;

@@ -82,12 +82,13 @@ impl Store {
         })
     }
 
-    /// Deletes a tuning that is no longer queued or running; false if there is none such.
-    pub fn delete_tune(&self, id: i64) -> Result<bool, StoreError> {
+    /// Deletes a tuning that is no longer queued or running (or, with `even_unfinished`, one
+    /// whose row was left so); false if there is none such.
+    pub fn delete_tune(&self, id: i64, even_unfinished: bool) -> Result<bool, StoreError> {
         self.with(|c| {
             Ok(c.execute(
-                "DELETE FROM tunes WHERE id = ?1 AND state NOT IN ('queued', 'running')",
-                params![id],
+                "DELETE FROM tunes WHERE id = ?1 AND (?2 OR state NOT IN ('queued', 'running'))",
+                params![id, even_unfinished],
             )? > 0)
         })
     }
@@ -109,7 +110,10 @@ mod tests {
         };
         let a = s.insert_tune("mapaman", "done", doc("done")).unwrap();
         let b = s.insert_tune("mapaman", "running", doc("running")).unwrap();
-        assert!(!s.delete_tune(b).unwrap(), "an active tuning is kept");
+        assert!(
+            !s.delete_tune(b, false).unwrap(),
+            "an active tuning is kept"
+        );
         drop(s);
         let s = Store::open(&path).unwrap();
         let (state, text) = s.tune(b).unwrap().unwrap();
@@ -133,7 +137,7 @@ mod tests {
         assert!(c > b);
         assert_eq!(s.tunes(2).unwrap().len(), 2);
         assert_eq!(s.tunes(9).unwrap()[0].0, c);
-        assert!(s.delete_tune(a).unwrap());
+        assert!(s.delete_tune(a, false).unwrap());
         assert!(s.tune(a).unwrap().is_none());
         drop(s);
         let _ = std::fs::remove_dir_all(&dir);
