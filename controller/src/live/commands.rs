@@ -72,6 +72,7 @@ impl LoopCore {
             if let Some(s) = run.strategy.filter(|s| *s != self.ctl.strategy()) {
                 self.ctl.set_strategy(s, self.gains[s]);
                 self.emit(Event::Strategy(s));
+                self.status_due = true;
             }
             self.approach = Ramp::between(self.hold.1, run.plan.joints[0]);
             self.metrics = MetricsAcc::new(self.cfg.kind);
@@ -100,6 +101,9 @@ impl LoopCore {
         } else if self.cfg.kind.strategies().contains(&s) {
             self.ctl.set_strategy(s, self.gains[s]);
             self.emit(Event::Strategy(s));
+            // The status of this tick says so too: one a status period old, read after the
+            // event, would contradict it.
+            self.status_due = true;
         } else {
             self.reject(Rejection::UnknownStrategy);
         }

@@ -442,3 +442,19 @@ fn overruns_do_not_look_like_rate_spikes() {
     );
     assert_eq!(c.status().loop_stats.missed, 750);
 }
+
+/// A strategy change is in the status published on the tick that makes it, not up to a
+/// status period later: the dashboard takes its active strategy from the status, and a stale
+/// one arriving after the `strategy` event turned its selector back.
+#[test]
+fn a_strategy_change_is_in_the_next_status_at_once() {
+    let kind = RigKind::Mapaman;
+    let (mut c, ep) = core(kind, sim(kind));
+    ticks(&mut c, 41);
+    let before = ep.status().unwrap().strategy;
+    let other = *kind.strategies().iter().find(|s| **s != before).unwrap();
+    ep.send(Command::SetStrategy(other)).unwrap();
+    ticks(&mut c, 1);
+    assert!(events(&ep).contains(&Event::Strategy(other)));
+    assert_eq!(ep.status().unwrap().strategy, other);
+}
