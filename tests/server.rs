@@ -430,11 +430,14 @@ async fn a_client_that_stops_reading_is_told_it_lagged() {
         }
     }
     assert!(lagged.is_some_and(|n| n > 0), "never told it lagged");
-    // The control loop did not notice.
+    // The control loop did not notice: a loop held up by the stalled client would overrun on
+    // most ticks. The bound is 2 %, not less: this binary's other tests run their own servers,
+    // each with a real-time control thread, on the same two cores (a local CI run saw 43
+    // overruns in 7964 ticks, one preemption of 6.2 ms, with no slow client involved).
     let st = tokio::task::block_in_place(|| s.get("/api/status"));
     let l = &st["loop"];
     assert!(
-        l["overruns"].as_u64().unwrap() * 200 <= l["ticks"].as_u64().unwrap(),
+        l["overruns"].as_u64().unwrap() * 50 <= l["ticks"].as_u64().unwrap(),
         "{l}"
     );
 }
