@@ -341,21 +341,11 @@ impl TuneConfig {
                     .map(|v| ("a held-out variant", v)),
             )
         {
-            let mut p = self.base;
-            let named = || {
-                self.robust
-                    .iter()
-                    .zip(&v.values)
-                    .map(|(r, x)| format!("{}={x}", r.def.name))
-                    .collect::<Vec<_>>()
-                    .join(",")
-            };
-            for (r, x) in self.robust.iter().zip(&v.values) {
-                p.set(r.def.name, *x)
-                    .map_err(|e| format!("{what} {{{}}}: {e}", named()))?;
-            }
+            let p = self
+                .params_of(&v)
+                .map_err(|e| format!("{what} {{{}}}: {e}", self.describe(&v)))?;
             crate::plant::Plant::new(self.kind, p, 0, self.rate_hz)
-                .map_err(|e| format!("{what} {{{}}} cannot run: {e}", named()))?;
+                .map_err(|e| format!("{what} {{{}}} cannot run: {e}", self.describe(&v)))?;
         }
         Ok(())
     }
@@ -444,13 +434,29 @@ impl TuneConfig {
         Ok(self.aggregate.of(&values))
     }
 
-    fn evaluate_one(&self, gains: Gains, v: &Variant) -> Result<f64, Infeasible> {
-        let mut params = self.base;
+    /// The base plant with a variant's values.
+    fn params_of(&self, v: &Variant) -> Result<PlantParams, String> {
+        let mut p = self.base;
         for (r, x) in self.robust.iter().zip(&v.values) {
-            params
-                .set(r.def.name, *x)
-                .map_err(|why| Infeasible { why, progress: 0.0 })?;
+            p.set(r.def.name, *x)?;
         }
+        Ok(p)
+    }
+
+    /// A variant as `KEY=V,KEY=V`.
+    fn describe(&self, v: &Variant) -> String {
+        self.robust
+            .iter()
+            .zip(&v.values)
+            .map(|(r, x)| format!("{}={x}", r.def.name))
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    fn evaluate_one(&self, gains: Gains, v: &Variant) -> Result<f64, Infeasible> {
+        let params = self
+            .params_of(v)
+            .map_err(|why| Infeasible { why, progress: 0.0 })?;
         let spec = TrialSpec {
             kind: self.kind,
             strategy: self.strategy,
@@ -460,14 +466,7 @@ impl TuneConfig {
             repeats: self.repeats,
             seed: v.seed,
         };
-        let what = || {
-            self.robust
-                .iter()
-                .zip(&v.values)
-                .map(|(r, x)| format!("{}={x}", r.def.name))
-                .collect::<Vec<_>>()
-                .join(",")
-        };
+        let what = || self.describe(v);
         match run_guarded(&spec, &self.plan) {
             Guarded::Ok(m) => truth_rms(self.kind, &m).ok_or_else(|| Infeasible {
                 why: "the trial has no truth".into(),
