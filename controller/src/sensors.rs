@@ -36,6 +36,22 @@ pub struct SensorFrame {
     pub tablet: Option<Timed<[f64; 2]>>,
 }
 
+/// `x.floor()`, bit for bit, inline: on baseline x86-64 (no SSE4.1) `f64::floor` is a libm
+/// call, and the plant reads nine encoders every control tick.
+#[inline]
+fn floor(x: f64) -> f64 {
+    // Zero keeps its sign; beyond 2^52 (and inf, NaN) every value is whole already.
+    if x == 0.0 || x.is_nan() || x.abs() >= 4_503_599_627_370_496.0 {
+        return x;
+    }
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 /// An incremental encoder: q̂ = Δ·floor(q/Δ + ξ), with a fixed random phase ξ ∈ [0, 1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Encoder {
@@ -59,7 +75,7 @@ impl Encoder {
 
     /// The reading for true value `q`.
     pub fn read(&self, q: f64) -> f64 {
-        self.res * ((q + self.zero) / self.res + self.phase).floor()
+        self.res * floor((q + self.zero) / self.res + self.phase)
     }
 }
 
@@ -123,6 +139,41 @@ impl<T: Copy> DelayedSampler<T> {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn inline_floor_is_f64_floor() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut cases = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.5,
+            2.0f64.powi(52),
+            -(2.0f64.powi(52)) + 0.5,
+            2.0f64.powi(53) + 2.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            1.0 - f64::EPSILON,
+            -1.0 + f64::EPSILON / 2.0,
+            4503599627370495.5,
+            -4503599627370495.5,
+            f64::MAX,
+            f64::MIN,
+        ];
+        for _ in 0..100_000 {
+            let e: i32 = rng.random_range(-60..60);
+            cases.push(rng.random_range(-1.0..1.0) * 2.0f64.powi(e));
+        }
+        for x in cases {
+            assert_eq!(floor(x).to_bits(), x.floor().to_bits(), "{x:e}");
+        }
+        assert!(floor(f64::NAN).is_nan());
+    }
 
     #[test]
     fn encoder_quantises_within_one_count() {

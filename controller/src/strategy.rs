@@ -9,6 +9,7 @@
 //! never the correction already applied, so changing K_i on a running rig causes no step.
 //! Derivatives are backward differences, low-passed (first order) at `deriv_cutoff_hz`.
 
+use crate::mapaman::Geometry;
 use crate::rig::{Kinematics, RigKind, Strategy};
 use crate::sensors::SensorFrame;
 use crate::KinError;
@@ -434,8 +435,43 @@ pub struct Controller {
     /// Transfer offset added to the command, decaying with [`BUMPLESS_TAU_S`].
     offset: [f64; 3],
     offset_decay: f64,
-    /// sin/cos of the last rocker and strut readings.
+    /// The forward kinematics of the last rocker and strut readings (MaPaMan).
+    fk: FkMemo,
+}
+
+/// The forward kinematics of rocker and strut readings (MaPaMan), computed again only when a
+/// reading changed. Encoder readings move by whole counts, so at 1 kHz most ticks repeat the
+/// last six readings, and their pose (a pure function of them and the nominal geometry) is
+/// reused bit for bit; each reading's sine and cosine are kept likewise.
+#[derive(Debug, Clone)]
+struct FkMemo {
     trig: [TrigMemo; 6],
+    x: Option<[f64; 3]>,
+}
+
+impl FkMemo {
+    const NEW: FkMemo = FkMemo {
+        trig: [TrigMemo::NEW; 6],
+        x: None,
+    };
+
+    /// The pose of readings `rocker`, `strut` with the geometry `geo` (always the same one).
+    fn pose(&mut self, geo: &Geometry, rocker: [f64; 3], strut: [f64; 3]) -> [f64; 3] {
+        let mut changed = false;
+        for k in 0..3 {
+            changed |= self.trig[k].update(rocker[k]);
+            changed |= self.trig[3 + k].update(strut[k]);
+        }
+        match self.x {
+            Some(x) if !changed => x,
+            _ => {
+                let t = &self.trig;
+                let x = geo.fk_links_cs([t[0].cs, t[1].cs, t[2].cs], [t[3].cs, t[4].cs, t[5].cs]);
+                self.x = Some(x);
+                x
+            }
+        }
+    }
 }
 
 /// The cosine and sine of the last angle seen.
@@ -451,15 +487,18 @@ impl TrigMemo {
         cs: (1.0, 0.0),
     };
 
+    /// Takes angle `a`; true if it differs (bit for bit) from the last one.
     #[inline]
-    fn update(&mut self, a: f64) {
-        if a.to_bits() != self.angle.to_bits() {
-            let (s, c) = a.sin_cos();
-            *self = TrigMemo {
-                angle: a,
-                cs: (c, s),
-            };
+    fn update(&mut self, a: f64) -> bool {
+        if a.to_bits() == self.angle.to_bits() {
+            return false;
         }
+        let (s, c) = a.sin_cos();
+        *self = TrigMemo {
+            angle: a,
+            cs: (c, s),
+        };
+        true
     }
 }
 
@@ -488,7 +527,7 @@ impl Controller {
             transfer_pending: false,
             offset: [0.0; 3],
             offset_decay: (-1.0 / (rate_hz * BUMPLESS_TAU_S)).exp(),
-            trig: [TrigMemo::NEW; 6],
+            fk: FkMemo::NEW,
         }
     }
 
@@ -604,15 +643,7 @@ impl Controller {
     /// state. `None` without the sensors it needs. Does not allocate.
     pub fn feedback(&mut self, s: &SensorFrame) -> Option<[f64; 3]> {
         match &self.kin {
-            Kinematics::Mapaman(geo) => {
-                let (rocker, strut) = (s.rocker?, s.strut?);
-                for k in 0..3 {
-                    self.trig[k].update(rocker[k]);
-                    self.trig[3 + k].update(strut[k]);
-                }
-                let t = &self.trig;
-                Some(geo.fk_links_cs([t[0].cs, t[1].cs, t[2].cs], [t[3].cs, t[4].cs, t[5].cs]))
-            }
+            Kinematics::Mapaman(geo) => Some(self.fk.pose(geo, s.rocker?, s.strut?)),
             Kinematics::Rrr3(_) => s.tablet.map(|tab| [tab.value[0], tab.value[1], 0.0]),
         }
     }
@@ -642,14 +673,7 @@ impl Controller {
                     (Some(r), Some(st)) => (r, st),
                     _ => return Err(KinError::NonFinite),
                 };
-                // Encoder readings move by whole counts: reuse their sin/cos until they change.
-                for k in 0..3 {
-                    self.trig[k].update(rocker[k]);
-                    self.trig[3 + k].update(strut[k]);
-                }
-                let t = &self.trig;
-                let x_fb =
-                    geo.fk_links_cs([t[0].cs, t[1].cs, t[2].cs], [t[3].cs, t[4].cs, t[5].cs]);
+                let x_fb = self.fk.pose(geo, rocker, strut);
                 out.x_fb = Some(x_fb);
                 out.theta_cmd = match self.strategy {
                     Strategy::Single => theta_d,
@@ -725,6 +749,56 @@ mod tests {
         let r = |v: [f64; 3]| [v[0] / v[2], v[1] / v[2]];
         assert_eq!(r(g.kp_task), [10.0, 10.0]);
         assert_eq!(r(g.ki), [5.0, 1.0]);
+    }
+
+    /// The pose fed back is the forward kinematics of this tick's readings, whether one
+    /// reading changed, none did, or one went back to an earlier value.
+    #[test]
+    fn the_fed_back_pose_follows_every_reading_change() {
+        let k = RigKind::Mapaman;
+        let mut c = Controller::new(
+            k,
+            Strategy::DoubleDual,
+            Gains::default_for(k, Strategy::DoubleDual),
+            1000.0,
+            24.0,
+        );
+        let geo = match Kinematics::nominal(k) {
+            Kinematics::Mapaman(g) => g,
+            Kinematics::Rrr3(_) => unreachable!(),
+        };
+        let home = geo.ik(geo.home()).unwrap();
+        let count = 0.25f64.to_radians();
+        let mut seen = 0;
+        for step in 0..40u32 {
+            let (mut rocker, mut strut) = (home.crank, home.strut);
+            // Readings that hold for a few ticks, then move one count on one encoder, and back.
+            let j = (step / 3) as usize % 6;
+            let delta = if step % 6 < 3 { count } else { 0.0 };
+            if j < 3 {
+                rocker[j] += delta
+            } else {
+                strut[j - 3] += delta
+            }
+            let s = SensorFrame {
+                seq: step as u64,
+                t: step as f64 * 1e-3,
+                motor: home.crank,
+                rocker: Some(rocker),
+                strut: Some(strut),
+                ..SensorFrame::default()
+            };
+            let x_d = geo.home();
+            let out = c.tick(x_d, home.crank, &s).unwrap();
+            assert_eq!(out.x_fb, Some(geo.fk_links(rocker, strut)), "tick {step}");
+            assert_eq!(
+                c.feedback(&s),
+                Some(geo.fk_links(rocker, strut)),
+                "tick {step}"
+            );
+            seen += usize::from(delta != 0.0);
+        }
+        assert!(seen > 10);
     }
 
     #[test]

@@ -167,13 +167,13 @@ pub fn grid_position(n: usize, dt: f64, t: f64) -> (usize, f64) {
     if x >= last as f64 {
         return (last, 0.0);
     }
-    let k = x.floor();
-    // 0 <= k < last, so the cast is exact and in range.
-    let i = (k as usize).min(last);
+    // 0 < x < last: truncation is the floor (the cast is exact and in range), without the
+    // libm call that `f64::floor` is on baseline x86-64 (two per control tick).
+    let i = (x as usize).min(last);
     if i >= last {
         return (last, 0.0);
     }
-    (i, x - k)
+    (i, x - i as f64)
 }
 
 /// Why a trajectory could not be made. Every message is a sentence for a user.
