@@ -11,7 +11,7 @@
 //! No public source gives MaPaMan-I's real dimensions: the defaults are MODELS.md's plausible
 //! proposal (r_b 0.27, L₁ 0.12, L₂ 0.20, r_p 0.15 m, strut pivot 20 mm above the crank pin).
 
-use crate::math::{arr, v3, Mat3, Vec3};
+use crate::math::{arr, v3, AngleNear, Mat3, SinCosNear, Vec3};
 use crate::KinError;
 
 /// Dimensions of one leg, m. The plant perturbs these per leg; the controller uses nominal ones.
@@ -83,10 +83,38 @@ impl FullPose {
 /// One leg's inverse-kinematics solution.
 #[derive(Debug, Clone, Copy)]
 struct LegSolution {
-    theta: f64,
+    /// (cos θ, sin θ) of the crank.
     crank_cs: (f64, f64),
     /// Strut vector in the leg plane (inward, up), length L₂.
     strut_xz: (f64, f64),
+}
+
+impl LegSolution {
+    /// The crank angle θ, rad.
+    #[inline]
+    fn theta(&self) -> f64 {
+        self.crank_cs.1.atan2(self.crank_cs.0)
+    }
+}
+
+/// What [`Geometry::ik_crank_near`] and [`Geometry::solve_both_near`] keep from one call to the
+/// next: the anchors of the roll and pitch sines and of the crank and strut angles. Fixed size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkMemo {
+    roll: SinCosNear,
+    pitch: SinCosNear,
+    crank: [AngleNear; 3],
+    strut: [AngleNear; 3],
+}
+
+impl IkMemo {
+    /// No anchors yet.
+    pub const NEW: IkMemo = IkMemo {
+        roll: SinCosNear::NEW,
+        pitch: SinCosNear::NEW,
+        crank: [AngleNear::NEW; 3],
+        strut: [AngleNear::NEW; 3],
+    };
 }
 
 /// Joint angles of the whole mechanism for one pose.
@@ -137,9 +165,12 @@ impl Geometry {
 
     /// Parasitic yaw, x and y of a (roll, pitch) pair, and the resulting full pose (§2.2).
     pub fn full_pose(&self, x: [f64; 3]) -> FullPose {
+        self.full_pose_sc(x, x[0].sin_cos(), x[1].sin_cos())
+    }
+
+    /// [`Self::full_pose`] with the (sin, cos) of roll and pitch given.
+    fn full_pose_sc(&self, x: [f64; 3], (sr, cr): (f64, f64), (sp, cp): (f64, f64)) -> FullPose {
         let (roll, pitch, heave) = (x[0], x[1], x[2]);
-        let (sr, cr) = roll.sin_cos();
-        let (sp, cp) = pitch.sin_cos();
         // tan(yaw) = sin θ sin φ / (cos φ + cos θ); the denominator is positive in the workspace,
         // so sin and cos of the yaw follow without trigonometry.
         let (num, den) = (sp * sr, cr + cp);
@@ -172,8 +203,8 @@ impl Geometry {
         [0, 1, 2].map(|i| pose.centre + pose.rot * self.p_in_platform(i))
     }
 
-    /// Inverse kinematics of one leg: the crank angle that puts its ball at `s` (world), with
-    /// the sines and cosines of crank and strut (no trigonometric calls but one atan2).
+    /// Inverse kinematics of one leg: the sine and cosine of the crank angle that puts its ball
+    /// at `s` (world), and the strut vector (no trigonometric calls).
     #[inline]
     fn ik_leg(&self, i: usize, s: &Vec3) -> Result<LegSolution, KinError> {
         let leg = &self.legs[i];
@@ -194,7 +225,6 @@ impl Geometry {
         let (ct, st) = (c0 * k - s0 * sk, s0 * k + c0 * sk);
         let (dx, dz) = (x - leg.l1 * ct, z - leg.l1 * st);
         Ok(LegSolution {
-            theta: st.atan2(ct),
             crank_cs: (ct, st),
             strut_xz: (dx, dz),
         })
@@ -204,7 +234,7 @@ impl Geometry {
     pub fn ik(&self, x: [f64; 3]) -> Result<Joints, KinError> {
         let legs = self.ik_legs(x)?;
         Ok(Joints {
-            crank: legs.map(|l| l.theta),
+            crank: legs.map(|l| l.theta()),
             strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
         })
     }
@@ -213,8 +243,11 @@ impl Geometry {
         if !x.iter().all(|v| v.is_finite()) {
             return Err(KinError::NonFinite);
         }
-        let pose = self.full_pose(x);
-        let s = self.ball_centres(&pose);
+        self.ik_legs_of(&self.full_pose(x))
+    }
+
+    fn ik_legs_of(&self, pose: &FullPose) -> Result<[LegSolution; 3], KinError> {
+        let s = self.ball_centres(pose);
         Ok([
             self.ik_leg(0, &s[0])?,
             self.ik_leg(1, &s[1])?,
@@ -224,7 +257,25 @@ impl Geometry {
 
     /// Crank angles only (the motor targets).
     pub fn ik_crank(&self, x: [f64; 3]) -> Result<[f64; 3], KinError> {
-        self.ik_legs(x).map(|l| l.map(|l| l.theta))
+        self.ik_legs(x).map(|l| l.map(|l| l.theta()))
+    }
+
+    /// [`Self::ik_crank`] for a pose near the one of the last call with the same `memo`, as a
+    /// control loop asks it every tick: the sines and cosines of roll and pitch and the crank
+    /// angles are taken from the last libm evaluation and a short series ([`SinCosNear`],
+    /// [`AngleNear`], each within 2 ulp of libm), so the angles agree with [`Self::ik_crank`]
+    /// to about 1e-15 rad; the same errors. Does not allocate.
+    pub fn ik_crank_near(&self, x: [f64; 3], memo: &mut IkMemo) -> Result<[f64; 3], KinError> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KinError::NonFinite);
+        }
+        let pose = self.full_pose_sc(x, memo.roll.sin_cos(x[0]), memo.pitch.sin_cos(x[1]));
+        let legs = self.ik_legs_of(&pose)?;
+        let mut theta = [0.0; 3];
+        for (k, l) in legs.iter().enumerate() {
+            theta[k] = memo.crank[k].angle(l.crank_cs.0, l.crank_cs.1);
+        }
+        Ok(theta)
     }
 
     /// Inverse kinematics with the workspace checks: leg singularity margin, crank range,
@@ -349,7 +400,7 @@ impl Geometry {
     pub fn solve(&self, x: [f64; 3]) -> Result<(Joints, Mat3), KinError> {
         let legs = self.ik_legs(x)?;
         let joints = Joints {
-            crank: legs.map(|l| l.theta),
+            crank: legs.map(|l| l.theta()),
             strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
         };
         Ok((joints, self.jacobian_at(x, &legs)))
@@ -368,9 +419,16 @@ impl Geometry {
     /// ∂θ/∂X and ∂γ/∂X (strut angles) at pose `x` whose legs are solved: the strut turns at
     /// γ̇_i = n̂_i·(Ṡ_i − Ċ_i)/L₂, with n̂ = ∂ŝ/∂γ and Ċ_i the crank pin's velocity.
     fn jacobians_at(&self, x: [f64; 3], legs: &[LegSolution; 3]) -> (Mat3, Mat3) {
-        let (roll, pitch) = (x[0], x[1]);
-        let (sr, cr) = roll.sin_cos();
-        let (sp, cp) = pitch.sin_cos();
+        self.jacobians_at_sc(x[0].sin_cos(), x[1].sin_cos(), legs)
+    }
+
+    /// [`Self::jacobians_at`] with the (sin, cos) of roll and pitch given.
+    fn jacobians_at_sc(
+        &self,
+        (sr, cr): (f64, f64),
+        (sp, cp): (f64, f64),
+        legs: &[LegSolution; 3],
+    ) -> (Mat3, Mat3) {
         let (num, den) = (sp * sr, cr + cp);
         let q = num * num + den * den;
         let (sy, cy) = (num / q.sqrt(), den / q.sqrt());
@@ -421,10 +479,37 @@ impl Geometry {
     pub fn solve_both(&self, x: [f64; 3]) -> Result<(Joints, Mat3, Mat3), KinError> {
         let legs = self.ik_legs(x)?;
         let joints = Joints {
-            crank: legs.map(|l| l.theta),
+            crank: legs.map(|l| l.theta()),
             strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
         };
         let (j, g) = self.jacobians_at(x, &legs);
+        Ok((joints, j, g))
+    }
+
+    /// [`Self::solve_both`] for a pose near the one of the last call with the same `memo`, with
+    /// its trigonometry as in [`Self::ik_crank_near`] (roll and pitch sines computed once for
+    /// the IK and the Jacobians). Does not allocate.
+    pub fn solve_both_near(
+        &self,
+        x: [f64; 3],
+        memo: &mut IkMemo,
+    ) -> Result<(Joints, Mat3, Mat3), KinError> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KinError::NonFinite);
+        }
+        let (sc_r, sc_p) = (memo.roll.sin_cos(x[0]), memo.pitch.sin_cos(x[1]));
+        let legs = self.ik_legs_of(&self.full_pose_sc(x, sc_r, sc_p))?;
+        let mut joints = Joints {
+            crank: [0.0; 3],
+            strut: [0.0; 3],
+        };
+        for (k, l) in legs.iter().enumerate() {
+            joints.crank[k] = memo.crank[k].angle(l.crank_cs.0, l.crank_cs.1);
+            // The strut vector has length L₂: its direction is a unit vector.
+            let l2 = self.legs[k].l2;
+            joints.strut[k] = memo.strut[k].angle(l.strut_xz.0 / l2, l.strut_xz.1 / l2);
+        }
+        let (j, g) = self.jacobians_at_sc(sc_r, sc_p, &legs);
         Ok((joints, j, g))
     }
 }
@@ -448,6 +533,57 @@ mod tests {
     use super::*;
     use crate::math::zyx_of;
     use proptest::prelude::*;
+
+    /// IK (and the plant's IK with both Jacobians) near the last pose, as a control loop asks
+    /// it, agrees with the exact IK along a slow random path with jumps, and fails alike. The bound is 1e-14 rad (a 1e-12 part of an
+    /// encoder count); measured 1.7e-15 rad: the roll and pitch sines differ by up to 1.25
+    /// ulp, which the IK amplifies by r_p / (L₁ sin(γ − θ)), as it does libm's own rounding.
+    #[test]
+    fn ik_near_the_last_pose_is_the_exact_ik() {
+        use rand::{Rng, SeedableRng};
+        let g = Geometry::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut memo, mut memo2) = (IkMemo::NEW, IkMemo::NEW);
+        let mut worst_jac = 0.0f64;
+        let mut x = g.home();
+        let (lo, hi) = ([-0.2, -0.2, g.z0 - 0.02], [0.2, 0.2, g.z0 + 0.02]);
+        let (mut worst, mut failed) = (0.0f64, 0);
+        for k in 0..100_000 {
+            for i in 0..3 {
+                let w = hi[i] - lo[i];
+                let step = if k % 1000 == 0 { 0.3 * w } else { 1e-4 * w };
+                x[i] = (x[i] + rng.random_range(-step..step)).clamp(lo[i], hi[i]);
+            }
+            match (g.ik_crank(x), g.ik_crank_near(x, &mut memo)) {
+                (Ok(a), Ok(b)) => {
+                    for i in 0..3 {
+                        worst = worst.max((a[i] - b[i]).abs());
+                    }
+                    let (ja, ma, ga) = g.solve_both(x).unwrap();
+                    let (jb, mb, gb) = g.solve_both_near(x, &mut memo2).unwrap();
+                    for i in 0..3 {
+                        worst = worst.max((ja.crank[i] - jb.crank[i]).abs());
+                        worst = worst.max((ja.strut[i] - jb.strut[i]).abs());
+                    }
+                    worst_jac = worst_jac.max((ma - mb).amax() / ma.amax());
+                    worst_jac = worst_jac.max((ga - gb).amax() / ga.amax());
+                }
+                (a, b) => {
+                    assert_eq!(a, b, "{x:?}");
+                    failed += 1;
+                }
+            }
+        }
+        assert!(failed < 50_000, "{failed} poses unreachable");
+        assert!(worst <= 1e-14, "{worst:e} rad");
+        assert!(worst_jac <= 1e-13, "Jacobians: {worst_jac:e} relative");
+        let far = [0.0, 0.0, 1.0];
+        assert_eq!(g.ik_crank_near(far, &mut memo), g.ik_crank(far));
+        assert_eq!(
+            g.ik_crank_near([f64::NAN, 0.0, 0.2], &mut memo),
+            Err(KinError::NonFinite)
+        );
+    }
 
     const DEG: f64 = std::f64::consts::PI / 180.0;
 

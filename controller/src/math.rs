@@ -49,6 +49,115 @@ pub fn arr(v: &Vec3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
+/// How far from its anchor [`SinCosNear`] and [`AngleNear`] evaluate by series, rad (as |Δ| or
+/// |sin Δ|). There the series below are exact to a few 1e-20 relative, far under an ulp;
+/// beyond it the libm function is called and its argument becomes the new anchor.
+pub const NEAR: f64 = 1.0 / 64.0;
+
+/// `sin_cos` of an angle near the last one that needed libm: sin(a₀ + d) from a₀'s sine and
+/// cosine and short Taylor series of d (|d| ≤ [`NEAR`]), within about an ulp of libm. For the
+/// angles a control loop feeds in, which move by microradians a tick. Fixed size, no state but
+/// the anchor: whatever the anchor, the value is the same to rounding.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SinCosNear {
+    angle: f64,
+    sin: f64,
+    cos: f64,
+}
+
+impl SinCosNear {
+    /// No anchor yet: the first call takes libm's value (NaN never compares near).
+    pub const NEW: SinCosNear = SinCosNear {
+        angle: f64::NAN,
+        sin: f64::NAN,
+        cos: f64::NAN,
+    };
+
+    /// (sin a, cos a), as `f64::sin_cos`.
+    #[inline]
+    pub fn sin_cos(&mut self, a: f64) -> (f64, f64) {
+        if a.abs() <= NEAR {
+            // Near zero, about zero: sin a keeps its full relative precision.
+            let (sa, cm1) = small_sin_cosm1(a);
+            return (sa, 1.0 + cm1);
+        }
+        let d = a - self.angle;
+        if d.abs() <= NEAR {
+            let (sd, cm1) = small_sin_cosm1(d);
+            // The small corrections first, so the result is rounded once, near a₀'s value.
+            return (
+                self.sin + (self.cos * sd + self.sin * cm1),
+                self.cos + (self.cos * cm1 - self.sin * sd),
+            );
+        }
+        let (s, c) = a.sin_cos();
+        *self = SinCosNear {
+            angle: a,
+            sin: s,
+            cos: c,
+        };
+        (s, c)
+    }
+}
+
+/// sin d and cos d − 1 for |d| ≤ [`NEAR`], each to its d⁸ term.
+#[inline]
+fn small_sin_cosm1(d: f64) -> (f64, f64) {
+    let d2 = d * d;
+    let sd = d - d * d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0)));
+    let cm1 = -d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))));
+    (sd, cm1)
+}
+
+/// asin y for |y| ≤ [`NEAR`], to its y⁹ term.
+#[inline]
+fn small_asin(y: f64) -> f64 {
+    let y2 = y * y;
+    y + y * y2 * (1.0 / 6.0 + y2 * (3.0 / 40.0 + y2 * (5.0 / 112.0 + y2 * (35.0 / 1152.0))))
+}
+
+/// `atan2(s, c)` of a unit vector (c, s) near the last one that needed libm: the anchor's angle
+/// plus the small angle between the two (|sin Δ| ≤ [`NEAR`], by the arcsine series), within
+/// about an ulp of libm's `atan2`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleNear {
+    angle: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl AngleNear {
+    /// No anchor yet: the first call takes libm's value (NaN never compares near).
+    pub const NEW: AngleNear = AngleNear {
+        angle: f64::NAN,
+        cos: f64::NAN,
+        sin: f64::NAN,
+    };
+
+    /// The angle of the unit vector (`c`, `s`), as `s.atan2(c)`. Its length must be 1 to a few
+    /// ulp (it scales the small angle Δ, not the anchor's).
+    #[inline]
+    pub fn angle(&mut self, c: f64, s: f64) -> f64 {
+        if c > 0.0 && s.abs() <= NEAR {
+            // Near zero, about zero: the angle keeps its full relative precision.
+            return small_asin(s);
+        }
+        // sin Δ and cos Δ of the angle from the anchor to (c, s).
+        let y = s * self.cos - c * self.sin;
+        let x = c * self.cos + s * self.sin;
+        if x > 0.0 && y.abs() <= NEAR {
+            return self.angle + small_asin(y);
+        }
+        let a = s.atan2(c);
+        *self = AngleNear {
+            angle: a,
+            cos: c,
+            sin: s,
+        };
+        a
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,5 +170,54 @@ mod tests {
             assert!((r - r2).abs() < 1e-14 && (p - p2).abs() < 1e-14 && (y - y2).abs() < 1e-14);
             assert!((m * m.transpose() - Mat3::identity()).norm() < 1e-14);
         }
+    }
+
+    /// Within 2 ulp of libm (of the value, or of [`NEAR`] for smaller values) over slow and
+    /// fast random walks, jumps, both signs, NaN and infinities.
+    #[test]
+    fn near_anchor_trigonometry_matches_libm() {
+        use rand::{Rng, SeedableRng};
+        let ulps = |a: f64, b: f64| {
+            if a == b {
+                0.0
+            } else {
+                (a - b).abs() / (f64::EPSILON * a.abs().max(b.abs()).max(NEAR))
+            }
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut sc, mut an) = (SinCosNear::NEW, AngleNear::NEW);
+        let (mut worst_sc, mut worst_an, mut series) = (0.0f64, 0.0f64, 0u32);
+        let mut a = 0.3f64;
+        for k in 0..400_000u32 {
+            let step = match k % 4000 {
+                0 => rng.random_range(-3.0..3.0),
+                0..=1999 => rng.random_range(-1e-5..1e-5),
+                _ => rng.random_range(-3e-3..3e-3),
+            };
+            a = (a + step).clamp(-3.0, 3.0);
+            let (s, c) = sc.sin_cos(a);
+            let (s0, c0) = a.sin_cos();
+            worst_sc = worst_sc.max(ulps(s, s0)).max(ulps(c, c0));
+            // Absolute error in units of the angle's size class (sin of a tiny angle is tiny).
+            let th = an.angle(c0, s0);
+            let th0 = s0.atan2(c0);
+            worst_an = worst_an.max(ulps(th, th0));
+            series += u32::from(sc.angle != a);
+        }
+        assert!(worst_sc <= 2.0, "sin_cos: {worst_sc} ulp");
+        assert!(worst_an <= 2.0, "atan2: {worst_an} ulp");
+        assert!(series > 300_000, "only {series} of 400000 by series");
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let (s, c) = sc.sin_cos(v);
+            assert!(s.is_nan() && c.is_nan());
+            for (c, s) in [(v, 0.5), (0.5, v), (v, v), (v, 0.0), (0.0, v)] {
+                assert!(same(an.angle(c, s), s.atan2(c)), "atan2({s}, {c})");
+            }
+        }
+        // And it recovers at once.
+        assert_eq!(sc.sin_cos(0.25), 0.25f64.sin_cos());
+        let (s, c) = 0.25f64.sin_cos();
+        assert_eq!(an.angle(c, s), s.atan2(c));
     }
 }

@@ -92,6 +92,8 @@ pub struct Plant {
     since_exact: u32,
     /// Exact pose solve every this many refreshes ([`EXACT_EVERY`]; 1 in a test).
     exact_every: u32,
+    /// The exact solves' trigonometry anchors ([`mapaman::Geometry::solve_both_near`]).
+    ik_memo: mapaman::IkMemo,
     imu_angles: [f64; 3],
     /// IMU lag filter coefficient per tick.
     imu_alpha: f64,
@@ -249,6 +251,7 @@ impl Plant {
             q_ref: v3(theta_home),
             since_exact: EXACT_EVERY,
             exact_every: EXACT_EVERY,
+            ik_memo: mapaman::IkMemo::NEW,
             imu_angles: [0.0; 3],
             imu_alpha: 1.0 - (-dt / s.imu_lag.max(1e-9)).exp(),
             jinv: Mat3::identity(),
@@ -352,7 +355,7 @@ impl Plant {
                     self.pose[1] + (self.jinv * dq).y,
                     self.pose[2] + (self.jinv * dq).z,
                 ];
-                let (mut joints, mut j, mut jg) = g.solve_both(x)?;
+                let (mut joints, mut j, mut jg) = g.solve_both_near(x, &mut self.ik_memo)?;
                 for _ in 0..8 {
                     let r = v3(joints.crank) - self.q;
                     if r.amax() < POSE_TOL {
@@ -360,7 +363,7 @@ impl Plant {
                     }
                     let dx = j.try_inverse().ok_or(PlantError::Diverged)? * r;
                     x = [x[0] - dx.x, x[1] - dx.y, x[2] - dx.z];
-                    (joints, j, jg) = g.solve_both(x)?;
+                    (joints, j, jg) = g.solve_both_near(x, &mut self.ik_memo)?;
                 }
                 self.pose = x;
                 self.strut = joints.strut;

@@ -56,7 +56,10 @@ fn floor(x: f64) -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Encoder {
     /// Resolution Δ, in the measured quantity's unit.
-    pub res: f64,
+    res: f64,
+    /// 1/Δ: a reading multiplies (nine readings a control tick; a division costs several
+    /// multiplications).
+    inv_res: f64,
     /// Phase ξ ∈ [0, 1): where the zero falls inside a count.
     pub phase: f64,
     /// Zero error added before quantising (e.g. a misaligned strut encoder), same unit.
@@ -68,6 +71,7 @@ impl Encoder {
     pub fn new(res: f64, rng: &mut ChaCha8Rng) -> Encoder {
         Encoder {
             res,
+            inv_res: 1.0 / res,
             phase: rng.random::<f64>(),
             zero: 0.0,
         }
@@ -75,7 +79,7 @@ impl Encoder {
 
     /// The reading for true value `q`.
     pub fn read(&self, q: f64) -> f64 {
-        self.res * floor((q + self.zero) / self.res + self.phase)
+        self.res * floor((q + self.zero) * self.inv_res + self.phase)
     }
 }
 

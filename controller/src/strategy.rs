@@ -9,7 +9,7 @@
 //! never the correction already applied, so changing K_i on a running rig causes no step.
 //! Derivatives are backward differences, low-passed (first order) at `deriv_cutoff_hz`.
 
-use crate::mapaman::Geometry;
+use crate::mapaman::{Geometry, IkMemo};
 use crate::rig::{Kinematics, RigKind, Strategy};
 use crate::sensors::SensorFrame;
 use crate::KinError;
@@ -437,6 +437,8 @@ pub struct Controller {
     offset_decay: f64,
     /// The forward kinematics of the last rocker and strut readings (MaPaMan).
     fk: FkMemo,
+    /// The inverse kinematics' anchors for the double-dual law's IK(x_d1) (MaPaMan).
+    ik: IkMemo,
 }
 
 /// The forward kinematics of rocker and strut readings (MaPaMan), computed again only when a
@@ -528,6 +530,7 @@ impl Controller {
             offset: [0.0; 3],
             offset_decay: (-1.0 / (rate_hz * BUMPLESS_TAU_S)).exp(),
             fk: FkMemo::NEW,
+            ik: IkMemo::NEW,
         }
     }
 
@@ -686,7 +689,7 @@ impl Controller {
                         let e_x = [0, 1, 2].map(|k| x_d[k] - x_fb[k]);
                         let i = self.task_i.update(e_x, g.ki, g.i_limit, dt);
                         x_d1 = [0, 1, 2].map(|k| x_d[k] + g.kp_task[k] * e_x[k] + i[k]);
-                        let theta_d1 = geo.ik_crank(x_d1)?;
+                        let theta_d1 = geo.ik_crank_near(x_d1, &mut self.ik)?;
                         let e_r = [0, 1, 2].map(|k| theta_d1[k] - rocker[k]);
                         let c = self.outer.update(e_r, g.kpo, g.kdo, dt, alpha);
                         [0, 1, 2].map(|k| theta_d1[k] + c[k])
