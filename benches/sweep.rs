@@ -1,5 +1,5 @@
 //! Benchmark: the sweep command's throughput, in points (rows) per second, on one core and on
-//! all cores: a 16-point seed sweep of double-dual on the full 126 s `bicycle8` on the
+//! all cores: a 32-point seed sweep of double-dual on the full 126 s `bicycle8` on the
 //! calibrated plant, run by the built binary with `--jobs 1` and `--jobs N` (N: this machine's
 //! cores) into fresh directories. Wall time includes planning and the Parquet writes.
 //!
@@ -15,7 +15,7 @@ fn main() {
     let points: u32 = std::env::var("LABCONSOLE_BENCH_POINTS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(16);
+        .unwrap_or(32);
     let tmp = std::env::temp_dir().join(format!("labconsole-sweep-bench-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).expect("a temporary directory");
     let spec_text = |set: &str| {

@@ -281,18 +281,33 @@ impl Geometry {
     /// Inverse kinematics with the workspace checks: leg singularity margin, crank range,
     /// spherical-joint cone.
     pub fn ik_checked(&self, x: [f64; 3]) -> Result<Joints, KinError> {
-        let j = self.ik(x)?;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KinError::NonFinite);
+        }
+        // One pose and one leg solution serve the joints and every check (a plan checks each
+        // of its samples): the angles' sines and cosines come from the solution, and the cone
+        // test compares cosines instead of taking an arccosine.
         let pose = self.full_pose(x);
+        let legs = self.ik_legs_of(&pose)?;
+        let j = Joints {
+            crank: legs.map(|l| l.theta()),
+            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
+        };
         let normal = pose.rot.column(2).into_owned();
-        for i in 0..3 {
-            let (t, g) = (j.crank[i], j.strut[i]);
+        let cos_max_tilt = MAX_BALL_TILT.cos();
+        for (i, l) in legs.iter().enumerate() {
             let leg = i + 1;
-            if (g - t).sin() < MIN_LEG_SIN {
+            let (ct, st) = l.crank_cs;
+            let l2 = self.legs[i].l2;
+            let (cg, sg) = (l.strut_xz.0 / l2, l.strut_xz.1 / l2);
+            // sin(γ − θ) = sin γ cos θ − cos γ sin θ.
+            if sg * ct - cg * st < MIN_LEG_SIN {
                 return Err(KinError::NearSingular {
                     leg,
                     what: "strut and crank are close to aligned (leg singularity)",
                 });
             }
+            let t = j.crank[i];
             if t.abs() > MAX_CRANK {
                 return Err(KinError::JointLimit {
                     leg,
@@ -300,10 +315,8 @@ impl Geometry {
                     limit_deg: MAX_CRANK.to_degrees(),
                 });
             }
-            let v = -self.u(i);
-            let strut_dir = v * g.cos() + Vec3::z() * g.sin();
-            let tilt = strut_dir.dot(&normal).clamp(-1.0, 1.0).acos();
-            if tilt > MAX_BALL_TILT {
+            let strut_dir = -self.u(i) * cg + Vec3::z() * sg;
+            if strut_dir.dot(&normal) < cos_max_tilt {
                 return Err(KinError::NearSingular {
                     leg,
                     what: "the spherical joint would leave its 30° cone",

@@ -289,12 +289,12 @@ fn check_motion(kind: RigKind, tr: &Trajectory, joints: &[[f64; 3]]) -> Result<(
             joints[(k + h).min(n - 1)],
         );
         for j in 0..3 {
-            let joint = format!("joint {}", j + 1);
+            let joint = || format!("joint {}", j + 1);
             let (lo, hi) = ranges[j];
             if now[j] < lo || now[j] > hi {
                 return Err(PathError {
                     t_s,
-                    axis: joint,
+                    axis: joint(),
                     reason: format!(
                         "the joint would reach {:.1}°, outside its range [{:.1}°, {:.1}°]",
                         deg(now[j]),
@@ -308,7 +308,7 @@ fn check_motion(kind: RigKind, tr: &Trajectory, joints: &[[f64; 3]]) -> Result<(
             if rate.abs() > limits::JOINT_RATE {
                 return Err(PathError {
                     t_s,
-                    axis: joint,
+                    axis: joint(),
                     reason: format!(
                         "the joint would move at {:.0}°/s, above the rate limit of {:.0}°/s; \
                          slow the motion down (for a step: a smaller amplitude or a longer \
@@ -322,7 +322,7 @@ fn check_motion(kind: RigKind, tr: &Trajectory, joints: &[[f64; 3]]) -> Result<(
             if error > limits::FOLLOWING_ERROR {
                 return Err(PathError {
                     t_s,
-                    axis: joint,
+                    axis: joint(),
                     reason: format!(
                         "moving at {:.0}°/s and accelerating at {:.0}°/s², the joint would lag \
                          its target by an estimated {:.1}°, above the following-error limit of \

@@ -98,6 +98,23 @@ pub struct SweepSpec {
     pub sampling: Sampling,
     /// A digest of all of the above: shards of one spec share it.
     pub hash: String,
+    /// The experiments planned while the spec was checked (not part of the digest).
+    planned: Planned,
+}
+
+/// Experiments planned while checking a spec, by trajectory, on the spec's seed: the run
+/// reuses them rather than plan each trajectory a second time (a 126 s `bicycle8` takes tens
+/// of milliseconds, a fixed cost of every sweep command). Its `Debug` names the trajectories
+/// only (a plan holds every sample).
+#[derive(Clone, Default)]
+struct Planned(Vec<(String, Experiment)>);
+
+impl std::fmt::Debug for Planned {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.0.iter().map(|(t, _)| t))
+            .finish()
+    }
 }
 
 /// One point: a value per axis, in axis order.
@@ -326,6 +343,7 @@ impl SweepSpec {
             axes,
             sampling,
             hash: String::new(),
+            planned: Planned::default(),
         };
         spec.check()?;
         spec.hash = spec.digest();
@@ -334,6 +352,11 @@ impl SweepSpec {
 
     /// The experiment of the spec's fixed part on a trajectory (all strategies, `[set]`).
     pub fn base(&self, trajectory: &str, seed: u64) -> Result<Experiment, String> {
+        if seed == self.seed {
+            if let Some((_, e)) = self.planned.0.iter().find(|(t, _)| t == trajectory) {
+                return Ok(e.clone());
+            }
+        }
         let (spec, traj) = build_spec(self.rig, trajectory)?;
         Experiment::new(ExperimentInput {
             kind: self.rig,
@@ -354,7 +377,8 @@ impl SweepSpec {
     /// Every value an axis can take is tried on the base experiment, alone: a gain out of
     /// range, a parameter of the other rig, a strategy not in the sweep, an unreachable
     /// trajectory are refused here, naming the key, before anything runs.
-    fn check(&self) -> Result<(), String> {
+    fn check(&mut self) -> Result<(), String> {
+        let mut planned = Vec::new();
         let base = self.base(&self.trajectory, self.seed).map_err(|e| {
             let key = if self.set.is_empty() {
                 "trajectory"
@@ -376,13 +400,18 @@ impl SweepSpec {
                             .map_err(|e| bad(&key, e))?;
                     }
                     (AxisKind::Trajectory, AxisValue::Text(t)) => {
-                        self.base(&t, self.seed).map_err(|e| bad(&key, e))?;
+                        if t != self.trajectory && planned.iter().all(|(p, _)| *p != t) {
+                            let e = self.base(&t, self.seed).map_err(|e| bad(&key, e))?;
+                            planned.push((t, e));
+                        }
                     }
                     (AxisKind::Seed, AxisValue::Num(_)) => {}
                     _ => return Err(bad(&key, "a value of the wrong type")),
                 }
             }
         }
+        planned.push((self.trajectory.clone(), base));
+        self.planned = Planned(planned);
         let n = self.points_total();
         if n > MAX_POINTS {
             return Err(bad(
