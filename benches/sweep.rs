@@ -1,7 +1,8 @@
 //! Benchmark: the sweep command's throughput, in points (rows) per second, on one core and on
 //! all cores: a 32-point seed sweep of double-dual on the full 126 s `bicycle8` on the
 //! calibrated plant, run by the built binary with `--jobs 1` and `--jobs N` (N: this machine's
-//! cores) into fresh directories. Wall time includes planning and the Parquet writes.
+//! cores) into fresh directories, three times each (the median is printed). Wall time includes
+//! start-up, planning and the Parquet writes.
 //!
 //! Then the same on one core with `[set] physics_hz = 3000`, the coarsest physics step whose
 //! RMS errors stay within 1 % of the 10 kHz reference (`controller/tests/physics_step.rs`).
@@ -31,7 +32,7 @@ fn main() {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
         "{:<8} {:<10} {:>8} {:>10} {:>10} {:>12}",
-        "jobs", "physics", "points", "wall s", "points/s", "x realtime"
+        "jobs", "physics", "points", "median s", "points/s", "x realtime"
     );
     let mut rates = Vec::new();
     let runs = [
@@ -39,21 +40,28 @@ fn main() {
         (cores, &spec, "10 kHz"),
         (1, &coarse, "3 kHz"),
     ];
+    // Each sweep three times into fresh directories: the median wall time (a noisy shared
+    // machine slows single runs by tens of percent).
     for (jobs, spec, physics) in runs {
-        let out = tmp.join(format!("out-{jobs}-{}", rates.len()));
-        let t0 = Instant::now();
-        let status = Command::new(env!("CARGO_BIN_EXE_labconsole"))
-            .arg("sweep")
-            .arg(spec)
-            .arg("--out")
-            .arg(&out)
-            .args(["--jobs", &jobs.to_string()])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .status()
-            .expect("the binary runs");
-        let wall = t0.elapsed().as_secs_f64();
-        assert!(status.success(), "the sweep failed");
+        let mut walls = Vec::new();
+        for k in 0..3 {
+            let out = tmp.join(format!("out-{jobs}-{}-{k}", rates.len()));
+            let t0 = Instant::now();
+            let status = Command::new(env!("CARGO_BIN_EXE_labconsole"))
+                .arg("sweep")
+                .arg(spec)
+                .arg("--out")
+                .arg(&out)
+                .args(["--jobs", &jobs.to_string()])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .status()
+                .expect("the binary runs");
+            walls.push(t0.elapsed().as_secs_f64());
+            assert!(status.success(), "the sweep failed");
+        }
+        walls.sort_by(f64::total_cmp);
+        let wall = walls[1];
         let rate = f64::from(points) / wall;
         // Simulated time per point: the 126 s trajectory (the 1 s settle not counted).
         println!(
