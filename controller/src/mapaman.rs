@@ -99,7 +99,7 @@ impl LegSolution {
 
 /// What [`Geometry::ik_crank_near`] and [`Geometry::solve_both_near`] keep from one call to the
 /// next: the anchors of the roll and pitch sines and of the crank and strut angles. Fixed size.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy)]
 pub struct IkMemo {
     roll: SinCosNear,
     pitch: SinCosNear,
@@ -263,7 +263,7 @@ impl Geometry {
     /// [`Self::ik_crank`] for a pose near the one of the last call with the same `memo`, as a
     /// control loop asks it every tick: the sines and cosines of roll and pitch and the crank
     /// angles are taken from the last libm evaluation and a short series ([`SinCosNear`],
-    /// [`AngleNear`], each within 2 ulp of libm), so the angles agree with [`Self::ik_crank`]
+    /// [`AngleNear`], each within about 2 ulp of libm), so the angles agree with [`Self::ik_crank`]
     /// to about 1e-15 rad; the same errors. Does not allocate.
     pub fn ik_crank_near(&self, x: [f64; 3], memo: &mut IkMemo) -> Result<[f64; 3], KinError> {
         if !x.iter().all(|v| v.is_finite()) {
@@ -518,9 +518,7 @@ impl Geometry {
         };
         for (k, l) in legs.iter().enumerate() {
             joints.crank[k] = memo.crank[k].angle(l.crank_cs.0, l.crank_cs.1);
-            // The strut vector has length L₂: its direction is a unit vector.
-            let l2 = self.legs[k].l2;
-            joints.strut[k] = memo.strut[k].angle(l.strut_xz.0 / l2, l.strut_xz.1 / l2);
+            joints.strut[k] = memo.strut[k].angle(l.strut_xz.0, l.strut_xz.1);
         }
         let (j, g) = self.jacobians_at_sc(sc_r, sc_p, &legs);
         Ok((joints, j, g))

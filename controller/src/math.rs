@@ -50,15 +50,18 @@ pub fn arr(v: &Vec3) -> [f64; 3] {
 }
 
 /// How far from its anchor [`SinCosNear`] and [`AngleNear`] evaluate by series, rad (as |Δ| or
-/// |sin Δ|). There the series below are exact to a few 1e-20 relative, far under an ulp;
+/// |tan Δ|). There the series below are exact to about 1e-19 relative, far under an ulp;
 /// beyond it the libm function is called and its argument becomes the new anchor.
 pub const NEAR: f64 = 1.0 / 64.0;
 
 /// `sin_cos` of an angle near the last one that needed libm: sin(a₀ + d) from a₀'s sine and
-/// cosine and short Taylor series of d (|d| ≤ [`NEAR`]), within about an ulp of libm. For the
-/// angles a control loop feeds in, which move by microradians a tick. Fixed size, no state but
-/// the anchor: whatever the anchor, the value is the same to rounding.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// cosine and short Taylor series of d (|d| ≤ [`NEAR`]); angles within [`NEAR`] of 0 by the
+/// series about 0. For the angles a control loop feeds in, which move by microradians a tick.
+/// The error is within 2 ε·max(|value|, [`NEAR`]) of libm's: relative for values above
+/// [`NEAR`] and for small angles, absolute (≈ 3e-18) near the other zeros of sin and cos.
+/// Fixed size; whatever the anchor, the value is the same to rounding. (No `PartialEq`: the
+/// empty anchor is NaN.)
+#[derive(Debug, Clone, Copy)]
 pub struct SinCosNear {
     angle: f64,
     sin: f64,
@@ -100,26 +103,29 @@ impl SinCosNear {
     }
 }
 
-/// sin d and cos d − 1 for |d| ≤ [`NEAR`], each to its d⁸ term.
+/// sin d and cos d − 1 for |d| ≤ [`NEAR`], each to its d⁸ term (sin keeps the sign of a zero).
 #[inline]
 fn small_sin_cosm1(d: f64) -> (f64, f64) {
     let d2 = d * d;
-    let sd = d - d * d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0)));
+    let sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))));
     let cm1 = -d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))));
     (sd, cm1)
 }
 
-/// asin y for |y| ≤ [`NEAR`], to its y⁹ term.
+/// atan t for |t| ≤ [`NEAR`], to its t⁹ term (keeps the sign of a zero).
 #[inline]
-fn small_asin(y: f64) -> f64 {
-    let y2 = y * y;
-    y + y * y2 * (1.0 / 6.0 + y2 * (3.0 / 40.0 + y2 * (5.0 / 112.0 + y2 * (35.0 / 1152.0))))
+fn small_atan(t: f64) -> f64 {
+    let t2 = t * t;
+    t * (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0 - t2 * (1.0 / 7.0 - t2 * (1.0 / 9.0)))))
 }
 
-/// `atan2(s, c)` of a unit vector (c, s) near the last one that needed libm: the anchor's angle
-/// plus the small angle between the two (|sin Δ| ≤ [`NEAR`], by the arcsine series), within
-/// about an ulp of libm's `atan2`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// `atan2(s, c)` near the last angle that needed libm: the anchor's angle plus the small angle
+/// Δ between the two vectors, tan Δ = (anchor × v)/(anchor · v) (|tan Δ| ≤ [`NEAR`], by the
+/// arctangent series; the vectors' lengths cancel); angles within [`NEAR`] of 0 by the series
+/// about 0. Near the ±π cut, off the series' range, and for NaN or infinities, libm's `atan2`.
+/// The error is within 2 ε·max(|angle|, [`NEAR`]) of libm's. (No `PartialEq`: the empty anchor
+/// is NaN.)
+#[derive(Debug, Clone, Copy)]
 pub struct AngleNear {
     angle: f64,
     cos: f64,
@@ -134,19 +140,25 @@ impl AngleNear {
         sin: f64::NAN,
     };
 
-    /// The angle of the unit vector (`c`, `s`), as `s.atan2(c)`. Its length must be 1 to a few
-    /// ulp (it scales the small angle Δ, not the anchor's).
+    /// The angle of the vector (`c`, `s`), as `s.atan2(c)`.
     #[inline]
     pub fn angle(&mut self, c: f64, s: f64) -> f64 {
-        if c > 0.0 && s.abs() <= NEAR {
+        // (A NaN quotient, from infinities, fails both range tests.)
+        let t = s / c;
+        if c > 0.0 && t.abs() <= NEAR {
             // Near zero, about zero: the angle keeps its full relative precision.
-            return small_asin(s);
+            return small_atan(t);
         }
-        // sin Δ and cos Δ of the angle from the anchor to (c, s).
+        // |v|·|anchor| times the sine and cosine of the angle from the anchor to (c, s).
         let y = s * self.cos - c * self.sin;
         let x = c * self.cos + s * self.sin;
-        if x > 0.0 && y.abs() <= NEAR {
-            return self.angle + small_asin(y);
+        let t = y / x;
+        if x > 0.0 && t.abs() <= NEAR {
+            let a = self.angle + small_atan(t);
+            // Off the cut at ±π, where the sum could leave atan2's range (−π, π].
+            if a.abs() < std::f64::consts::PI - NEAR {
+                return a;
+            }
         }
         let a = s.atan2(c);
         *self = AngleNear {
@@ -191,7 +203,7 @@ mod tests {
         for k in 0..400_000u32 {
             let step = match k % 4000 {
                 0 => rng.random_range(-3.0..3.0),
-                0..=1999 => rng.random_range(-1e-5..1e-5),
+                1..=1999 => rng.random_range(-1e-5..1e-5),
                 _ => rng.random_range(-3e-3..3e-3),
             };
             a = (a + step).clamp(-3.0, 3.0);
@@ -214,6 +226,40 @@ mod tests {
             for (c, s) in [(v, 0.5), (0.5, v), (v, v), (v, 0.0), (0.0, v)] {
                 assert!(same(an.angle(c, s), s.atan2(c)), "atan2({s}, {c})");
             }
+        }
+        // Vectors of any length, signed zeros, both sides of the ±π cut (an anchor at
+        // π − 0.01, then −π + 0.005), the angle's sign flipping between calls.
+        let pi = std::f64::consts::PI;
+        let cases = [
+            (1.0, -0.0),
+            (-1.0, -0.0),
+            (-1.0, 0.0),
+            (f64::INFINITY, 0.01),
+            (1e-3 * 0.8f64.cos(), 1e-3 * 0.8f64.sin()),
+            (1e3 * 0.8f64.cos(), 1e3 * 0.801f64.sin()),
+            ((pi - 0.01).cos(), (pi - 0.01).sin()),
+            ((-pi + 0.005).cos(), (-pi + 0.005).sin()),
+            ((pi - 0.001).cos(), -0.0),
+            (0.3f64.cos(), 0.3f64.sin()),
+            (0.3f64.cos(), -(0.3f64.sin())),
+            (2.0 * 0.305f64.cos(), 2.0 * 0.305f64.sin()),
+        ];
+        for (c, s) in cases {
+            let (a, b) = (an.angle(c, s), s.atan2(c));
+            assert!(
+                ulps(a, b) <= 2.0 && a.is_sign_negative() == b.is_sign_negative(),
+                "atan2({s:e}, {c:e}): {a} against {b}"
+            );
+        }
+        for a in [-0.0, 0.0, -1e-300, pi, -pi, pi / 2.0, 3.13, 1e6, -0.3, 0.3] {
+            let (s, c) = sc.sin_cos(a);
+            let (s0, c0) = a.sin_cos();
+            assert!(
+                ulps(s, s0) <= 2.0
+                    && ulps(c, c0) <= 2.0
+                    && s.is_sign_negative() == s0.is_sign_negative(),
+                "sin_cos({a})"
+            );
         }
         // And it recovers at once.
         assert_eq!(sc.sin_cos(0.25), 0.25f64.sin_cos());

@@ -102,17 +102,33 @@ pub struct SweepSpec {
     planned: Planned,
 }
 
-/// Experiments planned while checking a spec, by trajectory, on the spec's seed: the run
-/// reuses them rather than plan each trajectory a second time (a 126 s `bicycle8` takes tens
-/// of milliseconds, a fixed cost of every sweep command). Its `Debug` names the trajectories
-/// only (a plan holds every sample).
+/// Experiments planned while checking a spec, by trajectory, with the inputs they were built
+/// from: the run reuses them rather than plan each trajectory a second time (a 126 s
+/// `bicycle8` takes tens of milliseconds, a fixed cost of every sweep command), as long as the
+/// spec's fields still say the same. Its `Debug` names the trajectories only (a plan holds
+/// every sample).
 #[derive(Clone, Default)]
-struct Planned(Vec<(String, Experiment)>);
+struct Planned {
+    inputs: Option<BaseInputs>,
+    list: Vec<(String, Experiment)>,
+}
+
+/// What [`SweepSpec::base`] builds from, besides the trajectory.
+#[derive(Debug, Clone, PartialEq)]
+struct BaseInputs {
+    rig: RigKind,
+    strategies: Vec<String>,
+    repeats: u32,
+    seed: u64,
+    rate_hz: f64,
+    set: Vec<(String, f64)>,
+    preset: Option<String>,
+}
 
 impl std::fmt::Debug for Planned {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_list()
-            .entries(self.0.iter().map(|(t, _)| t))
+            .entries(self.list.iter().map(|(t, _)| t))
             .finish()
     }
 }
@@ -350,10 +366,22 @@ impl SweepSpec {
         Ok(spec)
     }
 
+    fn base_inputs(&self, seed: u64) -> BaseInputs {
+        BaseInputs {
+            rig: self.rig,
+            strategies: self.strategies.clone(),
+            repeats: self.repeats,
+            seed,
+            rate_hz: self.rate_hz,
+            set: self.set.clone(),
+            preset: self.preset.clone(),
+        }
+    }
+
     /// The experiment of the spec's fixed part on a trajectory (all strategies, `[set]`).
     pub fn base(&self, trajectory: &str, seed: u64) -> Result<Experiment, String> {
-        if seed == self.seed {
-            if let Some((_, e)) = self.planned.0.iter().find(|(t, _)| t == trajectory) {
+        if self.planned.inputs.as_ref() == Some(&self.base_inputs(seed)) {
+            if let Some((_, e)) = self.planned.list.iter().find(|(t, _)| t == trajectory) {
                 return Ok(e.clone());
             }
         }
@@ -411,7 +439,10 @@ impl SweepSpec {
             }
         }
         planned.push((self.trajectory.clone(), base));
-        self.planned = Planned(planned);
+        self.planned = Planned {
+            inputs: Some(self.base_inputs(self.seed)),
+            list: planned,
+        };
         let n = self.points_total();
         if n > MAX_POINTS {
             return Err(bad(

@@ -103,3 +103,22 @@ fn bad_specs_name_the_key() {
         assert!(e.contains(key), "{text}: {e}");
     }
 }
+
+/// The run reuses the experiments planned while the spec was checked (the same plan, not a
+/// second one), and only while the spec's fields still say what they were built from.
+#[test]
+fn the_checked_plans_serve_the_run_while_the_spec_is_unchanged() {
+    let mut s = SweepSpec::parse(SPEC).unwrap();
+    let a = s.base("step", s.seed).unwrap();
+    let b = s.base("step", s.seed).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&a.plan, &b.plan));
+    // Another seed, another field: built afresh, with it.
+    let c = s.base("step", s.seed + 1).unwrap();
+    assert!(!std::sync::Arc::ptr_eq(&a.plan, &c.plan));
+    assert_eq!(c.seed, s.seed + 1);
+    s.repeats += 2;
+    let d = s.base("step", s.seed).unwrap();
+    assert!(!std::sync::Arc::ptr_eq(&a.plan, &d.plan));
+    assert_eq!(d.repeats, a.repeats + 2);
+    assert_eq!(format!("{:?}", s.planned), "[\"step\"]");
+}
