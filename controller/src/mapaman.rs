@@ -273,7 +273,7 @@ impl Geometry {
         let legs = self.ik_legs_of(&pose)?;
         let mut theta = [0.0; 3];
         for (k, l) in legs.iter().enumerate() {
-            theta[k] = memo.crank[k].angle(l.crank_cs.0, l.crank_cs.1);
+            theta[k] = memo.crank[k].unit_angle(l.crank_cs.0, l.crank_cs.1);
         }
         Ok(theta)
     }
@@ -517,7 +517,7 @@ impl Geometry {
             strut: [0.0; 3],
         };
         for (k, l) in legs.iter().enumerate() {
-            joints.crank[k] = memo.crank[k].angle(l.crank_cs.0, l.crank_cs.1);
+            joints.crank[k] = memo.crank[k].unit_angle(l.crank_cs.0, l.crank_cs.1);
             joints.strut[k] = memo.strut[k].angle(l.strut_xz.0, l.strut_xz.1);
         }
         let (j, g) = self.jacobians_at_sc(sc_r, sc_p, &legs);

@@ -112,6 +112,13 @@ fn small_sin_cosm1(d: f64) -> (f64, f64) {
     (sd, cm1)
 }
 
+/// asin y for |y| ≤ [`NEAR`], to its y⁹ term (keeps the sign of a zero).
+#[inline]
+fn small_asin(y: f64) -> f64 {
+    let y2 = y * y;
+    y * (1.0 + y2 * (1.0 / 6.0 + y2 * (3.0 / 40.0 + y2 * (5.0 / 112.0 + y2 * (35.0 / 1152.0)))))
+}
+
 /// atan t for |t| ≤ [`NEAR`], to its t⁹ term (keeps the sign of a zero).
 #[inline]
 fn small_atan(t: f64) -> f64 {
@@ -140,21 +147,36 @@ impl AngleNear {
         sin: f64::NAN,
     };
 
+    /// [`Self::angle`] of a vector its caller knows to be of unit length (a rotation's cosine
+    /// and sine): the small angle by the arcsine of the cross product, without a division. A
+    /// vector whose squared length is off 1 by more than 1e-14 goes to [`Self::angle`].
+    #[inline]
+    pub fn unit_angle(&mut self, c: f64, s: f64) -> f64 {
+        let y = s * self.cos - c * self.sin;
+        let x = c * self.cos + s * self.sin;
+        if (c * c + s * s - 1.0).abs() <= 1e-14 && x > 0.0 && y.abs() <= NEAR {
+            let a = self.angle + small_asin(y);
+            if a.abs() < std::f64::consts::PI - NEAR {
+                return a;
+            }
+        }
+        self.angle(c, s)
+    }
+
     /// The angle of the vector (`c`, `s`), as `s.atan2(c)`.
     #[inline]
     pub fn angle(&mut self, c: f64, s: f64) -> f64 {
-        // (A NaN quotient, from infinities, fails both range tests.)
-        let t = s / c;
-        if c > 0.0 && t.abs() <= NEAR {
+        // The range tests multiply (a division only where a series is taken); an infinite or
+        // NaN cosine fails them, so infinities reach libm.
+        if c > 0.0 && c < f64::INFINITY && s.abs() <= NEAR * c {
             // Near zero, about zero: the angle keeps its full relative precision.
-            return small_atan(t);
+            return small_atan(s / c);
         }
         // |v|·|anchor| times the sine and cosine of the angle from the anchor to (c, s).
         let y = s * self.cos - c * self.sin;
         let x = c * self.cos + s * self.sin;
-        let t = y / x;
-        if x > 0.0 && t.abs() <= NEAR {
-            let a = self.angle + small_atan(t);
+        if x > 0.0 && x < f64::INFINITY && y.abs() <= NEAR * x {
+            let a = self.angle + small_atan(y / x);
             // Off the cut at ±π, where the sum could leave atan2's range (−π, π].
             if a.abs() < std::f64::consts::PI - NEAR {
                 return a;
@@ -197,7 +219,7 @@ mod tests {
             }
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let (mut sc, mut an) = (SinCosNear::NEW, AngleNear::NEW);
+        let (mut sc, mut an, mut unit) = (SinCosNear::NEW, AngleNear::NEW, AngleNear::NEW);
         let (mut worst_sc, mut worst_an, mut series) = (0.0f64, 0.0f64, 0u32);
         let mut a = 0.3f64;
         for k in 0..400_000u32 {
@@ -214,6 +236,7 @@ mod tests {
             let th = an.angle(c0, s0);
             let th0 = s0.atan2(c0);
             worst_an = worst_an.max(ulps(th, th0));
+            worst_an = worst_an.max(ulps(unit.unit_angle(c0, s0), th0));
             series += u32::from(sc.angle != a);
         }
         assert!(worst_sc <= 2.0, "sin_cos: {worst_sc} ulp");
@@ -245,7 +268,13 @@ mod tests {
             (2.0 * 0.305f64.cos(), 2.0 * 0.305f64.sin()),
         ];
         for (c, s) in cases {
-            let (a, b) = (an.angle(c, s), s.atan2(c));
+            let b = s.atan2(c);
+            let u = unit.unit_angle(c, s);
+            assert!(
+                ulps(u, b) <= 2.0 && u.is_sign_negative() == b.is_sign_negative(),
+                "unit_angle({s:e}, {c:e}): {u} against {b}"
+            );
+            let a = an.angle(c, s);
             assert!(
                 ulps(a, b) <= 2.0 && a.is_sign_negative() == b.is_sign_negative(),
                 "atan2({s:e}, {c:e}): {a} against {b}"
