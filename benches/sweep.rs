@@ -5,7 +5,8 @@
 //! start-up, planning and the Parquet writes.
 //!
 //! Then the same on one core with `[set] physics_hz = 3000`, the coarsest physics step whose
-//! RMS errors stay within 1 % of the 10 kHz reference (`controller/tests/physics_step.rs`).
+//! RMS errors stay within 1 % of the 10 kHz reference (`controller/tests/physics_step.rs`),
+//! and a one-point sweep of it: the command's fixed start-up (planning, the table).
 //!
 //! `cargo bench --bench sweep` (set `LABCONSOLE_BENCH_POINTS` to change the number of points).
 
@@ -42,10 +43,10 @@ fn main() {
     ];
     // Each sweep three times into fresh directories: the median wall time (a noisy shared
     // machine slows single runs by tens of percent).
-    for (jobs, spec, physics) in runs {
+    let median_wall = |jobs: usize, spec: &std::path::Path, tag: &str| {
         let mut walls = Vec::new();
         for k in 0..3 {
-            let out = tmp.join(format!("out-{jobs}-{}-{k}", rates.len()));
+            let out = tmp.join(format!("out-{tag}-{k}"));
             let t0 = Instant::now();
             let status = Command::new(env!("CARGO_BIN_EXE_labconsole"))
                 .arg("sweep")
@@ -61,7 +62,10 @@ fn main() {
             assert!(status.success(), "the sweep failed");
         }
         walls.sort_by(f64::total_cmp);
-        let wall = walls[1];
+        walls[1]
+    };
+    for (jobs, spec, physics) in runs {
+        let wall = median_wall(jobs, spec, &format!("{jobs}-{}", rates.len()));
         let rate = f64::from(points) / wall;
         // Simulated time per point: the 126 s trajectory (the 1 s settle not counted).
         println!(
@@ -74,6 +78,17 @@ fn main() {
         "all cores / one core: {:.2}x on {cores} cores; 3 kHz / 10 kHz on one core: {:.2}x",
         rates[1] / rates[0],
         rates[2] / rates[0]
+    );
+    // The command's fixed cost: a one-point sweep at 3 kHz on one core, less one point's share
+    // of the 3 kHz run above.
+    let one = tmp.join("spec-3khz-one.toml");
+    let one_text =
+        spec_text("[set]\nphysics_hz = 3000\n").replace(&format!("to = {points} }}"), "to = 1 }");
+    std::fs::write(&one, one_text).expect("the spec");
+    let wall_one = median_wall(1, &one, "one");
+    println!(
+        "one-point sweep (3 kHz, one core): {wall_one:.3} s; start-up ≈ {:.3} s",
+        wall_one - 1.0 / rates[2]
     );
     let _ = std::fs::remove_dir_all(&tmp);
 }

@@ -3,7 +3,9 @@
 //! by side; then double-dual on `paper` at the 3 kHz physics step a sweep may choose
 //! (`controller/tests/physics_step.rs`). Prints wall time per trial and the real-time factor.
 //!
-//! `cargo bench --bench trial` (set `LABCONSOLE_BENCH_RUNS` to change the number of runs).
+//! `cargo bench --bench trial` (set `LABCONSOLE_BENCH_RUNS` to change the number of runs, and
+//! `LABCONSOLE_BENCH_ONLY` to a preset column's value, e.g. `paper@3k`, to run only those rows:
+//! the profile in ARCHITECTURE.md, "Performance", is `perf record` of that).
 
 use controller::rig::{Kinematics, RigKind, Strategy};
 use controller::strategy::Gains;
@@ -15,6 +17,7 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(5);
+    let only = std::env::var("LABCONSOLE_BENCH_ONLY").ok();
     let cases = [
         (RigKind::Mapaman, Strategy::DoubleDual, "bicycle8"),
         (RigKind::Mapaman, Strategy::Single, "bicycle8"),
@@ -25,8 +28,8 @@ fn main() {
         ),
     ];
     println!(
-        "{:<10} {:<12} {:<36} {:<8} {:>10} {:>10} {:>10}",
-        "rig", "strategy", "trajectory", "preset", "best ms", "median ms", "x realtime"
+        "{:<10} {:<12} {:<36} {:<8} {:>10} {:>10} {:>10} {:>10}",
+        "rig", "strategy", "trajectory", "preset", "best ms", "median ms", "x median", "x best"
     );
     let presets = ["ideal", "paper"].map(|n| controller::presets::preset(n).expect("a preset"));
     let paper = presets[1];
@@ -35,6 +38,13 @@ fn main() {
         .flat_map(|c| presets.iter().map(move |p| (c, *p, None)))
         .chain([(cases[0], paper, Some(3000.0))]);
     for ((kind, strategy, traj), preset, physics_hz) in rows {
+        let label = match physics_hz {
+            Some(_) => "paper@3k",
+            None => preset.name,
+        };
+        if only.as_deref().is_some_and(|o| o != label) {
+            continue;
+        }
         let spec: trajectories::Spec = traj.parse().expect("built-in spec");
         let tr = spec.build(&kind.frame()).expect("built-in trajectory");
         let plan = Kinematics::nominal(kind).plan(&tr).expect("feasible");
@@ -62,17 +72,15 @@ fn main() {
         let best = times[0];
         let median = times[times.len() / 2];
         println!(
-            "{:<10} {:<12} {:<36} {:<8} {:>10.1} {:>10.1} {:>10.0}",
+            "{:<10} {:<12} {:<36} {:<8} {:>10.1} {:>10.1} {:>10.0} {:>10.0}",
             kind.name(),
             strategy.name(),
             traj,
-            match physics_hz {
-                Some(_) => "paper@3k",
-                None => preset.name,
-            },
+            label,
             best * 1e3,
             median * 1e3,
-            tr.duration() / median
+            tr.duration() / median,
+            tr.duration() / best
         );
     }
 }

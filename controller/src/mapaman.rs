@@ -95,6 +95,23 @@ impl LegSolution {
     fn theta(&self) -> f64 {
         self.crank_cs.1.atan2(self.crank_cs.0)
     }
+
+    /// The joint angles of three solved legs (libm's `atan2`).
+    fn joints(legs: &[LegSolution; 3]) -> Joints {
+        Joints {
+            crank: legs.map(|l| l.theta()),
+            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
+        }
+    }
+}
+
+/// A pose the kinematics can take: every coordinate finite.
+fn finite(x: [f64; 3]) -> Result<(), KinError> {
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(KinError::NonFinite)
+    }
 }
 
 /// What [`Geometry::ik_crank_near`] and [`Geometry::solve_both_near`] keep from one call to the
@@ -232,17 +249,11 @@ impl Geometry {
 
     /// Inverse kinematics (§2.3): task pose → crank and strut angles, with no range checks.
     pub fn ik(&self, x: [f64; 3]) -> Result<Joints, KinError> {
-        let legs = self.ik_legs(x)?;
-        Ok(Joints {
-            crank: legs.map(|l| l.theta()),
-            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
-        })
+        Ok(LegSolution::joints(&self.ik_legs(x)?))
     }
 
     fn ik_legs(&self, x: [f64; 3]) -> Result<[LegSolution; 3], KinError> {
-        if !x.iter().all(|v| v.is_finite()) {
-            return Err(KinError::NonFinite);
-        }
+        finite(x)?;
         self.ik_legs_of(&self.full_pose(x))
     }
 
@@ -266,9 +277,7 @@ impl Geometry {
     /// [`AngleNear`], each within about 2 ulp of libm), so the angles agree with [`Self::ik_crank`]
     /// to about 1e-15 rad; the same errors. Does not allocate.
     pub fn ik_crank_near(&self, x: [f64; 3], memo: &mut IkMemo) -> Result<[f64; 3], KinError> {
-        if !x.iter().all(|v| v.is_finite()) {
-            return Err(KinError::NonFinite);
-        }
+        finite(x)?;
         let pose = self.full_pose_sc(x, memo.roll.sin_cos(x[0]), memo.pitch.sin_cos(x[1]));
         let legs = self.ik_legs_of(&pose)?;
         let mut theta = [0.0; 3];
@@ -281,18 +290,13 @@ impl Geometry {
     /// Inverse kinematics with the workspace checks: leg singularity margin, crank range,
     /// spherical-joint cone.
     pub fn ik_checked(&self, x: [f64; 3]) -> Result<Joints, KinError> {
-        if !x.iter().all(|v| v.is_finite()) {
-            return Err(KinError::NonFinite);
-        }
+        finite(x)?;
         // One pose and one leg solution serve the joints and every check (a plan checks each
         // of its samples): the angles' sines and cosines come from the solution, and the cone
         // test compares cosines instead of taking an arccosine.
         let pose = self.full_pose(x);
         let legs = self.ik_legs_of(&pose)?;
-        let j = Joints {
-            crank: legs.map(|l| l.theta()),
-            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
-        };
+        let j = LegSolution::joints(&legs);
         let normal = pose.rot.column(2).into_owned();
         let cos_max_tilt = MAX_BALL_TILT.cos();
         for (i, l) in legs.iter().enumerate() {
@@ -412,10 +416,7 @@ impl Geometry {
     /// Inverse kinematics and the Jacobian at once (what the plant needs every tick).
     pub fn solve(&self, x: [f64; 3]) -> Result<(Joints, Mat3), KinError> {
         let legs = self.ik_legs(x)?;
-        let joints = Joints {
-            crank: legs.map(|l| l.theta()),
-            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
-        };
+        let joints = LegSolution::joints(&legs);
         Ok((joints, self.jacobian_at(x, &legs)))
     }
 
@@ -491,10 +492,7 @@ impl Geometry {
     /// Inverse kinematics with both Jacobians, ∂θ/∂X and ∂γ/∂X (what the plant needs).
     pub fn solve_both(&self, x: [f64; 3]) -> Result<(Joints, Mat3, Mat3), KinError> {
         let legs = self.ik_legs(x)?;
-        let joints = Joints {
-            crank: legs.map(|l| l.theta()),
-            strut: legs.map(|l| l.strut_xz.1.atan2(l.strut_xz.0)),
-        };
+        let joints = LegSolution::joints(&legs);
         let (j, g) = self.jacobians_at(x, &legs);
         Ok((joints, j, g))
     }
@@ -507,9 +505,7 @@ impl Geometry {
         x: [f64; 3],
         memo: &mut IkMemo,
     ) -> Result<(Joints, Mat3, Mat3), KinError> {
-        if !x.iter().all(|v| v.is_finite()) {
-            return Err(KinError::NonFinite);
-        }
+        finite(x)?;
         let (sc_r, sc_p) = (memo.roll.sin_cos(x[0]), memo.pitch.sin_cos(x[1]));
         let legs = self.ik_legs_of(&self.full_pose_sc(x, sc_r, sc_p))?;
         let mut joints = Joints {
@@ -546,9 +542,10 @@ mod tests {
     use proptest::prelude::*;
 
     /// IK (and the plant's IK with both Jacobians) near the last pose, as a control loop asks
-    /// it, agrees with the exact IK along a slow random path with jumps, and fails alike. The bound is 1e-14 rad (a 1e-12 part of an
-    /// encoder count); measured 1.7e-15 rad: the roll and pitch sines differ by up to 1.25
-    /// ulp, which the IK amplifies by r_p / (L₁ sin(γ − θ)), as it does libm's own rounding.
+    /// it, agrees with the exact IK along a slow random path with jumps, and fails alike. The
+    /// bound is 1e-14 rad (a 1e-12 part of an encoder count); the test prints what it measured
+    /// (`-- --nocapture`; 1.7e-15 rad): the roll and pitch sines differ by up to 1.31 ulp, which
+    /// the IK amplifies by r_p / (L₁ sin(γ − θ)), as it does libm's own rounding.
     #[test]
     fn ik_near_the_last_pose_is_the_exact_ik() {
         use rand::{Rng, SeedableRng};
@@ -585,6 +582,7 @@ mod tests {
                 }
             }
         }
+        eprintln!("IK near the last pose: {worst:e} rad, Jacobians {worst_jac:e} relative");
         assert!(failed < 50_000, "{failed} poses unreachable");
         assert!(worst <= 1e-14, "{worst:e} rad");
         assert!(worst_jac <= 1e-13, "Jacobians: {worst_jac:e} relative");

@@ -148,16 +148,20 @@ impl AngleNear {
     };
 
     /// [`Self::angle`] of a vector its caller knows to be of unit length (a rotation's cosine
-    /// and sine): the small angle by the arcsine of the cross product, without a division. A
-    /// vector whose squared length is off 1 by more than 1e-14 goes to [`Self::angle`].
+    /// and sine): the small angle by the arcsine of the sine (about zero) or of the cross
+    /// product (about the anchor), without a division. A vector whose squared length is off 1
+    /// by more than 1e-14 goes to [`Self::angle`].
     #[inline]
     pub fn unit_angle(&mut self, c: f64, s: f64) -> f64 {
-        let y = s * self.cos - c * self.sin;
-        let x = c * self.cos + s * self.sin;
-        if (c * c + s * s - 1.0).abs() <= 1e-14 && x > 0.0 && y.abs() <= NEAR {
-            let a = self.angle + small_asin(y);
-            if a.abs() < std::f64::consts::PI - NEAR {
-                return a;
+        if (c * c + s * s - 1.0).abs() <= 1e-14 {
+            if c > 0.0 && s.abs() <= NEAR {
+                return small_asin(s);
+            }
+            let (y, x) = self.turn_from_anchor(c, s);
+            if x > 0.0 && y.abs() <= NEAR {
+                if let Some(a) = self.plus(small_asin(y)) {
+                    return a;
+                }
             }
         }
         self.angle(c, s)
@@ -172,13 +176,9 @@ impl AngleNear {
             // Near zero, about zero: the angle keeps its full relative precision.
             return small_atan(s / c);
         }
-        // |v|·|anchor| times the sine and cosine of the angle from the anchor to (c, s).
-        let y = s * self.cos - c * self.sin;
-        let x = c * self.cos + s * self.sin;
+        let (y, x) = self.turn_from_anchor(c, s);
         if x > 0.0 && x < f64::INFINITY && y.abs() <= NEAR * x {
-            let a = self.angle + small_atan(y / x);
-            // Off the cut at ±π, where the sum could leave atan2's range (−π, π].
-            if a.abs() < std::f64::consts::PI - NEAR {
+            if let Some(a) = self.plus(small_atan(y / x)) {
                 return a;
             }
         }
@@ -189,6 +189,20 @@ impl AngleNear {
             sin: s,
         };
         a
+    }
+
+    /// |v|·|anchor| times the sine and cosine of the angle from the anchor to v = (`c`, `s`).
+    #[inline]
+    fn turn_from_anchor(&self, c: f64, s: f64) -> (f64, f64) {
+        (s * self.cos - c * self.sin, c * self.cos + s * self.sin)
+    }
+
+    /// The anchor's angle plus `delta`, unless that is near the cut at ±π, where the sum could
+    /// leave atan2's range (−π, π].
+    #[inline]
+    fn plus(&self, delta: f64) -> Option<f64> {
+        let a = self.angle + delta;
+        (a.abs() < std::f64::consts::PI - NEAR).then_some(a)
     }
 }
 
@@ -239,6 +253,7 @@ mod tests {
             worst_an = worst_an.max(ulps(unit.unit_angle(c0, s0), th0));
             series += u32::from(sc.angle != a);
         }
+        eprintln!("near-anchor trigonometry: sin_cos {worst_sc:.2}, atan2 {worst_an:.2} ulp");
         assert!(worst_sc <= 2.0, "sin_cos: {worst_sc} ulp");
         assert!(worst_an <= 2.0, "atan2: {worst_an} ulp");
         assert!(series > 300_000, "only {series} of 400000 by series");
