@@ -139,6 +139,7 @@ async fn main() {
         limits: server::limits::Limits::default(),
         foxglove: None,
         params: controller::params::PlantParams::for_rig(controller::rig::RigKind::Mapaman),
+        rig_key: None,
     };
     let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
     let addr = listener.local_addr().expect("addr").to_string();

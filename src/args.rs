@@ -207,6 +207,10 @@ pub struct ServeArgs {
     /// Control-loop rate, Hz [default: 1000].
     #[arg(long = "rate-hz")]
     pub rate_hz: Option<f64>,
+    /// The rig protocol's shared key (hexadecimal, a file readable by its owner only), for
+    /// `--plant udp://...`.
+    #[arg(long = "rig-key-file", value_name = "PATH")]
+    pub rig_key_file: Option<String>,
     /// Trial store (SQLite, created if missing) [default: labconsole.sqlite].
     #[arg(long)]
     pub db: Option<String>,
@@ -301,6 +305,14 @@ pub struct RunArgs {
     /// Inject a sensor fault (repeatable): `KIND:sensor=rocker,joint=1,at_s=2,duration_s=0.5`.
     #[arg(long = "inject", value_name = "SPEC")]
     pub inject: Vec<String>,
+    /// Allow `--inject` on a rig that is not the in-process plant (each injection is written
+    /// into the run's record).
+    #[arg(long = "allow-inject-on-rig")]
+    pub allow_inject_on_rig: bool,
+    /// The rig protocol's shared key (hexadecimal, a file readable by its owner only), for
+    /// `--plant udp://...`.
+    #[arg(long = "rig-key-file", value_name = "PATH")]
+    pub rig_key_file: Option<String>,
 }
 
 #[derive(Args, Debug)]
@@ -330,6 +342,13 @@ pub struct EmulateArgs {
     /// Inject a sensor or link fault (repeatable): `loss:p=0.2,at_s=1`, `restart:at_s=2`.
     #[arg(long = "inject", value_name = "SPEC")]
     pub inject: Vec<String>,
+    /// The rig protocol's shared key (hexadecimal, a file readable by its owner only).
+    #[arg(long = "rig-key-file", value_name = "PATH")]
+    pub rig_key_file: Option<String>,
+    /// Start the emulated rig with its joints at these angles, degrees (A,B,C), instead of
+    /// home: a rig left displaced.
+    #[arg(long = "initial-joints-deg", value_name = "A,B,C")]
+    pub initial_joints_deg: Option<String>,
 }
 
 #[derive(Args, Debug, Clone)]

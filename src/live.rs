@@ -5,9 +5,10 @@ use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig, UdpRig};
 use controller::live::plant::{PlantSpec, PlantSpecError};
-use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RunOutcome};
+use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RigKey, RunOutcome};
 use controller::params::PlantParams;
 use controller::rig::RigKind;
+use controller::strategy::Gains;
 use controller::trial::TrialResult;
 use serde_json::json;
 use server::report;
@@ -20,37 +21,89 @@ pub fn parse_plant(s: &str) -> Result<PlantSpec, CliError> {
     s.parse().map_err(|e: PlantSpecError| usage(e.to_string()))
 }
 
+/// The rig protocol's key for a plant: read from `--rig-key-file` for a `udp://` plant (which
+/// needs one), none for the in-process plant (which takes none).
+pub fn rig_key(spec: &PlantSpec, file: Option<&str>) -> Result<Option<RigKey>, CliError> {
+    match (spec, file) {
+        (PlantSpec::Sim, None) => Ok(None),
+        (PlantSpec::Sim, Some(_)) => Err(usage(
+            "--rig-key-file is for a rig over UDP (--plant udp://...), not the in-process plant",
+        )),
+        (PlantSpec::Udp(_), None) => Err(usage(
+            "--plant udp://... needs --rig-key-file PATH: the rig protocol's shared key (the \
+             same file as the rig's; e.g. `openssl rand -hex 32 > rig.key; chmod 600 rig.key`)",
+        )),
+        (PlantSpec::Udp(_), Some(path)) => key_file(path).map(Some),
+    }
+}
+
+/// Reads a key file, its refusal as a usage error.
+fn key_file(path: &str) -> Result<RigKey, CliError> {
+    RigKey::from_file(std::path::Path::new(path)).map_err(|e| usage(e.to_string()))
+}
+
 /// Opens the rig's I/O.
 pub fn open_rig(
     spec: &PlantSpec,
+    key: Option<&RigKey>,
     kind: RigKind,
     params: PlantParams,
     seed: u64,
     rate_hz: f64,
 ) -> Result<Box<dyn RigIo>, CliError> {
-    Ok(match spec {
-        PlantSpec::Sim => {
+    Ok(match (spec, key) {
+        (PlantSpec::Sim, _) => {
             Box::new(SimRig::new(kind, params, seed, rate_hz).map_err(|e| usage(e.to_string()))?)
         }
-        PlantSpec::Udp(addr) => Box::new(
-            UdpRig::connect(kind, *addr, Duration::from_secs(3)).map_err(CliError::Failed)?,
+        (PlantSpec::Udp(addr), Some(key)) => Box::new(
+            UdpRig::connect(kind, *addr, key, Duration::from_secs(3))
+                .map_err(|e| CliError::Failed(e.to_string()))?,
         ),
+        (PlantSpec::Udp(_), None) => {
+            return Err(usage("--plant udp://... needs --rig-key-file PATH"))
+        }
     })
 }
 
 /// `labconsole run`: one live run in real time, headless.
 pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     let plant = parse_plant(&a.plant)?;
+    let key = rig_key(&plant, a.rig_key_file.as_deref())?;
     let exp = run_experiment(a)?;
     let (strategy, gains) = exp.strategies[0];
-    let io = open_rig(&plant, exp.kind, exp.params, exp.seed, exp.rate_hz)?;
+    let injections = parse_injections(&a.inject, exp.kind, false)?;
+    let real = plant != PlantSpec::Sim;
+    if real && !injections.is_empty() && !a.allow_inject_on_rig {
+        return Err(usage(
+            "--inject on a rig that is not the in-process plant falsifies its readings for the \
+             whole run; add --allow-inject-on-rig to do it anyway (each injection is written \
+             into the run's record)",
+        ));
+    }
+    if real && gains.limp() {
+        return Err(usage(format!(
+            "{}.kp = {} leaves a real rig's joints limp (at least {} V/rad: {} % of the default \
+             inner K_p)",
+            strategy.name(),
+            gains.kp,
+            controller::strategy::LIMP_SHARE * Gains::default_for(exp.kind, strategy).kp,
+            controller::strategy::LIMP_SHARE * 100.0
+        )));
+    }
+    let io = open_rig(
+        &plant,
+        key.as_ref(),
+        exp.kind,
+        exp.params,
+        exp.seed,
+        exp.rate_hz,
+    )?;
     let mut cfg = LiveConfig::for_rig(exp.kind);
     cfg.rate_hz = exp.rate_hz;
     cfg.strategy = strategy;
     cfg.gains[strategy] = gains;
     cfg.v_max = exp.params.drive.v_max;
     cfg.limits.imu_lag_s = exp.params.sensors.imu_lag;
-    let injections = parse_injections(&a.inject, exp.kind, false)?;
     let handle = LiveHandle::spawn(cfg, io).map_err(CliError::Failed)?;
     for spec in injections {
         handle
@@ -76,6 +129,16 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
         handle.drain_events(&mut events);
         // Keeps the status ring drained, so the final status is current (the ring holds 5 s).
         let _ = handle.status();
+        if let Some(why) = events.iter().find_map(|e| match e {
+            Event::RunRefused { why, .. } => Some(*why),
+            _ => None,
+        }) {
+            let why = handle
+                .status()
+                .and_then(|s| s.fault)
+                .map_or_else(|| why.to_string(), |f| format!("{why}: {f}"));
+            return Err(CliError::Failed(format!("the run was refused: {why}")));
+        }
         if let Some(e) = events.iter().find_map(|e| match e {
             Event::RunEnded {
                 outcome,
@@ -123,10 +186,12 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
         doc["plant"] = json!(handle.plant());
         doc["outcome"] = json!(outcome_name);
         doc["fault"] = json!(fault.map(|f| f.to_string()));
+        doc["fault_code"] = json!(fault.map(|f| f.code()));
         if let Some(st) = &status {
             doc["loop"] = report::loop_json(st);
         }
         doc["wall_s"] = json!(wall_s);
+        doc["injected"] = json!(a.inject);
         println!("{}", report::pretty(&doc));
     } else {
         print!("{}", report::tables(&exp, &results, false));
@@ -134,6 +199,9 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
             "plant {} | outcome {outcome_name} at t = {t_s:.3} s",
             handle.plant()
         );
+        for spec in &a.inject {
+            println!("injected: {spec}");
+        }
         if let Some(st) = &status {
             print!("{}", report::loop_text(st, wall_s));
         }
@@ -203,6 +271,17 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
         }
     }
     let injections = parse_injections(&a.inject, kind, true)?;
+    let key = key_file(a.rig_key_file.as_deref().ok_or_else(|| {
+        usage(
+            "emulate needs --rig-key-file PATH: the rig protocol's shared key (the console's \
+             --rig-key-file names the same file)",
+        )
+    })?)?;
+    let start = a
+        .initial_joints_deg
+        .as_deref()
+        .map(|s| initial_joints(s, kind))
+        .transpose()?;
     let socket = UdpSocket::bind(&a.listen)
         .map_err(|e| usage(format!("cannot listen on {}: {e}", a.listen)))?;
     let local = socket
@@ -215,13 +294,50 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
     );
     let t0 = Instant::now();
     let until = a.duration_s.map(Duration::from_secs_f64);
-    let stats = emulator::serve(socket, kind, params, a.seed, a.rate_hz, &injections, || {
-        until.is_some_and(|u| t0.elapsed() >= u)
-    })
-    .map_err(CliError::Failed)?;
+    let cfg = emulator::EmulatorConfig {
+        kind,
+        params,
+        seed: a.seed,
+        rate_hz: a.rate_hz,
+        inject: injections,
+        key,
+        start,
+    };
+    let stats = emulator::serve(socket, &cfg, || until.is_some_and(|u| t0.elapsed() >= u))
+        .map_err(|e| CliError::Failed(e.to_string()))?;
     eprintln!(
         "labconsole: emulator stopped after {} ticks, {} commands, {} rejected datagrams, {} overruns",
         stats.ticks, stats.commands, stats.rejected, stats.overruns
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Parses `--initial-joints-deg A,B,C`: three joint angles in degrees, each inside the rig's
+/// joint range (the live loop's), in radians.
+fn initial_joints(s: &str, kind: RigKind) -> Result<[f64; 3], CliError> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let bad = || {
+        usage(format!(
+            "--initial-joints-deg takes three angles in degrees, A,B,C, not `{s}`"
+        ))
+    };
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let mut joints = [0.0; 3];
+    let ranges = controller::limits::joint_ranges(kind);
+    for k in 0..3 {
+        let v: f64 = parts[k].parse().map_err(|_| bad())?;
+        let (lo, hi) = ranges[k];
+        if !v.is_finite() || v.to_radians() < lo || v.to_radians() > hi {
+            return Err(usage(format!(
+                "--initial-joints-deg: joint {} at {v}° is outside its range [{:.1}°, {:.1}°]",
+                k + 1,
+                lo.to_degrees(),
+                hi.to_degrees()
+            )));
+        }
+        joints[k] = v.to_radians();
+    }
+    Ok(joints)
 }

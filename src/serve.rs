@@ -28,6 +28,7 @@ fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
             a.set.clone()
         },
         rate_hz: a.rate_hz.or(file.rate_hz),
+        rig_key_file: a.rig_key_file.clone().or(file.rig_key_file),
         db: a.db.clone().or(file.db),
         operator_token: a.operator_token.clone().or(file.operator_token),
         operator_token_file: a.operator_token_file.clone().or(file.operator_token_file),
@@ -68,7 +69,10 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
     let rig = RigKind::from_name(&rig_name)
         .ok_or_else(|| usage(format!("unknown rig `{rig_name}`; rigs: mapaman, rrr3")))?;
     let plant = m.plant.unwrap_or_else(|| "sim".into());
-    crate::live::parse_plant(&plant)?;
+    let rig_key = crate::live::rig_key(
+        &crate::live::parse_plant(&plant)?,
+        m.rig_key_file.as_deref(),
+    )?;
     let rate_hz = m.rate_hz.unwrap_or(1000.0);
     if !(rate_hz.is_finite() && (100.0..=10_000.0).contains(&rate_hz)) {
         return Err(usage("--rate-hz must be between 100 and 10000"));
@@ -150,6 +154,7 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             limits,
             foxglove,
             params,
+            rig_key,
         },
         generated,
     ))

@@ -1,6 +1,8 @@
 //! The live rig from the outside: `labconsole run` in real time on the in-process plant and over
 //! UDP against `labconsole emulate`, including the emulator dying mid-run.
 
+mod util;
+
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -20,10 +22,31 @@ impl Drop for Emulator {
     }
 }
 
+/// The test key's file, written once per test binary.
+fn key_path() -> std::path::PathBuf {
+    static KEY: std::sync::OnceLock<(tempfile::TempDir, std::path::PathBuf)> =
+        std::sync::OnceLock::new();
+    KEY.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = util::rig::key_file(dir.path());
+        (dir, path)
+    })
+    .1
+    .clone()
+}
+
 /// Starts an emulator on a free loopback port; returns it and its address.
 fn emulator(rig: &str) -> (Emulator, String) {
+    emulator_with(rig, &[])
+}
+
+/// Starts an emulator with extra options.
+fn emulator_with(rig: &str, extra: &[&str]) -> (Emulator, String) {
     let mut child = bin()
         .args(["emulate", "--listen", "127.0.0.1:0", "--rig", rig])
+        .arg("--rig-key-file")
+        .arg(key_path())
+        .args(extra)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -93,6 +116,8 @@ fn killing_the_emulator_faults_the_run_within_a_second() {
             "mapaman",
             "--plant",
             &plant,
+            "--rig-key-file",
+            key_path().to_str().unwrap(),
             "--strategy",
             "dual",
             "--trajectory",
@@ -135,6 +160,8 @@ fn a_live_run_over_udp_matches_the_rig_and_completes() {
     // The wrong rig is refused before anything moves.
     let out = bin()
         .args(["run", "--rig", "mapaman", "--plant", &plant])
+        .arg("--rig-key-file")
+        .arg(key_path())
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -146,6 +173,8 @@ fn a_live_run_over_udp_matches_the_rig_and_completes() {
             "rrr3",
             "--plant",
             &plant,
+            "--rig-key-file",
+            key_path().to_str().unwrap(),
             "--trajectory",
             "sine:axis=y_mm,amplitude=5,freq_hz=1,cycles=1",
             "--json",
@@ -179,6 +208,276 @@ fn bad_plant_specs_exit_2() {
         assert!(
             String::from_utf8_lossy(&out.stderr).contains("--plant"),
             "{plant}"
+        );
+    }
+}
+
+/// `labconsole run` over UDP with the test key and extra options; its output.
+fn run_udp(addr: &str, extra: &[&str]) -> std::process::Output {
+    run_udp_cmd(addr, extra).output().unwrap()
+}
+
+fn run_udp_cmd(addr: &str, extra: &[&str]) -> Command {
+    let mut c = bin();
+    c.args(["run", "--rig", "mapaman", "--plant"])
+        .arg(format!("udp://{addr}"))
+        .arg("--rig-key-file")
+        .arg(key_path())
+        .args(extra);
+    c
+}
+
+const SINE: &str = "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=3";
+
+/// Regression: a console that had just started drove a rig left displaced home within 50 ms,
+/// and faulted at t = 0 beyond 5°. Now nothing moves until a run is started, and the run
+/// enables where the rig is and approaches its start on a profile.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_displaced_rig_is_not_moved_until_a_run_and_then_approaches_without_a_fault() {
+    use futures_util::StreamExt;
+    let (_emu, addr) = emulator_with("mapaman", &["--initial-joints-deg", "13.5,-19,7"]);
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.sqlite");
+    let plant = format!("udp://{addr}");
+    let key = key_path();
+    let s = util::Server::start_with(
+        "mapaman",
+        &db,
+        &["--plant", &plant, "--rig-key-file", key.to_str().unwrap()],
+    );
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", s.addr))
+        .await
+        .unwrap();
+    let names = ["j1_rocker_deg", "j2_rocker_deg", "j3_rocker_deg"];
+    let (mut first, mut worst, mut samples) = (None::<[f64; 3]>, 0.0f64, 0usize);
+    let mut run_end = None;
+    let mut started = false;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(30) {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await else {
+            continue;
+        };
+        let Ok(f) = serde_json::from_str::<Value>(m.to_text().unwrap_or("")) else {
+            continue;
+        };
+        if f["type"] == "telemetry" && !started {
+            let cols: Vec<Vec<f64>> = names
+                .iter()
+                .map(|n| {
+                    f["channels"][n]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .filter_map(Value::as_f64)
+                        .collect()
+                })
+                .collect();
+            for i in 0..cols[0].len().min(cols[1].len()).min(cols[2].len()) {
+                let j = [cols[0][i], cols[1][i], cols[2][i]];
+                let f0 = *first.get_or_insert(j);
+                for k in 0..3 {
+                    worst = worst.max((j[k] - f0[k]).abs());
+                }
+                samples += 1;
+            }
+            if t0.elapsed() > Duration::from_millis(1500) {
+                let st = tokio::task::block_in_place(|| s.get("/api/status"));
+                assert_eq!(st["state"], "idle", "{st}");
+                assert_eq!(st["drive"], "switch_on_disabled", "{st}");
+                let (code, doc) = tokio::task::block_in_place(|| {
+                    s.call(
+                        "POST",
+                        "/api/run",
+                        Some(serde_json::json!({"trajectory": SINE})),
+                    )
+                });
+                assert_eq!(code, 202, "{doc}");
+                started = true;
+            }
+        }
+        if f["type"] == "run" && f["event"] != "started" {
+            run_end = Some(f);
+            break;
+        }
+    }
+    assert!(samples > 500, "{samples} samples before the run");
+    assert!(worst < 0.2, "a joint moved {worst}° before any run");
+    let first = first.unwrap();
+    assert!(first[1] < -15.0, "the rig starts displaced: {first:?}");
+    let end = run_end.expect("the run ended");
+    assert_eq!(end["event"], "completed", "{end}");
+}
+
+/// Regression: a 0.3 s SIGSTOP of `labconsole run` was ridden out and the run jumped ahead on
+/// stale frames while the rig silently took the voltages again. Now the drive faults on its own
+/// command timeout and stays stopped; the console faults as it wakes; another console finds the
+/// rig still stopped.
+#[test]
+fn a_stalled_console_is_communication_lost_and_the_rig_stays_stopped() {
+    let (_emu, addr) = emulator("mapaman");
+    let child = run_udp_cmd(&addr, &["--trajectory", SINE, "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    let pid = child.id().to_string();
+    let sig = |s: &str| {
+        let ok = Command::new("kill").args([s, &pid]).status().unwrap();
+        assert!(ok.success());
+    };
+    sig("-STOP");
+    std::thread::sleep(Duration::from_millis(240));
+    sig("-CONT");
+    let woke = Instant::now();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("Communication with the rig was lost"), "{err}");
+    assert!(woke.elapsed() < Duration::from_secs(2));
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["outcome"], "fault");
+    assert_eq!(doc["fault_code"], "communication_lost", "{doc}");
+    // The rig stays stopped: a second console gets no run out of it without a reset.
+    let out = run_udp(&addr, &["--trajectory", SINE]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("its drive had no command within its timeout"),
+        "{err}"
+    );
+}
+
+/// Regression: `single.kp=1000, kd=10, deriv_cutoff_hz=400` switched ±12 V at ~140 Hz over
+/// the emulator for a whole run, "completed". Now the output monitor ends it.
+#[test]
+fn a_chattering_gain_set_faults_over_the_emulator() {
+    let (_emu, addr) = emulator("mapaman");
+    let out = run_udp(
+        &addr,
+        &[
+            "--strategy",
+            "single",
+            "--set",
+            "single.kp=950",
+            "--set",
+            "single.kd=8",
+            "--set",
+            "single.deriv_cutoff_hz=380",
+            "--trajectory",
+            SINE,
+            "--json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let code = doc["fault_code"].as_str().unwrap_or_default();
+    assert!(code.starts_with("output_"), "{doc}");
+    // Limp gains are refused on a rig before anything runs.
+    let out = run_udp(&addr, &["--set", "dual.kp=0", "--set", "dual.kd=0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("limp"));
+}
+
+/// `run --inject` on a rig needs `--allow-inject-on-rig`, and the run's record lists every
+/// injection; a key file others may read, a wrong key and a rig of protocol v2 are refused with
+/// a sentence.
+#[test]
+fn injections_keys_and_versions_on_a_rig() {
+    let (_emu, addr) = emulator("mapaman");
+    let inject = "bias:sensor=motor,joint=1,offset_deg=0.5,at_s=0.5";
+    let out = run_udp(&addr, &["--inject", inject]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--allow-inject-on-rig"));
+    let out = run_udp(
+        &addr,
+        &[
+            "--inject",
+            inject,
+            "--allow-inject-on-rig",
+            "--trajectory",
+            "sine:axis=roll_deg,amplitude=2,freq_hz=1,cycles=1",
+            "--json",
+        ],
+    );
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["injected"], serde_json::json!([inject]), "{doc}");
+    // A key file others may read.
+    let dir = tempfile::tempdir().unwrap();
+    let open = dir.path().join("open.key");
+    std::fs::write(&open, util::rig::KEY_HEX).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let out = bin()
+        .args(["run", "--plant", &format!("udp://{addr}"), "--rig-key-file"])
+        .arg(&open)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("chmod 600"));
+    // No key at all.
+    let out = bin()
+        .args(["run", "--plant", &format!("udp://{addr}")])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rig-key-file"));
+    // Another key: the rig never answers.
+    let other = dir.path().join("other.key");
+    std::fs::write(&other, "ab".repeat(32)).unwrap();
+    std::fs::set_permissions(&other, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let out = bin()
+        .args(["run", "--plant", &format!("udp://{addr}"), "--rig-key-file"])
+        .arg(&other)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("same --rig-key-file"));
+    // A rig of protocol version 2 answers every datagram with a v2 header.
+    let v2 = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let v2_addr = v2.local_addr().unwrap();
+    std::thread::spawn(move || {
+        let mut b = [0u8; 512];
+        while let Ok((_, from)) = v2.recv_from(&mut b) {
+            let mut h = [0u8; 28];
+            h[..4].copy_from_slice(b"LCRG");
+            h[4] = 2;
+            h[5] = 3;
+            h[6] = 1;
+            let _ = v2.send_to(&h, from);
+        }
+    });
+    let out = run_udp(&v2_addr.to_string(), &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("speaks rig protocol version 2"), "{err}");
+}
+
+/// Regression: with no console talking, a script sending 12 V was served at once (the joints
+/// reached +65°); now a sender without the key is never heard, and even a keyed one cannot
+/// move a drive without the explicit enable.
+#[test]
+fn nobody_without_the_key_or_an_enable_moves_an_idle_rig() {
+    use controller::live::drive::{Controlword, DriveState};
+    let (_emu, addr) = emulator("mapaman");
+    let addr: std::net::SocketAddr = addr.parse().unwrap();
+    let intruder = controller::live::protocol::Auth::new(b"not the rig's key at all, sorry");
+    let volts = [12.0, -12.0, 12.0];
+    let every = Controlword(Controlword::ENABLE);
+    assert!(util::rig::session_frame(addr, &intruder, every, volts, 300).is_none());
+    // A keyed console that sends voltages without enabling: the brake holds.
+    let key = util::rig::key().auth();
+    let (before, d) = util::rig::session_frame(addr, &key, Controlword(0), volts, 100).unwrap();
+    assert_eq!(d.state, DriveState::SwitchOnDisabled);
+    let (after, d) = util::rig::session_frame(addr, &key, Controlword(0), volts, 300).unwrap();
+    assert_eq!(d.state, DriveState::SwitchOnDisabled);
+    for k in 0..3 {
+        assert!(
+            (after.motor[k] - before.motor[k]).abs() < 0.2f64.to_radians(),
+            "{:?} -> {:?}",
+            before.motor,
+            after.motor
         );
     }
 }

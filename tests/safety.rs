@@ -5,87 +5,27 @@
 
 mod util;
 
-use controller::live::protocol::{self, Header, Kind, Packet, FLAG_HOLD, MAX_LEN};
-use controller::params::PlantParams;
-use controller::plant::Plant;
+use controller::live::drive::Controlword;
 use controller::rig::RigKind;
-use controller::sensors::SensorFrame;
 use serde_json::{json, Value};
 use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
+use util::rig::{FakeRig, Script};
 use util::{assert_error, Server};
 
-/// What the fake rig does to frame `n` (header and frame), after building it honestly.
-type Script = Box<dyn FnMut(u64, &mut Header, &mut SensorFrame) + Send>;
-
-/// A fake 3-RRR rig over UDP: a real simulated plant (no gravity: at rest it stays put), whose
-/// frames a script tampers with. Stops when dropped.
-struct FakeRig {
-    addr: SocketAddr,
-    stop: Arc<AtomicBool>,
-}
-
-impl Drop for FakeRig {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-    }
-}
-
-fn fake_rig(mut script: Script) -> FakeRig {
-    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    socket.set_nonblocking(true).unwrap();
-    let addr = socket.local_addr().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let st = stop.clone();
-    std::thread::spawn(move || {
-        let kind = RigKind::Rrr3;
-        let mut plant = Plant::new(kind, PlantParams::for_rig(kind), 1, 1000.0).unwrap();
-        let mut console: Option<SocketAddr> = None;
-        let (mut rbuf, mut sbuf) = ([0u8; MAX_LEN + 1], [0u8; MAX_LEN]);
-        let (mut n, mut ack) = (0u64, 0u32);
-        let t0 = Instant::now();
-        while !st.load(Ordering::SeqCst) {
-            while let Ok((len, from)) = socket.recv_from(&mut rbuf) {
-                if let Ok(Packet::Command { header, .. }) = protocol::decode(&rbuf[..len]) {
-                    console = Some(from);
-                    ack = header.seq;
-                }
-            }
-            if let Some(to) = console {
-                n += 1;
-                let mut frame = plant.sense();
-                let mut h = Header {
-                    kind: Kind::Sensors,
-                    rig: kind,
-                    flags: 0,
-                    seq: n as u32,
-                    ack,
-                    t_us: (frame.t * 1e6) as u64,
-                    boot: 7,
-                };
-                script(n, &mut h, &mut frame);
-                let len = protocol::encode_sensors(&mut sbuf, &h, &frame);
-                let _ = socket.send_to(&sbuf[..len], to);
-                let _ = plant.step([0.0; 3]);
-            }
-            // About 1 kHz on absolute time.
-            let next = Duration::from_micros(1000 * (n + 1));
-            if let Some(d) = next.checked_sub(t0.elapsed()) {
-                std::thread::sleep(d.min(Duration::from_millis(2)));
-            }
-        }
-    });
-    FakeRig { addr, stop }
+fn fake_rig(script: Script) -> FakeRig {
+    util::rig::fake_rig(RigKind::Rrr3, script)
 }
 
 fn console_on(rig: &FakeRig) -> Server {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("t.sqlite");
     let plant = format!("udp://{}", rig.addr);
-    let mut s = Server::start_with("rrr3", &db, &["--plant", &plant]);
+    let key = util::rig::key_file(dir.path());
+    let key = key.to_str().unwrap();
+    let mut s = Server::start_with("rrr3", &db, &["--plant", &plant, "--rig-key-file", key]);
     s._dir = Some(dir);
     s
 }
@@ -147,17 +87,14 @@ fn a_frozen_rig_clock_trips_the_watchdog() {
     assert!(why.contains("No sensor data"), "{st}");
 }
 
-/// Regression: one wild sequence number, or a rig that reboots, blinded the console.
+/// Regression: one wild sequence number blinded the console; and a rig that rebooted mid-run
+/// was followed without a fault (a new boot id restarted sequence tracking), although a
+/// rebooted drive has lost its state and its incremental encoders their zero.
 #[test]
-fn a_sequence_jump_and_a_reboot_do_not_blind_the_console() {
+fn a_sequence_jump_is_dropped_and_a_reboot_is_a_fault() {
     let rig = fake_rig(Box::new(|n, h, _f| {
         if n == 300 {
             h.seq = h.seq.wrapping_add(1 << 30);
-        }
-        if n >= 600 {
-            // Rebooted: a new boot id, numbers from 1 again.
-            h.boot = 8;
-            h.seq = (n - 599) as u32;
         }
     }));
     let s = console_on(&rig);
@@ -165,6 +102,17 @@ fn a_sequence_jump_and_a_reboot_do_not_blind_the_console() {
     let st = s.get("/api/status");
     assert_eq!(st["state"], "idle", "{st}");
     assert!(st["loop"]["ticks"].as_u64().unwrap() > 1000, "{st}");
+    let rig = fake_rig(Box::new(|n, h, _f| {
+        if n >= 600 {
+            // Rebooted: a new boot id, numbers from 1 again.
+            h.boot = 8;
+            h.seq = (n - 599) as u32;
+        }
+    }));
+    let s = console_on(&rig);
+    let st = wait_status(&s, 5.0, faulted);
+    assert_eq!(st["fault_code"], "rig_restarted", "{st}");
+    assert!(st["fault"].as_str().unwrap().contains("restarted"), "{st}");
 }
 
 fn bin() -> Command {
@@ -179,9 +127,23 @@ impl Drop for Child {
     }
 }
 
+/// The test key's file, written once per test binary.
+fn key_path() -> PathBuf {
+    static KEY: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
+    KEY.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = util::rig::key_file(dir.path());
+        (dir, path)
+    })
+    .1
+    .clone()
+}
+
 fn emulator(args: &[&str]) -> (Child, SocketAddr) {
     let mut child = bin()
         .args(["emulate", "--listen", "127.0.0.1:0", "--rig", "mapaman"])
+        .arg("--rig-key-file")
+        .arg(key_path())
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -204,33 +166,11 @@ fn emulator(args: &[&str]) -> (Child, SocketAddr) {
     (Child(child), addr)
 }
 
-/// Sends hold commands from `socket` to `to` for `ms`; how many sensor frames came back.
+/// Opens a session with the rig at `to` from `socket` and sends it `DISABLE` for `ms`; how many
+/// sensor frames of the session came back.
 fn converse(socket: &UdpSocket, to: SocketAddr, ms: u64, seq: &mut u32) -> usize {
-    socket.set_nonblocking(true).unwrap();
-    let (mut b, mut rb) = ([0u8; MAX_LEN], [0u8; MAX_LEN + 1]);
-    let mut frames = 0;
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(ms) {
-        *seq += 1;
-        let h = Header {
-            kind: Kind::Command,
-            rig: RigKind::Mapaman,
-            flags: FLAG_HOLD,
-            seq: *seq,
-            ack: 0,
-            t_us: 0,
-            boot: 3,
-        };
-        let n = protocol::encode_command(&mut b, &h, [0.0; 3]);
-        let _ = socket.send_to(&b[..n], to);
-        while let Ok(n) = socket.recv(&mut rb) {
-            if matches!(protocol::decode(&rb[..n]), Ok(Packet::Sensors { .. })) {
-                frames += 1;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    frames
+    let word = (Controlword(Controlword::DISABLE), [0.0; 3]);
+    util::rig::converse(socket, to, &util::rig::key().auth(), word, ms, seq).0
 }
 
 /// Regression: `labconsole emulate` obeyed whoever sent the last datagram.
@@ -261,12 +201,13 @@ fn the_emulator_serves_one_client_until_it_is_silent() {
 #[test]
 fn link_faults_from_the_emulator() {
     let cases: &[(&str, bool, &str)] = &[
-        // Loss of a third of the frames, duplicates, reordering, a reboot, 20 ms of latency:
-        // the run completes.
+        // Loss of a third of the frames, duplicates, reordering, 20 ms of latency: the run
+        // completes.
         ("loss:p=0.3,at_s=0.5", true, ""),
         ("duplicate:p=0.5,at_s=0.5", true, ""),
         ("reorder:p=0.3,at_s=0.5", true, ""),
-        ("restart:at_s=1.5", true, ""),
+        // A reboot mid-run: the drive lost its state; a fault, named.
+        ("restart:at_s=1.5", false, "restarted"),
         ("delay:ms=20,at_s=0.5", true, ""),
         // A link that stops for longer than the watchdog: a fault, named.
         ("loss:p=1,at_s=1.5,duration_s=0.2", false, "No sensor data"),
@@ -279,6 +220,8 @@ fn link_faults_from_the_emulator() {
                 let out = bin()
                     .args(["run", "--rig", "mapaman", "--plant"])
                     .arg(format!("udp://{addr}"))
+                    .arg("--rig-key-file")
+                    .arg(key_path())
                     .args([
                         "--trajectory",
                         "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=2",
@@ -316,7 +259,11 @@ fn rest_fault_injection_trips_and_resets() {
         ),
         (
             json!({"fault": "dropout", "sensor": "motor", "joint": 1}),
-            "No sensor data",
+            "motor encoder of joint 1 delivered no reading",
+        ),
+        (
+            json!({"fault": "dropout", "sensor": "strut", "joint": 3}),
+            "strut encoder of joint 3 delivered no reading",
         ),
         (
             json!({"fault": "dropout", "sensor": "imu", "joint": 1}),
@@ -489,5 +436,65 @@ fn bad_inject_specs_exit_2() {
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("--inject"), "{args:?}: {err}");
+    }
+}
+
+/// Regression: an e-stop pressed 0.1–0.5 ms after a reset sent on another connection was
+/// cleared by that reset in 2–3 of 30 tries (the server ordered the two by arrival). A reset
+/// names the e-stops its sender has seen (`estop_seq` of the status it acted on); any later one
+/// stands.
+#[test]
+fn a_reset_clears_only_the_estops_its_sender_has_seen() {
+    let s = Server::start("rrr3");
+    let estop = || assert_eq!(s.call_as("POST", "/api/estop", None, None).0, 200);
+    let seq_is = |n: u64| wait_status(&s, 2.0, |st| st["estop_seq"] == n);
+    estop();
+    let st = seq_is(1);
+    assert_eq!(st["state"], "estop", "{st}");
+    estop();
+    seq_is(2);
+    let reset = |body: Option<Value>| s.call("POST", "/api/reset", body);
+    let (code, doc) = reset(Some(json!({"estop_seq": 1})));
+    assert_error(code, &doc, 409, "estop_pending");
+    let (code, doc) = reset(None);
+    assert_error(code, &doc, 409, "estop_pending");
+    let (code, doc) = reset(Some(json!({"estop_seq": 7})));
+    assert_error(code, &doc, 422, "invalid_estop_seq");
+    let (code, doc) = reset(Some(json!({"estop_seq": "two"})));
+    assert_error(code, &doc, 422, "invalid_body");
+    let (code, doc) = reset(Some(json!({"estop_seq": 2, "force": true})));
+    assert_error(code, &doc, 422, "invalid_body");
+    assert_eq!(s.get("/api/status")["state"], "estop");
+    let (code, doc) = reset(Some(json!({"estop_seq": 2})));
+    assert_eq!(code, 200, "{doc}");
+    assert_eq!(
+        wait_status(&s, 2.0, |st| st["state"] == "idle")["state"],
+        "idle"
+    );
+    // The race: a reset that saw N, and an e-stop a fraction of a millisecond later on another
+    // connection. Whatever the order they arrive in, an e-stop the reset did not see stands.
+    let mut n = 2;
+    for k in 0..12u64 {
+        estop();
+        n += 1;
+        seq_is(n);
+        let seen = n;
+        let delay = Duration::from_micros(100 + 40 * k);
+        std::thread::scope(|sc| {
+            sc.spawn(|| reset(Some(json!({"estop_seq": seen}))));
+            sc.spawn(|| {
+                std::thread::sleep(delay);
+                estop();
+            });
+        });
+        n += 1;
+        let st = seq_is(n);
+        assert_eq!(
+            st["state"], "estop",
+            "try {k}: the later e-stop was cleared: {st}"
+        );
+        let (code, doc) = reset(Some(json!({"estop_seq": n})));
+        assert_eq!(code, 200, "{doc}");
+        wait_status(&s, 2.0, |st| st["state"] == "idle");
     }
 }

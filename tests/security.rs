@@ -756,7 +756,9 @@ fn mutations_are_rate_limited_per_client() {
     assert_eq!(s.call_as("POST", "/api/estop", None, None).0, 200);
     // After the wait, mutations go through again.
     std::thread::sleep(Duration::from_secs(after));
-    assert_eq!(s.call("POST", "/api/reset", None).0, 200);
+    let seq = s.get("/api/status")["estop_seq"].clone();
+    let (st, v) = s.call("POST", "/api/reset", Some(json!({"estop_seq": seq})));
+    assert_eq!(st, 200, "{v}");
 }
 
 #[test]

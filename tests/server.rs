@@ -257,7 +257,10 @@ fn mutations_need_the_token_but_estop_does_not() {
     wait_state(&s, "estop");
     let (st, v) = s.call_as("POST", "/api/reset", None, None);
     assert_error(st, &v, 401, "unauthorized");
-    let (st, _) = s.call("POST", "/api/reset", None);
+    let (st, v) = s.call("POST", "/api/reset", None);
+    assert_error(st, &v, 409, "estop_pending");
+    let seq = s.get("/api/status")["estop_seq"].clone();
+    let (st, _) = s.call("POST", "/api/reset", Some(json!({"estop_seq": seq})));
     assert_eq!(st, 200);
     wait_state(&s, "idle");
     // A foreign browser origin is refused.

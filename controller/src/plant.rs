@@ -115,7 +115,13 @@ pub struct Plant {
     imu_bias: [f64; 3],
     imu: DelayedSampler<[f64; 3]>,
     tablet: DelayedSampler<[f64; 2]>,
+    /// The motors' holding brakes are applied.
+    brake: bool,
 }
+
+/// A holding brake's torque on the motor shaft, as a multiple of the motor's stall torque at
+/// the amplifier's limit (`k_t·V_max/R`): enough to hold any load the drive can.
+const BRAKE_TORQUE_STALLS: f64 = 5.0;
 
 /// Uniform in [−1, 1).
 fn sym(rng: &mut ChaCha8Rng) -> f64 {
@@ -203,6 +209,19 @@ impl Plant {
         seed: u64,
         rate_hz: f64,
     ) -> Result<Plant, PlantError> {
+        Self::new_at(kind, p, seed, rate_hz, None)
+    }
+
+    /// A plant at rest with its motors at the joint angles `start` (rad, at the link; home when
+    /// `None`), the links hanging on their gears: a rig left displaced, as `labconsole emulate
+    /// --initial-joints-deg` starts it.
+    pub fn new_at(
+        kind: RigKind,
+        p: PlantParams,
+        seed: u64,
+        rate_hz: f64,
+        start: Option<[f64; 3]>,
+    ) -> Result<Plant, PlantError> {
         let ratio = p.physics_hz / rate_hz;
         let substeps = ratio.round();
         if rate_hz.is_nan()
@@ -218,7 +237,10 @@ impl Plant {
         let (kin, strut_zero) = built_kinematics(kind, &p);
         let nominal = Kinematics::nominal(kind);
         let home = nominal.home();
-        let theta_home = nominal.ik(home)?;
+        let theta_home = start.map_or_else(|| nominal.ik(home), Ok)?;
+        if !theta_home.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::Diverged);
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let s = &p.sensors;
         let motor_res = if s.motor_on_output {
@@ -271,6 +293,7 @@ impl Plant {
             imu_bias,
             imu: DelayedSampler::new(every(s.imu_rate)),
             tablet: DelayedSampler::new(every(s.tablet_rate)),
+            brake: false,
         };
         // Solve the pose at the homed cranks from scratch, then hang the links on the gears:
         // each link rests against its gear where the gear torque carries gravity.
@@ -410,6 +433,18 @@ impl Plant {
         }
     }
 
+    /// Applies (`true`) or releases the motors' holding brakes: a brake is a static friction
+    /// on the motor shaft of [`BRAKE_TORQUE_STALLS`] stall torques, through the same implicit
+    /// projection as the motor's Coulomb friction (a braked shaft sticks; it never reverses).
+    pub fn set_brake(&mut self, on: bool) {
+        self.brake = on;
+    }
+
+    /// Whether the brakes are applied.
+    pub fn braked(&self) -> bool {
+        self.brake
+    }
+
     /// Advances one controller period with motor voltages `u` (V), held constant; each is
     /// clipped to the amplifier's ±V_max. Does not allocate.
     pub fn step(&mut self, u: [f64; 3]) -> Result<(), PlantError> {
@@ -424,7 +459,12 @@ impl Plant {
             }
         });
         // Constants of the step, so the inner loop multiplies instead of divides.
-        let dw_m = h * d.tau_cm / d.j_m;
+        let tau_m = if self.brake {
+            d.tau_cm + BRAKE_TORQUE_STALLS * d.k_t * d.v_max / d.r
+        } else {
+            d.tau_cm
+        };
+        let dw_m = h * tau_m / d.j_m;
         let dw_l = self.mdiag.map(|m| h * lp.tau_cl / m);
         // Stribeck excess per unit of the level's shape, and 1/v_s² (see `friction_step`).
         let dw_s = self.mdiag.map(|m| h * lp.tau_sl / m);

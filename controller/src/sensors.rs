@@ -34,6 +34,15 @@ pub struct SensorFrame {
     pub imu: Option<Timed<[f64; 3]>>,
     /// Digitiser tablet (x, y) of the platform centroid (3-RRR), m.
     pub tablet: Option<Timed<[f64; 2]>>,
+    /// Encoder channels the rig could not read for this frame (their values are not to be
+    /// used): bit `3·s + j` for joint `j` (0-based) of sensor `s` (motor 0, rocker 1, strut 2).
+    pub missing: u16,
+}
+
+/// The bit of [`SensorFrame::missing`] for joint `joint` (0-based) of encoder group `group`
+/// (motor 0, rocker 1, strut 2).
+pub const fn missing_bit(group: usize, joint: usize) -> u16 {
+    1 << (3 * group + joint)
 }
 
 /// `x.floor()`, bit for bit, inline: on baseline x86-64 (no SSE4.1) `f64::floor` is a libm

@@ -42,7 +42,17 @@ pub struct Gains {
 const INNER_KP: f64 = 70.0;
 const INNER_KD: f64 = 0.10;
 
+/// The least inner stiffness a real rig takes, as a share of the default inner K_p: below it
+/// the joints hang limp (every loop acts through the inner PD).
+pub const LIMP_SHARE: f64 = 0.25;
+
 impl Gains {
+    /// Whether these gains leave the joints limp: an inner K_p below [`LIMP_SHARE`] of the
+    /// default (all-zero gains among them), or not a number.
+    pub fn limp(&self) -> bool {
+        self.kp.is_nan() || self.kp < LIMP_SHARE * INNER_KP
+    }
+
     /// Defaults, tuned once on the simulated rigs (see ARCHITECTURE.md, "Gains").
     pub fn default_for(kind: RigKind, s: Strategy) -> Gains {
         let zero = Gains {
@@ -439,6 +449,9 @@ pub struct Controller {
     fk: FkMemo,
     /// The inverse kinematics' anchors for the double-dual law's IK(x_d1) (MaPaMan).
     ik: IkMemo,
+    /// A positioning move (an approach, a return into range) is under way: the 3-RRR's tablet
+    /// integral is held ([`Controller::set_positioning`]).
+    positioning: bool,
 }
 
 /// The forward kinematics of rocker and strut readings (MaPaMan), computed again only when a
@@ -531,6 +544,7 @@ impl Controller {
             offset_decay: (-1.0 / (rate_hz * BUMPLESS_TAU_S)).exp(),
             fk: FkMemo::NEW,
             ik: IkMemo::NEW,
+            positioning: false,
         }
     }
 
@@ -600,6 +614,16 @@ impl Controller {
             }
             _ => [0.0; 3],
         }
+    }
+
+    /// Marks a positioning move (the live loop's approach to a run's start, or a return into
+    /// range): a joint-space move whose poses need not be the experiment's. The 3-RRR's dual law
+    /// computes its tablet error as IK(x̂, ŷ, α = 0), the papers' assumption for their paths;
+    /// on a move through poses with α ≠ 0 that error is the orientation, not a tracking error,
+    /// and integrating it would wind the correction up to its clamp (a 5° following error from a
+    /// rig displaced by 5°). Its integral is held meanwhile; every other loop runs.
+    pub fn set_positioning(&mut self, on: bool) {
+        self.positioning = on;
     }
 
     /// The active strategy.
@@ -711,7 +735,11 @@ impl Controller {
                 }
                 out.theta_cmd = match self.strategy {
                     Strategy::Dual => {
-                        let i = self.joint_i.update(self.e_tablet, g.ki, g.i_limit, dt);
+                        let i = if self.positioning {
+                            self.joint_i.acc
+                        } else {
+                            self.joint_i.update(self.e_tablet, g.ki, g.i_limit, dt)
+                        };
                         [0, 1, 2].map(|k| theta_d[k] + i[k])
                     }
                     _ => theta_d,

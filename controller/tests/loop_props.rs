@@ -6,7 +6,7 @@
 //! `fault` by the end of that tick), and in `fault` or `estop` every command carries `HOLD`.
 
 use controller::live::io::{RigIo, SimRig};
-use controller::live::{Command, Fault, LiveConfig, LiveRun, LoopCore, State};
+use controller::live::{Command, Controlword, Fault, LiveConfig, LiveRun, LoopCore, State};
 use controller::params::PlantParams;
 use controller::plant::Truth;
 use controller::rig::{Kinematics, RigKind};
@@ -20,8 +20,8 @@ type Tamper = (usize, u8, f64);
 
 #[derive(Default)]
 struct Seen {
-    /// The hold flag of the last command.
-    hold: bool,
+    /// The last command stopped the drive (quick stop or torque off).
+    stopping: bool,
     /// Whether the frame delivered this tick had a non-finite reading.
     poisoned: bool,
     /// Whether a frame's time has been tampered with (frames may then be stale, hence ignored
@@ -103,9 +103,10 @@ impl RigIo for Tampered {
         seen.poisoned = poisoned(&f);
         Ok(Some(f))
     }
-    fn command(&mut self, volts: [f64; 3], hold: bool) -> Result<(), Fault> {
-        self.seen.lock().unwrap().hold = hold;
-        self.sim.command(volts, hold)
+    fn command(&mut self, volts: [f64; 3], word: Controlword) -> Result<(), Fault> {
+        self.seen.lock().unwrap().stopping =
+            word.has(Controlword::QUICK_STOP) || word.has(Controlword::DISABLE);
+        self.sim.command(volts, word)
     }
     fn truth(&self) -> Option<Truth> {
         self.sim.truth()
@@ -165,10 +166,13 @@ fn run(kind: RigKind, tamper: Vec<Tamper>) -> Result<(), TestCaseError> {
             );
         }
         if matches!(state, State::Fault | State::Estop) {
-            prop_assert!(s.hold, "tick {tick}: {state:?} without HOLD");
+            prop_assert!(
+                s.stopping,
+                "tick {tick}: {state:?} without a stop to the drive"
+            );
             if resets < 3 && tick % 50 == 0 {
                 resets += 1;
-                let _ = ep.reset();
+                let _ = ep.reset(ep.status().map(|s| s.estop_seq));
             }
         }
         drop(s);

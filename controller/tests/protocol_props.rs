@@ -6,9 +6,11 @@
 //!
 //! Deterministic: a fixed number of cases from a fixed seed.
 
+use controller::live::drive::{Controlword, DriveFault, DriveState};
 use controller::live::protocol::{
-    decode, encode_command, encode_heartbeat, encode_sensors, Header, Kind, Packet, ProtoError,
-    COMMAND_LEN, HEADER_LEN, MAX_LEN, SENSORS_LEN,
+    decode, encode_command, encode_heartbeat, encode_hello, encode_sensors, encode_welcome, Auth,
+    DriveReport, Header, Kind, Packet, ProtoError, COMMAND_LEN, HEADER_LEN, HEARTBEAT_LEN,
+    HELLO_LEN, MAX_LEN, SENSORS_LEN, TAG_LEN, WELCOME_LEN,
 };
 use controller::rig::RigKind;
 use controller::sensors::{SensorFrame, Timed};
@@ -24,13 +26,33 @@ fn config(seed: u64) -> Config {
     }
 }
 
-/// Encodes a packet as the rig or the console would send it.
+/// Encodes a packet as the rig or the console would send it, under a fixed key.
 fn encode(p: &Packet) -> Vec<u8> {
+    let key = Auth::new(b"properties of the rig protocol");
     let mut buf = [0u8; MAX_LEN];
     let n = match p {
-        Packet::Command { header, volts } => encode_command(&mut buf, header, *volts),
-        Packet::Heartbeat { header } => encode_heartbeat(&mut buf, header),
-        Packet::Sensors { header, frame } => encode_sensors(&mut buf, header, frame),
+        Packet::Command { header, volts } => {
+            encode_command(&mut buf, header, Controlword(header.flags), *volts, &key)
+        }
+        Packet::Heartbeat { header } => encode_heartbeat(&mut buf, header, &key),
+        Packet::Sensors {
+            header,
+            frame,
+            drive,
+            fault,
+        } => {
+            let d = DriveReport {
+                state: *drive,
+                fault: *fault,
+            };
+            encode_sensors(&mut buf, header, frame, d, &key)
+        }
+        Packet::Hello { header, nonce } => encode_hello(&mut buf, header, nonce, &key),
+        Packet::Welcome {
+            header,
+            nonce,
+            echo,
+        } => encode_welcome(&mut buf, header, nonce, echo, &key),
     };
     buf[..n].to_vec()
 }
@@ -51,9 +73,18 @@ fn check(data: &[u8]) -> Result<(), TestCaseError> {
     };
     let bytes = encode(&packet);
     prop_assert_eq!(bytes.len(), data.len());
+    // The tag is the encoder's key's; everything before it is what was received.
+    let body = data.len() - TAG_LEN;
     match packet {
-        Packet::Command { .. } | Packet::Heartbeat { .. } => {
-            prop_assert_eq!(&bytes[..], data, "re-encodes to the bytes received");
+        Packet::Command { .. }
+        | Packet::Heartbeat { .. }
+        | Packet::Hello { .. }
+        | Packet::Welcome { .. } => {
+            prop_assert_eq!(
+                &bytes[..body],
+                &data[..body],
+                "re-encodes to the bytes received"
+            );
         }
         Packet::Sensors { .. } => {
             let again = decode(&bytes);
@@ -64,6 +95,8 @@ fn check(data: &[u8]) -> Result<(), TestCaseError> {
             prop_assert_eq!(&bytes[..HEADER_LEN], &data[..HEADER_LEN]);
             let o = HEADER_LEN;
             prop_assert_eq!(bytes[o], data[o] & 0x0f);
+            // The drive's state and fault, and the missing channels, are kept.
+            prop_assert_eq!(&bytes[o + 1..o + 4], &data[o + 1..o + 4]);
             prop_assert_eq!(&bytes[o + 12..o + 36], &data[o + 12..o + 36]);
             for (bit, words) in [(1u8, 3..6), (2, 6..9)] {
                 if data[o] & bit != 0 {
@@ -87,7 +120,13 @@ fn f64_bits() -> impl Strategy<Value = f64> {
 
 fn header() -> impl Strategy<Value = Header> {
     (
-        prop::sample::select(vec![Kind::Command, Kind::Sensors, Kind::Heartbeat]),
+        prop::sample::select(vec![
+            Kind::Command,
+            Kind::Sensors,
+            Kind::Heartbeat,
+            Kind::Hello,
+            Kind::Welcome,
+        ]),
         prop::sample::select(RigKind::ALL.to_vec()),
         any::<u8>(),
         any::<u32>(),
@@ -118,32 +157,50 @@ fn packet() -> impl Strategy<Value = Packet> {
         prop::option::of((f64_bits(), any::<u32>(), three())),
         prop::option::of((f64_bits(), any::<u32>(), [f64_bits(), f64_bits()])),
     );
-    (header(), three(), frame).prop_map(|(header, volts, (motor, rocker, strut, imu, tablet))| {
-        match header.kind {
-            Kind::Command => Packet::Command { header, volts },
-            Kind::Heartbeat => Packet::Heartbeat { header },
-            Kind::Sensors => Packet::Sensors {
-                header,
-                frame: SensorFrame {
-                    seq: u64::from(header.seq),
-                    t: header.t_us as f64 * 1e-6,
-                    motor,
-                    rocker,
-                    strut,
-                    imu: imu.map(|(t, seq, value)| Timed {
-                        t,
-                        seq: u64::from(seq),
-                        value,
-                    }),
-                    tablet: tablet.map(|(t, seq, value)| Timed {
-                        t,
-                        seq: u64::from(seq),
-                        value,
-                    }),
+    let drive = (
+        prop::sample::select(DriveState::ALL.to_vec()),
+        prop::option::of(Just(DriveFault::CommandTimeout)),
+        0u16..0x200,
+        any::<[u8; 16]>(),
+        any::<[u8; 16]>(),
+    );
+    (header(), three(), frame, drive).prop_map(
+        |(header, volts, (motor, rocker, strut, imu, tablet), (drive, fault, missing, n1, n2))| {
+            match header.kind {
+                Kind::Command => Packet::Command { header, volts },
+                Kind::Heartbeat => Packet::Heartbeat { header },
+                Kind::Hello => Packet::Hello { header, nonce: n1 },
+                Kind::Welcome => Packet::Welcome {
+                    header,
+                    nonce: n1,
+                    echo: n2,
                 },
-            },
-        }
-    })
+                Kind::Sensors => Packet::Sensors {
+                    header,
+                    drive,
+                    fault,
+                    frame: SensorFrame {
+                        seq: u64::from(header.seq),
+                        t: header.t_us as f64 * 1e-6,
+                        motor,
+                        rocker,
+                        strut,
+                        imu: imu.map(|(t, seq, value)| Timed {
+                            t,
+                            seq: u64::from(seq),
+                            value,
+                        }),
+                        tablet: tablet.map(|(t, seq, value)| Timed {
+                            t,
+                            seq: u64::from(seq),
+                            value,
+                        }),
+                        missing,
+                    },
+                },
+            }
+        },
+    )
 }
 
 proptest! {
@@ -179,8 +236,10 @@ proptest! {
         let bytes = encode(&p);
         prop_assert_eq!(bytes.len(), match p {
             Packet::Command { .. } => COMMAND_LEN,
-            Packet::Heartbeat { .. } => HEADER_LEN,
+            Packet::Heartbeat { .. } => HEARTBEAT_LEN,
             Packet::Sensors { .. } => SENSORS_LEN,
+            Packet::Hello { .. } => HELLO_LEN,
+            Packet::Welcome { .. } => WELCOME_LEN,
         });
         let back = decode(&bytes);
         prop_assert!(back.is_ok(), "{:?}", back);

@@ -10,7 +10,7 @@
 use controller::live::emulator;
 use controller::live::inject::InjectSpec;
 use controller::live::io::{RigIo, SimRig, UdpRig};
-use controller::live::{Command, LiveConfig, LiveRun, LoopCore};
+use controller::live::{Command, LiveConfig, LiveRun, LoopCore, RigKey};
 use controller::params::PlantParams;
 use controller::rig::{Kinematics, RigKind};
 use controller::strategy::{GainSet, Gains};
@@ -61,6 +61,10 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+fn key() -> RigKey {
+    RigKey::from_hex(b"00112233445566778899aabbccddeeff", "test").unwrap()
+}
+
 fn check(kind: RigKind, spec: &str, udp: bool) {
     let io: Box<dyn RigIo> = if udp {
         // The emulator in a thread of its own (its allocations are not the control thread's).
@@ -69,18 +73,20 @@ fn check(kind: RigKind, spec: &str, udp: bool) {
         let stop = Arc::new(AtomicBool::new(false));
         let st = stop.clone();
         std::thread::spawn(move || {
-            let _ = emulator::serve(
-                socket,
+            let cfg = emulator::EmulatorConfig {
                 kind,
-                PlantParams::for_rig(kind),
-                1,
-                1000.0,
-                &[],
-                || st.load(Ordering::Relaxed),
-            );
+                params: PlantParams::for_rig(kind),
+                seed: 1,
+                rate_hz: 1000.0,
+                inject: Vec::new(),
+                key: key(),
+                start: None,
+            };
+            let _ = emulator::serve(socket, &cfg, || st.load(Ordering::Relaxed));
         });
         std::mem::forget(stop);
-        Box::new(UdpRig::connect(kind, addr, std::time::Duration::from_secs(3)).unwrap())
+        let t = std::time::Duration::from_secs(3);
+        Box::new(UdpRig::connect(kind, addr, &key(), t).unwrap())
     } else {
         Box::new(SimRig::new(kind, PlantParams::for_rig(kind), 1, 1000.0).unwrap())
     };
@@ -123,7 +129,7 @@ fn check(kind: RigKind, spec: &str, udp: bool) {
                     10 => Some(Command::SetStrategy(s)),
                     11 => Some(Command::SetAllGains(Box::new(GainSet::defaults(kind)))),
                     12 => {
-                        if ep.reset().is_ok() {
+                        if ep.reset(ep.status().map(|s| s.estop_seq)).is_ok() {
                             sent.fetch_add(1, Ordering::Relaxed);
                         }
                         None

@@ -347,7 +347,14 @@ pub fn open_rig(cfg: &Config, params: PlantParams, seed: u64) -> Result<Box<dyn 
                 SimRig::new(cfg.rig, params, seed, cfg.rate_hz).map_err(|e| e.to_string())?,
             ),
             PlantSpec::Udp(addr) => {
-                Box::new(UdpRig::connect(cfg.rig, addr, Duration::from_secs(3))?)
+                let key = cfg.rig_key.as_ref().ok_or_else(|| {
+                    "--plant udp://... needs --rig-key-file (the rig protocol's shared key)"
+                        .to_string()
+                })?;
+                Box::new(
+                    UdpRig::connect(cfg.rig, addr, key, Duration::from_secs(3))
+                        .map_err(|e| e.to_string())?,
+                )
             }
         },
     )

@@ -60,6 +60,8 @@ pub struct Config {
     /// The simulated plant's parameters (`serve --preset`, `--set`); with a real rig, what the
     /// console takes as its nominal model (the backlash estimate's drive constants).
     pub params: controller::params::PlantParams,
+    /// The rig protocol's shared key (`--rig-key-file`), needed for a `udp://` plant.
+    pub rig_key: Option<controller::live::RigKey>,
 }
 
 /// The PEM files of `--tls-cert` and `--tls-key`.
@@ -446,6 +448,7 @@ pub fn hub(state: AppState) {
                 state.broadcast(Frame::Fault {
                     state: (*st).into(),
                     fault: f.to_string(),
+                    code: f.code(),
                 });
             }
             if let Event::RunEnded { id, .. } = e {

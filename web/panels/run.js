@@ -35,7 +35,11 @@ export function init(ctx) {
   $('run-stop').addEventListener('click', () => command('/api/run/stop'));
   $('run-pause').addEventListener('click', () => command('/api/run/pause'));
   $('run-resume').addEventListener('click', () => command('/api/run/resume'));
-  $('reset').addEventListener('click', () => command('/api/reset'));
+  // A reset clears only the e-stops the operator has seen: those of the status on the page.
+  $('reset').addEventListener('click', () => {
+    const seq = S.status && Number.isInteger(S.status.estop_seq) ? S.status.estop_seq : null;
+    return command('/api/reset', seq == null ? undefined : { estop_seq: seq });
+  });
 
   $('estop').addEventListener('click', async () => {
     const mark = S.stateEvents;

@@ -35,6 +35,11 @@ export function init(ctx) {
     const fault = $('fault');
     fault.hidden = !st.fault;
     fault.textContent = st.fault || '';
+    const drive = $('drive');
+    if (drive && st.drive) {
+      drive.textContent = st.drive.replaceAll('_', ' ');
+      drive.dataset.drive = st.drive;
+    }
     if (st.rig) $('rig').textContent = st.rig;
     if (st.plant) $('plant').textContent = st.plant;
     if (st.strategy && ctx.gains) ctx.gains.showStrategy(st.strategy);

@@ -1,11 +1,15 @@
 //! [`LoopCore`]: one control period's work, as a short list of named phases (see
-//! [`LoopCore::tick`]). It owns the state machine, the controller, the safety checks and the
-//! control thread's ends of the rings; it never allocates, frees, locks or blocks.
+//! [`LoopCore::tick`]). It owns the state machine, the drive's enabling, the controller, the
+//! safety checks and the control thread's ends of the rings; it never allocates, frees, locks or
+//! blocks.
 
+use super::drive::{Controlword, DriveState};
 use super::io::RigIo;
 use super::messages::{Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};
+use super::monitor::{OutputMonitor, Verdict};
+use super::motion::{Clock, Ramp};
 use super::os;
-use super::safety::{Checker, Fault, Limits, SafeHold};
+use super::safety::{Checker, Fault, Limits, ENABLE_TIMEOUT_S};
 use super::stats::{LoopCounters, LoopSnapshot, TickTime};
 use super::thread::{Rings, Shared};
 use crate::params::PlantParams;
@@ -56,40 +60,6 @@ impl LiveConfig {
     }
 }
 
-/// A joint-space move with cubic time scaling: the approach to a run's start, or the return of
-/// joints into their range after a reset.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Ramp {
-    from: [f64; 3],
-    to: [f64; 3],
-    duration: f64,
-    t: f64,
-}
-
-impl Ramp {
-    /// From `from` to `to` at most [`APPROACH_SPEED`] on average; none for a short distance.
-    pub(super) fn between(from: [f64; 3], to: [f64; 3]) -> Option<Ramp> {
-        let dist = (0..3).map(|k| (to[k] - from[k]).abs()).fold(0.0, f64::max);
-        (dist > 0.2f64.to_radians()).then(|| Ramp {
-            from,
-            to,
-            duration: (1.5 * dist / APPROACH_SPEED).max(1.0),
-            t: 0.0,
-        })
-    }
-
-    /// The joints now; advances by `dt`. True in `.1` when the ramp is done.
-    fn step(&mut self, dt: f64) -> ([f64; 3], bool) {
-        let tau = (self.t / self.duration).clamp(0.0, 1.0);
-        let s = tau * tau * (3.0 - 2.0 * tau);
-        let th = [0, 1, 2].map(|k| self.from[k] + s * (self.to[k] - self.from[k]));
-        self.t += dt;
-        (th, self.t > self.duration)
-    }
-}
-
-/// Fastest joint speed of a ramp, rad/s (20°/s on average).
-const APPROACH_SPEED: f64 = 0.35;
 /// Ticks between status snapshots (at 1 kHz: 50 Hz).
 const STATUS_EVERY: u64 = 20;
 /// Commands handled per tick at most (the rest wait for the next tick).
@@ -99,6 +69,15 @@ pub(super) const RANGE_MARGIN: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// How much further out a joint beyond its range may sag while it returns (the load taken
 /// over from the drive's hold by the inner PD: its gravity droop), rad.
 pub(super) const RETURN_SLACK: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+/// What the loop does once the drive it is enabling reports `operation_enabled`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum AfterEnable {
+    /// Start the run's approach from where the rig is.
+    Run,
+    /// Bring joints back into their range (after a reset), to these joints.
+    Recover([f64; 3]),
+}
 
 /// Everything the control thread owns; [`LoopCore::tick`] is one period's work.
 pub struct LoopCore {
@@ -117,23 +96,43 @@ pub struct LoopCore {
     pub(super) approach: Option<Ramp>,
     /// After a reset: joints returning into their range.
     pub(super) recovery: Option<Ramp>,
-    /// After a reset: hold until a fresh frame has passed every check.
+    /// The run clock's speed (pause, stop and resume decelerate and accelerate it).
+    pub(super) clock: Clock,
+    /// A stop is decelerating the run; it ends at standstill.
+    pub(super) stopping: bool,
+    /// The run time this tick's setpoint advances by (the clock's scaled period).
+    pub(super) run_step: f64,
+    /// The loop waits for its first fresh frame after a reset (not after start): a joint out of
+    /// range may come back.
+    pub(super) after_reset: bool,
+    /// The console drives the rig: its drive reported `operation_enabled` to an enable.
+    pub(super) enabled: bool,
+    /// An enable under way: since when (tick), and what follows it.
+    pub(super) enabling: Option<(u64, AfterEnable)>,
+    /// The control word of the safe states: a quick stop, or at once torque off.
+    pub(super) stop_word: u8,
+    /// Ticks left to send a fault reset to the drive (after a reset).
+    pub(super) fault_reset: u32,
+    /// Ticks left during which a drive fault the rig still reports is the one the reset is
+    /// clearing (its fault reset is on its way).
+    pub(super) fault_reset_grace: u32,
+    /// After a reset: wait until a fresh frame has passed every check.
     pub(super) awaiting_fresh: bool,
     /// Setpoint held while idle or paused: (pose, joints).
     pub(super) hold: ([f64; 3], [f64; 3]),
-    pub(super) safe: SafeHold,
-    /// The safe hold's target (pose, joints): what the desired traces show in fault and
-    /// e-stop; NaN when the hold is at 0 V.
+    /// Where the rig was when a fault or e-stop tripped (pose, joints): what the desired traces
+    /// show in fault and e-stop; NaN when the motor readings were what failed.
     pub(super) safe_target: ([f64; 3], [f64; 3]),
     /// The newest frame that passed every check.
     pub(super) frame: Option<SensorFrame>,
-    /// The newest frame with finite motor readings (for the safe hold).
+    /// The newest frame with finite motor readings (shown while stopped).
     pub(super) hold_frame: Option<SensorFrame>,
     /// Polls of the rig so far (ticks executed; missed periods poll nothing).
     pub(super) polls: u64,
     /// The poll that brought the newest fresh frame.
     pub(super) last_fresh_poll: u64,
     pub(super) checker: Checker,
+    pub(super) monitor: OutputMonitor,
     pub(super) metrics: MetricsAcc,
     /// Ticks since start, executed or skipped.
     pub(super) tick: u64,
@@ -142,7 +141,8 @@ pub struct LoopCore {
     pub(super) estops_seen: u64,
     /// Since when (tick) the rig has reported holding while commanded.
     pub(super) rig_holding_since: Option<u64>,
-    pub(super) sent_hold: bool,
+    /// The control word sent last.
+    pub(super) word: Controlword,
     pub(super) status_due: bool,
     pub(super) telemetry_dropped: u64,
     pub(super) events_dropped: u64,
@@ -150,6 +150,8 @@ pub struct LoopCore {
     /// What the real-time setup obtained.
     pub rt: os::RtSetup,
     pub(super) last_out: ControlOutput,
+    /// The desired joints of the tick before (the setpoint's speed, for a pause or stop).
+    pub(super) prev_theta_d: [f64; 3],
     pub(super) x_seed: [f64; 3],
 }
 
@@ -197,7 +199,7 @@ impl LoopCore {
             counters: LoopCounters::new(cfg.rate_hz),
             metrics: MetricsAcc::new(cfg.kind),
             checker: Checker::new(cfg.kind, cfg.limits, dt, cfg.v_max),
-            safe: SafeHold::new(cfg.kind),
+            monitor: OutputMonitor::new(dt),
             safe_target: ([f64::NAN; 3], [f64::NAN; 3]),
             io,
             rings,
@@ -210,7 +212,17 @@ impl LoopCore {
             run_t: 0.0,
             approach: None,
             recovery: None,
-            awaiting_fresh: false,
+            clock: Clock::default(),
+            stopping: false,
+            run_step: 0.0,
+            after_reset: false,
+            enabled: false,
+            enabling: None,
+            stop_word: Controlword::DISABLE,
+            fault_reset: 0,
+            fault_reset_grace: 0,
+            // Nothing is commanded until the rig has been seen: then the hold is where it is.
+            awaiting_fresh: true,
             hold: (home, theta_home),
             frame: None,
             hold_frame: None,
@@ -219,13 +231,14 @@ impl LoopCore {
             tick: 0,
             estops_seen: 0,
             rig_holding_since: None,
-            sent_hold: true,
+            word: Controlword(Controlword::DISABLE),
             status_due: true,
             telemetry_dropped: 0,
             events_dropped: 0,
             deferred_trash: [None, None, None, None],
             rt: os::RtSetup::default(),
             last_out: ControlOutput::default(),
+            prev_theta_d: theta_home,
             x_seed: home,
             cfg,
         })
@@ -238,18 +251,22 @@ impl LoopCore {
         self.retry_trash();
         self.latch_estop();
         if !self.handle_commands() {
-            let _ = self.io.command([0.0; 3], true);
+            // Leaving: the drive stops on its own profile and switches its torque off.
+            let _ = self
+                .io
+                .command([0.0; 3], Controlword(Controlword::QUICK_STOP));
             return false;
         }
         let fresh = self.sense();
         self.check_link();
         let Some(frame) = self.control_frame() else {
-            // Nothing usable from the rig: 0 V and the rig's own hold.
-            self.actuate([0.0; 3], true);
+            // Nothing usable from the rig: no voltages, only the control word.
+            self.actuate([0.0; 3]);
             self.publish_status();
             self.tick += 1;
             return true;
         };
+        self.advance_enable(&frame);
         let (x_d, theta_d, finished) = self.setpoint();
         let out = self.control(x_d, theta_d, &frame, fresh);
         self.metrics_and_end(x_d, theta_d, &frame, &out, finished);
@@ -260,7 +277,9 @@ impl LoopCore {
 
     // --- Phases of a tick -----------------------------------------------------------------
 
-    /// Missed periods: the plant ran them with the last voltages; too many in a row trip.
+    /// Missed periods: no command reached the rig meanwhile. As long as the drive's command
+    /// timeout in a row, while the console drives the rig, is communication lost: the drive has
+    /// stopped on its own, and the loop never resumes from the frames of before.
     fn account_skipped(&mut self, skipped: u64) {
         self.counters.skipped(skipped);
         if skipped == 0 {
@@ -270,17 +289,15 @@ impl LoopCore {
         if let Err(f) = self.io.skipped(skipped.min(u64::from(u32::MAX)) as u32) {
             self.trip(f, None);
         }
-        if self.state == State::Running && self.approach.is_none() {
+        if self.state == State::Running && self.approach.is_none() && self.enabling.is_none() {
             self.run_t += skipped as f64 * self.dt;
         }
-        let missed_s = self.counters.missed_in_a_row as f64 * self.dt;
-        if missed_s >= self.cfg.limits.max_missed_s - 0.5 * self.dt {
-            self.trip(
-                Fault::Overrun {
-                    missed: self.counters.missed_in_a_row,
-                },
-                None,
-            );
+        let missed = self.counters.missed_in_a_row;
+        let missed_s = missed as f64 * self.dt;
+        let driving = self.enabled || self.enabling.is_some();
+        if driving && missed_s >= self.cfg.limits.max_missed_s - 0.5 * self.dt {
+            let ms = (missed + 1) as f64 * self.dt * 1e3;
+            self.trip(Fault::CommunicationLost { ms, drive: None }, None);
         }
     }
 
@@ -324,7 +341,7 @@ impl LoopCore {
                         self.hold_frame = Some(f);
                     }
                     self.last_fresh_poll = self.polls;
-                    if self.awaiting_fresh {
+                    if self.awaiting_fresh && self.after_reset {
                         self.allow_return_into_range(&f);
                     }
                     match self.checker.motion(&f) {
@@ -332,7 +349,7 @@ impl LoopCore {
                             self.frame = Some(f);
                             fresh = true;
                             if self.awaiting_fresh {
-                                self.resume_after_reset(&f);
+                                self.first_fresh_frame(&f);
                             }
                         }
                         Err(fault) => self.trip(fault, Some(&f)),
@@ -353,11 +370,29 @@ impl LoopCore {
         fresh
     }
 
-    /// What the rig says of the link: it holds on its own, or acknowledges nothing.
+    /// What the rig says of its drive and the link: a restart, a drive that faulted or left
+    /// operation on its own, commands that do not arrive or are not acknowledged.
     fn check_link(&mut self) {
+        self.fault_reset_grace = self.fault_reset_grace.saturating_sub(1);
         let link = self.io.link();
         let lim = self.cfg.limits;
-        if link.rig_holding && !self.sent_hold {
+        if link.restarted {
+            self.trip(Fault::RigRestarted, None);
+        }
+        // A drive fault stands until the reset's fault reset has reached the drive.
+        if let Some(d) = link.drive_fault.filter(|_| self.fault_reset_grace == 0) {
+            self.trip(
+                Fault::CommunicationLost {
+                    ms: f64::NAN,
+                    drive: Some(d),
+                },
+                None,
+            );
+        }
+        if self.enabled && link.drive != DriveState::OperationEnabled {
+            self.trip(Fault::DriveDisabled { state: link.drive }, None);
+        }
+        if link.rig_holding && self.enabled && self.word == Controlword::VOLTS {
             let since = *self.rig_holding_since.get_or_insert(self.tick);
             let ms = (self.tick - since) as f64 * self.dt * 1e3;
             if ms > lim.rig_holding_s * 1e3 {
@@ -388,19 +423,56 @@ impl LoopCore {
         }
     }
 
-    /// This tick's setpoint: the approach or the run while running, a recovery ramp or the
-    /// hold otherwise. True in `.2` when the run has reached its end.
+    /// An enable under way: once the drive reports `operation_enabled`, every commanded position
+    /// is the measured one (the motor encoders: the inner loop's own feedback), and the run's
+    /// approach or the return into range starts from there.
+    fn advance_enable(&mut self, frame: &SensorFrame) {
+        let Some((since, then)) = self.enabling else {
+            return;
+        };
+        let drive = self.io.link().drive;
+        if drive == DriveState::OperationEnabled {
+            self.enabling = None;
+            self.enabled = true;
+            let at = frame.motor;
+            self.ctl.restart_from(at);
+            self.monitor.restart();
+            let x = self.fk(at);
+            self.hold = (x, at);
+            self.x_seed = x;
+            self.prev_theta_d = at;
+            match then {
+                AfterEnable::Run => {
+                    self.approach = self
+                        .run
+                        .as_ref()
+                        .and_then(|r| Ramp::between(at, r.plan.joints[0]));
+                }
+                AfterEnable::Recover(target) => self.recovery = Ramp::between(at, target),
+            }
+        } else if (self.tick - since) as f64 * self.dt > ENABLE_TIMEOUT_S {
+            self.trip(Fault::EnableFailed { state: drive }, None);
+        }
+    }
+
+    /// This tick's setpoint: the approach or the run (on the run's clock) while running or
+    /// paused, a recovery ramp or the hold otherwise. True in `.2` when the run has reached its
+    /// end.
     fn setpoint(&mut self) -> ([f64; 3], [f64; 3], bool) {
         let mut finished = false;
+        self.run_step = 0.0;
         let (x_d, theta_d) = match self.state {
-            State::Running => {
+            State::Running | State::Paused if self.enabling.is_none() => {
+                let dt = self.clock.advance(self.dt);
                 if let Some(ap) = self.approach.as_mut() {
-                    let (th, done) = ap.step(self.dt);
+                    let (th, done) = ap.step(dt);
                     if done {
                         self.approach = None;
                     }
+                    self.ctl.set_positioning(!done);
                     (self.fk(th), th)
                 } else if let Some(run) = self.run.as_ref() {
+                    self.run_step = dt;
                     finished = self.run_t >= run.plan.traj.duration();
                     run.plan.setpoint(self.run_t)
                 } else {
@@ -417,9 +489,10 @@ impl LoopCore {
                     self.recovery = None;
                     self.hold = (x, th);
                 }
+                self.ctl.set_positioning(!done);
                 (x, th)
             }
-            // Fault and e-stop: the safe hold's target (NaN at 0 V: nothing is held).
+            // Fault and e-stop: where the rig was (NaN when its motor readings failed).
             State::Fault | State::Estop => self.safe_target,
             _ => self.hold,
         };
@@ -429,7 +502,8 @@ impl LoopCore {
         (x_d, theta_d, finished)
     }
 
-    /// The control law (or the safe hold), then the checks that need its output.
+    /// The control law while the console drives the rig, then the checks that need its output;
+    /// otherwise nothing but the control word (the drive holds, stops or is off).
     fn control(
         &mut self,
         x_d: [f64; 3],
@@ -439,40 +513,69 @@ impl LoopCore {
     ) -> ControlOutput {
         let mut out = ControlOutput {
             theta_d,
-            theta_cmd: self.safe.at.unwrap_or(theta_d),
+            theta_cmd: theta_d,
             ..ControlOutput::default()
         };
-        if !self.safe_state() {
-            match self.ctl.tick(x_d, theta_d, frame) {
-                Ok(o) => out = o,
-                Err(e) => self.trip(Fault::Control(e), Some(frame)),
-            }
-            if out.u.iter().any(|v| !v.is_finite()) {
-                self.trip(Fault::NonFiniteOutput, Some(frame));
-            }
-            self.check_following(theta_d, frame);
-            if fresh && !self.safe_state() {
-                let x_motor = match &self.kin {
-                    Kinematics::Rrr3(_) => Some(self.fk(frame.motor)),
-                    Kinematics::Mapaman(_) => None,
-                };
-                if let Err(f) = self
-                    .checker
-                    .frozen(frame, theta_d, out.u, out.x_fb, x_motor)
-                {
-                    self.trip(f, Some(frame));
-                }
-            }
-        }
-        let hold = self.safe_state();
-        if hold {
-            out.u = self.safe.volts(Some(frame), self.dt, self.cfg.v_max);
-            // Shown while holding: the measured pose goes on, from the newest usable frame.
+        if !self.enabled || self.safe_state() {
             out.x_fb = self.ctl.feedback(frame);
+            // Nothing commanded: the sensors' cross-checks still watch the rig.
+            if fresh && !self.safe_state() {
+                self.frozen_checks(frame, theta_d, [0.0; 3], out.x_fb);
+            }
+            self.actuate([0.0; 3]);
+            self.last_out = out;
+            return out;
         }
-        self.actuate(out.u, hold);
+        match self.ctl.tick(x_d, theta_d, frame) {
+            Ok(o) => out = o,
+            Err(e) => self.trip(Fault::Control(e), Some(frame)),
+        }
+        if out.u.iter().any(|v| !v.is_finite()) {
+            self.trip(Fault::NonFiniteOutput, Some(frame));
+        }
+        self.check_following(theta_d, frame);
+        if fresh && !self.safe_state() {
+            self.frozen_checks(frame, theta_d, out.u, out.x_fb);
+        }
+        self.check_output(out.u, frame);
+        self.actuate(if self.safe_state() { [0.0; 3] } else { out.u });
         self.last_out = out;
         out
+    }
+
+    /// The frozen-world checks of a fresh frame (frozen encoders, stalls, the sensors'
+    /// cross-checks) with this tick's desired joints, voltages and fed-back pose.
+    fn frozen_checks(
+        &mut self,
+        frame: &SensorFrame,
+        theta_d: [f64; 3],
+        u: [f64; 3],
+        x_fb: Option<[f64; 3]>,
+    ) {
+        let x_motor = match &self.kin {
+            Kinematics::Rrr3(_) => Some(self.fk(frame.motor)),
+            Kinematics::Mapaman(_) => None,
+        };
+        if let Err(f) = self.checker.frozen(frame, theta_d, u, x_fb, x_motor) {
+            self.trip(f, Some(frame));
+        }
+    }
+
+    /// The output monitor: a chattering or saturated loop faults.
+    fn check_output(&mut self, u: [f64; 3], frame: &SensorFrame) {
+        if self.safe_state() {
+            return;
+        }
+        let in_run = self.state == State::Running && self.run.is_some();
+        match self.monitor.observe(u, self.cfg.v_max, in_run) {
+            Ok(()) => {}
+            Err(Verdict::Chatter { joint, duty, hz }) => {
+                self.trip(Fault::OutputChatter { joint, duty, hz }, Some(frame));
+            }
+            Err(Verdict::Saturated { joint, share }) => {
+                self.trip(Fault::OutputSaturated { joint, share }, Some(frame));
+            }
+        }
     }
 
     fn check_following(&mut self, theta_d: [f64; 3], frame: &SensorFrame) {
@@ -494,14 +597,32 @@ impl LoopCore {
         }
     }
 
-    fn actuate(&mut self, u: [f64; 3], hold: bool) {
-        self.sent_hold = hold;
-        if let Err(f) = self.io.command(u, hold) {
+    /// The control word of this tick: the safe state's stop, an enable step, the console's
+    /// voltages, or torque off (with a fault reset for a few ticks after a reset).
+    fn control_word(&mut self) -> Controlword {
+        if self.safe_state() {
+            Controlword(self.stop_word)
+        } else if self.enabling.is_some() {
+            Controlword(Controlword::ENABLE)
+        } else if self.enabled {
+            Controlword::VOLTS
+        } else if self.fault_reset > 0 {
+            self.fault_reset -= 1;
+            Controlword(Controlword::DISABLE | Controlword::FAULT_RESET)
+        } else {
+            Controlword(Controlword::DISABLE)
+        }
+    }
+
+    fn actuate(&mut self, u: [f64; 3]) {
+        let word = self.control_word();
+        self.word = word;
+        if let Err(f) = self.io.command(u, word) {
             self.trip(f, None);
         }
     }
 
-    /// Metrics of the run, its clock, and its end.
+    /// Metrics of the run, its clock, and its end (completed, or a stop at standstill).
     fn metrics_and_end(
         &mut self,
         x_d: [f64; 3],
@@ -510,7 +631,8 @@ impl LoopCore {
         out: &ControlOutput,
         finished: bool,
     ) {
-        if self.state == State::Running && self.approach.is_none() {
+        let moving = matches!(self.state, State::Running | State::Paused);
+        if moving && self.approach.is_none() && self.enabling.is_none() {
             if let Some(run) = self.run.as_ref() {
                 if run.plan.traj.in_measure(self.run_t) {
                     let truth = self.io.truth();
@@ -521,11 +643,19 @@ impl LoopCore {
                         .add(x_d, frame, out, truth.as_ref(), |t| traj.at(t + offset));
                 }
             }
-            self.run_t += self.dt;
+            self.run_t += self.run_step;
+        }
+        self.prev_theta_d = theta_d;
+        if !moving {
+            return;
         }
         if finished && self.state == State::Running {
             self.hold = (x_d, theta_d);
             self.end_run(RunOutcome::Completed);
+            self.set_state(State::Idle);
+        } else if self.stopping && self.clock.stopped() {
+            self.hold = (x_d, theta_d);
+            self.end_run(RunOutcome::Stopped);
             self.set_state(State::Idle);
         }
     }
@@ -539,21 +669,18 @@ impl LoopCore {
     ) {
         let nan3 = [f64::NAN; 3];
         let truth = self.io.truth();
-        // Under the hold flag the drives apply their own voltages, not `out.u`: show what they
-        // apply where the rig says, nothing where it cannot.
-        let u = if self.sent_hold {
-            self.io.applied().unwrap_or(nan3)
-        } else {
+        // Unless the console drives the rig, the drive applies its own voltages (or none): show
+        // what it applies where the rig says, nothing where it cannot.
+        let u = if self.word == Controlword::VOLTS {
             out.u
+        } else {
+            self.io.applied().unwrap_or(nan3)
         };
+        let running = self.run.is_some() && self.approach.is_none() && self.enabling.is_none();
         let sample = Telemetry {
             tick: self.tick,
             t_s: self.tick as f64 * self.dt,
-            run_t_s: if self.run.is_some() && self.approach.is_none() {
-                self.run_t
-            } else {
-                f64::NAN
-            },
+            run_t_s: if running { self.run_t } else { f64::NAN },
             state: self.state,
             x_d,
             theta_d,
@@ -588,9 +715,10 @@ impl LoopCore {
         matches!(self.state, State::Fault | State::Estop)
     }
 
-    /// Latches a fault or an e-stop: the run ends; the safe hold engages where the rig is (the
-    /// newest usable motor reading, `candidate` included), or at 0 V when the motor readings
-    /// are what failed.
+    /// Latches a fault or an e-stop: the run ends; the drive gets a quick stop (it decelerates
+    /// on its own motor encoder, then switches its torque off and applies the brake), or, when
+    /// the motor encoders are what failed, torque off and the brake at once. Nothing holds on a
+    /// reading that failed.
     pub(super) fn trip(&mut self, f: Fault, candidate: Option<&SensorFrame>) {
         if self.safe_state() {
             if f == Fault::EStop && self.state == State::Fault {
@@ -608,11 +736,19 @@ impl LoopCore {
                 .or(self.hold_frame.as_ref())
                 .map(|c| c.motor)
         };
-        self.safe.engage(at);
+        self.stop_word = if f.implicates_motor() {
+            Controlword::DISABLE
+        } else {
+            Controlword::QUICK_STOP
+        };
         let nan3 = [f64::NAN; 3];
-        self.safe_target = self.safe.at.map_or((nan3, nan3), |a| (self.fk(a), a));
+        self.safe_target = at.map_or((nan3, nan3), |a| (self.fk(a), a));
+        self.enabled = false;
+        self.enabling = None;
         self.recovery = None;
+        self.stopping = false;
         self.awaiting_fresh = false;
+        self.monitor.restart();
         self.end_run(RunOutcome::Faulted);
         self.set_state(if f == Fault::EStop {
             State::Estop
@@ -641,6 +777,7 @@ impl LoopCore {
     }
 
     pub(super) fn end_run(&mut self, outcome: RunOutcome) {
+        self.ctl.set_positioning(false);
         if let Some(run) = self.run.take() {
             let ev = Event::RunEnded {
                 id: run.id,
@@ -710,6 +847,7 @@ impl LoopCore {
     pub fn status(&self) -> Status {
         let (t_s, progress) = match (&self.run, self.approach) {
             (Some(_), Some(ap)) => (ap.t - ap.duration, 0.0),
+            (Some(_), None) if self.enabling.is_some() => (0.0, 0.0),
             (Some(run), None) => (
                 self.run_t,
                 (self.run_t / run.plan.traj.duration().max(1e-9)).clamp(0.0, 1.0),
@@ -736,6 +874,8 @@ impl LoopCore {
             rt: self.rt,
             alive: true,
             rejected: self.io.rejected(),
+            drive: self.io.link().drive,
+            estop_seq: self.estops_seen,
         }
     }
 
@@ -749,12 +889,13 @@ impl LoopCore {
         self.last_out
     }
 
-    /// The control thread failed: command the hold (guarded: the rig itself may be what
-    /// failed), tell everyone, mark the loop dead.
+    /// The control thread failed: command the drive's quick stop (guarded: the rig itself may
+    /// be what failed; without further commands its timeout stops it anyway), tell everyone,
+    /// mark the loop dead.
     pub(super) fn die(&mut self) {
         let io = &mut self.io;
         let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            let _ = io.command([0.0; 3], true);
+            let _ = io.command([0.0; 3], Controlword(Controlword::QUICK_STOP));
         }));
         self.shared.alive.store(false, Ordering::SeqCst);
         self.fault = Some(Fault::LoopDown);

@@ -5,14 +5,15 @@
 
 use super::safety::SensorKind;
 use crate::rig::RigKind;
-use crate::sensors::SensorFrame;
+use crate::sensors::{missing_bit, SensorFrame};
 
 /// What goes wrong.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum InjectKind {
     /// The reading freezes at its value when the fault starts (times keep advancing).
     Stuck,
-    /// No fresh readings: encoders, no frame at all; IMU or tablet, no new sample.
+    /// No fresh readings: an encoder channel marked missing in the frame; IMU or tablet, no new
+    /// sample.
     Dropout,
     /// The reading is NaN.
     Nan,
@@ -300,6 +301,14 @@ impl Injector {
         self.table.iter().all(|s| s.is_none())
     }
 
+    /// Keeps the rig's time: every frame's time is seen here, so that a fault added later starts
+    /// its `at_s` from the newest frame, whether or not any fault was active meanwhile.
+    pub fn observe(&mut self, t: f64) {
+        if t.is_finite() && t > self.now {
+            self.now = t;
+        }
+    }
+
     /// Uniform in [0, 1) (xorshift64*: fast, allocation-free, deterministic).
     pub fn uniform(&mut self) -> f64 {
         self.rng ^= self.rng >> 12;
@@ -347,13 +356,10 @@ impl Injector {
             .any(|a| a.spec.kind == InjectKind::Panic && t >= a.start && t < a.end)
     }
 
-    /// Applies the sensor faults active at the frame's time. `None`: the frame is lost.
-    pub fn apply(&mut self, mut f: SensorFrame) -> Option<SensorFrame> {
-        if f.t.is_finite() {
-            self.now = f.t;
-        }
+    /// Applies the sensor faults active at the frame's time.
+    pub fn apply(&mut self, mut f: SensorFrame) -> SensorFrame {
+        self.observe(f.t);
         let t = self.now;
-        let mut lost = false;
         for k in 0..MAX_INJECTED {
             let Some(mut a) = self.table[k] else { continue };
             if t >= a.end {
@@ -409,12 +415,15 @@ impl Injector {
                             i.seq = s0;
                         }
                     }
-                    _ => lost = true,
+                    // An encoder channel that delivers nothing: the frame says so.
+                    SensorKind::Motor => f.missing |= missing_bit(0, j),
+                    SensorKind::Rocker => f.missing |= missing_bit(1, j),
+                    SensorKind::Strut => f.missing |= missing_bit(2, j),
                 }
             }
             self.table[k] = Some(a);
         }
-        (!lost).then_some(f)
+        f
     }
 }
 
@@ -501,17 +510,17 @@ mod tests {
         inj.apply(frame(1.0));
         inj.add(InjectSpec::parse("stuck:sensor=motor,joint=1,at_s=1,duration_s=1").unwrap())
             .unwrap();
-        assert!((inj.apply(frame(1.5)).unwrap().motor[0] - 0.15).abs() < 1e-12);
-        let frozen = inj.apply(frame(2.0)).unwrap().motor[0];
+        assert!((inj.apply(frame(1.5)).motor[0] - 0.15).abs() < 1e-12);
+        let frozen = inj.apply(frame(2.0)).motor[0];
         assert!((frozen - 0.2).abs() < 1e-12);
-        assert_eq!(inj.apply(frame(2.5)).unwrap().motor[0], frozen);
-        assert!((inj.apply(frame(3.0)).unwrap().motor[0] - 0.3).abs() < 1e-12);
+        assert_eq!(inj.apply(frame(2.5)).motor[0], frozen);
+        assert!((inj.apply(frame(3.0)).motor[0] - 0.3).abs() < 1e-12);
         assert!(inj.is_empty());
-        inj.add(InjectSpec::parse("dropout:sensor=rocker,joint=1").unwrap())
+        inj.add(InjectSpec::parse("dropout:sensor=rocker,joint=2").unwrap())
             .unwrap();
-        assert!(inj.apply(frame(3.1)).is_none());
+        assert_eq!(inj.apply(frame(3.1)).missing, missing_bit(1, 1));
         inj.clear();
-        assert!(inj.apply(frame(3.2)).is_some());
+        assert_eq!(inj.apply(frame(3.2)).missing, 0);
         for _ in 0..MAX_INJECTED {
             inj.add(InjectSpec::parse("bias:sensor=motor,joint=1,offset_deg=0").unwrap())
                 .unwrap();

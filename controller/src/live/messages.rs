@@ -2,6 +2,7 @@
 //! status snapshots and telemetry out. All `Copy` or boxed by the sender, so the thread never
 //! allocates to handle them.
 
+use super::drive::DriveState;
 use super::inject::InjectSpec;
 use super::os;
 use super::safety::Fault;
@@ -14,15 +15,17 @@ use std::fmt;
 /// The control thread's state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum State {
-    /// Holding position, ready for a run.
+    /// No run: the drive disabled (brake applied) until a run enables it, or holding where a
+    /// run ended.
     Idle,
     /// Following a trajectory (or the approach move to its start).
     Running,
-    /// A run is paused: holding its current setpoint, its clock stopped.
+    /// A run is paused: its clock decelerated to standstill, holding on the path.
     Paused,
-    /// A fault tripped: safe hold, latched until reset.
+    /// A fault tripped: the drive's quick stop then torque off (at once for a motor-encoder
+    /// fault), latched until reset.
     Fault,
-    /// Emergency stop: safe hold, latched until reset.
+    /// Emergency stop: the drive's quick stop then torque off, latched until reset.
     Estop,
 }
 
@@ -66,7 +69,7 @@ impl LiveRun {
 pub enum Command {
     /// Start a run (idle only): an approach move to its start, then the trajectory.
     Start(Box<LiveRun>),
-    /// Stop the run; hold where it was.
+    /// Stop the run: decelerate along the path, then hold there.
     Stop,
     /// Pause the run.
     Pause,
@@ -78,12 +81,13 @@ pub enum Command {
     SetGains(Strategy, Gains),
     /// Replace every strategy's gains at once.
     SetAllGains(Box<GainSet>),
-    /// Leave `fault` or `estop`, holding where the rig is. Built by
-    /// [`Endpoint::reset`](super::Endpoint::reset): `estops_seen` is the number of e-stop
-    /// requests made before the reset was; a reset never clears a later one.
+    /// Leave `fault` or `estop` (the drive stays disabled until a run enables it). Built by
+    /// [`Endpoint::reset`](super::Endpoint::reset): `estop_seq` is the e-stop count of the
+    /// status its sender acted on; a reset never clears an e-stop requested after that, and
+    /// without it is refused while an e-stop is latched.
     Reset {
-        /// E-stop requests counted when the reset was issued.
-        estops_seen: u64,
+        /// E-stops the sender has seen (`estop_seq` of a status), if it says.
+        estop_seq: Option<u64>,
     },
     /// Inject a fault into the rig's readings or link (rig seconds from now).
     Inject(InjectSpec),
@@ -121,8 +125,13 @@ pub enum Rejection {
     WrongRig,
     /// Gains and strategy do not change in `fault` or `estop`.
     Stopped,
-    /// An e-stop was requested after the reset was issued: it stands.
+    /// An e-stop was requested after the status the reset acted on, or the reset did not say
+    /// which e-stops it saw while one is latched: it stands.
     EstopPending,
+    /// The reset's `estop_seq` is more than the e-stops the console has counted.
+    EstopSeqAhead,
+    /// Limp gains (every stiffness zero) on a rig that is not the simulated plant.
+    LimpGains,
     /// The rig is still returning into range or waiting for a fresh frame after a reset.
     NotReady,
     /// This rig cannot take that fault injection (or the table of injections is full).
@@ -139,7 +148,16 @@ impl fmt::Display for Rejection {
             Rejection::UnknownStrategy => "this rig has no such strategy",
             Rejection::WrongRig => "the trajectory was planned for another rig",
             Rejection::Stopped => "gains and strategy cannot change in fault or e-stop",
-            Rejection::EstopPending => "an e-stop was requested after the reset; it stands",
+            Rejection::EstopPending => {
+                "an e-stop was requested after the status this reset acted on (or the reset did \
+                 not say which e-stops it saw: send the estop_seq of the status); it stands"
+            }
+            Rejection::EstopSeqAhead => {
+                "the reset's estop_seq is more than the e-stops the console has counted"
+            }
+            Rejection::LimpGains => {
+                "gains with every stiffness at zero leave a real rig's joints limp; refused"
+            }
             Rejection::NotReady => {
                 "the rig is returning into range or waiting for fresh sensor data after a reset"
             }
@@ -225,6 +243,10 @@ pub struct Status {
     pub alive: bool,
     /// Sensor datagrams or frames rejected (malformed, foreign, stale).
     pub rejected: u64,
+    /// The rig's drive state (CiA 402).
+    pub drive: DriveState,
+    /// E-stops latched so far (a reset names the count it saw).
+    pub estop_seq: u64,
 }
 
 /// One tick of telemetry. SI units; NaN where the rig has no such signal.

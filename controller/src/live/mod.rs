@@ -23,10 +23,14 @@
 
 mod commands;
 mod core;
+pub mod drive;
 pub mod emulator;
 pub mod inject;
 pub mod io;
+pub mod key;
 pub mod messages;
+pub mod monitor;
+pub mod motion;
 pub mod os;
 pub mod plant;
 pub mod protocol;
@@ -35,6 +39,8 @@ pub mod stats;
 mod thread;
 
 pub use self::core::{LiveConfig, LoopCore};
+pub use drive::{Controlword, DriveState};
+pub use key::RigKey;
 pub use messages::{Command, Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};
 pub use plant::PlantSpec;
 pub use safety::{Fault, Limits, SensorKind};
@@ -42,6 +48,8 @@ pub use thread::{Endpoint, LiveHandle, COMMAND_QUEUE};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_drive;
 #[cfg(test)]
 mod tests_faults;
 #[cfg(test)]

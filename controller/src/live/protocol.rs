@@ -1,37 +1,61 @@
-//! The rig wire protocol, version 2 (docs/rig-protocol.md): UDP datagrams, little-endian,
-//! fixed layouts, a sequence number per sender. Encoding and decoding work on caller-provided
-//! byte buffers and never allocate, so the control thread can use them.
+//! The rig wire protocol, version 3 (docs/rig-protocol.md): UDP datagrams, little-endian, fixed
+//! layouts, a sequence number per sender, and an HMAC-SHA-256 tag on every datagram.
+//!
+//! A session starts with a handshake tagged with the shared key (`Hello` with the console's
+//! nonce, `Welcome` with the rig's); every later datagram is tagged with the session key
+//! HMAC(key, "labconsole rig session" ‖ console nonce ‖ rig nonce). So nobody without the key can
+//! take a rig or inject into a session, a datagram of another session fails its tag, and within
+//! a session the sequence window refuses replays. Encoding, decoding and tagging work on
+//! caller-provided byte buffers and never allocate, so the control thread can use them.
 
+use super::drive::{Controlword, DriveFault, DriveState};
 use crate::rig::RigKind;
 use crate::sensors::{SensorFrame, Timed};
+use hmac::{Hmac, Mac};
+use sha2::Sha256;
 
 /// Magic bytes at the start of every datagram.
 pub const MAGIC: [u8; 4] = *b"LCRG";
 /// Protocol version.
-pub const VERSION: u8 = 2;
+pub const VERSION: u8 = 3;
 /// Header length, bytes.
 pub const HEADER_LEN: usize = 28;
+/// The authentication tag at the end of every datagram, bytes (HMAC-SHA-256, truncated).
+pub const TAG_LEN: usize = 16;
+/// A handshake nonce, bytes.
+pub const NONCE_LEN: usize = 16;
 /// Command datagram length, bytes.
-pub const COMMAND_LEN: usize = HEADER_LEN + 24;
+pub const COMMAND_LEN: usize = HEADER_LEN + 24 + TAG_LEN;
 /// Sensors datagram length, bytes.
-pub const SENSORS_LEN: usize = HEADER_LEN + 12 + 16 * 8;
+pub const SENSORS_LEN: usize = HEADER_LEN + 12 + 16 * 8 + TAG_LEN;
+/// Heartbeat datagram length, bytes.
+pub const HEARTBEAT_LEN: usize = HEADER_LEN + TAG_LEN;
+/// Hello datagram length, bytes.
+pub const HELLO_LEN: usize = HEADER_LEN + NONCE_LEN + TAG_LEN;
+/// Welcome datagram length, bytes.
+pub const WELCOME_LEN: usize = HEADER_LEN + 2 * NONCE_LEN + TAG_LEN;
 /// The largest datagram.
 pub const MAX_LEN: usize = SENSORS_LEN;
 
-/// Command flag: hold position (the drive holds locally; voltages are ignored).
-pub const FLAG_HOLD: u8 = 1;
-/// Sensors flag: the rig itself is holding (it has no fresh command).
+/// Sensors flag: the rig applies voltages of its own (a hold, a quick stop) or none (torque
+/// off), not the console's.
 pub const FLAG_RIG_HOLDING: u8 = 1;
+/// Heartbeat flag: the rig serves another console's session (a hello it did not take).
+pub const FLAG_BUSY: u8 = 1;
 
 /// Datagram kinds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
-    /// Console → rig: motor voltages.
+    /// Console → rig: the control word and motor voltages.
     Command = 1,
-    /// Rig → console: a sensor frame.
+    /// Rig → console: a sensor frame and the drive's state.
     Sensors = 2,
-    /// Either way: keep-alive and hello, no payload.
+    /// Rig → console, outside a session (tagged with the key): who it is (rig, boot id).
     Heartbeat = 3,
+    /// Console → rig: opens a session (the console's nonce).
+    Hello = 4,
+    /// Rig → console: accepts a session (its nonce, the console's echoed).
+    Welcome = 5,
 }
 
 /// The header every datagram starts with.
@@ -41,7 +65,7 @@ pub struct Header {
     pub kind: Kind,
     /// Which rig.
     pub rig: RigKind,
-    /// Kind-specific flags.
+    /// Kind-specific flags (a command's [`Controlword`] bits).
     pub flags: u8,
     /// Sender's sequence number, +1 per datagram (wraps).
     pub seq: u32,
@@ -49,33 +73,66 @@ pub struct Header {
     pub ack: u32,
     /// Sender's clock, µs.
     pub t_us: u64,
-    /// Sender's boot (session) id: a new value each time the sender starts, so that the other
-    /// side resynchronises its sequence tracking when a rig reboots.
+    /// Sender's boot id: a new value each time the sender starts. A rig whose boot id changes
+    /// within a session has restarted (the console faults `rig_restarted`).
     pub boot: u32,
 }
 
-/// A decoded datagram.
+/// A decoded datagram (its tag not yet checked: see [`Auth::verify`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Packet {
-    /// Motor voltages, V.
+    /// Motor voltages, V, under a control word.
     Command {
         /// Header.
         header: Header,
         /// Voltages.
         volts: [f64; 3],
     },
-    /// A sensor frame (its `seq` and `t` come from the header).
+    /// A sensor frame (its `seq` and `t` come from the header) and the drive's state.
     Sensors {
         /// Header.
         header: Header,
         /// The frame.
         frame: SensorFrame,
+        /// The drive's state.
+        drive: DriveState,
+        /// The drive's latched fault.
+        fault: Option<DriveFault>,
     },
-    /// Keep-alive.
+    /// Who the rig is.
     Heartbeat {
         /// Header.
         header: Header,
     },
+    /// A console opens a session.
+    Hello {
+        /// Header.
+        header: Header,
+        /// The console's nonce.
+        nonce: [u8; NONCE_LEN],
+    },
+    /// The rig accepts it.
+    Welcome {
+        /// Header.
+        header: Header,
+        /// The rig's nonce.
+        nonce: [u8; NONCE_LEN],
+        /// The console's nonce, echoed.
+        echo: [u8; NONCE_LEN],
+    },
+}
+
+impl Packet {
+    /// The header.
+    pub fn header(&self) -> &Header {
+        match self {
+            Packet::Command { header, .. }
+            | Packet::Sensors { header, .. }
+            | Packet::Heartbeat { header }
+            | Packet::Hello { header, .. }
+            | Packet::Welcome { header, .. } => header,
+        }
+    }
 }
 
 /// Why a datagram was rejected.
@@ -101,6 +158,77 @@ pub enum ProtoError {
     /// Unknown rig byte.
     #[error("unknown rig {0}")]
     Rig(u8),
+    /// Unknown drive state byte.
+    #[error("unknown drive state {0}")]
+    Drive(u8),
+    /// Unknown drive fault code.
+    #[error("unknown drive fault code {0}")]
+    DriveFault(u8),
+}
+
+/// A shared key's HMAC, ready to tag and verify datagrams (no allocation per use).
+#[derive(Clone)]
+pub struct Auth {
+    mac: Hmac<Sha256>,
+}
+
+impl std::fmt::Debug for Auth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Auth(..)")
+    }
+}
+
+/// The label the session key is derived under.
+const SESSION_LABEL: &[u8] = b"labconsole rig session";
+
+impl Auth {
+    /// The HMAC of a key (any length; [`super::key::RigKey`] reads one from a file).
+    pub fn new(key: &[u8]) -> Auth {
+        Auth {
+            // HMAC takes a key of any length: this cannot fail.
+            mac: Hmac::<Sha256>::new_from_slice(key).unwrap_or_else(|_| unreachable!()),
+        }
+    }
+
+    /// The full HMAC of `parts`, in order.
+    pub fn digest(&self, parts: &[&[u8]]) -> [u8; 32] {
+        let mut m = self.mac.clone();
+        for p in parts {
+            m.update(p);
+        }
+        m.finalize().into_bytes().into()
+    }
+
+    /// The session key's HMAC for these nonces.
+    pub fn session(&self, console: &[u8; NONCE_LEN], rig: &[u8; NONCE_LEN]) -> Auth {
+        Auth::new(&self.digest(&[SESSION_LABEL, console, rig]))
+    }
+
+    /// A nonce: the HMAC of `seed` and `counter` (unpredictable without the key, unique per
+    /// counter), for the thread that cannot read the OS's random source.
+    pub fn nonce(&self, seed: &[u8; 32], counter: u64) -> [u8; NONCE_LEN] {
+        let d = self.digest(&[b"nonce", seed, &counter.to_le_bytes()]);
+        let mut n = [0u8; NONCE_LEN];
+        n.copy_from_slice(&d[..NONCE_LEN]);
+        n
+    }
+
+    /// Writes the tag of `buf[..n - TAG_LEN]` into its last [`TAG_LEN`] bytes.
+    fn seal(&self, buf: &mut [u8], n: usize) {
+        let d = self.digest(&[&buf[..n - TAG_LEN]]);
+        buf[n - TAG_LEN..n].copy_from_slice(&d[..TAG_LEN]);
+    }
+
+    /// Whether a datagram's tag is this key's (compared in constant time).
+    pub fn verify(&self, data: &[u8]) -> bool {
+        if data.len() < HEADER_LEN + TAG_LEN {
+            return false;
+        }
+        let (body, tag) = data.split_at(data.len() - TAG_LEN);
+        let mut m = self.mac.clone();
+        m.update(body);
+        m.verify_truncated_left(tag).is_ok()
+    }
 }
 
 fn rig_byte(r: RigKind) -> u8 {
@@ -110,10 +238,10 @@ fn rig_byte(r: RigKind) -> u8 {
     }
 }
 
-fn put_header(buf: &mut [u8], h: &Header) {
+fn put_header(buf: &mut [u8], h: &Header, kind: Kind) {
     buf[0..4].copy_from_slice(&MAGIC);
     buf[4] = VERSION;
-    buf[5] = h.kind as u8;
+    buf[5] = kind as u8;
     buf[6] = rig_byte(h.rig);
     buf[7] = h.flags;
     buf[8..12].copy_from_slice(&h.seq.to_le_bytes());
@@ -143,29 +271,63 @@ fn get_u32(buf: &[u8], at: usize) -> u32 {
     u32::from_le_bytes(b)
 }
 
-/// Encodes a command; returns its length.
-pub fn encode_command(buf: &mut [u8; MAX_LEN], header: &Header, volts: [f64; 3]) -> usize {
-    put_header(
-        buf,
-        &Header {
-            kind: Kind::Command,
-            ..*header
-        },
-    );
+fn nonce_at(buf: &[u8], at: usize) -> [u8; NONCE_LEN] {
+    let mut n = [0u8; NONCE_LEN];
+    n.copy_from_slice(&buf[at..at + NONCE_LEN]);
+    n
+}
+
+/// Encodes a command under `auth`; returns its length. `header.flags` is the control word.
+pub fn encode_command(
+    buf: &mut [u8; MAX_LEN],
+    header: &Header,
+    word: Controlword,
+    volts: [f64; 3],
+    auth: &Auth,
+) -> usize {
+    let h = Header {
+        flags: word.0,
+        ..*header
+    };
+    put_header(buf, &h, Kind::Command);
     put_f64s(buf, HEADER_LEN, &volts);
+    auth.seal(buf, COMMAND_LEN);
     COMMAND_LEN
 }
 
-/// Encodes a heartbeat; returns its length.
-pub fn encode_heartbeat(buf: &mut [u8; MAX_LEN], header: &Header) -> usize {
-    put_header(
-        buf,
-        &Header {
-            kind: Kind::Heartbeat,
-            ..*header
-        },
-    );
-    HEADER_LEN
+/// Encodes a heartbeat under `auth` (the shared key's); returns its length.
+pub fn encode_heartbeat(buf: &mut [u8; MAX_LEN], header: &Header, auth: &Auth) -> usize {
+    put_header(buf, header, Kind::Heartbeat);
+    auth.seal(buf, HEARTBEAT_LEN);
+    HEARTBEAT_LEN
+}
+
+/// Encodes a hello under the shared key; returns its length.
+pub fn encode_hello(
+    buf: &mut [u8; MAX_LEN],
+    header: &Header,
+    nonce: &[u8; NONCE_LEN],
+    auth: &Auth,
+) -> usize {
+    put_header(buf, header, Kind::Hello);
+    buf[HEADER_LEN..HEADER_LEN + NONCE_LEN].copy_from_slice(nonce);
+    auth.seal(buf, HELLO_LEN);
+    HELLO_LEN
+}
+
+/// Encodes a welcome under the shared key; returns its length.
+pub fn encode_welcome(
+    buf: &mut [u8; MAX_LEN],
+    header: &Header,
+    nonce: &[u8; NONCE_LEN],
+    echo: &[u8; NONCE_LEN],
+    auth: &Auth,
+) -> usize {
+    put_header(buf, header, Kind::Welcome);
+    buf[HEADER_LEN..HEADER_LEN + NONCE_LEN].copy_from_slice(nonce);
+    buf[HEADER_LEN + NONCE_LEN..HEADER_LEN + 2 * NONCE_LEN].copy_from_slice(echo);
+    auth.seal(buf, WELCOME_LEN);
+    WELCOME_LEN
 }
 
 const HAS_ROCKER: u8 = 1;
@@ -173,15 +335,25 @@ const HAS_STRUT: u8 = 2;
 const HAS_IMU: u8 = 4;
 const HAS_TABLET: u8 = 8;
 
-/// Encodes a sensor frame (its `seq` and `t` are taken from the header); returns its length.
-pub fn encode_sensors(buf: &mut [u8; MAX_LEN], header: &Header, f: &SensorFrame) -> usize {
-    put_header(
-        buf,
-        &Header {
-            kind: Kind::Sensors,
-            ..*header
-        },
-    );
+/// What a rig says of its drive in a sensors datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DriveReport {
+    /// The drive's state.
+    pub state: DriveState,
+    /// Its latched fault.
+    pub fault: Option<DriveFault>,
+}
+
+/// Encodes a sensor frame (its `seq` and `t` are taken from the header) and the drive's state
+/// under `auth`; returns its length.
+pub fn encode_sensors(
+    buf: &mut [u8; MAX_LEN],
+    header: &Header,
+    f: &SensorFrame,
+    drive: DriveReport,
+    auth: &Auth,
+) -> usize {
+    put_header(buf, header, Kind::Sensors);
     let mut present = 0u8;
     let nan3 = [f64::NAN; 3];
     if f.rocker.is_some() {
@@ -198,7 +370,12 @@ pub fn encode_sensors(buf: &mut [u8; MAX_LEN], header: &Header, f: &SensorFrame)
     }
     let o = HEADER_LEN;
     buf[o] = present;
-    buf[o + 1..o + 4].fill(0);
+    buf[o + 1] = drive.state.byte();
+    // The drive fault rides in the top bits of the missing mask's word: 9 bits of mask, 7 of
+    // fault code.
+    let code = u16::from(drive.fault.map_or(0, |d| d.byte())) << 9;
+    let word = (f.missing & 0x1FF) | code;
+    buf[o + 2..o + 4].copy_from_slice(&word.to_le_bytes());
     let imu = f.imu.unwrap_or_default();
     let tab = f.tablet.unwrap_or_default();
     buf[o + 4..o + 8].copy_from_slice(&(imu.seq as u32).to_le_bytes());
@@ -211,11 +388,12 @@ pub fn encode_sensors(buf: &mut [u8; MAX_LEN], header: &Header, f: &SensorFrame)
     p = put_f64s(buf, p, &[imu.t]);
     p = put_f64s(buf, p, &tab.value);
     p = put_f64s(buf, p, &[tab.t]);
-    debug_assert_eq!(p, SENSORS_LEN);
+    debug_assert_eq!(p + TAG_LEN, SENSORS_LEN);
+    auth.seal(buf, SENSORS_LEN);
     SENSORS_LEN
 }
 
-/// Decodes a datagram, checking magic, version, kind, rig and length.
+/// Decodes a datagram, checking magic, version, kind, rig and length (not its tag).
 pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
     if buf.len() < HEADER_LEN {
         return Err(ProtoError::Length {
@@ -233,6 +411,8 @@ pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
         1 => Kind::Command,
         2 => Kind::Sensors,
         3 => Kind::Heartbeat,
+        4 => Kind::Hello,
+        5 => Kind::Welcome,
         k => return Err(ProtoError::Kind(k)),
     };
     let rig = match buf[6] {
@@ -254,7 +434,9 @@ pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
     let want = match kind {
         Kind::Command => COMMAND_LEN,
         Kind::Sensors => SENSORS_LEN,
-        Kind::Heartbeat => HEADER_LEN,
+        Kind::Heartbeat => HEARTBEAT_LEN,
+        Kind::Hello => HELLO_LEN,
+        Kind::Welcome => WELCOME_LEN,
     };
     if buf.len() != want {
         return Err(ProtoError::Length {
@@ -268,33 +450,54 @@ pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
             volts: [0, 1, 2].map(|k| get_f64(buf, HEADER_LEN + 8 * k)),
         },
         Kind::Heartbeat => Packet::Heartbeat { header },
-        Kind::Sensors => {
-            let o = HEADER_LEN;
-            let present = buf[o];
-            let imu_seq = u64::from(get_u32(buf, o + 4));
-            let tab_seq = u64::from(get_u32(buf, o + 8));
-            let f = |k: usize| get_f64(buf, o + 12 + 8 * k);
-            let three = |k: usize| [f(k), f(k + 1), f(k + 2)];
-            let t = header.t_us as f64 * 1e-6;
-            let frame = SensorFrame {
-                seq: u64::from(header.seq),
-                t,
-                motor: three(0),
-                rocker: (present & HAS_ROCKER != 0).then(|| three(3)),
-                strut: (present & HAS_STRUT != 0).then(|| three(6)),
-                imu: (present & HAS_IMU != 0).then(|| Timed {
-                    t: f(12),
-                    seq: imu_seq,
-                    value: three(9),
-                }),
-                tablet: (present & HAS_TABLET != 0).then(|| Timed {
-                    t: f(15),
-                    seq: tab_seq,
-                    value: [f(13), f(14)],
-                }),
-            };
-            Packet::Sensors { header, frame }
-        }
+        Kind::Hello => Packet::Hello {
+            header,
+            nonce: nonce_at(buf, HEADER_LEN),
+        },
+        Kind::Welcome => Packet::Welcome {
+            header,
+            nonce: nonce_at(buf, HEADER_LEN),
+            echo: nonce_at(buf, HEADER_LEN + NONCE_LEN),
+        },
+        Kind::Sensors => decode_sensors(buf, header)?,
+    })
+}
+
+fn decode_sensors(buf: &[u8], header: Header) -> Result<Packet, ProtoError> {
+    let o = HEADER_LEN;
+    let present = buf[o];
+    let drive = DriveState::from_byte(buf[o + 1]).ok_or(ProtoError::Drive(buf[o + 1]))?;
+    let word = u16::from_le_bytes([buf[o + 2], buf[o + 3]]);
+    let code = (word >> 9) as u8;
+    let fault = DriveFault::from_byte(code).map_err(ProtoError::DriveFault)?;
+    let imu_seq = u64::from(get_u32(buf, o + 4));
+    let tab_seq = u64::from(get_u32(buf, o + 8));
+    let f = |k: usize| get_f64(buf, o + 12 + 8 * k);
+    let three = |k: usize| [f(k), f(k + 1), f(k + 2)];
+    let t = header.t_us as f64 * 1e-6;
+    let frame = SensorFrame {
+        seq: u64::from(header.seq),
+        t,
+        motor: three(0),
+        rocker: (present & HAS_ROCKER != 0).then(|| three(3)),
+        strut: (present & HAS_STRUT != 0).then(|| three(6)),
+        imu: (present & HAS_IMU != 0).then(|| Timed {
+            t: f(12),
+            seq: imu_seq,
+            value: three(9),
+        }),
+        tablet: (present & HAS_TABLET != 0).then(|| Timed {
+            t: f(15),
+            seq: tab_seq,
+            value: [f(13), f(14)],
+        }),
+        missing: word & 0x1FF,
+    };
+    Ok(Packet::Sensors {
+        header,
+        frame,
+        drive,
+        fault,
     })
 }
 
@@ -303,26 +506,27 @@ pub fn decode(buf: &[u8]) -> Result<Packet, ProtoError> {
 pub const SEQ_WINDOW: u32 = 256;
 
 /// Accepts sequence numbers in a small forward window after the last accepted one (wrap-around
-/// aware), so stale, duplicated and wild datagrams are dropped without moving the window. A new
-/// boot id, or [`SeqTracker::resync`], starts over: the next datagram is accepted whatever its
-/// number.
+/// aware), so stale, duplicated and wild datagrams are dropped without moving the window.
+/// [`SeqTracker::resync`] starts over: the next datagram is accepted whatever its number. (A
+/// session's datagrams all carry one boot id: a change is the rig's restart, which the console
+/// faults on before asking the tracker.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SeqTracker {
-    last: Option<(u32, u32)>,
+    last: Option<u32>,
 }
 
 impl SeqTracker {
-    /// Whether `seq` of boot `boot` is new and inside the window; if so it becomes the last.
-    pub fn accept(&mut self, boot: u32, seq: u32) -> bool {
+    /// Whether `seq` is new and inside the window; if so it becomes the last.
+    pub fn accept(&mut self, seq: u32) -> bool {
         let ok = match self.last {
-            Some((b, l)) if b == boot => {
+            Some(l) => {
                 let d = seq.wrapping_sub(l);
                 d != 0 && d <= SEQ_WINDOW
             }
-            _ => true,
+            None => true,
         };
         if ok {
-            self.last = Some((boot, seq));
+            self.last = Some(seq);
         }
         ok
     }
@@ -334,154 +538,10 @@ impl SeqTracker {
 
     /// The last accepted sequence number (0 before any).
     pub fn last(&self) -> u32 {
-        self.last.map_or(0, |l| l.1)
+        self.last.unwrap_or(0)
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn header(kind: Kind, rig: RigKind, seq: u32) -> Header {
-        Header {
-            kind,
-            rig,
-            flags: FLAG_HOLD,
-            seq,
-            ack: 77,
-            t_us: 1_234_567,
-            boot: 0xB007,
-        }
-    }
-
-    #[test]
-    fn command_round_trips() {
-        let mut buf = [0u8; MAX_LEN];
-        let h = header(Kind::Command, RigKind::Mapaman, 5);
-        let n = encode_command(&mut buf, &h, [1.5, -2.25, 12.0]);
-        assert_eq!(n, COMMAND_LEN);
-        assert_eq!(
-            decode(&buf[..n]),
-            Ok(Packet::Command {
-                header: h,
-                volts: [1.5, -2.25, 12.0]
-            })
-        );
-    }
-
-    #[test]
-    fn sensors_round_trip_for_both_rigs() {
-        let mut buf = [0u8; MAX_LEN];
-        let frames = [
-            (
-                RigKind::Mapaman,
-                SensorFrame {
-                    seq: 9,
-                    t: 1.234567,
-                    motor: [0.1, -0.2, 0.3],
-                    rocker: Some([0.11, -0.21, 0.31]),
-                    strut: Some([1.5, 1.6, 1.7]),
-                    imu: Some(Timed {
-                        t: 1.2,
-                        seq: 3,
-                        value: [0.01, 0.02, 0.03],
-                    }),
-                    tablet: None,
-                },
-            ),
-            (
-                RigKind::Rrr3,
-                SensorFrame {
-                    seq: 9,
-                    t: 1.234567,
-                    motor: [-0.3, 1.8, -2.4],
-                    rocker: None,
-                    strut: None,
-                    imu: None,
-                    tablet: Some(Timed {
-                        t: 1.22,
-                        seq: 4,
-                        value: [0.08, -0.001],
-                    }),
-                },
-            ),
-        ];
-        for (rig, f) in frames {
-            let h = header(Kind::Sensors, rig, 9);
-            let n = encode_sensors(&mut buf, &h, &f);
-            match decode(&buf[..n]).unwrap() {
-                Packet::Sensors { header, frame } => {
-                    assert_eq!(header, h);
-                    assert_eq!(frame, f);
-                }
-                p => panic!("{p:?}"),
-            }
-        }
-    }
-
-    #[test]
-    fn malformed_datagrams_are_rejected() {
-        let mut buf = [0u8; MAX_LEN];
-        let n = encode_command(&mut buf, &header(Kind::Command, RigKind::Rrr3, 1), [0.0; 3]);
-        assert!(matches!(decode(&buf[..10]), Err(ProtoError::Length { .. })));
-        assert!(matches!(
-            decode(&buf[..n - 1]),
-            Err(ProtoError::Length { .. })
-        ));
-        let mut b = buf;
-        b[0] = b'X';
-        assert_eq!(decode(&b[..n]), Err(ProtoError::Magic));
-        let mut b = buf;
-        b[4] = 1;
-        assert_eq!(decode(&b[..n]), Err(ProtoError::Version(1)));
-        let mut b = buf;
-        b[5] = 9;
-        assert_eq!(decode(&b[..n]), Err(ProtoError::Kind(9)));
-        let mut b = buf;
-        b[6] = 0;
-        assert_eq!(decode(&b[..n]), Err(ProtoError::Rig(0)));
-        // A heartbeat header with a command's length is malformed too.
-        let mut b = buf;
-        b[5] = Kind::Heartbeat as u8;
-        assert!(matches!(decode(&b[..n]), Err(ProtoError::Length { .. })));
-        // Arbitrary bytes never panic.
-        for len in 0..MAX_LEN {
-            let junk: Vec<u8> = (0..len).map(|i| (i * 37 % 251) as u8).collect();
-            let _ = decode(&junk);
-        }
-    }
-
-    #[test]
-    fn stale_duplicate_and_wild_sequence_numbers_are_dropped() {
-        let mut s = SeqTracker::default();
-        assert!(s.accept(1, 10));
-        assert!(!s.accept(1, 10));
-        assert!(!s.accept(1, 9));
-        assert!(s.accept(1, 12));
-        assert!(!s.accept(1, 11));
-        // One wild datagram far ahead is dropped and does not blind the tracker.
-        assert!(!s.accept(1, 12 + SEQ_WINDOW + 1));
-        assert!(!s.accept(1, 1 << 30));
-        assert!(s.accept(1, 13));
-        // Wrap-around.
-        let mut s = SeqTracker::default();
-        assert!(s.accept(1, u32::MAX - 1));
-        assert!(s.accept(1, u32::MAX));
-        assert!(s.accept(1, 0));
-        assert!(s.accept(1, 1));
-        assert!(!s.accept(1, u32::MAX));
-    }
-
-    #[test]
-    fn a_reboot_or_a_resync_starts_over() {
-        let mut s = SeqTracker::default();
-        assert!(s.accept(1, 5000));
-        // The rig rebooted: a new boot id, numbers from 1 again.
-        assert!(s.accept(2, 1));
-        assert!(s.accept(2, 2));
-        // After a reset the console resynchronises: any number is accepted once.
-        s.resync();
-        assert!(s.accept(2, 100_000));
-        assert_eq!(s.last(), 100_000);
-    }
-}
+#[path = "protocol_tests.rs"]
+mod tests;

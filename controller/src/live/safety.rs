@@ -1,4 +1,4 @@
-//! Safety: the faults, the limits, the checks every fresh sensor frame must pass, and the hold.
+//! Safety: the faults, the limits, and the checks every fresh sensor frame must pass.
 //!
 //! A motion controller trusts no reading. Each frame is checked before use (docs/SAFETY.md lists
 //! every check, its threshold and how fast it trips):
@@ -14,10 +14,10 @@
 //! The tick checks the following error (command vs link) itself, since it needs the setpoint.
 //! Everything here is fixed-size state: no allocation, no locks.
 
+use super::drive::{DriveFault, DriveState};
 use crate::plant::PlantError;
 use crate::rig::RigKind;
-use crate::sensors::SensorFrame;
-use crate::strategy::{Gains, InnerPd};
+use crate::sensors::{missing_bit, SensorFrame};
 use crate::KinError;
 use std::fmt;
 
@@ -191,10 +191,48 @@ pub enum Fault {
         /// Commands sent since the last one the rig acknowledged.
         unacked: u32,
     },
-    /// Too many consecutive control periods were missed.
-    Overrun {
-        /// Consecutive periods missed.
-        missed: u64,
+    /// The console sent no command for as long as the drive's command timeout (its own loop
+    /// stalled), or the drive says it timed out: communication is lost.
+    CommunicationLost {
+        /// How long the console was silent, ms (NaN when the drive reported it).
+        ms: f64,
+        /// The drive's own fault, when it reported one.
+        drive: Option<DriveFault>,
+    },
+    /// The rig answered with a new boot id within a session: it restarted and lost its state.
+    RigRestarted,
+    /// The rig marked an encoder channel as not read.
+    Dropout {
+        /// Which encoder.
+        sensor: SensorKind,
+        /// 0-based joint.
+        joint: usize,
+    },
+    /// The drive left `operation_enabled` on its own.
+    DriveDisabled {
+        /// The state it reports.
+        state: DriveState,
+    },
+    /// The drive did not reach `operation_enabled` when asked.
+    EnableFailed {
+        /// The state it stayed in.
+        state: DriveState,
+    },
+    /// The loop chatters: voltages between the rails at a high reversal rate.
+    OutputChatter {
+        /// 0-based joint.
+        joint: usize,
+        /// Share of the last 100 ms at the voltage limit.
+        duty: f64,
+        /// Voltage reversals per second over the last 100 ms.
+        hz: f64,
+    },
+    /// Too many of a run's ticks had a joint at the voltage limit.
+    OutputSaturated {
+        /// 0-based joint most often saturated.
+        joint: usize,
+        /// Share of the run's ticks.
+        share: f64,
     },
     /// The controller's kinematics failed.
     Control(KinError),
@@ -348,9 +386,56 @@ impl fmt::Display for Fault {
                 "The rig acknowledged none of the last {unacked} commands: the link to the rig \
                  is lost."
             ),
-            Fault::Overrun { missed } => {
-                write!(f, "The control loop missed {missed} consecutive periods.")
-            }
+            Fault::CommunicationLost { ms, drive: None } => write!(
+                f,
+                "Communication with the rig was lost: the console sent no command for {ms:.0} ms \
+                 (its loop stalled), as long as the drive's command timeout. Reset, then start a \
+                 run to enable the drive again."
+            ),
+            Fault::CommunicationLost { drive: Some(_), .. } => write!(
+                f,
+                "Communication with the rig was lost: its drive had no command within its \
+                 timeout of {:.0} ms, stopped and holds braked. Reset, then start a run to enable \
+                 it again.",
+                super::drive::COMMAND_TIMEOUT_S * 1e3
+            ),
+            Fault::RigRestarted => write!(
+                f,
+                "The rig restarted during the session (a new boot id): its drives and incremental \
+                 encoders lost their state. Re-home the rig, then reset."
+            ),
+            Fault::Dropout { sensor, joint } => write!(
+                f,
+                "The {} of joint {} delivered no reading (the rig marked it missing).",
+                sensor.name(),
+                joint + 1
+            ),
+            Fault::DriveDisabled { state } => write!(
+                f,
+                "The rig's drive left operation on its own (it reports {}).",
+                state.name()
+            ),
+            Fault::EnableFailed { state } => write!(
+                f,
+                "The rig's drive did not enable within {:.0} ms (it stayed in {}).",
+                ENABLE_TIMEOUT_S * 1e3,
+                state.name()
+            ),
+            Fault::OutputChatter { joint, duty, hz } => write!(
+                f,
+                "Joint {} chatters: its voltage was at the limit {:.0} % of the last 100 ms and \
+                 reversed {hz:.0} times a second. The gains shake the rig; lower them.",
+                joint + 1,
+                duty * 100.0
+            ),
+            Fault::OutputSaturated { joint, share } => write!(
+                f,
+                "{:.0} % of the run's ticks had a voltage at the limit (joint {} most often), more \
+                 than {:.0} %: the run ended.",
+                share * 100.0,
+                joint + 1,
+                super::monitor::RUN_SATURATION * 100.0
+            ),
             Fault::Control(e) => write!(f, "The controller's kinematics failed: {e}."),
             Fault::Plant(e) => write!(f, "The simulated rig stopped: {e}."),
             Fault::NonFiniteOutput => write!(f, "The controller computed a non-finite voltage."),
@@ -364,7 +449,42 @@ impl fmt::Display for Fault {
     }
 }
 
+/// How long an enable may take before it faults, s.
+pub const ENABLE_TIMEOUT_S: f64 = 0.2;
+
 impl Fault {
+    /// The stable code of the fault (`communication_lost`, `output_chatter`, ...), one meaning
+    /// per code: docs/SAFETY.md lists them.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Fault::EStop => "estop",
+            Fault::NonFinite { .. } => "non_finite_reading",
+            Fault::Implausible { .. } => "implausible_reading",
+            Fault::JointLimit { .. } => "joint_limit",
+            Fault::RateLimit { .. } => "rate_limit",
+            Fault::FollowingError { .. } => "following_error",
+            Fault::Stall { .. } => "stall",
+            Fault::Frozen { .. } => "frozen_encoder",
+            Fault::Disagree { .. } => "sensor_disagreement",
+            Fault::Stale { .. } => "stale_sensor",
+            Fault::RigClock { .. } => "rig_clock",
+            Fault::Watchdog { .. } | Fault::CommunicationLost { .. } => "communication_lost",
+            Fault::RigHolding { .. } => "rig_holding",
+            Fault::LinkOut { .. } => "link_lost",
+            Fault::Control(_) => "kinematics",
+            Fault::Plant(_) => "plant",
+            Fault::NonFiniteOutput => "non_finite_output",
+            Fault::Io(_) => "rig_io",
+            Fault::LoopDown => "control_down",
+            Fault::RigRestarted => "rig_restarted",
+            Fault::Dropout { .. } => "sensor_dropout",
+            Fault::DriveDisabled { .. } => "drive_disabled",
+            Fault::EnableFailed { .. } => "enable_failed",
+            Fault::OutputChatter { .. } => "output_chatter",
+            Fault::OutputSaturated { .. } => "output_saturated",
+        }
+    }
+
     /// Whether the fault makes the motor encoders unusable for a hold.
     pub fn implicates_motor(&self) -> bool {
         matches!(
@@ -385,6 +505,10 @@ impl Fault {
                     ..
                 }
                 | Fault::RigClock { .. }
+                | Fault::Dropout {
+                    sensor: SensorKind::Motor,
+                    ..
+                }
         )
     }
 }
@@ -434,9 +558,9 @@ pub struct Limits {
     pub rig_holding_s: f64,
     /// Most commands the rig may leave unacknowledged, as time, s.
     pub unacked_s: f64,
-    /// Longest run of consecutive missed periods before a fault, s (ten watchdogs: a loaded
-    /// machine without real-time scheduling stalls for tens of milliseconds; the rig's own
-    /// command timeout holds the motors meanwhile).
+    /// Longest run of consecutive missed periods before a fault, s: the drive's command
+    /// timeout. A console that sent nothing for that long has lost the rig, which has stopped
+    /// on its own; it never resumes from the frames of before.
     pub max_missed_s: f64,
 }
 
@@ -465,53 +589,8 @@ impl Limits {
             stale_s: 0.25,
             rig_holding_s: 0.05,
             unacked_s: 0.1,
-            max_missed_s: 0.5,
+            max_missed_s: super::drive::COMMAND_TIMEOUT_S,
         }
-    }
-}
-
-/// The fixed gains of the safe hold: the rig's default inner PD, never the operator's.
-pub fn hold_gains(kind: RigKind) -> Gains {
-    Gains::default_for(kind, crate::rig::Strategy::Single)
-}
-
-/// The safe hold: where to hold (motor position at the link), or nothing (0 V and the rig's
-/// own hold) when the motor readings are not to be trusted.
-#[derive(Debug, Clone, Copy)]
-pub struct SafeHold {
-    /// The position held, or `None` for 0 V.
-    pub at: Option<[f64; 3]>,
-    pd: InnerPd,
-    gains: Gains,
-}
-
-impl SafeHold {
-    /// A hold with the rig's fixed hold gains, at nothing yet.
-    pub fn new(kind: RigKind) -> SafeHold {
-        SafeHold {
-            at: None,
-            pd: InnerPd::default(),
-            gains: hold_gains(kind),
-        }
-    }
-
-    /// Holds from now on at `at` (or at 0 V).
-    pub fn engage(&mut self, at: Option<[f64; 3]>) {
-        self.at = at.filter(|a| a.iter().all(|v| v.is_finite()));
-        self.pd = InnerPd::default();
-    }
-
-    /// The hold's voltages for this frame (0 V when there is nothing to hold at, or the motor
-    /// readings are not finite).
-    pub fn volts(&mut self, frame: Option<&SensorFrame>, dt: f64, v_max: f64) -> [f64; 3] {
-        let (Some(at), Some(f)) = (self.at, frame) else {
-            return [0.0; 3];
-        };
-        if !f.motor.iter().all(|v| v.is_finite()) {
-            return [0.0; 3];
-        }
-        let e = [0, 1, 2].map(|k| at[k] - f.motor[k]);
-        self.pd.update(e, &self.gains, dt, 1.0, v_max)
     }
 }
 
@@ -600,7 +679,10 @@ impl Checker {
             (SensorKind::Rocker, f.rocker),
             (SensorKind::Strut, f.strut),
         ];
-        for (sensor, v) in groups {
+        for (group, (sensor, v)) in groups.into_iter().enumerate() {
+            if let Some(joint) = (0..3).find(|&j| f.missing & missing_bit(group, j) != 0) {
+                return Err(Fault::Dropout { sensor, joint });
+            }
             if sensor.on(self.kind) && v.is_none() {
                 // A rig that stops sending a sensor it has: as good as a dropout.
                 return Err(Fault::Stale {

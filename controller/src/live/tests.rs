@@ -69,8 +69,8 @@ impl RigIo for Faulty {
         }
         Ok(f)
     }
-    fn command(&mut self, v: [f64; 3], hold: bool) -> Result<(), Fault> {
-        self.inner.command(v, hold)
+    fn command(&mut self, v: [f64; 3], word: Controlword) -> Result<(), Fault> {
+        self.inner.command(v, word)
     }
     fn truth(&self) -> Option<Truth> {
         self.inner.truth()
@@ -97,7 +97,7 @@ fn state_machine_transitions() {
     assert_eq!(c.state(), State::Idle);
     // Reset, resume, stop and pause need other states.
     for cmd in [
-        Command::Reset { estops_seen: 0 },
+        Command::Reset { estop_seq: Some(0) },
         Command::Resume,
         Command::Stop,
         Command::Pause,
@@ -140,7 +140,11 @@ fn state_machine_transitions() {
     ep.send(Command::Pause).unwrap();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Paused);
+    let t_pause = c.status().t_s;
+    // A pause decelerates along the path, then the run's clock stands still.
+    ticks(&mut c, 400);
     let t_paused = c.status().t_s;
+    assert!(t_paused > t_pause + 0.01, "{t_pause} -> {t_paused}");
     ticks(&mut c, 200);
     assert_eq!(
         c.status().t_s,
@@ -179,9 +183,21 @@ fn state_machine_transitions() {
         9,
     );
     ticks(&mut c, 500);
+    events(&ep);
     ep.send(Command::Stop).unwrap();
+    // A stop decelerates along the path: the run goes on for a moment, then ends at rest.
     ticks(&mut c, 1);
-    assert_eq!(c.state(), State::Idle);
+    assert_eq!(c.state(), State::Running);
+    let t0 = c.status().t_s;
+    let n = (0..1000).position(|_| {
+        ticks(&mut c, 1);
+        c.state() == State::Idle
+    });
+    assert!(matches!(n, Some(10..=300)), "{n:?}");
+    let th = c.last_output().theta_d;
+    ticks(&mut c, 1);
+    assert_eq!(c.last_output().theta_d, th, "at rest where the stop ended");
+    assert!(t0 > 0.0);
     assert!(events(&ep).iter().any(|e| matches!(
         e,
         Event::RunEnded {
@@ -211,7 +227,7 @@ fn estop_latches_within_two_ticks_and_only_reset_clears_it() {
     assert_eq!(c.last_output().theta_cmd, held);
     // Drain the queued strategy commands, then reset.
     ticks(&mut c, 20);
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Idle);
     assert!(events(&ep).iter().any(|e| matches!(
@@ -229,8 +245,17 @@ fn following_error_and_joint_limit_trip_into_a_safe_hold() {
     let mut cfg = LiveConfig::for_rig(k);
     cfg.limits.following = 0.05f64.to_radians();
     cfg.strategy = Strategy::Single;
-    let (mut c, _ep) = LoopCore::detached(cfg, sim(k)).unwrap();
+    let (mut c, ep) = LoopCore::detached(cfg, sim(k)).unwrap();
+    // Idle with the drive disabled, nothing is commanded and nothing can lag behind.
     ticks(&mut c, 50);
+    assert_eq!(c.state(), State::Idle);
+    start(
+        &ep,
+        k,
+        "sine:axis=roll_deg,amplitude=10,freq_hz=0.5,cycles=1",
+        1,
+    );
+    ticks(&mut c, 1500);
     assert_eq!(c.state(), State::Fault);
     assert!(matches!(
         c.status().fault,
@@ -260,7 +285,7 @@ fn following_error_and_joint_limit_trip_into_a_safe_hold() {
         c.status().fault
     );
     // Reset holds where the rig is, inside its range: the joint travels back and stays idle.
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Idle);
     ticks(&mut c, 2000);
@@ -368,6 +393,7 @@ fn strategy_switch_while_running_is_bumpless() {
 fn gains_take_effect_on_the_next_tick() {
     let k = RigKind::Mapaman;
     let (mut c, ep) = core(k, sim(k));
+    start(&ep, k, "step:axis=heave_mm,amplitude=1,hold_s=5", 1);
     ticks(&mut c, 200);
     let before = c.last_output().u;
     let mut g = Gains::default_for(k, Strategy::Dual);
@@ -412,7 +438,7 @@ fn rrr3_reset_after_estop_after_a_stopped_run_stays_idle() {
     ep.estop();
     ticks(&mut c, 100);
     assert_eq!(c.state(), State::Estop);
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     ticks(&mut c, 3000);
     assert_eq!(
         c.state(),

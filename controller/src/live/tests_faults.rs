@@ -16,9 +16,10 @@ type Script = Box<dyn FnMut(u64, SensorFrame) -> Option<SensorFrame> + Send>;
 /// What a scripted rig was told, for the assertions.
 #[derive(Default)]
 struct Log {
-    /// (volts, hold) of every command.
+    /// (volts, whether the word left the drive to itself: not `VOLTS`) of every command.
     commands: Mutex<Vec<([f64; 3], bool)>>,
-    link: Mutex<LinkStatus>,
+    /// What the rig says of its link, over the drive's own state: holding, unacknowledged.
+    link: Mutex<(bool, u32)>,
     panic_on_poll: AtomicBool,
     polls: AtomicU64,
 }
@@ -46,9 +47,13 @@ impl RigIo for Scripted {
         self.frames += 1;
         Ok((self.script)(self.frames, f))
     }
-    fn command(&mut self, v: [f64; 3], hold: bool) -> Result<(), Fault> {
-        self.log.commands.lock().unwrap().push((v, hold));
-        self.inner.command(v, hold)
+    fn command(&mut self, v: [f64; 3], word: Controlword) -> Result<(), Fault> {
+        self.log
+            .commands
+            .lock()
+            .unwrap()
+            .push((v, word != Controlword::VOLTS));
+        self.inner.command(v, word)
     }
     fn truth(&self) -> Option<Truth> {
         self.inner.truth()
@@ -57,10 +62,21 @@ impl RigIo for Scripted {
         "scripted".into()
     }
     fn link(&self) -> LinkStatus {
-        *self.log.link.lock().unwrap()
+        let (rig_holding, unacked) = *self.log.link.lock().unwrap();
+        LinkStatus {
+            rig_holding: rig_holding || self.inner.link().rig_holding,
+            unacked,
+            ..self.inner.link()
+        }
     }
     fn inject(&mut self, spec: InjectSpec) -> Result<(), InjectSpec> {
         self.inner.inject(spec)
+    }
+    fn applied(&self) -> Option<[f64; 3]> {
+        self.inner.applied()
+    }
+    fn skipped(&mut self, n: u32) -> Result<(), Fault> {
+        self.inner.skipped(n)
     }
 }
 
@@ -162,7 +178,7 @@ fn an_estop_after_a_reset_is_never_lost() {
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Estop);
     // The reset is issued, then someone presses e-stop again before the loop's next tick.
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     ep.estop();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Estop);
@@ -170,12 +186,12 @@ fn an_estop_after_a_reset_is_never_lost() {
     ticks(&mut c, 100);
     assert_eq!(c.state(), State::Estop);
     // An e-stop pressed before the reset is what the reset clears.
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     ticks(&mut c, 2);
     assert_eq!(c.state(), State::Idle);
     // Many e-stops racing many resets: the last word is an e-stop, so it stands.
     for _ in 0..20 {
-        ep.reset().unwrap();
+        ep.reset(Some(c.status().estop_seq)).unwrap();
         ep.estop();
     }
     ticks(&mut c, 10);
@@ -283,7 +299,7 @@ fn a_reset_with_a_dead_link_holds_and_trips_again() {
     ticks_until(&mut c, State::Fault, 300);
     assert!(matches!(fault(&c), Fault::Watchdog { .. }));
     log.commands.lock().unwrap().clear();
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     let n = ticks_until(&mut c, State::Fault, 100);
     assert!((50..=53).contains(&n), "{n}");
     // Every command meanwhile: 0 V and the rig's own hold.
@@ -325,7 +341,8 @@ fn a_fault_on_the_first_frame_holds_where_the_rig_is() {
     let before = rig.truth().unwrap().motor;
     for _ in 0..500 {
         rig.poll().unwrap();
-        rig.command([24.0, -24.0, 24.0], true).unwrap();
+        rig.command([24.0, -24.0, 24.0], Controlword(Controlword::DISABLE))
+            .unwrap();
     }
     let after = rig.truth().unwrap().motor;
     for j in 0..3 {
@@ -357,7 +374,7 @@ fn a_joint_far_beyond_its_range_ramps_back_after_a_reset() {
     );
     // Let it coast/hold, then reset: it returns on a ramp and stays idle.
     ticks(&mut c, 200);
-    ep.reset().unwrap();
+    ep.reset(Some(c.status().estop_seq)).unwrap();
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Idle);
     ticks(&mut c, 6000);
@@ -372,50 +389,93 @@ fn a_joint_far_beyond_its_range_ramps_back_after_a_reset() {
     assert_eq!(c.state(), State::Running);
 }
 
-/// Regression: many missed periods never faulted.
+/// Regression: a stall of the console up to 0.5 s was ridden out, and the run jumped ahead on
+/// frames dozens of ticks old; missed periods as long as the drive's command timeout are now
+/// communication lost, the drive has stopped on its own, and it stays stopped.
 #[test]
-fn consecutive_missed_periods_fault() {
-    let k = RigKind::Rrr3;
-    let mut cfg = LiveConfig::for_rig(k);
-    cfg.limits.max_missed_s = 0.05;
-    let (mut c, _ep) = LoopCore::detached(cfg, sim(k)).unwrap();
-    ticks(&mut c, 10);
-    for _ in 0..10 {
-        assert!(c.tick(3));
+fn a_stall_as_long_as_the_command_timeout_is_communication_lost() {
+    for (k, stall) in [
+        (RigKind::Rrr3, 60u64),
+        (RigKind::Mapaman, 300),
+        (RigKind::Mapaman, 51),
+    ] {
+        let (mut c, ep) = core(k, sim(k));
+        ticks(&mut c, 10);
+        // Idle with the drive disabled: a stall commands nothing, so nothing is lost.
+        assert!(c.tick(stall));
+        assert_eq!(c.state(), State::Idle);
+        let spec = if k == RigKind::Mapaman {
+            "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=3"
+        } else {
+            "sine:axis=x_mm,amplitude=10,freq_hz=0.5,cycles=3"
+        };
+        start(&ep, k, spec);
+        ticks(&mut c, 1500);
+        assert_eq!(c.state(), State::Running);
+        // Shorter stalls are ridden out.
+        for _ in 0..10 {
+            assert!(c.tick(3));
+        }
+        ticks(&mut c, 1);
+        assert_eq!(c.state(), State::Running);
+        assert!(c.tick(stall));
+        assert_eq!(c.state(), State::Fault, "{k:?} {stall}");
+        assert_eq!(fault(&c).code(), "communication_lost");
+        // The drive timed out on its own and stays stopped, whatever the console sends, until
+        // a reset and a new enable.
+        ticks(&mut c, 400);
+        let link = c.io.link();
+        assert!(
+            matches!(link.drive, DriveState::Fault | DriveState::SwitchOnDisabled),
+            "{:?}",
+            link.drive
+        );
+        // A reset clears the drive's latched fault too, and a new run enables it again.
+        ep.reset(None).unwrap();
+        ticks(&mut c, 20);
+        assert_eq!(c.state(), State::Idle, "{k:?}: {:?}", c.status().fault);
+        assert_eq!(c.io.link().drive, DriveState::SwitchOnDisabled);
+        start(&ep, k, spec);
+        ticks(&mut c, 50);
+        assert_eq!(c.state(), State::Running, "{k:?}: {:?}", c.status().fault);
+        assert_eq!(c.io.link().drive, DriveState::OperationEnabled);
     }
-    // 3 at a time, then on time: the count starts again.
-    ticks(&mut c, 1);
-    assert_eq!(c.state(), State::Idle);
-    assert!(c.tick(60));
-    assert_eq!(c.state(), State::Fault);
-    assert_eq!(fault(&c), Fault::Overrun { missed: 60 });
 }
 
-/// Regression: the fault hold used the operator's gains, and gain changes were accepted in
-/// fault and e-stop.
+/// Regression: the console's "safe hold" PD was never applied (every rig ignored voltages under
+/// HOLD) and held on the encoder that may have failed. Now a fault or e-stop is the drive's quick
+/// stop on its own encoder, then torque off and the brake; a motor-encoder fault is torque off at
+/// once. Gain changes still wait for a reset.
 #[test]
-fn the_hold_has_fixed_gains_and_gains_wait_for_a_reset() {
+fn a_fault_stops_the_drive_and_gains_wait_for_a_reset() {
     let k = RigKind::Mapaman;
-    // The first release's plant, whose link friction (0.03 N·m) is below gravity (0.78 N·m):
-    // the hold has gravity to push against (on `paper` friction holds the cranks by itself).
-    let io = Box::new(SimRig::new(k, PlantParams::ideal(k), 1, 1000.0).unwrap());
+    let (io, log) = scripted(k, Box::new(|_, f| Some(f)));
     let (mut c, ep) = core(k, io);
-    ticks(&mut c, 100);
-    let mut zero = crate::strategy::Gains::default_for(k, Strategy::Dual);
-    zero.kp = 0.0;
-    zero.kd = 0.0;
-    ep.send(Command::SetGains(Strategy::Dual, zero)).unwrap();
-    ticks(&mut c, 10);
+    start(
+        &ep,
+        k,
+        "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=3",
+    );
+    ticks(&mut c, 1200);
+    assert!(c.enabled);
     ep.estop();
     ticks(&mut c, 1);
-    // The hold pushes against gravity with its own gains, not the zeroed ones.
-    ticks(&mut c, 20);
-    assert!(
-        c.last_output().u.iter().any(|v| v.abs() > 0.01),
-        "{:?}",
-        c.last_output().u
-    );
+    assert_eq!(c.state(), State::Estop);
+    assert_eq!(c.word, Controlword(Controlword::QUICK_STOP));
+    assert_eq!(c.io.link().drive, DriveState::QuickStopActive);
+    // The console computes nothing: the drive decelerates and then switches off.
+    log.commands.lock().unwrap().clear();
+    ticks(&mut c, 400);
+    assert!(log
+        .commands
+        .lock()
+        .unwrap()
+        .iter()
+        .all(|(u, own)| *own && *u == [0.0; 3]));
+    assert_eq!(c.io.link().drive, DriveState::SwitchOnDisabled);
+    assert!(c.io.applied().unwrap() == [0.0; 3]);
     events(&ep);
+    let zero = crate::strategy::Gains::default_for(k, Strategy::Dual);
     ep.send(Command::SetGains(Strategy::Dual, zero)).unwrap();
     ep.send(Command::SetStrategy(Strategy::Single)).unwrap();
     ticks(&mut c, 1);
@@ -428,6 +488,23 @@ fn the_hold_has_fixed_gains_and_gains_wait_for_a_reset() {
         ]
     );
     assert_eq!(c.status().strategy, Strategy::Dual);
+    // A motor-encoder fault: torque off and the brake at once, no quick stop on that encoder.
+    let (io, _log) = scripted(k, Box::new(|_, f| Some(f)));
+    let (mut c, ep) = core(k, io);
+    start(
+        &ep,
+        k,
+        "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=3",
+    );
+    ticks(&mut c, 1200);
+    ep.send(Command::Inject(
+        InjectSpec::parse("nan:sensor=motor,joint=2").unwrap(),
+    ))
+    .unwrap();
+    ticks_until(&mut c, State::Fault, 10);
+    ticks(&mut c, 1);
+    assert_eq!(c.word, Controlword(Controlword::DISABLE));
+    assert_eq!(c.io.link().drive, DriveState::SwitchOnDisabled);
 }
 
 /// The rig says it holds while commanded, or acknowledges nothing: the console→rig link is lost.
@@ -435,9 +512,15 @@ fn the_hold_has_fixed_gains_and_gains_wait_for_a_reset() {
 fn a_lost_command_link_is_seen() {
     let k = RigKind::Mapaman;
     let (io, log) = scripted(k, Box::new(|_, f| Some(f)));
-    let (mut c, _ep) = core(k, io);
+    let (mut c, ep) = core(k, io);
+    start(
+        &ep,
+        k,
+        "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=3",
+    );
     ticks(&mut c, 100);
-    log.link.lock().unwrap().rig_holding = true;
+    assert_eq!(c.state(), State::Running);
+    log.link.lock().unwrap().0 = true;
     let n = ticks_until(&mut c, State::Fault, 100);
     assert!((50..=53).contains(&n), "{n}");
     assert!(matches!(fault(&c), Fault::RigHolding { .. }));
@@ -445,7 +528,7 @@ fn a_lost_command_link_is_seen() {
     let (io, log) = scripted(k, Box::new(|_, f| Some(f)));
     let (mut c, _ep) = core(k, io);
     ticks(&mut c, 100);
-    log.link.lock().unwrap().unacked = 500;
+    log.link.lock().unwrap().1 = 500;
     ticks(&mut c, 1);
     assert_eq!(fault(&c), Fault::LinkOut { unacked: 500 });
 }
@@ -543,7 +626,7 @@ fn every_injected_sensor_fault_trips_and_resets_cleanly() {
         // Clear the fault, reset: idle again, and a new run runs.
         ep.send(Command::ClearInjected).unwrap();
         ticks(&mut c, 200);
-        ep.reset().unwrap();
+        ep.reset(Some(c.status().estop_seq)).unwrap();
         ticks(&mut c, 3000);
         assert_eq!(
             c.state(),

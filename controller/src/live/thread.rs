@@ -87,10 +87,15 @@ impl Endpoint {
         self.shared.estop_requests.fetch_add(1, Ordering::SeqCst);
     }
 
-    /// Queues a reset that clears only the e-stops requested before this call.
-    pub fn reset(&self) -> Result<(), Command> {
-        let estops_seen = self.shared.estop_requests.load(Ordering::SeqCst);
-        self.send(Command::Reset { estops_seen })
+    /// E-stop requests so far (the next status's `estop_seq` once the loop has latched them).
+    pub fn estop_requests(&self) -> u64 {
+        self.shared.estop_requests.load(Ordering::SeqCst)
+    }
+
+    /// Queues a reset that clears only the e-stops up to `estop_seq` (the count in the status
+    /// its sender acted on); without it, the loop refuses the reset while an e-stop is latched.
+    pub fn reset(&self, estop_seq: Option<u64>) -> Result<(), Command> {
+        self.send(Command::Reset { estop_seq })
     }
 
     /// Moves every telemetry sample waiting into `out`.
@@ -239,7 +244,8 @@ impl std::ops::Deref for LiveHandle {
 
 impl LiveHandle {
     /// Starts the control thread on `io` (a named, dedicated OS thread that asks for real-time
-    /// scheduling and runs without it). It starts `idle`, holding home.
+    /// scheduling and runs without it). It starts `idle` with the drive disabled: nothing moves
+    /// until a run enables it.
     pub fn spawn(cfg: LiveConfig, io: Box<dyn RigIo>) -> Result<LiveHandle, String> {
         let kind = cfg.kind;
         let rate_hz = cfg.rate_hz;

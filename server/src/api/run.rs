@@ -189,19 +189,83 @@ pub async fn estop(State(s): State<AppState>) -> ApiResult<axum::Json<Status>> {
     settled_status(&s).await
 }
 
-#[utoipa::path(post, path = "/api/reset", responses((status = 200, description = "Cleared; the rig holds where it is", body = Status), (status = 409, description = "Nothing to reset (`not_stopped`)")))]
-/// Clears a fault or an e-stop.
-pub async fn reset(State(s): State<AppState>) -> ApiResult<axum::Json<Status>> {
-    match s.live.status().map(|st| st.state) {
-        Some(Loop::Fault | Loop::Estop) => {
-            s.live.reset().map_err(|_| {
-                ApiError::busy("the control thread's command queue is full; try again")
-            })?;
-            settled_status(&s).await
-        }
-        _ => Err(ApiError::conflict(
+/// `POST /api/reset`: which e-stops the sender has seen.
+#[derive(Deserialize, ToSchema, Default)]
+#[serde(deny_unknown_fields)]
+pub struct PostReset {
+    /// The `estop_seq` of the status the sender acted on: the reset clears the e-stops up to it
+    /// and no later one. Required while an e-stop is latched; a fault alone clears without it.
+    pub estop_seq: Option<u64>,
+}
+
+#[utoipa::path(post, path = "/api/reset", request_body(content = Option<PostReset>, description = "Optional: `{\"estop_seq\": N}`, the `estop_seq` of the status acted on"),
+    responses((status = 200, description = "Cleared; the drive stays disabled (brake applied) until a run enables it", body = Status),
+              (status = 409, description = "Nothing to reset (`not_stopped`), or an e-stop the sender has not seen is latched (`estop_pending`)"),
+              (status = 422, description = "`estop_seq` is more than the console has counted (`invalid_estop_seq`), or the body is not the document")))]
+/// Clears a fault or the e-stops its sender has seen.
+pub async fn reset(
+    State(s): State<AppState>,
+    body: axum::body::Bytes,
+) -> ApiResult<axum::Json<Status>> {
+    let b: PostReset = if body.iter().all(u8::is_ascii_whitespace) {
+        PostReset::default()
+    } else {
+        serde_json::from_slice(&body)
+            .map_err(|e| ApiError::invalid("invalid_body", format!("the reset's body: {e}")))?
+    };
+    let Some(st) = s.live.status() else {
+        return Err(ApiError::conflict(
+            "not_stopped",
+            "the rig has not reported yet",
+        ));
+    };
+    if !matches!(st.state, Loop::Fault | Loop::Estop) {
+        return Err(ApiError::conflict(
             "not_stopped",
             "reset clears only a fault or an e-stop",
-        )),
+        ));
     }
+    let requested = s.live.estop_requests();
+    match b.estop_seq {
+        None if st.state == Loop::Estop || requested > st.estop_seq => {
+            return Err(ApiError::conflict(
+                "estop_pending",
+                format!(
+                    "an e-stop is latched: send {{\"estop_seq\": N}} with the estop_seq of the \
+                     status you acted on (now {requested}); a reset clears only the e-stops its \
+                     sender has seen"
+                ),
+            ))
+        }
+        Some(n) if n > requested => {
+            return Err(ApiError::invalid(
+                "invalid_estop_seq",
+                format!(
+                    "estop_seq {n} is more than the {requested} e-stops the console has counted"
+                ),
+            ))
+        }
+        Some(n) if n < requested => {
+            return Err(ApiError::conflict(
+                "estop_pending",
+                format!(
+                    "e-stop {requested} came after the status you acted on (estop_seq {n}); it \
+                     stands: look, then reset with estop_seq {requested}"
+                ),
+            ))
+        }
+        _ => {}
+    }
+    s.live
+        .reset(b.estop_seq)
+        .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
+    let answer = settled_status(&s).await?;
+    if matches!(answer.0.state, crate::wire::State::Estop) {
+        // An e-stop the thread latched between this check and the reset: it stands.
+        return Err(ApiError::conflict(
+            "estop_pending",
+            "an e-stop came after the status this reset acted on; it stands",
+        ));
+    }
+    Ok(answer)
 }

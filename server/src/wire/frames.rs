@@ -38,6 +38,8 @@ pub enum Frame {
         state: State,
         /// What tripped, as a sentence.
         fault: String,
+        /// Its stable code (`communication_lost`, `output_chatter`, ...).
+        code: &'static str,
     },
     /// The active strategy changed.
     Strategy {
@@ -307,6 +309,7 @@ mod tests {
             Frame::Fault {
                 state: State::Fault,
                 fault: "stall".into(),
+                code: "stall",
             },
             Frame::Strategy {
                 strategy: Strategy::DoubleDual,

@@ -23,7 +23,8 @@ pub struct Health {
 /// The live rig's status.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 #[schema(example = json!({"rig": "mapaman", "plant": "sim", "strategy": "dual", "state": "idle",
-    "fault": null, "trajectory": null, "run_id": null, "t_s": 0.0, "progress": 0.0,
+    "fault": null, "fault_code": null, "drive": "switch_on_disabled", "estop_seq": 0,
+    "trajectory": null, "run_id": null, "t_s": 0.0, "progress": 0.0,
     "rig_time_s": 12.5, "loop": {"rate_hz": 1000.0, "alive": true, "ticks": 12500, "overruns": 0,
     "missed": 0, "period_us": {"p50": 1000.0, "p99": 1012.0, "max": 1090.0},
     "exec_us": {"p50": 9.1, "p99": 21.0, "max": 48.0}, "telemetry_dropped": 0,
@@ -40,6 +41,15 @@ pub struct Status {
     pub state: State,
     /// The latched fault's sentence in `fault` or `estop`.
     pub fault: Option<String>,
+    /// The latched fault's stable code (`communication_lost`, `output_chatter`, ...;
+    /// docs/SAFETY.md lists them).
+    pub fault_code: Option<&'static str>,
+    /// The rig's drive state (CiA 402): `not_ready`, `switch_on_disabled`,
+    /// `ready_to_switch_on`, `switched_on`, `operation_enabled`, `quick_stop_active`,
+    /// `fault_reaction_active` or `fault`.
+    pub drive: &'static str,
+    /// E-stops latched so far: a reset sends the count of the status it acted on.
+    pub estop_seq: u64,
     /// The run's trajectory.
     pub trajectory: Option<String>,
     /// The run in progress.
@@ -155,6 +165,9 @@ impl Status {
             strategy: st.strategy.into(),
             state: st.state.into(),
             fault: st.fault.map(|f| f.to_string()),
+            fault_code: st.fault.map(|f| f.code()),
+            drive: st.drive.name(),
+            estop_seq: st.estop_seq,
             trajectory,
             run_id: st.run_id,
             t_s: num(st.t_s),
