@@ -8,7 +8,6 @@ use controller::live::plant::{PlantSpec, PlantSpecError};
 use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RigKey, RunOutcome};
 use controller::params::PlantParams;
 use controller::rig::RigKind;
-use controller::strategy::Gains;
 use controller::trial::TrialResult;
 use serde_json::json;
 use server::report;
@@ -80,15 +79,11 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
              into the run's record)",
         ));
     }
-    if real && gains.limp() {
-        return Err(usage(format!(
-            "{}.kp = {} leaves a real rig's joints limp (at least {} V/rad: {} % of the default \
-             inner K_p)",
-            strategy.name(),
-            gains.kp,
-            controller::strategy::LIMP_SHARE * Gains::default_for(exp.kind, strategy).kp,
-            controller::strategy::LIMP_SHARE * 100.0
-        )));
+    if real {
+        // Before the rig is reached its loop delay is not measured: two ticks, a UDP round trip
+        // on a quiet network (docs/SAFETY.md).
+        controller::envelope::check(exp.kind, &exp.params, exp.rate_hz, strategy, &gains, 2)
+            .map_err(|e| usage(e.to_string()))?;
     }
     let io = open_rig(
         &plant,

@@ -349,35 +349,74 @@ fn a_stalled_console_is_communication_lost_and_the_rig_stays_stopped() {
 }
 
 /// Regression: `single.kp=1000, kd=10, deriv_cutoff_hz=400` switched ±12 V at ~140 Hz over
-/// the emulator for a whole run, "completed". Now the output monitor ends it.
+/// the emulator for a whole run, "completed", and all-zero gains were accepted. Now a gain set
+/// for a real rig must be stable on the calibrated twin with the rig's loop delay (`run`
+/// refuses it with exit 2 before anything moves; `PUT /api/gains` with 422), limp gains are
+/// refused, and gains change only while no run moves the rig.
 #[test]
-fn a_chattering_gain_set_faults_over_the_emulator() {
+fn gains_that_would_shake_a_real_rig_are_refused() {
     let (_emu, addr) = emulator("mapaman");
-    let out = run_udp(
-        &addr,
-        &[
-            "--strategy",
-            "single",
-            "--set",
-            "single.kp=950",
-            "--set",
-            "single.kd=8",
-            "--set",
-            "single.deriv_cutoff_hz=380",
-            "--trajectory",
-            SINE,
-            "--json",
-        ],
-    );
+    let hot = [
+        "--strategy",
+        "single",
+        "--set",
+        "single.kp=950",
+        "--set",
+        "single.kd=8",
+        "--set",
+        "single.deriv_cutoff_hz=380",
+        "--trajectory",
+        SINE,
+    ];
+    let out = run_udp(&addr, &hot);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
-    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let code = doc["fault_code"].as_str().unwrap_or_default();
-    assert!(code.starts_with("output_"), "{doc}");
-    // Limp gains are refused on a rig before anything runs.
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("refused for a real rig"), "{err}");
+    assert!(err.contains("kd = 8") || err.contains("kp = 950"), "{err}");
+    // The same set runs on the in-process twin (no command delay), as before.
+    let out = bin()
+        .args(["run", "--rig", "mapaman", "--plant", "sim"])
+        .args(hot)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let out = run_udp(&addr, &["--set", "dual.kp=0", "--set", "dual.kd=0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("limp"));
+    // Over REST.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.sqlite");
+    let key = key_path();
+    let plant = format!("udp://{addr}");
+    std::thread::sleep(Duration::from_millis(100));
+    let s = util::Server::start_with(
+        "mapaman",
+        &db,
+        &["--plant", &plant, "--rig-key-file", key.to_str().unwrap()],
+    );
+    let put = |g: Value| s.call("PUT", "/api/gains", Some(g));
+    let before = s.get("/api/gains")["gains"].clone();
+    let (code, doc) =
+        put(serde_json::json!({"single": {"kp": 950, "kd": 8, "deriv_cutoff_hz": 380}}));
+    util::assert_error(code, &doc, 422, "unstable_gains");
+    let (code, doc) = put(serde_json::json!({"dual": {"kp": 0, "kd": 0}}));
+    util::assert_error(code, &doc, 422, "limp_gains");
+    assert_eq!(s.get("/api/gains")["gains"], before, "nothing changed");
+    let (code, doc) = put(serde_json::json!({"dual": {"kp": 60}}));
+    assert_eq!(code, 200, "{doc}");
+    let (code, doc) = s.call(
+        "POST",
+        "/api/run",
+        Some(serde_json::json!({"trajectory": SINE})),
+    );
+    assert_eq!(code, 202, "{doc}");
+    std::thread::sleep(Duration::from_millis(300));
+    let (code, doc) = put(serde_json::json!({"dual": {"kp": 65}}));
+    util::assert_error(code, &doc, 409, "running");
 }
 
 /// `run --inject` on a rig needs `--allow-inject-on-rig`, and the run's record lists every

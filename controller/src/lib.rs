@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod backlash;
+pub mod envelope;
 pub mod experiment;
 pub mod guarded;
 pub mod identify;

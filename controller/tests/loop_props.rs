@@ -5,7 +5,7 @@
 //! amplifier's limit, a non-finite reading never reaches the control law (the loop is in
 //! `fault` by the end of that tick), and in `fault` or `estop` every command carries `HOLD`.
 
-use controller::live::io::{RigIo, SimRig};
+use controller::live::io::{LinkStatus, RigIo, SimRig};
 use controller::live::{Command, Controlword, Fault, LiveConfig, LiveRun, LoopCore, State};
 use controller::params::PlantParams;
 use controller::plant::Truth;
@@ -107,6 +107,9 @@ impl RigIo for Tampered {
         self.seen.lock().unwrap().stopping =
             word.has(Controlword::QUICK_STOP) || word.has(Controlword::DISABLE);
         self.sim.command(volts, word)
+    }
+    fn link(&self) -> LinkStatus {
+        self.sim.link()
     }
     fn truth(&self) -> Option<Truth> {
         self.sim.truth()

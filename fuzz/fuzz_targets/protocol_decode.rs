@@ -1,17 +1,25 @@
-//! The rig wire protocol decoder (`controller::live::protocol::decode`) on arbitrary datagrams:
-//! it never panics; a decoded command or heartbeat re-encodes to exactly the bytes received; a
-//! decoded sensor frame re-encodes to a canonical datagram that decodes to the same frame (the
-//! reserved bytes and the payload of absent sensors are not kept, so the bytes can differ
-//! there). The decoded frame then goes where a live loop sends it, with whatever times and
-//! values the datagram carries: the plan's setpoint and metrics window, the metrics, and the
-//! controller of its rig. None of them may panic.
+//! The rig wire protocol decoder (`controller::live::protocol::decode`, protocol v3) on
+//! arbitrary datagrams: it never panics; a decoded command, heartbeat, hello or welcome
+//! re-encodes to exactly the bytes received except the 16-byte tag, which is the encoder's key's
+//! (a fixed key here: fuzzed bytes never carry a valid tag, and `decode` does not check it); a
+//! decoded sensor frame re-encodes to a canonical datagram that is a fixed point of decode →
+//! encode and keeps every byte the decoder reads (the header, the presence bits, the drive's
+//! state, its fault code and the missing channels, the motor readings and the present encoder
+//! groups; the reserved bits and the payload of absent sensors are not kept, so the bytes can
+//! differ there). The decoded frame then goes where a live loop sends it, with whatever times
+//! and values the datagram carries: the plan's setpoint and metrics window, the metrics, and
+//! the controller of its rig. None of them may panic.
+//!
+//! `controller/tests/protocol_props.rs` checks the same properties with bounded, seeded cases.
 
 #![no_main]
 
 use std::sync::OnceLock;
 
+use controller::live::drive::Controlword;
 use controller::live::protocol::{
-    decode, encode_command, encode_heartbeat, encode_sensors, Packet, MAX_LEN,
+    decode, encode_command, encode_heartbeat, encode_hello, encode_sensors, encode_welcome, Auth,
+    DriveReport, Packet, HEADER_LEN, MAX_LEN, TAG_LEN,
 };
 use controller::rig::{Kinematics, Plan, RigKind};
 use controller::strategy::{Controller, Gains};
@@ -30,38 +38,98 @@ fn plans() -> &'static [Plan; 2] {
     })
 }
 
+/// The fixed key the re-encoded datagrams are tagged with.
+fn key() -> &'static Auth {
+    static KEY: OnceLock<Auth> = OnceLock::new();
+    KEY.get_or_init(|| Auth::new(b"fuzzing the rig protocol"))
+}
+
+/// Encodes a packet as the rig or the console would send it, under [`key`]; returns its length.
+fn encode(buf: &mut [u8; MAX_LEN], p: &Packet) -> usize {
+    let key = key();
+    match p {
+        Packet::Command { header, volts } => {
+            encode_command(buf, header, Controlword(header.flags), *volts, key)
+        }
+        Packet::Heartbeat { header } => encode_heartbeat(buf, header, key),
+        Packet::Sensors {
+            header,
+            frame,
+            drive,
+            fault,
+        } => {
+            let d = DriveReport {
+                state: *drive,
+                fault: *fault,
+            };
+            encode_sensors(buf, header, frame, d, key)
+        }
+        Packet::Hello { header, nonce } => encode_hello(buf, header, nonce, key),
+        Packet::Welcome {
+            header,
+            nonce,
+            echo,
+        } => encode_welcome(buf, header, nonce, echo, key),
+    }
+}
+
 fuzz_target!(|data: &[u8]| {
     let Ok(packet) = decode(data) else {
         return;
     };
     let mut buf = [0u8; MAX_LEN];
+    let n = encode(&mut buf, &packet);
+    assert_eq!(n, data.len(), "a datagram re-encodes to its length");
+    assert!(key().verify(&buf[..n]), "the re-encoded tag is the key's");
+    // The tag is the encoder's key's; everything before it is what was received.
+    let body = n - TAG_LEN;
     match packet {
-        Packet::Command { header, volts } => {
-            let n = encode_command(&mut buf, &header, volts);
-            assert_eq!(&buf[..n], data, "a command re-encodes to its bytes");
+        Packet::Command { .. }
+        | Packet::Heartbeat { .. }
+        | Packet::Hello { .. }
+        | Packet::Welcome { .. } => {
+            assert_eq!(
+                &buf[..body],
+                &data[..body],
+                "re-encodes to the bytes received"
+            );
         }
-        Packet::Heartbeat { header } => {
-            let n = encode_heartbeat(&mut buf, &header);
-            assert_eq!(&buf[..n], data, "a heartbeat re-encodes to its bytes");
-        }
-        Packet::Sensors { header, frame } => {
-            let n = encode_sensors(&mut buf, &header, &frame);
-            assert_eq!(n, data.len());
+        Packet::Sensors { header, frame, .. } => {
             // The canonical datagram is a fixed point: decode and encode again, same bytes.
-            let Ok(Packet::Sensors {
-                header: h2,
-                frame: f2,
-            }) = decode(&buf[..n])
-            else {
+            let Ok(again) = decode(&buf[..n]) else {
                 panic!("a re-encoded sensor frame does not decode");
             };
-            assert_eq!(h2, header);
-            let mut again = [0u8; MAX_LEN];
-            let m = encode_sensors(&mut again, &h2, &f2);
-            assert_eq!(&again[..m], &buf[..n], "re-encoding is stable");
-            // The bytes the decoder reads are the bytes it was given.
-            assert_eq!(&buf[..24], &data[..24], "the header is kept");
-            assert_eq!(&buf[36..60], &data[36..60], "the motor readings are kept");
+            assert!(matches!(again, Packet::Sensors { .. }));
+            assert_eq!(*again.header(), header);
+            let mut twice = [0u8; MAX_LEN];
+            let m = encode(&mut twice, &again);
+            assert_eq!(&twice[..m], &buf[..n], "re-encoding is stable");
+            // The bytes the decoder reads are the bytes it was given: the header, the presence
+            // bits (the low four of the first payload byte), the drive's state, its fault code
+            // and the missing channels, the motor readings, and every present encoder group.
+            assert_eq!(
+                &buf[..HEADER_LEN],
+                &data[..HEADER_LEN],
+                "the header is kept"
+            );
+            let o = HEADER_LEN;
+            assert_eq!(buf[o], data[o] & 0x0f, "the presence bits are kept");
+            assert_eq!(
+                &buf[o + 1..o + 4],
+                &data[o + 1..o + 4],
+                "the drive report is kept"
+            );
+            assert_eq!(
+                &buf[o + 12..o + 36],
+                &data[o + 12..o + 36],
+                "the motor readings are kept"
+            );
+            for (bit, words) in [(1u8, 3..6), (2, 6..9)] {
+                if data[o] & bit != 0 {
+                    let r = o + 12 + 8 * words.start..o + 12 + 8 * words.end;
+                    assert_eq!(&buf[r.clone()], &data[r], "a present encoder group is kept");
+                }
+            }
 
             let kind = header.rig;
             let plan = &plans()[kind as usize];

@@ -44,6 +44,8 @@ impl LoopCore {
             Command::SetAllGains(set) => {
                 if self.safe_state() {
                     self.reject(Rejection::Stopped);
+                } else if self.moving_a_real_rig() {
+                    self.reject(Rejection::GainsWhileRunning);
                 } else if !self.io.simulated()
                     && self.cfg.kind.strategies().iter().any(|&s| set[s].limp())
                 {
@@ -133,6 +135,12 @@ impl LoopCore {
         }
     }
 
+    /// A run moves a rig that is not the simulated plant (whose gains change only between runs:
+    /// a step in a gain is a step in the voltage).
+    fn moving_a_real_rig(&self) -> bool {
+        !self.io.simulated() && matches!(self.state, State::Running | State::Paused)
+    }
+
     /// The setpoint's fastest joint speed now, rad/s.
     fn setpoint_speed(&self) -> f64 {
         let th = self.last_out.theta_d;
@@ -184,6 +192,8 @@ impl LoopCore {
             self.reject(Rejection::UnknownStrategy);
         } else if g.limp() && !self.io.simulated() {
             self.reject(Rejection::LimpGains);
+        } else if self.moving_a_real_rig() {
+            self.reject(Rejection::GainsWhileRunning);
         } else {
             self.gains[s] = g;
             if self.ctl.strategy() == s {

@@ -876,6 +876,7 @@ impl LoopCore {
             rejected: self.io.rejected(),
             drive: self.io.link().drive,
             estop_seq: self.estops_seen,
+            loop_delay_ticks: self.io.link().unacked,
         }
     }
 

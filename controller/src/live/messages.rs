@@ -132,6 +132,8 @@ pub enum Rejection {
     EstopSeqAhead,
     /// Limp gains (every stiffness zero) on a rig that is not the simulated plant.
     LimpGains,
+    /// Gains change on a real rig only while no run moves it.
+    GainsWhileRunning,
     /// The rig is still returning into range or waiting for a fresh frame after a reset.
     NotReady,
     /// This rig cannot take that fault injection (or the table of injections is full).
@@ -158,6 +160,7 @@ impl fmt::Display for Rejection {
             Rejection::LimpGains => {
                 "gains with every stiffness at zero leave a real rig's joints limp; refused"
             }
+            Rejection::GainsWhileRunning => "a real rig's gains change only while no run moves it",
             Rejection::NotReady => {
                 "the rig is returning into range or waiting for fresh sensor data after a reset"
             }
@@ -247,6 +250,9 @@ pub struct Status {
     pub drive: DriveState,
     /// E-stops latched so far (a reset names the count it saw).
     pub estop_seq: u64,
+    /// The loop's delay to the rig, ticks: commands sent since the one the newest frame
+    /// acknowledges (0 for the in-process plant).
+    pub loop_delay_ticks: u32,
 }
 
 /// One tick of telemetry. SI units; NaN where the rig has no such signal.

@@ -1,6 +1,6 @@
 //! The control thread's state machine and safety, stepped tick by tick on the simulated rig.
 
-use super::io::{RigIo, SimRig};
+use super::io::{LinkStatus, RigIo, SimRig};
 use super::*;
 use crate::params::PlantParams;
 use crate::plant::Truth;
@@ -71,6 +71,9 @@ impl RigIo for Faulty {
     }
     fn command(&mut self, v: [f64; 3], word: Controlword) -> Result<(), Fault> {
         self.inner.command(v, word)
+    }
+    fn link(&self) -> LinkStatus {
+        self.inner.link()
     }
     fn truth(&self) -> Option<Truth> {
         self.inner.truth()

@@ -5,8 +5,10 @@ use crate::error::{ApiError, Json};
 use crate::state::{lock, AppState};
 use crate::wire::{self, GainRange, GainsDoc, StrategyDoc};
 use axum::extract::State;
-use controller::live::Command;
-use controller::strategy::{gain_defs, GainSet};
+use controller::envelope;
+use controller::live::{Command, State as Loop};
+use controller::rig::Strategy;
+use controller::strategy::{gain_defs, GainSet, Gains};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use utoipa::ToSchema;
@@ -64,8 +66,8 @@ pub struct PutGains(pub BTreeMap<String, BTreeMap<String, f64>>);
 
 #[utoipa::path(put, path = "/api/gains", request_body = PutGains,
     responses((status = 200, description = "The gains after the change", body = GainsDoc),
-              (status = 409, description = "A trial is running on the rig (`rig_busy`), or the rig is in fault or e-stop (`stopped`)"),
-              (status = 422, description = "An unknown strategy or gain, or a value outside its range; nothing changed")))]
+              (status = 409, description = "A trial is running on the rig (`rig_busy`), the rig is in fault or e-stop (`stopped`), or a real rig is running (`running`)"),
+              (status = 422, description = "An unknown strategy or gain, or a value outside its range; on a real rig, limp gains (`limp_gains`) or gains unstable on the calibrated twin with the rig's loop delay (`unstable_gains`); nothing changed")))]
 /// Changes a subset of the gains; they act on the next control tick.
 pub async fn put_gains(
     State(s): State<AppState>,
@@ -108,6 +110,9 @@ pub(crate) fn apply_gains(
                     .set(kind, st, g, *v)
                     .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
             }
+            if s.live.plant() != "sim" {
+                for_real_rig(s, st, &next[st])?;
+            }
         }
         s.live
             .send(Command::SetAllGains(Box::new(next)))
@@ -115,6 +120,27 @@ pub(crate) fn apply_gains(
         *current = next;
     }
     Ok(())
+}
+
+/// A real rig takes gains only while no run moves it, and only gains that are not limp and are
+/// stable on the calibrated twin with the rig's measured loop delay
+/// (`controller::envelope`; about 10 ms of simulation).
+fn for_real_rig(s: &AppState, st: Strategy, g: &Gains) -> ApiResult<()> {
+    let status = s.live.status();
+    if status.is_some_and(|x| matches!(x.state, Loop::Running | Loop::Paused)) {
+        return Err(ApiError::conflict(
+            "running",
+            "a real rig's gains change only while no run moves it: stop the run first",
+        ));
+    }
+    let delay = status.map_or(1, |x| x.loop_delay_ticks as usize).max(1);
+    envelope::check(s.kind(), &s.cfg.params, s.live.rate_hz(), st, g, delay).map_err(|e| {
+        let code = match e {
+            envelope::GainRefusal::Limp { .. } => "limp_gains",
+            envelope::GainRefusal::Unstable { .. } => "unstable_gains",
+        };
+        ApiError::invalid(code, e.to_string())
+    })
 }
 
 fn strategy_doc(s: &AppState, active: Option<wire::Strategy>) -> StrategyDoc {
