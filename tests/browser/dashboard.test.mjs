@@ -18,7 +18,7 @@ import assert from 'node:assert/strict';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
-import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid } from './helpers.mjs';
+import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid, reset } from './helpers.mjs';
 
 const BASE = (process.env.LABCONSOLE_URL || '').replace(/\/+$/, '');
 const TOKEN = process.env.LABCONSOLE_TOKEN || '';
@@ -438,7 +438,7 @@ test('without a token the page is read-only, except the e-stop; a wrong token is
   assert.ok(await page.isEnabled(tid('estop')), 'the e-stop is enabled');
   await page.click(tid('estop'));
   await waitText(page, 'state', 'estop');
-  await rest('POST', '/api/reset');
+  await reset();
   await waitText(page, 'state', 'idle');
 
   // A wrong token is checked on entry (GET /api/auth): said wrong at once, nothing kept, the

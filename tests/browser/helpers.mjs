@@ -40,16 +40,22 @@ export async function until(fn, ms, what) {
   assert.fail(`timed out after ${ms} ms waiting for ${what}`);
 }
 
+/** Resets a fault or the e-stops the status shows (a reset names the `estop_seq` it saw). */
+export async function reset() {
+  const s = (await rest('GET', '/api/status')).json;
+  return rest('POST', '/api/reset', s ? { estop_seq: s.estop_seq } : undefined);
+}
+
 /** Stops any run and clears any stop or fault, then waits for `idle`. */
 export async function ensureIdle() {
   await rest('POST', '/api/run/stop');
-  await rest('POST', '/api/reset');
+  await reset();
   let last = null;
   await until(
     async () => {
       const s = (await rest('GET', '/api/status')).json;
       last = s;
-      if (s && (s.state === 'estop' || s.state === 'fault')) await rest('POST', '/api/reset');
+      if (s && (s.state === 'estop' || s.state === 'fault')) await reset();
       if (s && (s.state === 'running' || s.state === 'paused')) await rest('POST', '/api/run/stop');
       return s && s.state === 'idle';
     },

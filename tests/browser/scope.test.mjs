@@ -12,7 +12,7 @@ import assert from 'node:assert/strict';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
-import { rest, until, ensureIdle, waitText, launchArgs, openPage, shortSpec, sleep, tid } from './helpers.mjs';
+import { rest, until, ensureIdle, waitText, launchArgs, openPage, shortSpec, sleep, tid, reset } from './helpers.mjs';
 
 const TOKEN = process.env.LABCONSOLE_TOKEN || '';
 const SHOTS = process.env.LABCONSOLE_SCREENSHOT_DIR || tmpdir();
@@ -168,7 +168,7 @@ test('an e-stop keeps the measured traces; the desired shows the hold target; th
   assert.ok(v.n > 50, `samples after the stop (${v.n})`);
   v.keys.forEach((k, j) => assert.ok(v.finite[j] > 0.9 * v.n, `${k} keeps drawing in e-stop (${v.finite[j]} of ${v.n})`));
   assert.match(v.note, /hold|de-energised/, 'the voltage plot says what the drives do');
-  await rest('POST', '/api/reset');
+  await reset();
   await waitText(page, 'state', 'idle');
   await close(d);
 });

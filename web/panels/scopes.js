@@ -473,7 +473,7 @@ export function init(ctx) {
   ctx.on('marker', mark);
   ctx.on('state', (st) => {
     const v = scope.charts.volts[0];
-    if (v) v.setNote(st === 'estop' || st === 'fault' ? 'stopped: the drives hold on their own (the console’s voltages are ignored)' : '');
+    if (v) v.setNote(st === 'estop' || st === 'fault' ? 'stopped: the drive’s quick stop, then its torque off and its brake holding (the console computes no voltage)' : '');
   });
   ctx.on('trials', (list) => fillOverlay(list));
   showReadout(null);
