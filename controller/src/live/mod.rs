@@ -10,21 +10,25 @@
 //! Safety, as a motion controller does it ([`safety`], docs/SAFETY.md): every frame's values and
 //! times checked before use, joint position and rate limits, a following-error trip, stall and
 //! sensor-disagreement checks, a watchdog on the rig link, the rig's own holding flag and
-//! acknowledgements, a bound on missed periods; each fault latches (state `fault`, with a
-//! [`Fault`] that reads as a sentence) and puts the motors in a safe hold with fixed gains
-//! where the rig is (0 V and the rig's own hold when the motor readings are what failed). An
-//! e-stop latches on the next tick and no earlier reset can clear it. Only a reset leaves
-//! `fault` or `estop`, and the loop then holds until a fresh frame has passed every check.
+//! acknowledgements, the drive's own state, a bound on missed periods, the output monitor; each
+//! fault latches (state `fault`, with a [`Fault`] that reads as a sentence and has a stable
+//! code) and sends the drive its quick stop, then torque off and the brake (at once when the
+//! motor readings are what failed). An e-stop latches on the next tick and no reset its sender
+//! did not see can clear it. Only a reset leaves `fault` or `estop`; the drive then stays
+//! disabled until a run enables it where the rig is.
 //!
-//! Layout: [`messages`] (what crosses the boundary), [`safety`] (faults, limits, checks, the
-//! hold), `core` ([`LoopCore`], one tick as named phases), `thread` (the thread, its panic
-//! guard and the [`Endpoint`]), [`io`] (the rigs), [`plant`] (the `--plant` spec), [`inject`] (fault injection), [`protocol`],
-//! [`emulator`], [`stats`], [`os`].
+//! Layout: [`messages`] (what crosses the boundary), [`drive`] (the drive state machine every
+//! rig has), [`safety`] (limits and checks; the faults are `fault.rs`), [`monitor`] (the output
+//! monitor), [`motion`] (approach, pause and stop profiles), `core` ([`LoopCore`], one tick as
+//! named phases; `commands.rs`, `publish.rs`), `thread` (the thread, its panic guard and the
+//! [`Endpoint`]), [`io`] (the rigs; `udp.rs`), [`plant`] (the `--plant` spec), [`inject`]
+//! (fault injection), [`protocol`], [`key`], [`emulator`], [`stats`], [`os`].
 
 mod commands;
 mod core;
 pub mod drive;
 pub mod emulator;
+mod fault;
 pub mod inject;
 pub mod io;
 pub mod key;
@@ -34,9 +38,11 @@ pub mod motion;
 pub mod os;
 pub mod plant;
 pub mod protocol;
+mod publish;
 pub mod safety;
 pub mod stats;
 mod thread;
+mod udp;
 
 pub use self::core::{LiveConfig, LoopCore};
 pub use drive::{Controlword, DriveState};
