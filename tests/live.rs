@@ -473,12 +473,16 @@ fn injections_keys_and_versions_on_a_rig() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("same --rig-key-file"));
-    // A rig of protocol version 2 answers every datagram with a v2 header.
+    // A rig of protocol version 2: it answers only datagrams of its own version (with a v2
+    // header), and drops the v3 hello as a v2 rig does.
     let v2 = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let v2_addr = v2.local_addr().unwrap();
     std::thread::spawn(move || {
         let mut b = [0u8; 512];
-        while let Ok((_, from)) = v2.recv_from(&mut b) {
+        while let Ok((n, from)) = v2.recv_from(&mut b) {
+            if n < 28 || &b[..4] != b"LCRG" || b[4] != 2 {
+                continue;
+            }
             let mut h = [0u8; 28];
             h[..4].copy_from_slice(b"LCRG");
             h[4] = 2;

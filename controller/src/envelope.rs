@@ -204,12 +204,18 @@ fn simulate(
         "sine:axis={},amplitude={AMPLITUDE},freq_hz={FREQ_HZ},cycles=2",
         frame.axes[0].name
     );
-    let plan = spec
+    // Fails closed: what cannot be simulated is not accepted.
+    let Some(plan) = spec
         .parse::<trajectories::Spec>()
         .ok()
         .and_then(|s| s.build(&frame).ok())
-        .and_then(|t| kin.plan(&t).ok())?;
-    let mut plant = Plant::new(kind, *params, 1, rate_hz).ok()?;
+        .and_then(|t| kin.plan(&t).ok())
+    else {
+        return Some(Why::Diverged);
+    };
+    let Ok(mut plant) = Plant::new(kind, *params, 1, rate_hz) else {
+        return Some(Why::Diverged);
+    };
     let dt = 1.0 / rate_hz;
     let mut ctl = Controller::new(kind, strategy, *g, rate_hz, params.drive.v_max);
     let mut monitor = OutputMonitor::new(dt);

@@ -15,8 +15,9 @@ use std::sync::atomic::Ordering;
 /// Ticks a reset sends the drive its fault reset.
 const FAULT_RESET_TICKS: u32 = 3;
 /// Ticks after a reset during which the drive may still report the fault being reset (the
-/// fault reset's round trip over the link): 100 ms at 1 kHz.
-const FAULT_RESET_GRACE_TICKS: u32 = 100;
+/// fault reset's round trip over the link, or a fault reaction still under way, which ignores it
+/// until it ends): 500 ms at 1 kHz.
+const FAULT_RESET_GRACE_TICKS: u32 = 500;
 
 impl LoopCore {
     pub(super) fn handle(&mut self, c: Command) -> bool {
@@ -143,10 +144,7 @@ impl LoopCore {
 
     /// The setpoint's fastest joint speed now, rad/s.
     fn setpoint_speed(&self) -> f64 {
-        let th = self.last_out.theta_d;
-        (0..3)
-            .map(|k| ((th[k] - self.prev_theta_d[k]) / self.dt).abs())
-            .fold(0.0, f64::max)
+        self.speed
     }
 
     /// The path's fastest joint speed at full speed here, rad/s (what a resume accelerates to).

@@ -60,6 +60,9 @@ impl LiveConfig {
     }
 }
 
+/// Consecutive `ENABLE` commands a drive needs (CiA 402's shutdown, switch on, enable
+/// operation).
+const ENABLE_STEPS: u64 = 3;
 /// Commands handled per tick at most (the rest wait for the next tick).
 const COMMANDS_PER_TICK: usize = 8;
 /// How far inside its range a joint is held after a reset, rad.
@@ -148,8 +151,10 @@ pub struct LoopCore {
     /// What the real-time setup obtained.
     pub rt: os::RtSetup,
     pub(super) last_out: ControlOutput,
-    /// The desired joints of the tick before (the setpoint's speed, for a pause or stop).
+    /// The desired joints of the tick before, and the setpoint's fastest joint speed between
+    /// the two, rad/s (what a pause or stop decelerates from).
     pub(super) prev_theta_d: [f64; 3],
+    pub(super) speed: f64,
     pub(super) x_seed: [f64; 3],
 }
 
@@ -237,6 +242,7 @@ impl LoopCore {
             rt: os::RtSetup::default(),
             last_out: ControlOutput::default(),
             prev_theta_d: theta_home,
+            speed: 0.0,
             x_seed: home,
             cfg,
         })
@@ -373,6 +379,10 @@ impl LoopCore {
     fn check_link(&mut self) {
         self.fault_reset_grace = self.fault_reset_grace.saturating_sub(1);
         let link = self.io.link();
+        if !self.awaiting_fresh && self.fault_reset == 0 && link.drive_fault.is_none() {
+            // A fresh frame says the drive's fault is reset: from now on a fault is new.
+            self.fault_reset_grace = 0;
+        }
         let lim = self.cfg.limits;
         if link.restarted {
             self.trip(Fault::RigRestarted, None);
@@ -428,8 +438,14 @@ impl LoopCore {
         let Some((since, then)) = self.enabling else {
             return;
         };
+        if self.resetting_drive() {
+            // The enable starts once the drive's fault is reset.
+            self.enabling = Some((self.tick, then));
+            return;
+        }
         let drive = self.io.link().drive;
-        if drive == DriveState::OperationEnabled {
+        // Three enable steps must have gone out: a frame from before them is not an answer.
+        if drive == DriveState::OperationEnabled && self.tick >= since + ENABLE_STEPS {
             self.enabling = None;
             self.enabled = true;
             let at = frame.motor;
@@ -448,7 +464,7 @@ impl LoopCore {
                 }
                 AfterEnable::Recover(target) => self.recovery = Ramp::between(at, target),
             }
-        } else if (self.tick - since) as f64 * self.dt > ENABLE_TIMEOUT_S {
+        } else if self.tick.saturating_sub(since) as f64 * self.dt > ENABLE_TIMEOUT_S {
             self.trip(Fault::EnableFailed { state: drive }, None);
         }
     }
@@ -600,16 +616,22 @@ impl LoopCore {
     fn control_word(&mut self) -> Controlword {
         if self.safe_state() {
             Controlword(self.stop_word)
+        } else if self.resetting_drive() {
+            self.fault_reset = self.fault_reset.saturating_sub(1);
+            Controlword(Controlword::DISABLE | Controlword::FAULT_RESET)
         } else if self.enabling.is_some() {
             Controlword(Controlword::ENABLE)
         } else if self.enabled {
             Controlword::VOLTS
-        } else if self.fault_reset > 0 {
-            self.fault_reset -= 1;
-            Controlword(Controlword::DISABLE | Controlword::FAULT_RESET)
         } else {
             Controlword(Controlword::DISABLE)
         }
+    }
+
+    /// After a reset: the drive's fault reset goes out for a few ticks, and for as long (within
+    /// the grace) as the drive still reports its fault (a fault reaction under way ignores it).
+    fn resetting_drive(&self) -> bool {
+        self.fault_reset > 0 || (self.fault_reset_grace > 0 && self.io.link().drive_fault.is_some())
     }
 
     fn actuate(&mut self, u: [f64; 3]) {
@@ -643,6 +665,9 @@ impl LoopCore {
             }
             self.run_t += self.run_step;
         }
+        self.speed = (0..3)
+            .map(|k| ((theta_d[k] - self.prev_theta_d[k]) / self.dt).abs())
+            .fold(0.0, f64::max);
         self.prev_theta_d = theta_d;
         if !moving {
             return;

@@ -132,6 +132,9 @@ impl DriveHold {
     }
 }
 
+/// Most missed periods the simulated plant steps in one tick.
+const SKIPPED_STEPS_MAX: u32 = 1000;
+
 /// The in-process simulated plant, stepped one control period per command, behind the drive
 /// model every rig has ([`DriveModel`]: its states, brake, quick stop and command timeout).
 pub struct SimRig {
@@ -231,8 +234,10 @@ impl RigIo for SimRig {
 
     fn skipped(&mut self, n: u32) -> Result<(), Fault> {
         // No command reaches the drive: its own timeout runs, as on hardware, on the readings
-        // of its own encoder meanwhile.
-        for _ in 0..n {
+        // of its own encoder meanwhile. At most a second of them in one tick: by then the
+        // drive has stopped and braked, and a tick must stay short (a paused VM can miss
+        // minutes).
+        for _ in 0..n.min(SKIPPED_STEPS_MAX) {
             self.step()?;
             let f = self.plant.sense();
             self.injector.observe(f.t);

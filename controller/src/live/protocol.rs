@@ -330,6 +330,18 @@ pub fn encode_welcome(
     WELCOME_LEN
 }
 
+/// Encodes a heartbeat of protocol version 2 (a 28-byte header, no tag), as the console sends
+/// one while it connects: a rig of that version answers it (and is then named in the error),
+/// and it commands nothing. Returns its length.
+pub fn encode_v2_probe(buf: &mut [u8; MAX_LEN], rig: RigKind) -> usize {
+    buf[..HEADER_LEN].fill(0);
+    buf[0..4].copy_from_slice(&MAGIC);
+    buf[4] = 2;
+    buf[5] = Kind::Heartbeat as u8;
+    buf[6] = rig_byte(rig);
+    HEADER_LEN
+}
+
 const HAS_ROCKER: u8 = 1;
 const HAS_STRUT: u8 = 2;
 const HAS_IMU: u8 = 4;

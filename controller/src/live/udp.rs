@@ -78,7 +78,8 @@ impl UdpRig {
             kind,
             addr,
             socket,
-            seq: 0,
+            // A random start: the numbers a rig's heartbeats echo cannot be collected ahead.
+            seq: u32::from_le_bytes([seed[0], seed[1], seed[2], seed[3]]),
             boot: boot_id(),
             rx: SeqTracker::default(),
             start: Instant::now(),
@@ -98,9 +99,14 @@ impl UdpRig {
         rig.begin_handshake();
         let deadline = Instant::now() + timeout;
         let mut welcomed = false;
-        loop {
+        for attempt in 0u32.. {
             if welcomed {
                 rig.send_command([0.0; 3], Controlword(Controlword::DISABLE))
+            } else if attempt % 5 == 4 {
+                // A rig of protocol version 2 ignores a v3 hello: a v2 heartbeat (which
+                // commands nothing) makes it answer, so that it can be named.
+                let n = protocol::encode_v2_probe(&mut rig.buf, rig.kind);
+                rig.send(n)
             } else {
                 rig.send_hello()
             }
@@ -220,7 +226,8 @@ impl UdpRig {
         else {
             return None;
         };
-        if header.rig != self.kind || !self.session.verify(data) {
+        if self.hello.is_some() || header.rig != self.kind || !self.session.verify(data) {
+            // (While a new session opens, frames of the old one are not taken.)
             self.rejected += 1;
             return None;
         }
@@ -324,7 +331,8 @@ impl RigIo for UdpRig {
                         Ok(Packet::Heartbeat { header })
                             if self.key.verify(data) && header.rig == self.kind =>
                         {
-                            let recent = self.seq.wrapping_sub(header.ack) <= protocol::SEQ_WINDOW;
+                            let recent = header.ack != 0
+                                && self.seq.wrapping_sub(header.ack) <= protocol::SEQ_WINDOW;
                             if recent && self.hello.is_none() && header.boot != self.rig_boot {
                                 self.link.restarted = true;
                             }
@@ -370,12 +378,10 @@ impl RigIo for UdpRig {
     fn resync(&mut self) {
         self.rx.resync();
         self.acked = false;
-        let restarted = self.link.restarted;
         self.link = LinkStatus::default();
-        if restarted {
-            // The rig lost its session with its state: open a new one.
-            self.begin_handshake();
-        }
+        // Every reset opens a new session: the sequence window starts over, so the old
+        // session's datagrams (recorded, replayed) must not pass their tags any more.
+        self.begin_handshake();
     }
 
     fn inject(&mut self, spec: InjectSpec) -> Result<(), InjectSpec> {

@@ -96,23 +96,30 @@ pub(crate) fn apply_gains(
             ));
         }
     }
+    // A real rig's gains are checked on the twin first, outside the lock (a simulation of a
+    // few milliseconds per strategy), on the gains as they are now with the body applied.
+    let checked = if s.live.plant() != "sim" {
+        let proposed = with_body(kind, *lock(&s.gains), body)?;
+        for sname in body.keys() {
+            let st = kind
+                .strategy(sname)
+                .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+            for_real_rig(s, st, &proposed[st])?;
+        }
+        Some(proposed)
+    } else {
+        None
+    };
     {
         // One lock across read, validate, send and write: concurrent PUTs cannot lose updates,
         // and all strategies' changes reach the control thread as one command or not at all.
         let mut current = lock(&s.gains);
-        let mut next = *current;
-        for (sname, gains) in body {
-            let st = kind
-                .strategy(sname)
-                .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
-            for (g, v) in gains {
-                next[st]
-                    .set(kind, st, g, *v)
-                    .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
-            }
-            if s.live.plant() != "sim" {
-                for_real_rig(s, st, &next[st])?;
-            }
+        let next = with_body(kind, *current, body)?;
+        if checked.is_some_and(|c| c != next) {
+            return Err(ApiError::conflict(
+                "gains_changed",
+                "the gains changed while these were checked on the twin; send them again",
+            ));
         }
         s.live
             .send(Command::SetAllGains(Box::new(next)))
@@ -120,6 +127,26 @@ pub(crate) fn apply_gains(
         *current = next;
     }
     Ok(())
+}
+
+/// `current` with the body's changes, each checked against its range.
+fn with_body(
+    kind: controller::rig::RigKind,
+    current: GainSet,
+    body: &BTreeMap<String, BTreeMap<String, f64>>,
+) -> ApiResult<GainSet> {
+    let mut next = current;
+    for (sname, gains) in body {
+        let st = kind
+            .strategy(sname)
+            .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
+        for (g, v) in gains {
+            next[st]
+                .set(kind, st, g, *v)
+                .map_err(|e| ApiError::invalid("invalid_gain", format!("{sname}.{e}")))?;
+        }
+    }
+    Ok(next)
 }
 
 /// A real rig takes gains only while no run moves it, and only gains that are not limp and are

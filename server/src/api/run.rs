@@ -207,7 +207,7 @@ pub async fn reset(
     State(s): State<AppState>,
     body: axum::body::Bytes,
 ) -> ApiResult<axum::Json<Status>> {
-    let b: PostReset = if body.iter().all(u8::is_ascii_whitespace) {
+    let b: PostReset = if body.trim_ascii().is_empty() || body.trim_ascii() == b"null" {
         PostReset::default()
     } else {
         serde_json::from_slice(&body)
