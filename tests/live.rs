@@ -405,6 +405,11 @@ fn gains_that_would_shake_a_real_rig_are_refused() {
     util::assert_error(code, &doc, 422, "unstable_gains");
     let (code, doc) = put(serde_json::json!({"dual": {"kp": 0, "kd": 0}}));
     util::assert_error(code, &doc, 422, "limp_gains");
+    // A trial on the rig with those gains: the same check.
+    let trial = serde_json::json!({"trajectory": SINE, "strategy": "single", "on": "rig",
+        "repeats": 1, "gains": {"single": {"kp": 950, "kd": 8, "deriv_cutoff_hz": 380}}});
+    let (code, doc) = s.call("POST", "/api/trials", Some(trial));
+    util::assert_error(code, &doc, 422, "unstable_gains");
     assert_eq!(s.get("/api/gains")["gains"], before, "nothing changed");
     let (code, doc) = put(serde_json::json!({"dual": {"kp": 60}}));
     assert_eq!(code, 200, "{doc}");

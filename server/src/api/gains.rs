@@ -160,7 +160,18 @@ fn for_real_rig(s: &AppState, st: Strategy, g: &Gains) -> ApiResult<()> {
             "a real rig's gains change only while no run moves it: stop the run first",
         ));
     }
-    let delay = status.map_or(1, |x| x.loop_delay_ticks as usize).max(1);
+    twin_check(s, st, g)
+}
+
+/// The twin's check of a gain set for this console's real rig, with the rig's measured loop
+/// delay (at least one tick): 422 `limp_gains` or `unstable_gains` with the sentence. Also what
+/// a trial on the rig is checked with.
+pub(crate) fn twin_check(s: &AppState, st: Strategy, g: &Gains) -> ApiResult<()> {
+    let delay = s
+        .live
+        .status()
+        .map_or(1, |x| x.loop_delay_ticks as usize)
+        .max(1);
     envelope::check(s.kind(), &s.cfg.params, s.live.rate_hz(), st, g, delay).map_err(|e| {
         let code = match e {
             envelope::GainRefusal::Limp { .. } => "limp_gains",

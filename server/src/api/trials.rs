@@ -235,6 +235,12 @@ pub async fn post_trial(
             s.cfg.max_queued_trials
         )));
     }
+    if on == On::Rig && s.live.plant() != "sim" {
+        // A trial on a real rig runs its gains there: the same check as PUT /api/gains.
+        for &(st, g) in &exp.strategies {
+            super::gains::twin_check(&s, st, &g)?;
+        }
+    }
     let request = TrialRequest {
         rig: Some(kind.name().to_string()),
         rate_hz: Some(rate),
