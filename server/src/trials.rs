@@ -241,7 +241,7 @@ fn run_rig(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
             let started = Instant::now();
             let metrics = loop {
                 if let Some(why) = interrupted(state, job) {
-                    // Stop the run: the rig holds where it is.
+                    // Stop the run: it decelerates to standstill and holds there.
                     let _ = state.live.send(Command::Stop);
                     return Err(why);
                 }

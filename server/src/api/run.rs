@@ -153,7 +153,7 @@ async fn settled_status(s: &AppState) -> ApiResult<axum::Json<Status>> {
 }
 
 #[utoipa::path(post, path = "/api/run/stop", responses((status = 200, description = "Stopping; the status", body = Status), (status = 409, description = "No run (`not_running`)")))]
-/// Stops the live run (the rig holds where it was).
+/// Stops the live run: it decelerates along its path and ends at standstill.
 pub async fn run_stop(State(s): State<AppState>) -> ApiResult<axum::Json<Status>> {
     running(&s)?;
     command(&s, Command::Stop).await

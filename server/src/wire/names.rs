@@ -38,15 +38,16 @@ pub fn strategies(kind: controller::rig::RigKind) -> Vec<Strategy> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum State {
-    /// Holding position, ready for a run.
+    /// No run: the drive disabled (brake applied) until a run enables it, or holding where a run
+    /// ended.
     Idle,
     /// Following a trajectory (or the approach move to its start).
     Running,
-    /// A run is paused, holding its setpoint.
+    /// A run is paused: decelerated to standstill on its path.
     Paused,
-    /// A fault tripped: safe hold, latched until reset.
+    /// A fault tripped: the drive's quick stop, then torque off; latched until reset.
     Fault,
-    /// Emergency stop: safe hold, latched until reset.
+    /// Emergency stop: the drive's quick stop, then torque off; latched until reset.
     Estop,
 }
 
