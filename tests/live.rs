@@ -22,18 +22,7 @@ impl Drop for Emulator {
     }
 }
 
-/// The test key's file, written once per test binary.
-fn key_path() -> std::path::PathBuf {
-    static KEY: std::sync::OnceLock<(tempfile::TempDir, std::path::PathBuf)> =
-        std::sync::OnceLock::new();
-    KEY.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = util::rig::key_file(dir.path());
-        (dir, path)
-    })
-    .1
-    .clone()
-}
+use util::rig::key_path;
 
 /// Starts an emulator on a free loopback port; returns it and its address.
 fn emulator(rig: &str) -> (Emulator, String) {
@@ -527,5 +516,42 @@ fn nobody_without_the_key_or_an_enable_moves_an_idle_rig() {
             before.motor,
             after.motor
         );
+    }
+}
+
+/// `--initial-joints-deg` takes three finite angles inside the joint range; anything else exits
+/// 2 with a sentence and starts no emulator.
+#[test]
+fn bad_initial_joints_exit_2() {
+    for bad in [
+        "",
+        "1,2",
+        "1,2,3,4",
+        "a,b,c",
+        "nan,0,0",
+        "inf,0,0",
+        "0,0,46",
+        "-90,0,0",
+        "1,,3",
+        "1e400,0,0",
+    ] {
+        let out = bin()
+            .args([
+                "emulate",
+                "--listen",
+                "127.0.0.1:0",
+                "--rig",
+                "mapaman",
+                "--duration-s",
+                "1",
+            ])
+            .arg("--rig-key-file")
+            .arg(key_path())
+            .args(["--initial-joints-deg", bad])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--initial-joints-deg"), "{bad:?}: {err}");
     }
 }

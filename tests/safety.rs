@@ -9,7 +9,6 @@ use controller::live::drive::Controlword;
 use controller::rig::RigKind;
 use serde_json::{json, Value};
 use std::net::{SocketAddr, UdpSocket};
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use util::rig::{FakeRig, Script};
@@ -127,17 +126,7 @@ impl Drop for Child {
     }
 }
 
-/// The test key's file, written once per test binary.
-fn key_path() -> PathBuf {
-    static KEY: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
-    KEY.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = util::rig::key_file(dir.path());
-        (dir, path)
-    })
-    .1
-    .clone()
-}
+use util::rig::key_path;
 
 fn emulator(args: &[&str]) -> (Child, SocketAddr) {
     let mut child = bin()

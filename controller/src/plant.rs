@@ -440,11 +440,6 @@ impl Plant {
         self.brake = on;
     }
 
-    /// Whether the brakes are applied.
-    pub fn braked(&self) -> bool {
-        self.brake
-    }
-
     /// Advances one controller period with motor voltages `u` (V), held constant; each is
     /// clipped to the amplifier's ±V_max. Does not allocate.
     pub fn step(&mut self, u: [f64; 3]) -> Result<(), PlantError> {

@@ -29,6 +29,18 @@ pub fn key_file(dir: &Path) -> PathBuf {
     p
 }
 
+/// The test key's file, written once per test binary (readers never see it half written).
+pub fn key_path() -> PathBuf {
+    static KEY: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
+    KEY.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = key_file(dir.path());
+        (dir, path)
+    })
+    .1
+    .clone()
+}
+
 /// The test key.
 pub fn key() -> RigKey {
     RigKey::from_hex(KEY_HEX.as_bytes(), "test").unwrap()

@@ -80,16 +80,6 @@ impl DriveState {
     pub fn from_byte(b: u8) -> Option<DriveState> {
         Self::ALL.get(usize::from(b)).copied()
     }
-
-    /// Whether the brake is applied and the torque off.
-    pub fn braked(self) -> bool {
-        !matches!(
-            self,
-            DriveState::OperationEnabled
-                | DriveState::QuickStopActive
-                | DriveState::FaultReactionActive
-        )
-    }
 }
 
 /// Why a drive faulted on its own.
@@ -132,8 +122,6 @@ impl Controlword {
     pub const ENABLE: u8 = 8;
     /// Clear a latched drive fault (to `switch_on_disabled`).
     pub const FAULT_RESET: u8 = 16;
-    /// Every defined bit.
-    pub const ALL: u8 = 31;
 
     /// Apply these voltages (operation enabled, nothing else asked).
     pub const VOLTS: Controlword = Controlword(0);

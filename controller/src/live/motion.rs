@@ -47,11 +47,6 @@ impl Ramp {
         self.t += dt;
         (th, self.t > self.duration)
     }
-
-    /// Where it ends.
-    pub fn target(&self) -> [f64; 3] {
-        self.to
-    }
 }
 
 /// The run clock's speed: 1 while running, ramped linearly to 0 by a pause or a stop and back

@@ -185,10 +185,22 @@ fn state_machine_transitions() {
         "sine:axis=pitch_deg,amplitude=4,freq_hz=0.5,cycles=2",
         9,
     );
-    ticks(&mut c, 500);
+    ticks(&mut c, 800);
     events(&ep);
+    // The setpoint's speed when the stop comes, measured here.
+    let before = c.last_output().theta_d;
+    ticks(&mut c, 1);
+    let after = c.last_output().theta_d;
+    let speed = (0..3)
+        .map(|k| ((after[k] - before[k]) / 1e-3).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        speed > 0.1,
+        "the stop comes while the setpoint moves: {speed} rad/s"
+    );
     ep.send(Command::Stop).unwrap();
-    // A stop decelerates along the path: the run goes on for a moment, then ends at rest.
+    // A stop decelerates along the path at its rate (regression: the speed was read as 0 and
+    // every stop took 50 ms), then ends at rest.
     ticks(&mut c, 1);
     assert_eq!(c.state(), State::Running);
     let t0 = c.status().t_s;
@@ -196,7 +208,12 @@ fn state_machine_transitions() {
         ticks(&mut c, 1);
         c.state() == State::Idle
     });
-    assert!(matches!(n, Some(10..=300)), "{n:?}");
+    let want = (speed / motion::STOP_DECEL).max(motion::STOP_MIN_S) * 1e3;
+    let n = n.expect("the stop ends") as f64;
+    assert!(
+        (0.85 * want - 3.0..=1.15 * want + 3.0).contains(&n),
+        "{n} ticks to stop from {speed} rad/s, {want} expected"
+    );
     let th = c.last_output().theta_d;
     ticks(&mut c, 1);
     assert_eq!(c.last_output().theta_d, th, "at rest where the stop ended");

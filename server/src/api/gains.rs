@@ -151,7 +151,7 @@ fn with_body(
 
 /// A real rig takes gains only while no run moves it, and only gains that are not limp and are
 /// stable on the calibrated twin with the rig's measured loop delay
-/// (`controller::envelope`; about 10 ms of simulation).
+/// (`controller::envelope`: a short simulation of the twin).
 fn for_real_rig(s: &AppState, st: Strategy, g: &Gains) -> ApiResult<()> {
     let status = s.live.status();
     if status.is_some_and(|x| matches!(x.state, Loop::Running | Loop::Paused)) {
