@@ -347,7 +347,11 @@ pub struct EmulateArgs {
     pub rig_key_file: Option<String>,
     /// Start the emulated rig with its joints at these angles, degrees (A,B,C), instead of
     /// home: a rig left displaced.
-    #[arg(long = "initial-joints-deg", value_name = "A,B,C")]
+    #[arg(
+        long = "initial-joints-deg",
+        value_name = "A,B,C",
+        allow_hyphen_values = true
+    )]
     pub initial_joints_deg: Option<String>,
 }
 
