@@ -118,7 +118,8 @@ export function trajectoryPath(spec) {
 /**
  * Every frame type the server sends on /ws, as its `type` member names it: the `Frame` enum of
  * server/src/wire/frames.rs (a Rust test keeps the two lists equal, and checks that `onFrame`
- * in app.js has a case for each). Frames of any other type are not ours and are ignored.
+ * in app.js has a case for each). Frames of any other type are not ours and are ignored. Which
+ * fields of each the dashboard reads is web/frames.js's table (one row per type here).
  */
 export const FRAME_TYPES = ['hello', 'telemetry', 'lagged', 'status', 'state', 'fault', 'strategy', 'gains', 'run', 'rejected', 'trial', 'subscribed', 'error'];
 

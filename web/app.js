@@ -1,13 +1,16 @@
 // The labconsole dashboard: controls, live scopes, the tuning dock and trials, built from what
 // the server says (GET /api/rig, the WebSocket hello) rather than from per-rig code.
 //
-// This file builds the shared context (context.js), starts each panel (panels/*.js: auth,
-// status, gains, trajectories, run, scopes, tuning, tune, trials, backlash), routes the WebSocket frames to them
-// and boots. scope.js and plots.js are the plotting library.
+// This file starts each panel (panels/*.js: auth, status, gains, trajectories, run, scopes,
+// tuning, tune, trials, backlash), owns the telemetry WebSocket and its `connection` badge,
+// dispatches its frames (cut to their declared fields by frames.js) into the store and the
+// event bus (store.js), and boots. Panels share nothing but the store and its events.
 
-import { api, Telemetry } from './api.js';
-import { createContext } from './context.js';
-import { axisList } from './channels.js';
+import { Telemetry } from './api.js';
+import { readFrame } from './frames.js';
+import { store, events } from './store.js';
+import { applyStatus, applyStateEvent, loadRig, loadStatus } from './actions.js';
+import { $, banner } from './dom.js';
 import * as authPanel from './panels/auth.js';
 import * as statusPanel from './panels/status.js';
 import * as gainsPanel from './panels/gains.js';
@@ -19,68 +22,61 @@ import * as tunePanel from './panels/tune.js';
 import * as trialsPanel from './panels/trials.js';
 import * as backlashPanel from './panels/backlash.js';
 
-const ctx = createContext();
-ctx.api = api;
-const { S, $, banner, errorText } = ctx;
-ctx.axisList = () => axisList(S);
+const marker = (kind, label) => events.emit('marker', { kind, label });
 
-function onFrame(m) {
+function onFrame(frame) {
+  const m = readFrame(frame);
+  if (!m) return; // not a frame the dashboard reads
   switch (m.type) {
-    case 'hello':
-      S.hello = m;
-      if (m.rig) $('rig').textContent = m.rig;
-      if (m.status) ctx.status.render(m.status);
-      ctx.status.setServerUp(true);
-      if (!S.rig || (m.rig && S.rig.rig !== m.rig)) loadAll();
-      else {
-        // Reconnected: the server may have restarted; resynchronise what it owns.
-        ctx.status.load();
-        ctx.gains.load();
-      }
-      ctx.scopes.build();
+    case 'hello': {
+      const known = store.get().rig;
+      store.set({ hello: m, serverUp: true });
+      if (m.status) applyStatus(m.status);
+      // A new console (or none known yet): read its rig; else it may have restarted.
+      if (!known || (m.rig && known.rig !== m.rig)) loadAll();
+      else loadStatus();
       break;
+    }
     case 'telemetry':
-      ctx.scopes.ingest(m);
+      events.emit('telemetry', m);
       break;
     case 'status':
-      ctx.status.render(m);
+      applyStatus(m);
       break;
     case 'state':
-      S.stateEvents++;
-      ctx.status.render({ state: m.state, fault: m.fault ?? null });
-      if (m.state === 'estop') ctx.emit('marker', 'estop', 'e-stop');
-      if (m.state === 'fault') ctx.emit('marker', 'fault', 'fault');
+      applyStateEvent({ state: m.state, fault: m.fault ?? null });
+      if (m.state === 'estop') marker('estop', 'e-stop');
+      if (m.state === 'fault') marker('fault', 'fault');
       break;
     case 'fault':
       // After its `state` frame: the state (`fault` or `estop`) and the sentence saying why.
-      S.stateEvents++;
-      ctx.status.render({ state: m.state, fault: m.fault });
+      applyStateEvent({ state: m.state, fault: m.fault });
       break;
     case 'strategy':
-      ctx.gains.clearStrategyHold(); // the server's own word
-      ctx.status.render({ strategy: m.strategy });
-      ctx.emit('marker', 'strategy', `→ ${m.strategy}`);
+      store.set({ strategyHold: null }); // the server's own word
+      applyStatus({ strategy: m.strategy });
+      marker('strategy', `→ ${m.strategy}`);
       break;
     case 'gains':
-      ctx.gains.load();
-      ctx.emit('marker', 'gains', `${m.strategy} gains`);
+      events.emit('gains', m);
+      marker('gains', `${m.strategy} gains`);
       break;
     case 'run':
       if (m.event === 'completed' || m.event === 'stopped' || m.event === 'fault') {
         banner(`Run ${m.run_id} ${m.event}.`, m.event === 'fault' ? 'error' : 'info');
       }
-      if (m.event === 'started') ctx.emit('marker', 'run', `run ${m.run_id}`);
-      ctx.backlash.onRun(m);
-      ctx.status.load();
+      if (m.event === 'started') marker('run', `run ${m.run_id}`);
+      events.emit('run', m);
+      loadStatus();
       break;
     case 'trial':
-      ctx.trials.onEvent(m);
+      events.emit('trial', m);
       break;
     case 'lagged':
-      ctx.scopes.lagged(m.missed || 0);
+      events.emit('lagged', m);
       break;
     case 'subscribed':
-      ctx.scopes.subscribed(m.rate_hz);
+      events.emit('subscribed', m);
       break;
     case 'error':
       // A refused `subscribe`: the server keeps sending what it sent before.
@@ -95,53 +91,60 @@ function onFrame(m) {
   }
 }
 
-ctx.telemetry = new Telemetry({
+const telemetry = new Telemetry({
   onFrame,
   onStatus(state, retryMs) {
     const el = $('connection');
     el.dataset.state = state;
     el.textContent =
       state === 'connected' ? 'connected' : state === 'connecting' ? 'connecting…' : `disconnected · retry in ${Math.max(1, Math.round(retryMs / 1000))} s`;
-    if (state === 'disconnected') ctx.status.load(); // is the console down, or only the socket?
+    if (state === 'disconnected') loadStatus(); // is the console down, or only the socket?
   },
 });
+$('connection').addEventListener('click', () => telemetry.retryNow());
+// The live plots' channels (panels/scopes.js writes them).
+store.subscribe('subscription', (sub) => {
+  if (sub) telemetry.subscribe(sub.channels, sub.maxRateHz);
+});
 
-for (const panel of [authPanel, statusPanel, gainsPanel, trajectoriesPanel, runPanel, scopesPanel, tuningPanel, tunePanel, trialsPanel, backlashPanel]) panel.init(ctx);
-$('connection').addEventListener('click', () => ctx.telemetry.retryNow());
-
-async function loadRig() {
-  try {
-    const rig = await api('GET', '/api/rig');
-    S.rig = rig;
-    if (rig.auth_required === false) S.authRequired = false;
-    $('rig').textContent = rig.rig || '?';
-    ctx.gains.fillStrategies(rig.strategies || []);
-    $('upload-hint').querySelector('code').textContent = ['t_s', ...ctx.axisList().map((a) => a.name)].join(',');
-    ctx.scopes.build();
-  } catch (e) {
-    banner(`Cannot read the rig: ${errorText(e)}`);
-  }
-}
+authPanel.init();
+statusPanel.init();
+gainsPanel.init();
+trajectoriesPanel.init();
+runPanel.init();
+const scope = scopesPanel.init();
+tuningPanel.init();
+tunePanel.init();
+const trial = trialsPanel.init();
+backlashPanel.init();
 
 let loading = null;
+/** The rig (each panel reloads its lists for a new one), then the status. */
 function loadAll() {
   if (loading) return loading;
   loading = (async () => {
     await loadRig();
-    await Promise.allSettled([ctx.status.load(), ctx.gains.load(), ctx.trajectories.load(), ctx.trials.load(), ctx.tune.load()]);
+    await loadStatus();
   })().finally(() => (loading = null));
   return loading;
 }
 
 // Status by polling when the WebSocket is down or its status frames stop.
 setInterval(() => {
-  if (!ctx.telemetry.connected || performance.now() - S.statusAt > 3000) ctx.status.load();
+  if (!telemetry.connected || performance.now() - store.get().statusAt > 3000) loadStatus();
 }, 2000);
 
-ctx.auth.refresh();
-ctx.auth.recheck();
 loadAll();
-ctx.telemetry.start();
+telemetry.start();
 
-// For automation and debugging (the browser tests read the charts through this).
-window.labconsole = { S, ctx, get scope() { return ctx.scopes.scope; }, get trial() { return ctx.trials.trial; }, telemetry: ctx.telemetry };
+// For automation and debugging (the browser tests read the state and the charts through this).
+window.labconsole = {
+  get S() {
+    return store.get();
+  },
+  store,
+  events,
+  scope,
+  trial,
+  telemetry,
+};

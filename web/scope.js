@@ -504,7 +504,8 @@ export class Scope {
     const last = this.cursorX == null;
     this.series.forEach((s, j) => {
       const v = last ? this.lastValues()[j] : this.valueAt(j, this.cursorX);
-      this.valueEls[j].textContent = fmt(v);
+      const t = fmt(v);
+      if (this.valueEls[j].textContent !== t) this.valueEls[j].textContent = t;
     });
   }
 
@@ -524,7 +525,7 @@ export class Scope {
     this.u.setData([this.out.x, ...this.out.ys, ...this.refOut]);
     this.root.dataset.points = String(this.out.x.length);
     this.root.dataset.tEnd = n ? String(this.scratch.x[n - 1] + off) : '';
-    this.root.dataset.markers = String(this.markers.length);
+    if (this.root.dataset.markers !== String(this.markers.length)) this.root.dataset.markers = String(this.markers.length);
     this._last = null;
     this.showLegend();
   }

@@ -19,6 +19,9 @@ import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
 import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid, reset } from './helpers.mjs';
+// The frames the dashboard reads against this server's Frame schema (its own test, run with
+// this file's: tests/tools.rs runs the files it names).
+import './frames.test.mjs';
 
 const BASE = (process.env.LABCONSOLE_URL || '').replace(/\/+$/, '');
 const TOKEN = process.env.LABCONSOLE_TOKEN || '';

@@ -8,6 +8,9 @@ import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { chromium } from 'playwright-core';
 import { rest, waitText, launchArgs, openPage, tid } from './helpers.mjs';
+// The frames the dashboard reads against this server's Frame schema (its own test, run with
+// this file's: tests/tools.rs runs the files it names).
+import './frames.test.mjs';
 
 let browser;
 

@@ -1,54 +1,36 @@
-// Operator token and read-only mode: the token form, the auth badge, and which controls are
-// enabled (from the token, the rig's state and whether the console is reachable).
+// Operator token: the token form, the auth badge and the read-only notice. Writes `hasToken`
+// and `tokenRefused` to the store; each panel enables its own controls from them (the
+// `operable` selector), so this one knows no other panel's buttons.
 
 import { auth, checkToken, onAuthorized, onUnauthorized } from '../api.js';
-import { clearNotAuthorised } from '../context.js';
+import { store, canMutate } from '../store.js';
+import { $, setMsg, banner, errorText, clearNotAuthorised } from '../dom.js';
 
-export function init(ctx) {
-  const { S, $, setMsg, banner, errorText } = ctx;
+export function init() {
+  store.set({ hasToken: !!auth.token });
 
-  function refresh() {
-    const token = auth.token;
-    S.canMutate = !!token || !S.authRequired;
-    $('readonly-notice').hidden = S.canMutate;
-    const badge = $('auth-status');
-    if (token && S.tokenRefused) {
-      badge.textContent = 'token refused';
-      badge.dataset.kind = 'refused';
-    } else {
-      badge.textContent = token ? 'operator' : S.authRequired ? 'read-only' : 'open: no token needed';
-      badge.dataset.kind = token ? 'operator' : 'readonly';
-    }
-    $('token-clear').disabled = !token;
-    applyEnabled();
+  /** The token in use changes (entered, forgotten): none is refused yet. */
+  function useToken(token) {
+    auth.set(token);
+    store.set({ hasToken: !!auth.token, tokenRefused: false });
   }
 
-  /** Enables each `data-mutating` control from the token, the rig's state and the link. */
-  function applyEnabled() {
-    const st = S.status && S.status.state;
-    const allowed = {
-      'run-start': !st || st === 'idle',
-      'run-pause': st === 'running',
-      'run-resume': st === 'paused',
-      'run-stop': st === 'running' || st === 'paused',
-      'tune-start': !ctx.tune || ctx.tune.canStart(),
-      'tune-apply': !!ctx.tune && ctx.tune.canApply(),
-    };
-    for (const el of document.querySelectorAll('[data-mutating]')) {
-      const id = el.dataset.testid;
-      let ok = S.serverUp && S.canMutate && (allowed[id] ?? true);
-      if (id === 'trajectory-delete') ok = ok && ctx.trajectories.isUploaded($('trajectory').value);
-      el.disabled = !ok;
-    }
-    // Open to everyone; unavailable only while the console cannot be reached at all.
-    const estop = $('estop');
-    estop.disabled = !S.serverUp;
-    estop.title = S.serverUp
-      ? 'Emergency stop: latches until reset. Open to everyone.'
-      : 'The console cannot be reached: this button cannot stop anything. Use the rig’s hardware stop.';
-    document.body.dataset.server = S.serverUp ? 'up' : 'down';
-    if (ctx.gains) ctx.gains.renderDiff();
-  }
+  store.subscribe(
+    (s) => [s.hasToken, s.tokenRefused, s.authRequired],
+    ([token, refused, required]) => {
+      $('readonly-notice').hidden = canMutate(store.get());
+      const badge = $('auth-status');
+      if (token && refused) {
+        badge.textContent = 'token refused';
+        badge.dataset.kind = 'refused';
+      } else {
+        badge.textContent = token ? 'operator' : required ? 'read-only' : 'open: no token needed';
+        badge.dataset.kind = token ? 'operator' : 'readonly';
+      }
+      $('token-clear').disabled = !token;
+    },
+    { now: true },
+  );
 
   /** Clears the messages an earlier refused token left (a good token makes them stale). */
   function clearAuthMessages() {
@@ -77,48 +59,41 @@ export function init(ctx) {
       setMsg('token-msg', 'Wrong token: the server refused it (401). Nothing was kept.');
       return;
     }
-    auth.set(token);
-    S.tokenRefused = false;
+    useToken(token);
     input.value = '';
     setMsg('token-msg', 'Token accepted by the server; kept for this tab only (sessionStorage).', 'ok');
     clearAuthMessages();
-    refresh();
   });
 
   $('token-clear').addEventListener('click', () => {
-    auth.set('');
-    S.tokenRefused = false;
+    useToken('');
     setMsg('token-msg', 'Token forgotten: read-only.', 'info');
-    refresh();
   });
 
   onUnauthorized((e) => {
-    S.tokenRefused = !!auth.token;
-    refresh();
+    store.set({ hasToken: !!auth.token, tokenRefused: !!auth.token });
     setMsg('token-msg', auth.token ? 'The server refused this token (401).' : 'A token is needed (401).');
     banner(errorText(e));
   });
 
   onAuthorized(() => {
-    if (!S.tokenRefused) return;
-    S.tokenRefused = false;
+    if (!store.get().tokenRefused) return;
+    store.set({ tokenRefused: false });
     setMsg('token-msg', '');
     clearAuthMessages();
-    refresh();
   });
 
-  /** A token kept from earlier in this tab is checked again when the page loads. */
-  async function recheck() {
+  // A token kept from earlier in this tab is checked again when the page loads.
+  (async () => {
     const token = auth.token;
     if (!token) return;
+    let refused;
     try {
-      S.tokenRefused = !(await checkToken(token));
+      refused = !(await checkToken(token));
     } catch {
       return; // the server cannot say now; the first action will
     }
-    if (S.tokenRefused) setMsg('token-msg', 'The server refused the kept token (401): enter it again.');
-    refresh();
-  }
-
-  ctx.auth = { refresh, applyEnabled, recheck };
+    store.set({ tokenRefused: refused });
+    if (refused) setMsg('token-msg', 'The server refused the kept token (401): enter it again.');
+  })();
 }

@@ -3,8 +3,11 @@
 // loads and again each time a live run ends (its `run` frame). On a rig without link-side
 // encoders (the 3-RRR) the server's 409 sentence is shown instead.
 
-export function init(ctx) {
-  const { $, h, errorText } = ctx;
+import { api } from '../api.js';
+import { events } from '../store.js';
+import { $, h, errorText } from '../dom.js';
+
+export function init() {
   let seq = 0; // a reply older than the newest request is dropped
 
   const box = () => $('backlash-estimate');
@@ -46,7 +49,7 @@ export function init(ctx) {
   async function load() {
     const mine = ++seq;
     try {
-      const doc = await ctx.api('GET', '/api/identify/backlash');
+      const doc = await api('GET', '/api/identify/backlash');
       if (mine === seq) render(doc);
     } catch (e) {
       if (mine !== seq) return;
@@ -56,11 +59,9 @@ export function init(ctx) {
     }
   }
 
-  /** A `run` frame: an ended run has a new estimate. */
-  function onRun(m) {
+  // A `run` frame: an ended run has a new estimate.
+  events.on('run', (m) => {
     if (m.event === 'completed' || m.event === 'stopped' || m.event === 'fault') load();
-  }
-
-  ctx.backlash = { load, onRun, render };
+  });
   load();
 }

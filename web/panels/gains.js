@@ -1,9 +1,14 @@
-// Strategy and gains, docked beside the plots: the active strategy's gains with step nudges,
-// the difference from the rig's defaults (`gains-diff`), an undo of our own changes
-// (`gains-undo`); the other strategies' gains folded below.
+// Strategy and gains, docked beside the plots: the strategy select, the active strategy's gains
+// with step nudges, the difference from the rig's defaults (`gains-diff`), an undo of our own
+// changes (`gains-undo`); the other strategies' gains folded below. Shows the store's `gains`
+// (reloaded for each connection, each new rig and each `gains` frame) and enables its own
+// controls from `operable`.
 
 import { api } from '../api.js';
 import { fmt } from '../scope.js';
+import { store, events, operable, activeStrategy } from '../store.js';
+import { applyStatus, loadGains, setGains } from '../actions.js';
+import { $, h, setMsg, errorText } from '../dom.js';
 
 /** Gains in a reading order: inner loop (kp, kd) first, filter settings last. */
 function gainOrder(names) {
@@ -22,38 +27,37 @@ export function nudge(v, dir, sc = {}) {
   return Number(next.toPrecision(4));
 }
 
-export function init(ctx) {
-  const { S, $, h, setMsg, errorText } = ctx;
+export function init() {
   let pending = false;
-  /** {name, until}: the strategy we just switched to, until the server confirms it. */
-  let hold = null;
   /** Our own changes, newest last: {strategy, name, from, to}. */
   const history = [];
 
-  function fillStrategies(list) {
+  const reload = () => loadGains().catch((e) => setMsg('strategy-msg', `Gains: ${errorText(e)}`));
+  store.subscribe('hello', reload);
+  events.on('gains', reload);
+
+  // A new rig: its strategies, and their gains.
+  store.subscribe('rig', (rig) => {
+    if (!rig) return;
     const sel = $('strategy');
-    const cur = (S.status && S.status.strategy) || sel.value;
+    const list = rig.strategies || [];
+    const st = store.get().status;
+    const cur = (st && st.strategy) || sel.value;
     sel.replaceChildren(...list.map((s) => h('option', { value: s, text: s })));
     if (list.includes(cur)) sel.value = cur;
-    ctx.emit('strategies', list);
-  }
+    reload();
+  });
 
-  /** Just after our own switch, a status read before the switch took effect is stale. */
-  function holdStrategy(s) {
-    if (hold && s.strategy && s.strategy !== hold.name) {
-      if (performance.now() < hold.until) return { ...s, strategy: hold.name };
-      hold = null;
-    }
-    return s;
+  /** The gain inputs, their nudges and the strategy select follow the token and the link. */
+  function enable() {
+    const ok = operable(store.get());
+    for (const el of [$('strategy'), ...document.querySelectorAll('.gain-group [data-mutating]')]) el.disabled = !ok;
   }
+  store.subscribe(operable, enable, { now: true });
 
-  function active() {
-    return (S.status && S.status.strategy) || (S.gains && S.gains.active) || null;
-  }
-
-  /** The server's active strategy: badge, select (unless a change is in flight), dock. */
+  /** The active strategy: select (unless a change is in flight), and its gains in the dock. */
   function showStrategy(name) {
-    $('status-strategy').textContent = name;
+    if (!name) return;
     if (!pending) $('strategy').value = name;
     const dock = $('gains');
     const others = $('gains-others-box');
@@ -63,8 +67,8 @@ export function init(ctx) {
       const home = on ? dock : others;
       if (g.parentElement !== home) home.append(g);
     }
-    renderDiff();
   }
+  store.subscribe(activeStrategy, showStrategy);
 
   $('strategy').addEventListener('change', async (ev) => {
     const name = ev.target.value;
@@ -73,20 +77,24 @@ export function init(ctx) {
     try {
       const doc = await api('PUT', '/api/strategy', { strategy: name });
       pending = false;
-      hold = { name: doc.strategy, until: performance.now() + 1500 };
-      ctx.status.render({ strategy: doc.strategy });
+      // Status replies sent before the switch took effect are stale for a moment.
+      store.set({ strategyHold: { name: doc.strategy, until: performance.now() + 1500 } });
+      applyStatus({ strategy: doc.strategy });
+      showStrategy(doc.strategy);
       setMsg('strategy-msg', '');
     } catch (e) {
       pending = false;
       setMsg('strategy-msg', errorText(e));
-      if (S.status && S.status.strategy) showStrategy(S.status.strategy);
+      const st = store.get().status;
+      if (st && st.strategy) showStrategy(st.strategy);
     }
   });
 
   /** Builds (or refreshes) the gain inputs: one fieldset per strategy, one input per gain. */
   function render(doc) {
-    S.gains = doc;
-    const order = (S.rig && S.rig.strategies) || Object.keys(doc.gains);
+    if (!doc) return;
+    const rig = store.get().rig;
+    const order = (rig && rig.strategies) || Object.keys(doc.gains);
     const names = order.filter((s) => doc.gains[s]);
     const shape = names.map((s) => `${s}:${Object.keys(doc.gains[s]).join(',')}`).join(';');
     const dock = $('gains');
@@ -106,10 +114,10 @@ export function init(ctx) {
         if (document.activeElement !== input && input.getAttribute('aria-invalid') !== 'true') input.value = String(v);
       }
     }
-    if (doc.active) ctx.status.render({ strategy: doc.active });
-    else showStrategy(active() || names[0]);
-    ctx.auth.applyEnabled();
+    showStrategy(activeStrategy(store.get()) || names[0]);
+    enable();
   }
+  store.subscribe('gains', render);
 
   function gainGroup(strategy, doc) {
     const schema = (doc.schema && doc.schema[strategy]) || {};
@@ -185,7 +193,7 @@ export function init(ctx) {
         const m = $(msgId);
         if (m && m.dataset.kind === 'ok') setMsg(msgId, '');
       }, 2500);
-      render(doc);
+      setGains(doc);
     } catch (e) {
       input.setAttribute('aria-invalid', 'true');
       setMsg(msgId, errorText(e));
@@ -196,7 +204,7 @@ export function init(ctx) {
 
   /** The active strategy's gains that differ from the rig's defaults. */
   function changed(strategy) {
-    const doc = S.gains;
+    const doc = store.get().gains;
     if (!doc || !doc.gains[strategy]) return [];
     const out = [];
     for (const name of gainOrder(Object.keys(doc.gains[strategy]))) {
@@ -208,7 +216,7 @@ export function init(ctx) {
   }
 
   function renderDiff() {
-    const s = active();
+    const s = activeStrategy(store.get());
     const box = $('gains-diff');
     const diff = s ? changed(s) : [];
     box.dataset.count = String(diff.length);
@@ -228,10 +236,12 @@ export function init(ctx) {
     undo.dataset.depth = String(history.length);
     undo.title = last ? `Set ${last.strategy}.${last.name} back to ${last.from}` : 'Nothing to undo';
     undo.textContent = last ? `Undo ${last.name}` : 'Undo';
-    const can = S.canMutate && S.serverUp;
+    const can = operable(store.get());
     undo.disabled = !last || !can;
     $('gains-defaults').disabled = !diff.length || !can;
   }
+
+  store.subscribe((s) => [activeStrategy(s), s.gains, operable(s)], renderDiff, { now: true });
 
   $('gains-undo').addEventListener('click', async () => {
     const last = history.pop();
@@ -245,31 +255,16 @@ export function init(ctx) {
   });
 
   $('gains-defaults').addEventListener('click', async () => {
-    const s = active();
+    const s = activeStrategy(store.get());
     const diff = changed(s);
     if (!diff.length) return;
     try {
       const doc = await api('PUT', '/api/gains', { [s]: Object.fromEntries(diff.map((d) => [d.name, d.def])) });
       for (const d of diff) history.push({ strategy: s, name: d.name, from: d.v, to: d.def });
-      render(doc);
+      setGains(doc);
       setMsg('strategy-msg', '');
     } catch (e) {
       setMsg('strategy-msg', errorText(e));
     }
   });
-
-  async function load() {
-    try {
-      render(await api('GET', '/api/gains'));
-    } catch (e) {
-      setMsg('strategy-msg', `Gains: ${errorText(e)}`);
-    }
-  }
-
-  /** The gains now of `strategy` (for a trial "with the current gains"). */
-  function current(strategy) {
-    return S.gains && S.gains.gains[strategy] ? { ...S.gains.gains[strategy] } : null;
-  }
-
-  ctx.gains = { fillStrategies, holdStrategy, showStrategy, render, load, current, changed, active, renderDiff, clearStrategyHold: () => (hold = null) };
 }

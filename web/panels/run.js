@@ -1,10 +1,42 @@
-// Run controls and the e-stop.
+// Run controls (run, pause, resume, stop, reset) and the e-stop: their commands, and when each is
+// enabled (from the token, the link and the loop's state in the store). The trajectory a run
+// starts is the Run card's choice (`chosenTrajectory`, panels/trajectories.js).
 
 import { api } from '../api.js';
-import { specOf } from './trajectories.js';
+import { store, operable, loopState } from '../store.js';
+import { applyStatus, loadStatus } from '../actions.js';
+import { $, setMsg, banner, errorText } from '../dom.js';
 
-export function init(ctx) {
-  const { S, $, setMsg, banner, errorText } = ctx;
+/** Each control and the loop states it is offered in. */
+const ALLOWED = {
+  'run-start': (st) => !st || st === 'idle',
+  'run-pause': (st) => st === 'running',
+  'run-resume': (st) => st === 'paused',
+  'run-stop': (st) => st === 'running' || st === 'paused',
+  reset: () => true,
+};
+
+export function init() {
+  store.subscribe(
+    (s) => [operable(s), loopState(s)],
+    ([ok, st]) => {
+      for (const [id, allowed] of Object.entries(ALLOWED)) $(id).disabled = !(ok && allowed(st));
+    },
+    { now: true },
+  );
+
+  // Open to everyone; unavailable only while the console cannot be reached at all.
+  store.subscribe(
+    'serverUp',
+    (up) => {
+      const estop = $('estop');
+      estop.disabled = !up;
+      estop.title = up
+        ? 'Emergency stop: latches until reset. Open to everyone.'
+        : 'The console cannot be reached: this button cannot stop anything. Use the rig’s hardware stop.';
+    },
+    { now: true },
+  );
 
   /**
    * A POST that answers with the status document. The command acts on the next control tick,
@@ -12,22 +44,22 @@ export function init(ctx) {
    * after has the last word.
    */
   async function command(path, body, msgId = 'run-msg') {
-    const mark = S.stateEvents;
+    const mark = store.get().stateEvents;
     try {
       const doc = await api('POST', path, body);
-      if (doc && doc.state) ctx.status.render(doc, mark);
-      setTimeout(ctx.status.load, 250);
+      if (doc && doc.state) applyStatus(doc, mark);
+      setTimeout(loadStatus, 250);
       setMsg(msgId, '');
       return doc;
     } catch (e) {
       setMsg(msgId, errorText(e));
-      ctx.status.load();
+      loadStatus();
       return null;
     }
   }
 
   $('run-start').addEventListener('click', async () => {
-    const spec = specOf($('trajectory').value, $('trajectory-params').value);
+    const spec = store.get().chosenTrajectory;
     if (!spec) return setMsg('run-msg', 'Choose a trajectory first.');
     const doc = await command('/api/run', { trajectory: spec });
     if (doc && doc.run_id != null) setMsg('run-msg', `run ${doc.run_id} started: ${spec}`, 'ok');
@@ -37,20 +69,19 @@ export function init(ctx) {
   $('run-resume').addEventListener('click', () => command('/api/run/resume'));
   // A reset clears only the e-stops the operator has seen: those of the status on the page.
   $('reset').addEventListener('click', () => {
-    const seq = S.status && Number.isInteger(S.status.estop_seq) ? S.status.estop_seq : null;
+    const st = store.get().status;
+    const seq = st && Number.isInteger(st.estop_seq) ? st.estop_seq : null;
     return command('/api/reset', seq == null ? undefined : { estop_seq: seq });
   });
 
   $('estop').addEventListener('click', async () => {
-    const mark = S.stateEvents;
+    const mark = store.get().stateEvents;
     try {
-      ctx.status.render(await api('POST', '/api/estop'), mark);
-      setTimeout(ctx.status.load, 250);
+      applyStatus(await api('POST', '/api/estop'), mark);
+      setTimeout(loadStatus, 250);
       banner('E-STOP latched. Reset to clear it.', 'warn');
     } catch (e) {
       banner(`E-STOP REQUEST FAILED: ${errorText(e)}`);
     }
   });
-
-  ctx.run = { command };
 }

@@ -3,12 +3,16 @@
 // (s). A shared cursor with a read-out of every trace, markers of strategy and gain changes,
 // e-stops and faults, a reference overlay (a frozen run or a stored trial's repeat), and
 // drag-to-zoom with a way back to live.
+//
+// Rebuilt for each hello and rig document in the store; fed by the `telemetry` events; asks for
+// its channels through the store's `subscription` (app.js sends it); marks the `marker` events.
 
 import { api } from '../api.js';
 import { Ring, Scope, Placeholder, fmt } from '../scope.js';
 import { XYPlot } from '../plots.js';
 import { mapChannels, derivedChannels, addDerived, sourceLabel } from '../channels.js';
-import { PALETTE, DESIRED } from '../context.js';
+import { store, events, loopState } from '../store.js';
+import { $, h, setMsg, errorText, onLayoutResize, PALETTE, DESIRED } from '../dom.js';
 
 /** The narrowest y range per unit: a still rig's noise stays a thin line. */
 const MIN_SPAN = { deg: 0.05, mm: 0.05, V: 0.5 };
@@ -20,9 +24,8 @@ const JOINT_STYLE = {
   rocker_deg: { label: 'rocker', color: PALETTE[2] },
 };
 
-export function init(ctx) {
-  const { S, $, h } = ctx;
-
+/** Builds the live scopes; returns their model (`scope`), for automation only. */
+export function init() {
   const scope = {
     ring: null,
     channelKey: '', // the hello's channel list, to know when to rebuild
@@ -50,11 +53,10 @@ export function init(ctx) {
   };
 
   /** Ring time of run time 0: the current or last run's start; 0 before any run. */
-  const offset = () => (Number.isFinite(S.runStartRigS) ? S.runStartRigS : 0);
-
-  function chartsReady() {
-    return S.hello && (S.rig || S.hello.axes);
-  }
+  const offset = () => {
+    const t = store.get().runStartRigS;
+    return Number.isFinite(t) ? t : 0;
+  };
 
   const hooks = {
     cursor: (chart, x) => showReadout(x),
@@ -63,7 +65,8 @@ export function init(ctx) {
 
   /** (Re)builds every live chart for the hello's channels, the rig's axes and the source. */
   function build() {
-    if (!chartsReady()) return;
+    const S = store.get();
+    if (!S.hello || !(S.rig || S.hello.axes)) return;
     const names = (S.hello.channels || []).map((c) => (typeof c === 'string' ? c : c.name));
     const units = Object.fromEntries((S.hello.channels || []).map((c) => (typeof c === 'string' ? [c, ''] : [c.name, c.unit])));
     const channels = new Set(names);
@@ -179,7 +182,7 @@ export function init(ctx) {
     const shown = scope.all.filter((c) => open || !scope.charts.joints.includes(c));
     const all = new Set(scope.channelKey.split(','));
     const names = [...new Set(shown.flatMap(chartKeys).flatMap(needs))].filter((n) => all.has(n)).sort();
-    if (names.length) ctx.telemetry.subscribe(names, open ? 100 : 200);
+    if (names.length) store.set({ subscription: { channels: names, maxRateHz: open ? 100 : 200 } });
   }
 
   /** One telemetry batch into the ring, with the derived error channels. */
@@ -200,7 +203,7 @@ export function init(ctx) {
     ring.push(ts, ch);
     scope.batches++;
     scope.samples += ts.length;
-    if (scope.view.mode === 'live') scope.dirty = true;
+    if (scope.view.mode === 'live') invalidate();
   }
 
   /** An event marker at the newest sample's time (the event's frame follows its samples). */
@@ -209,7 +212,7 @@ export function init(ctx) {
     if (t == null) return;
     scope.markers.push({ t, kind, label });
     if (scope.markers.length > 200) scope.markers.splice(0, scope.markers.length - 200);
-    scope.dirty = true;
+    invalidate();
   }
 
   /** The window on screen, in ring time. */
@@ -228,7 +231,7 @@ export function init(ctx) {
       if (e.isIntersecting) onScreen.add(e.target);
       else onScreen.delete(e.target);
     }
-    scope.dirty = true;
+    invalidate();
   });
 
   function drawAll() {
@@ -242,6 +245,7 @@ export function init(ctx) {
       scope.drawMs = 0.8 * scope.drawMs + 0.2 * (performance.now() - t);
     });
     scope.frames++;
+    const S = store.get();
     const axisNote = Number.isFinite(S.runStartRigS) ? `run time, s (run ${S.runId ?? '?'})` : 'console time, s (no run yet)';
     const el = $('scope-time');
     if (el.textContent !== axisNote) el.textContent = axisNote;
@@ -253,19 +257,33 @@ export function init(ctx) {
   }
 
   /**
-   * The render loop: only when new data arrived (or the view changed), at most 20 frames a
-   * second, and slower when drawing is slow, so the page's main thread stays mostly idle.
+   * The render loop: only when new data arrived (or the view changed), at most `maxFps` frames
+   * a second, and slower when drawing is slow, so the page's main thread stays mostly idle. A
+   * frame is asked for only when there is something to draw, and a timer waits out the rest of
+   * the interval: no animation frame runs (with its style and layout pass, ~4 % of the main
+   * thread) on the vsyncs in between.
    */
-  function frame(now) {
+  let pending = false; // an animation frame or its timer is scheduled
+  function invalidate() {
+    scope.dirty = true;
+    if (pending) return;
+    pending = true;
     requestAnimationFrame(frame);
+  }
+  function frame(now) {
+    pending = false;
     if (!scope.dirty) return;
     const interval = Math.max(1000 / scope.maxFps, 4 * scope.drawMs);
-    if (now - scope.lastDraw < interval) return;
+    const wait = interval - (now - scope.lastDraw);
+    if (wait > 1) {
+      pending = true;
+      setTimeout(() => requestAnimationFrame(frame), wait);
+      return;
+    }
     scope.lastDraw = now;
     scope.dirty = false;
     drawAll();
   }
-  requestAnimationFrame(frame);
 
   // --- Cursor read-out ----------------------------------------------------------------
 
@@ -348,6 +366,7 @@ export function init(ctx) {
 
   /** The overlay choices: none, the frozen run, each stored trial's strategy and repeat. */
   function fillOverlay(trials) {
+    const S = store.get();
     if (trials) scope.trials = trials;
     const sel = $('overlay-select');
     const cur = sel.value;
@@ -380,18 +399,18 @@ export function init(ctx) {
   $('overlay-select').addEventListener('change', async (ev) => {
     const v = ev.target.value;
     const note = $('overlay-msg');
-    ctx.setMsg(note, '');
+    setMsg(note, '');
     if (!v) scope.reference = null;
     else if (v === 'frozen') scope.reference = scope.frozen;
     else {
       const [, id, strategy, repeat] = v.split(':');
-      ctx.setMsg(note, 'loading…', 'info');
+      setMsg(note, 'loading…', 'info');
       try {
         scope.reference = await loadTrialReference(Number(id), strategy, Number(repeat));
-        ctx.setMsg(note, '');
+        setMsg(note, '');
       } catch (e) {
         scope.reference = null;
-        ctx.setMsg(note, ctx.errorText(e));
+        setMsg(note, errorText(e));
       }
       if (ev.target.value !== v) return; // chosen again meanwhile
     }
@@ -410,7 +429,7 @@ export function init(ctx) {
     const t = Float64Array.from(s.x.subarray(0, n), (x) => x - off);
     const cols = {};
     names.forEach((nm, j) => (cols[nm] = s.ys[j].slice(0, n)));
-    const st = S.status || {};
+    const st = store.get().status || {};
     const when = new Date().toLocaleTimeString();
     const label = `frozen ${when} · ${st.strategy || '?'} · ${st.trajectory || 'no run'} · t ${fmt(t[0])}–${fmt(t[n - 1])} s`;
     scope.frozen = { label, t, cols };
@@ -449,12 +468,11 @@ export function init(ctx) {
     build();
   });
 
-  new ResizeObserver(() => {
+  onLayoutResize(() => {
     let changed = false;
     for (const c of scope.all) changed = c.resize() || changed;
-    ctx.emit('resize');
     if (changed) redrawNow();
-  }).observe(document.querySelector('.layout'));
+  });
 
   // Telemetry rate, once a second.
   let statBase = { t: performance.now(), batches: 0, samples: 0 };
@@ -469,21 +487,18 @@ export function init(ctx) {
       (scope.lagged || scope.missing ? ` · lost ${scope.lagged || scope.missing} batches` : '');
   }, 1000);
 
-  // Markers from the server's events; the voltage plot says what a stop means for the drives.
-  ctx.on('marker', mark);
-  ctx.on('state', (st) => {
+  // The store and the frames' events.
+  store.subscribe(['hello', 'rig'], build);
+  events.on('telemetry', ingest);
+  events.on('lagged', (m) => (scope.lagged += m.missed || 0));
+  events.on('subscribed', (m) => (scope.rateHz = m.rate_hz));
+  events.on('marker', ({ kind, label }) => mark(kind, label));
+  // The voltage plot says what a stop means for the drives.
+  store.subscribe(loopState, (st) => {
     const v = scope.charts.volts[0];
     if (v) v.setNote(st === 'estop' || st === 'fault' ? 'stopped: the drive’s quick stop, then its torque off and its brake holding (the console computes no voltage)' : '');
   });
-  ctx.on('trials', (list) => fillOverlay(list));
+  store.subscribe('trials', (list) => fillOverlay(list));
   showReadout(null);
-
-  ctx.scopes = {
-    scope,
-    build,
-    ingest,
-    redrawNow,
-    lagged: (n) => (scope.lagged += n),
-    subscribed: (hz) => (scope.rateHz = hz),
-  };
+  return scope;
 }

@@ -1,8 +1,13 @@
-// Trajectories: the list (run and trial selects), parameters, the preview, upload and delete.
+// Trajectories, in the Run card: the list (`trajectories` in the store, reloaded for each new rig
+// document), the trajectory select and its parameters (the run's choice, `chosenTrajectory`),
+// the preview, upload and delete. `specOf`, `fillSelect` and `paramsFollow` are shared with the
+// trials form, which has a select of its own.
 
 import { api, trajectoryPath } from '../api.js';
 import { StaticPlot } from '../plots.js';
-import { PALETTE } from '../context.js';
+import { axisList } from '../channels.js';
+import { store, events, operable } from '../store.js';
+import { $, h, setMsg, errorText, PALETTE } from '../dom.js';
 
 const DEFAULT_TRAJECTORY = { mapaman: 'bicycle8', rrr3: 'circle' };
 
@@ -13,46 +18,79 @@ export function specOf(name, params) {
   return name.includes(':') ? `${name},${p}` : `${name}:${p}`;
 }
 
-export function init(ctx) {
-  const { S, $, h, setMsg, errorText } = ctx;
+/** Fills a trajectory select from the store's list, keeping `prefer` or its choice, else the rig's default. */
+export function fillSelect(sel, prefer) {
+  const S = store.get();
+  const cur = prefer || sel.value;
+  const built = S.trajectories.filter((t) => t.builtin);
+  const up = S.trajectories.filter((t) => !t.builtin);
+  const opt = (t) => h('option', { value: t.name, text: Number.isFinite(t.duration_s) ? `${t.name} · ${t.duration_s.toFixed(0)} s` : t.name, title: t.description || '' });
+  const groups = [];
+  if (built.length) groups.push(h('optgroup', { label: 'built in' }, ...built.map(opt)));
+  if (up.length) groups.push(h('optgroup', { label: 'uploaded' }, ...up.map(opt)));
+  sel.replaceChildren(...groups);
+  const names = S.trajectories.map((t) => t.name);
+  const rig = (S.rig && S.rig.rig) || (S.status && S.status.rig);
+  const dflt = names.find((n) => n === DEFAULT_TRAJECTORY[rig]) || names.find((n) => n.startsWith(`${DEFAULT_TRAJECTORY[rig]}:`));
+  if (names.includes(cur)) sel.value = cur;
+  else if (dflt) sel.value = dflt;
+  sel.dataset.last = sel.value;
+}
+
+/** A select of trajectories whose parameters field belongs to the trajectory chosen. */
+export function paramsFollow(sel, params, then) {
+  sel.addEventListener('change', () => {
+    // The parameters were for the trajectory before: they do not carry over.
+    if (sel.value !== sel.dataset.last) params.value = '';
+    sel.dataset.last = sel.value;
+    if (then) then();
+  });
+}
+
+export function init() {
+  const select = $('trajectory');
+  const params = $('trajectory-params');
   let previewTimer = null;
   let previewPlot = null;
   let previewSeq = 0;
 
-  function isUploaded(name) {
-    const t = S.trajectories.find((x) => x.name === name);
+  const isUploaded = (name) => {
+    const t = store.get().trajectories.find((x) => x.name === name);
     return !!t && !t.builtin;
+  };
+
+  /** The choice changed: the run's spec, the delete button, the preview. */
+  function chosen() {
+    store.set({ chosenTrajectory: select.value ? specOf(select.value, params.value) : null });
+    enable();
+    schedulePreview();
   }
 
-  function fillSelect(sel, prefer) {
-    const cur = prefer || sel.value;
-    const built = S.trajectories.filter((t) => t.builtin);
-    const up = S.trajectories.filter((t) => !t.builtin);
-    const opt = (t) => h('option', { value: t.name, text: Number.isFinite(t.duration_s) ? `${t.name} · ${t.duration_s.toFixed(0)} s` : t.name, title: t.description || '' });
-    const groups = [];
-    if (built.length) groups.push(h('optgroup', { label: 'built in' }, ...built.map(opt)));
-    if (up.length) groups.push(h('optgroup', { label: 'uploaded' }, ...up.map(opt)));
-    sel.replaceChildren(...groups);
-    const names = S.trajectories.map((t) => t.name);
-    const rig = (S.rig && S.rig.rig) || (S.status && S.status.rig);
-    const dflt = names.find((n) => n === DEFAULT_TRAJECTORY[rig]) || names.find((n) => n.startsWith(`${DEFAULT_TRAJECTORY[rig]}:`));
-    if (names.includes(cur)) sel.value = cur;
-    else if (dflt) sel.value = dflt;
-    sel.dataset.last = sel.value;
+  function enable() {
+    const ok = operable(store.get());
+    for (const id of ['trajectory-file', 'trajectory-name', 'trajectory-upload']) $(id).disabled = !ok;
+    $('trajectory-delete').disabled = !(ok && isUploaded(select.value));
   }
+  store.subscribe(operable, enable, { now: true });
 
-  async function load(prefer) {
+  store.subscribe('trajectories', () => {
+    fillSelect(select);
+    chosen();
+  });
+
+  async function load() {
     try {
       const doc = await api('GET', '/api/trajectories');
-      S.trajectories = doc.trajectories || [];
-      fillSelect($('trajectory'), prefer);
-      fillSelect($('trial-trajectory'), prefer);
-      ctx.auth.applyEnabled();
-      schedulePreview();
+      store.set({ trajectories: doc.trajectories || [] });
     } catch (e) {
       setMsg('trajectory-msg', `Trajectories: ${errorText(e)}`);
     }
   }
+  // A new rig document: its list, and the upload's columns (time, then the rig's task axes).
+  store.subscribe('rig', () => {
+    $('upload-hint').querySelector('code').textContent = ['t_s', ...axisList(store.get()).map((a) => a.name)].join(',');
+    load();
+  });
 
   function schedulePreview() {
     clearTimeout(previewTimer);
@@ -61,9 +99,9 @@ export function init(ctx) {
 
   /** Fetches the selected trajectory (with its parameters) and plots its preview. */
   async function updatePreview() {
-    const name = $('trajectory').value;
+    const name = select.value;
     if (!name) return;
-    const spec = specOf(name, $('trajectory-params').value);
+    const spec = specOf(name, params.value);
     const seq = ++previewSeq;
     let doc;
     try {
@@ -76,7 +114,7 @@ export function init(ctx) {
     }
     if (seq !== previewSeq) return;
     setMsg('trajectory-msg', '');
-    const meta = S.trajectories.find((t) => t.name === name) || {};
+    const meta = store.get().trajectories.find((t) => t.name === name) || {};
     $('trajectory-info').textContent = [
       Number.isFinite(doc.duration_s) ? `${doc.duration_s.toFixed(1)} s` : null,
       doc.builtin === false || meta.builtin === false ? 'uploaded' : 'built in',
@@ -85,7 +123,7 @@ export function init(ctx) {
       .filter(Boolean)
       .join(' · ');
     const pv = doc.preview || {};
-    const axes = ctx.axisList().filter((a) => Array.isArray(pv[a.name]));
+    const axes = axisList(store.get()).filter((a) => Array.isArray(pv[a.name]));
     const extra = Object.keys(pv).filter((k) => k !== 't_s' && Array.isArray(pv[k]) && !axes.some((a) => a.name === k));
     const all = [...axes, ...extra.map((n) => ({ name: n, unit: n.split('_').pop() }))];
     const scales = [...new Set(all.map((a) => a.unit))];
@@ -105,21 +143,8 @@ export function init(ctx) {
     previewPlot.set(pv.t_s || [], all.map((a) => pv[a.name]));
   }
 
-  /** A select of trajectories whose parameters field belongs to the trajectory chosen. */
-  function paramsFollow(selId, paramsId, then) {
-    $(selId).addEventListener('change', (ev) => {
-      // The parameters were for the trajectory before: they do not carry over.
-      if (ev.target.value !== ev.target.dataset.last) $(paramsId).value = '';
-      ev.target.dataset.last = ev.target.value;
-      if (then) then();
-    });
-  }
-  paramsFollow('trajectory', 'trajectory-params', () => {
-    ctx.auth.applyEnabled();
-    schedulePreview();
-  });
-  paramsFollow('trial-trajectory', 'trial-trajectory-params');
-  $('trajectory-params').addEventListener('input', schedulePreview);
+  paramsFollow(select, params, chosen);
+  params.addEventListener('input', chosen);
 
   $('trajectory-file').addEventListener('change', (ev) => {
     const f = ev.target.files[0];
@@ -135,7 +160,7 @@ export function init(ctx) {
     if (!name) return setMsg('upload-msg', 'Give the trajectory a name.');
     // The server would replace one of the same name: say so instead, nothing is sent. Asked of
     // the server's list as it is now (another client may have uploaded since the page loaded).
-    let known = S.trajectories;
+    let known = store.get().trajectories;
     try {
       known = (await api('GET', '/api/trajectories')).trajectories || known;
     } catch {
@@ -148,8 +173,11 @@ export function init(ctx) {
     try {
       const csv = await f.text();
       const doc = await api('POST', '/api/trajectories', { name, csv });
-      $('trajectory-params').value = '';
-      await load(doc.name);
+      params.value = '';
+      await load();
+      fillSelect(select, doc.name);
+      chosen();
+      events.emit('trajectory-uploaded', doc.name);
       setMsg('upload-msg', `Uploaded ${doc.name}${Number.isFinite(doc.duration_s) ? ` (${doc.duration_s.toFixed(1)} s)` : ''}.`, 'ok');
     } catch (e) {
       setMsg('upload-msg', errorText(e));
@@ -157,7 +185,7 @@ export function init(ctx) {
   });
 
   $('trajectory-delete').addEventListener('click', async () => {
-    const name = $('trajectory').value;
+    const name = select.value;
     try {
       await api('DELETE', trajectoryPath(name));
       await load();
@@ -166,6 +194,4 @@ export function init(ctx) {
       setMsg('upload-msg', errorText(e));
     }
   });
-
-  ctx.trajectories = { load, isUploaded, resize: () => previewPlot && previewPlot.resize() };
 }

@@ -1,13 +1,18 @@
 // Trials: launch (with the current gains by default), progress, the paper-style results
 // table, the gains a stored trial used (`trial-gains`), the stored list, and a plot of one
 // repeat's errors fetched per strategy, already decimated by the server.
+//
+// The stored list is the store's `trials` (reloaded for each new rig document and when a trial
+// ends); the progress bar follows this page's trials (its own and the `trial-queued` events) and
+// the `trial` frames.
 
 import { api } from '../api.js';
 import { StaticPlot } from '../plots.js';
 import { mapChannels, sourceLabel, SOURCE_ORDER, axisList } from '../channels.js';
-import { PALETTE } from '../context.js';
 import { fmt } from '../scope.js';
-import { specOf } from './trajectories.js';
+import { store, events, operable } from '../store.js';
+import { $, h, setMsg, errorText, onLayoutResize, PALETTE } from '../dom.js';
+import { specOf, fillSelect, paramsFollow } from './trajectories.js';
 
 const FINISHED = new Set(['done', 'failed', 'aborted', 'cancelled']);
 
@@ -30,8 +35,8 @@ function requestSummary(r, all) {
   return { strategies: list.join(', '), list, trajectory: r.trajectory ?? '?', repeats: r.repeats ?? '', on: r.on ?? 'sim' };
 }
 
-export function init(ctx) {
-  const { S, $, h, setMsg, errorText } = ctx;
+/** Builds the trials card; returns its model (`trial`), for automation only. */
+export function init() {
   const trial = {
     watching: null, // id whose progress the bar shows
     watchedDone: false, // ...and it has finished
@@ -41,12 +46,25 @@ export function init(ctx) {
     plots: [],
     listTimer: null,
     seq: 0,
-    waiters: new Map(), // id → [resolve] for finished trials (the step run waits on its own)
+    quiet: new Set(), // ids followed but not opened when done (the step run shows its own)
   };
-  const rigStrategies = () => (S.rig && S.rig.strategies) || [];
+  const rigStrategies = () => {
+    const rig = store.get().rig;
+    return (rig && rig.strategies) || [];
+  };
 
-  ctx.on('strategies', (list) => {
-    // One checkbox per strategy, all checked.
+  store.subscribe(operable, (ok) => ($('trial-start').disabled = !ok), { now: true });
+
+  // Its own trajectory select, from the store's list; an upload from this page is chosen.
+  const trajSelect = $('trial-trajectory');
+  store.subscribe('trajectories', () => fillSelect(trajSelect));
+  events.on('trajectory-uploaded', (name) => fillSelect(trajSelect, name));
+  paramsFollow(trajSelect, $('trial-trajectory-params'));
+
+  // A new rig: one checkbox per strategy, all checked; the stored list.
+  store.subscribe('rig', (rig) => {
+    if (!rig) return;
+    const list = rig.strategies || [];
     const box = $('trial-strategies');
     const checked = new Set([...box.querySelectorAll('input:checked')].map((i) => i.value));
     const first = !box.children.length;
@@ -55,6 +73,7 @@ export function init(ctx) {
         h('label', { class: 'check' }, h('input', { type: 'checkbox', value: s, testid: `trial-strategy-${s}`, checked: first || checked.has(s) }), s),
       ),
     );
+    load();
   });
 
   /** Queues a trial; resolves to its queued document (or throws an ApiError). */
@@ -64,6 +83,13 @@ export function init(ctx) {
     load();
     return doc;
   }
+
+  // Another part of the page queued one (the step run): followed, opened when done unless not.
+  events.on('trial-queued', ({ id, open }) => {
+    if (open === false) trial.quiet.add(id);
+    watch(id);
+    load();
+  });
 
   $('trial-form').addEventListener('submit', async (ev) => {
     ev.preventDefault();
@@ -101,22 +127,6 @@ export function init(ctx) {
     $('trial-progress').dataset.state = state;
   }
 
-  function finished(id, doc) {
-    const w = trial.waiters.get(id);
-    if (!w) return false;
-    trial.waiters.delete(id);
-    for (const fn of w) fn(doc);
-    return true;
-  }
-
-  /** Resolves with the trial's document once it has finished. */
-  function whenDone(id) {
-    return new Promise((resolve) => {
-      if (!trial.waiters.has(id)) trial.waiters.set(id, []);
-      trial.waiters.get(id).push(resolve);
-    });
-  }
-
   /** Follows one trial's progress (polling, plus WebSocket events) and opens it when done. */
   function watch(id) {
     trial.watching = id;
@@ -131,7 +141,7 @@ export function init(ctx) {
         if (FINISHED.has(doc.state)) {
           trial.watchedDone = true;
           load();
-          if (!finished(id, doc)) open(id, doc);
+          if (!trial.quiet.delete(id)) open(id, doc);
           return;
         }
       } catch (e) {
@@ -142,7 +152,7 @@ export function init(ctx) {
     trial.pollTimer = setTimeout(poll, 300);
   }
 
-  function onEvent(m) {
+  events.on('trial', (m) => {
     // A trial started elsewhere (another screen, a script) is followed when ours is finished,
     // so a projector's window shows the comparison the lab is running.
     const idle = trial.watching == null || trial.watchedDone;
@@ -152,20 +162,22 @@ export function init(ctx) {
       clearTimeout(trial.listTimer);
       trial.listTimer = setTimeout(load, 200);
     }
-  }
+  });
 
+  /** GET /api/trials into the store, newest first. */
   async function load() {
-    let doc;
     try {
-      doc = await api('GET', '/api/trials');
+      const doc = await api('GET', '/api/trials');
+      store.set({ trials: (doc.trials || []).slice().sort((a, b) => b.id - a.id) });
     } catch (e) {
       setMsg('trial-msg', `Trials: ${errorText(e)}`);
-      return;
     }
-    const rows = (doc.trials || []).slice().sort((a, b) => b.id - a.id);
+  }
+
+  /** The stored list; one still queued or running is followed when ours is finished. */
+  store.subscribe('trials', (rows) => {
     const active = rows.filter((t) => t.state === 'queued' || t.state === 'running').pop();
     if (active && (trial.watching == null || trial.watchedDone) && active.id !== trial.watching) watch(active.id);
-    ctx.emit('trials', rows);
     const tbody = $('trial-list').querySelector('tbody');
     tbody.replaceChildren(
       ...rows.slice(0, 100).map((t) => {
@@ -191,7 +203,7 @@ export function init(ctx) {
         );
       }),
     );
-  }
+  });
 
   $('trial-refresh').addEventListener('click', load);
 
@@ -205,7 +217,8 @@ export function init(ctx) {
     }
     const from = req.gains_from;
     const fromText = typeof from === 'string' ? (from === 'live' ? 'the console’s gains when it was queued' : 'the rig’s defaults') : from ? 'values asked for, over the defaults' : 'unknown';
-    const defaults = (S.gains && S.gains.schema) || {};
+    const gains0 = store.get().gains;
+    const defaults = (gains0 && gains0.schema) || {};
     const rows = Object.entries(gains).map(([s, g]) =>
       h(
         'tr',
@@ -266,7 +279,7 @@ export function init(ctx) {
 
   /** Axis names in the rig's order, then the rest (path_mm). */
   function orderAxes(names) {
-    const order = axisList(S).map((a) => a.name);
+    const order = axisList(store.get()).map((a) => a.name);
     return [...order.filter((n) => names.has(n)), ...[...names].filter((n) => !order.includes(n)).sort()];
   }
 
@@ -355,6 +368,7 @@ export function init(ctx) {
 
   /** The source and repeat selects of a done trial (repeats counted from 1). */
   function setupPlot(doc) {
+    const S = store.get();
     const channels = new Set((S.hello && S.hello.channels ? S.hello.channels.map((c) => (typeof c === 'string' ? c : c.name)) : []));
     const map = mapChannels(S, channels);
     trial.map = map;
@@ -425,9 +439,8 @@ export function init(ctx) {
 
   $('trial-source').addEventListener('change', drawPlot);
   $('trial-repeat').addEventListener('change', drawPlot);
-  ctx.on('resize', () => {
+  onLayoutResize(() => {
     for (const p of trial.plots) p.resize();
   });
-
-  ctx.trials = { trial, load, onEvent, start, whenDone, open };
+  return trial;
 }

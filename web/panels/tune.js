@@ -2,10 +2,14 @@
 // on the simulated twin (`POST /api/tunes`, the step trajectory, a small robustness set), its
 // queued/running progress (`GET /api/tunes/{id}`), the objective before and after and the
 // held-out check, and "Apply tuned gains" (`PUT /api/gains`, operator only). On load the page
-// shows the server's newest tuning (`GET /api/tunes`), so a viewer sees it too.
+// shows the server's newest tuning (`GET /api/tunes`, again for each new rig document), so a
+// viewer sees it too. Tune and apply are enabled from `operable` and the tuning shown.
 
 import { api } from '../api.js';
 import { fmt } from '../scope.js';
+import { store, operable, activeStrategy } from '../store.js';
+import { putGains } from '../actions.js';
+import { $, h, setMsg, errorText } from '../dom.js';
 
 /** The trajectory every tuning from the page runs: the rig's short default step. */
 const TRAJECTORY = 'step';
@@ -16,14 +20,21 @@ const POLL_MS = 500;
 /** A number, or `–` when the server says `null` (the start gains fault). */
 const num = (v) => (v == null ? '–' : fmt(v));
 
-export function init(ctx) {
-  const { $, h, setMsg, errorText } = ctx;
+export function init() {
   /** The tuning shown: the newest one the server has, or the one we started. */
   let doc = null;
   let polling = false;
 
   const done = () => !!(doc && doc.state === 'done' && doc.result);
   const running = () => !!(doc && (doc.state === 'queued' || doc.state === 'running'));
+
+  /** No second tuning while one runs; apply only a finished result. */
+  function enable() {
+    const ok = operable(store.get());
+    $('tune-start').disabled = !(ok && !running());
+    $('tune-apply').disabled = !(ok && done());
+  }
+  store.subscribe(operable, enable, { now: true });
 
   function render() {
     const box = $('tune-result');
@@ -41,7 +52,7 @@ export function init(ctx) {
     }
     const apply = $('tune-apply');
     apply.title = done() ? `PUT tuning ${doc.id}'s gains onto the live ${doc.result.strategy} gains (operator only)` : 'No finished tuning to apply';
-    ctx.auth.applyEnabled();
+    enable();
   }
 
   /** The result: gains start → tuned, the objective before → after, the held-out check. */
@@ -100,7 +111,7 @@ export function init(ctx) {
 
   $('tune-start').addEventListener('click', async () => {
     if (running()) return;
-    const strategy = ctx.gains.active();
+    const strategy = activeStrategy(store.get());
     if (!strategy) return setMsg('tune-msg', 'No active strategy yet.');
     const iterations = Number($('tune-iterations').value);
     const body = { strategy, trajectory: TRAJECTORY, robust: $('tune-robust').value.trim(), iterations, held_out: HELD_OUT };
@@ -121,8 +132,7 @@ export function init(ctx) {
     const r = doc.result;
     const gains = Object.fromEntries(Object.entries(r.gains).map(([name, g]) => [name, g.tuned]));
     try {
-      const g = await api('PUT', '/api/gains', { [r.strategy]: gains });
-      ctx.gains.render(g);
+      await putGains({ [r.strategy]: gains });
       setMsg('tune-msg', `Applied tuning ${doc.id}'s gains to ${r.strategy}.`, 'ok');
     } catch (e) {
       setMsg('tune-msg', errorText(e));
@@ -142,10 +152,5 @@ export function init(ctx) {
     poll();
   }
 
-  ctx.tune = {
-    load,
-    /** For auth.applyEnabled: a finished result to apply; no second tuning while one runs. */
-    canApply: done,
-    canStart: () => !running(),
-  };
+  store.subscribe('rig', load);
 }

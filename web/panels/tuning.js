@@ -1,14 +1,33 @@
 // The step run of the tuning dock: the rig's default step (`step` trajectory) as a one-repeat
 // trial of the active strategy with the current gains, on the simulated plant; its rise time,
 // overshoot and settling time per axis (`step-metrics`) as the server computed them from the
-// run's samples (controller::step).
+// run's samples (controller::step). The trials panel shows the trial's progress as for any
+// trial this page queues (the `trial-queued` event), without opening it.
 
+import { api } from '../api.js';
 import { fmt } from '../scope.js';
 import { sourceLabel } from '../channels.js';
+import { store, events, operable, activeStrategy } from '../store.js';
+import { $, h, setMsg, errorText } from '../dom.js';
 
-export function init(ctx) {
-  const { $, h, setMsg, errorText } = ctx;
+const FINISHED = new Set(['done', 'failed', 'aborted', 'cancelled']);
+
+/** Polls a trial until it has finished; its document then. */
+async function finished(id) {
+  for (;;) {
+    await new Promise((r) => setTimeout(r, 700));
+    try {
+      const doc = await api('GET', `/api/trials/${id}`);
+      if (FINISHED.has(doc.state)) return doc;
+    } catch (e) {
+      if (e.status === 404) throw e; // deleted, or the server's store was replaced
+    }
+  }
+}
+
+export function init() {
   let busy = false;
+  store.subscribe(operable, (ok) => ($('step-run').disabled = !ok), { now: true });
 
   /** The step metrics of a trial document: per source, per axis (from `runs[0].step`). */
   function render(doc) {
@@ -53,14 +72,15 @@ export function init(ctx) {
 
   $('step-run').addEventListener('click', async () => {
     if (busy) return;
-    const strategy = ctx.gains.active();
+    const strategy = activeStrategy(store.get());
     if (!strategy) return setMsg('step-msg', 'No active strategy yet.');
     busy = true;
     setMsg('step-msg', `step run of ${strategy} with the current gains…`, 'info');
     try {
-      const q = await ctx.trials.start({ trajectory: 'step', strategy, repeats: 1, seed: 1, on: 'sim', gains: 'live' });
-      const doc = await ctx.trials.whenDone(q.id);
-      const full = doc.runs ? doc : await ctx.api('GET', `/api/trials/${q.id}`);
+      const q = await api('POST', '/api/trials', { trajectory: 'step', strategy, repeats: 1, seed: 1, on: 'sim', gains: 'live' });
+      events.emit('trial-queued', { id: q.id, open: false });
+      const doc = await finished(q.id);
+      const full = doc.runs ? doc : await api('GET', `/api/trials/${q.id}`);
       if (full.state !== 'done') throw new Error(`The step run ended ${full.state}: ${full.error || ''}`);
       render(full);
       setMsg('step-msg', '');
@@ -70,6 +90,4 @@ export function init(ctx) {
       busy = false;
     }
   });
-
-  ctx.tuning = { render };
 }

@@ -1,9 +1,8 @@
-// The one context every panel of the dashboard shares: what the page knows about the server
-// (`S`), the DOM helpers, the message helpers and a small event bus between panels.
-//
-// Panels (web/panels/*.js) export `init(ctx)`; app.js builds the context, then calls each
-// panel's init, which binds its listeners and puts the functions other panels call on `ctx`
-// (`ctx.status.render`, `ctx.gains.load`, ...). Nothing is bound at import.
+// DOM and message helpers every panel uses: `$` (an element by test id), `h` (create one),
+// inline messages under a control, the page's banner, the text of a failed request, the chart
+// colours, the page layout's resize, and writes that touch the DOM only when the value
+// differs (`setText`, `setData`, `setProp`: a status frame arrives ten times a second, and most
+// of what it shows has not changed). No state: what the page knows is in store.js.
 
 import { auth } from './api.js';
 
@@ -24,6 +23,23 @@ export function h(tag, attrs = {}, ...children) {
   }
   for (const c of children) if (c != null) e.append(c);
   return e;
+}
+
+/** `el.textContent = text`, unless it already reads so (no mutation, no layout). */
+export function setText(el, text) {
+  const t = String(text);
+  if (el && el.textContent !== t) el.textContent = t;
+}
+
+/** `el.dataset[key] = value`, unless it already is. */
+export function setData(el, key, value) {
+  const v = String(value);
+  if (el && el.dataset[key] !== v) el.dataset[key] = v;
+}
+
+/** `el[prop] = value` (hidden, disabled, value, title...), unless it already is. */
+export function setProp(el, prop, value) {
+  if (el && el[prop] !== value) el[prop] = value;
 }
 
 export const PALETTE = ['#4ea1ff', '#ff9f43', '#2ed573', '#e056fd', '#ffd32a', '#ff6b81', '#7bed9f'];
@@ -69,34 +85,14 @@ export function clearNotAuthorised() {
   }
 }
 
-/** The shared context: state, helpers, and an event bus (`on`, `emit`). */
-export function createContext() {
-  const listeners = new Map();
-  return {
-    S: {
-      rig: null, // GET /api/rig
-      hello: null, // WebSocket hello
-      status: null, // GET /api/status or the last status frame
-      statusAt: 0,
-      gains: null, // GET /api/gains
-      trajectories: [],
-      authRequired: true, // read-only without a token unless the server says none is needed
-      canMutate: false,
-      tokenRefused: false, // the server answered 401 to the token in use
-      stateEvents: 0, // state/fault frames seen: a reply older than the newest of them is stale
-      serverUp: true, // false while neither REST nor the WebSocket reaches the console
-    },
-    $,
-    h,
-    setMsg,
-    banner,
-    errorText,
-    on(event, fn) {
-      if (!listeners.has(event)) listeners.set(event, []);
-      listeners.get(event).push(fn);
-    },
-    emit(event, ...args) {
-      for (const fn of listeners.get(event) || []) fn(...args);
-    },
-  };
+let layoutObserver = null;
+const layoutListeners = [];
+/** Calls `fn()` whenever the page's layout (`.layout`) changes size: charts fit their boxes. */
+export function onLayoutResize(fn) {
+  layoutListeners.push(fn);
+  if (layoutObserver) return;
+  layoutObserver = new ResizeObserver(() => {
+    for (const f of layoutListeners) f();
+  });
+  layoutObserver.observe(document.querySelector('.layout'));
 }
