@@ -11,12 +11,14 @@
 //!
 //! `cargo bench --bench load` (env `LOAD_CLIENTS` = 100, `LOAD_SECONDS` = 10, `LOAD_RPS` = 200).
 
+mod common;
+
+use common::env;
 use futures_util::StreamExt;
 use serde_json::Value;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 /// The dashboard's subscription on MaPaMan-I (`web/scopes.js`: the plotted axes, desired and
 /// measured, and the voltages, at 200 samples/s: two per pixel of a 10 s window 1000 px wide).
@@ -38,30 +40,10 @@ fn binary_size(v: &Value) -> u64 {
     16 + 8 * n + 4 * n * cols
 }
 
-fn env(name: &str, default: u64) -> u64 {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
+/// A request with the bench's token; the status and the body as text.
 async fn http(addr: &str, method: &str, path: &str, body: &str) -> (u16, String) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.expect("connect");
-    let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nAuthorization: Bearer load\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    );
-    s.write_all(req.as_bytes()).await.expect("write");
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.expect("read");
-    let text = String::from_utf8_lossy(&buf).to_string();
-    let status = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = text.split("\r\n\r\n").nth(1).unwrap_or("").to_string();
-    (status, body)
+    let (status, b) = common::request(addr, method, path, Some("load"), body).await;
+    (status, String::from_utf8_lossy(&b).into_owned())
 }
 
 /// What the bare loop measured: ticks, overruns (> 1.5 periods), missed periods, periods (µs).
@@ -124,30 +106,11 @@ async fn main() {
     let dir = std::env::temp_dir().join(format!("labconsole-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let cfg = server::Config {
-        bind: "127.0.0.1:0".parse().expect("addr"),
-        rig: controller::rig::RigKind::Mapaman,
-        plant: "sim".into(),
-        rate_hz: 1000.0,
-        db: dir.join("load.sqlite"),
         operator_token: Some("load".into()),
-        allow_origin: Vec::new(),
-        body_limit: 1 << 20,
-        max_queued_trials: 16,
-        max_csv_rows: 1_000_000,
-        allow_host: Vec::new(),
-        tls: None,
-        limits: server::limits::Limits::default(),
-        foxglove: None,
-        params: controller::params::PlantParams::for_rig(controller::rig::RigKind::Mapaman),
-        rig_key: None,
+        ..server::Config::loopback(controller::rig::RigKind::Mapaman, dir.join("load.sqlite"))
     };
-    let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
-    let addr = listener.local_addr().expect("addr").to_string();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(server::serve(cfg, listener, async {
-        let _ = stop_rx.await;
-    }));
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    let served = common::serve(cfg).await;
+    let addr = served.addr.clone();
     let (st, body) = http(&addr, "POST", "/api/run", r#"{"trajectory":"bicycle8"}"#).await;
     assert_eq!(st, 202, "{body}");
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -250,8 +213,7 @@ async fn main() {
     bare.periods_us.sort_by(f64::total_cmp);
     let (_, after) = http(&addr, "GET", "/api/status", "").await;
     let after: Value = serde_json::from_str(&after).expect("status");
-    let _ = stop_tx.send(());
-    let _ = server.await;
+    served.stop().await;
     let _ = std::fs::remove_dir_all(&dir);
 
     lat.sort_by(f64::total_cmp);

@@ -6,16 +6,12 @@
 //!
 //! `cargo bench --bench store` (env `STORE_REPEATS` = 100 per strategy, `STORE_SAMPLE_HZ` = 100).
 
+mod common;
+
+use common::env;
 use serde_json::Value;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-
-fn env(name: &str, default: u64) -> u64 {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 /// This process's resident memory, bytes.
 fn rss() -> u64 {
@@ -36,22 +32,8 @@ fn mb(b: u64) -> f64 {
 
 /// A request; the status and the body (small documents only).
 async fn http(addr: &str, method: &str, path: &str, body: &str) -> (u16, Value) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.expect("connect");
-    let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    );
-    s.write_all(req.as_bytes()).await.expect("write");
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.expect("read");
-    let text = String::from_utf8_lossy(&buf).to_string();
-    let status = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = text.split("\r\n\r\n").nth(1).unwrap_or("");
-    (status, serde_json::from_str(body).unwrap_or(Value::Null))
+    let (status, b) = common::request(addr, method, path, None, body).await;
+    (status, common::json(&b))
 }
 
 /// Downloads `path` without keeping it: (bytes, peak resident memory meanwhile).
@@ -81,31 +63,9 @@ async fn main() {
     let sample_hz = env("STORE_SAMPLE_HZ", 100);
     let dir = std::env::temp_dir().join(format!("labconsole-store-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let cfg = server::Config {
-        bind: "127.0.0.1:0".parse().expect("addr"),
-        rig: controller::rig::RigKind::Mapaman,
-        plant: "sim".into(),
-        rate_hz: 1000.0,
-        db: dir.join("store.sqlite"),
-        operator_token: None,
-        allow_origin: Vec::new(),
-        body_limit: 1 << 20,
-        max_queued_trials: 16,
-        max_csv_rows: 1_000_000,
-        allow_host: Vec::new(),
-        tls: None,
-        limits: server::limits::Limits::default(),
-        foxglove: None,
-        params: controller::params::PlantParams::for_rig(controller::rig::RigKind::Mapaman),
-        rig_key: None,
-    };
-    let listener = tokio::net::TcpListener::bind(cfg.bind).await.expect("bind");
-    let addr = listener.local_addr().expect("addr").to_string();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(server::serve(cfg, listener, async {
-        let _ = stop_rx.await;
-    }));
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    let cfg = server::Config::loopback(controller::rig::RigKind::Mapaman, dir.join("store.sqlite"));
+    let served = common::serve(cfg).await;
+    let addr = served.addr.clone();
     let idle = rss();
     let body = format!(r#"{{"repeats":{repeats},"sample_hz":{sample_hz},"gains":"defaults"}}"#);
     let (st, doc) = http(&addr, "POST", "/api/trials", &body).await;
@@ -178,7 +138,6 @@ async fn main() {
         mb(mcap_peak),
         samples as f64 / mcap_s
     );
-    let _ = stop_tx.send(());
-    let _ = tokio::time::timeout(Duration::from_secs(10), server).await;
+    let _ = tokio::time::timeout(Duration::from_secs(10), served.stop()).await;
     let _ = std::fs::remove_dir_all(&dir);
 }

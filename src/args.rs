@@ -17,6 +17,18 @@ pub enum CliError {
     Failed(String),
 }
 
+impl From<controller::experiment::ExperimentError> for CliError {
+    /// The one conversion of an experiment's error: the user's input (exit 2) or the work
+    /// (exit 1), with its sentence.
+    fn from(e: controller::experiment::ExperimentError) -> CliError {
+        if e.is_input() {
+            CliError::Usage(e.to_string())
+        } else {
+            CliError::Failed(e.to_string())
+        }
+    }
+}
+
 #[derive(Parser, Debug)]
 #[command(
     name = "labconsole",
@@ -491,7 +503,7 @@ pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, 
         .trajectory
         .clone()
         .unwrap_or_else(|| default_trajectory(kind).to_string());
-    let (spec, traj) = build_spec(kind, &text).map_err(usage)?;
+    let (spec, traj) = build_spec(kind, &text)?;
     let overrides = a
         .set
         .iter()

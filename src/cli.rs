@@ -39,7 +39,7 @@ pub fn main() -> Result<ExitCode, CliError> {
         Some(Command::Sweep(a)) => return crate::sweep::run(a),
         Some(Command::Tune(a)) => return crate::tune::run(a),
     };
-    let results = exp.run(workers(), |_, _| {}).map_err(CliError::Failed)?;
+    let results = exp.run(workers(), |_, _| {})?;
     let json = match &cli.command {
         Some(Command::Trial(t)) => t.common.json,
         Some(Command::Compare(c)) => c.common.json,

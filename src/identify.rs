@@ -190,8 +190,8 @@ fn target_file(kind: RigKind, path: &str) -> Result<Target, String> {
         .get("trajectory")
         .and_then(Value::as_str)
         .ok_or("it has no `trajectory`")?;
-    let (_, traj) = build_spec(kind, name)?;
-    let plan = plan(kind, &traj)?;
+    let (_, traj) = build_spec(kind, name).map_err(|e| e.to_string())?;
+    let plan = plan(kind, &traj).map_err(|e| e.to_string())?;
     let strategies = doc
         .get("strategies")
         .and_then(Value::as_object)

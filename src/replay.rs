@@ -1,177 +1,178 @@
 //! `labconsole trial --from-trial FILE|URL`: a stored trial run again on the simulated plant.
 //! The trial's document (`GET /api/trials/{id}`) records everything its result depends on —
 //! rig, trajectory, strategies, repeats, seed, control rate, effective gains and the overrides —
-//! so the same experiment rebuilt from it reproduces the metrics bit for bit.
+//! so the same experiment rebuilt from it reproduces the metrics bit for bit. The document is
+//! read as the server's own type ([`TrialRequest`]), over plain HTTP with `ureq` for a URL.
 
 use crate::args::{usage, CliError};
-use controller::experiment::{build_spec, Experiment, ExperimentInput};
+use controller::experiment::{build_spec, Experiment, ExperimentError, ExperimentInput};
 use controller::rig::RigKind;
 use controller::strategy::GainSet;
-use serde_json::Value;
-use std::io::{Read, Write};
+use serde::de::IgnoredAny;
+use serde::Deserialize;
+use server::wire::TrialRequest;
+use std::io::Read;
 use std::time::Duration;
 
 /// Largest trial document read, bytes.
 const MAX_DOC: u64 = 64 << 20;
 
+/// Why a stored trial cannot be run again.
+#[derive(Debug, thiserror::Error)]
+enum ReplayError {
+    #[error("cannot read it ({0})")]
+    Read(#[from] std::io::Error),
+    #[error("cannot fetch it ({0})")]
+    Fetch(#[from] ureq::Error),
+    #[error("the server answered {status}: {body}")]
+    Status { status: u16, body: String },
+    #[error("not a trial document ({0})")]
+    Document(#[from] serde_json::Error),
+    #[error("the trial's request has no `{0}` (stored by an older console)")]
+    Missing(&'static str),
+    #[error("unknown rig `{0}`")]
+    UnknownRig(String),
+    #[error(
+        "its trajectory `{name}` cannot be rebuilt here (an upload is not stored in the \
+         document): {source}"
+    )]
+    Trajectory {
+        name: String,
+        source: ExperimentError,
+    },
+    /// A stored gain the rig does not take (the controller's sentence).
+    #[error("`gains`: {0}")]
+    Gains(String),
+    #[error(transparent)]
+    Experiment(#[from] ExperimentError),
+}
+
 /// The experiment of the stored trial at `src` (a file, or an `http://` URL).
 pub fn experiment(src: &str) -> Result<Experiment, CliError> {
-    let text = match src.strip_prefix("http://") {
-        Some(rest) => fetch(rest).map_err(|e| usage(format!("--from-trial {src}: {e}")))?,
-        None => {
-            let f = std::fs::File::open(src)
-                .map_err(|e| usage(format!("--from-trial {src}: cannot read it ({e})")))?;
-            let mut s = String::new();
-            f.take(MAX_DOC)
-                .read_to_string(&mut s)
-                .map_err(|e| usage(format!("--from-trial {src}: cannot read it ({e})")))?;
-            s
-        }
+    let text = if src.starts_with("http://") {
+        fetch(src)
+    } else {
+        read_file(src)
     };
-    let doc: Value = serde_json::from_str(&text)
-        .map_err(|e| usage(format!("--from-trial {src}: not a trial document ({e})")))?;
-    from_request(doc.get("request").unwrap_or(&doc))
+    text.and_then(|t| request_of(&t))
+        .and_then(|r| from_request(&r))
         .map_err(|e| usage(format!("--from-trial {src}: {e}")))
 }
 
-fn from_request(req: &Value) -> Result<Experiment, String> {
-    let field = |k: &str| {
-        req.get(k)
-            .ok_or_else(|| format!("the trial's request has no `{k}`"))
-    };
-    let rig = field("rig")?.as_str().ok_or("`rig` is not a name")?;
-    let kind = RigKind::from_name(rig).ok_or_else(|| format!("unknown rig `{rig}`"))?;
-    let traj_name = field("trajectory")?
-        .as_str()
-        .ok_or("`trajectory` is not a spec")?;
-    let (spec, traj) = build_spec(kind, traj_name).map_err(|e| {
-        format!("its trajectory `{traj_name}` cannot be rebuilt here (an upload is not stored in the document): {e}")
-    })?;
-    let strategies: Vec<String> = field("strategies")?
-        .as_array()
-        .ok_or("`strategies` is not a list")?
+fn read_file(path: &str) -> Result<String, ReplayError> {
+    let mut s = String::new();
+    std::fs::File::open(path)?
+        .take(MAX_DOC)
+        .read_to_string(&mut s)?;
+    Ok(s)
+}
+
+/// GET of `url` over plain HTTP; the body of a 200. Straight to the console named: no proxy
+/// from the environment, no redirect followed (a 3xx is an answer to report, as any other
+/// status); 5 s to connect, 60 s for the whole document.
+fn fetch(url: &str) -> Result<String, ReplayError> {
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .proxy(None)
+        .max_redirects(0)
+        .timeout_connect(Some(Duration::from_secs(5)))
+        .timeout_global(Some(Duration::from_secs(60)))
+        .http_status_as_error(false)
+        .build()
+        .into();
+    let mut resp = agent.get(url).header("Accept", "application/json").call()?;
+    let status = resp.status().as_u16();
+    let body = resp
+        .body_mut()
+        .with_config()
+        .limit(MAX_DOC)
+        .read_to_string()?;
+    if status != 200 {
+        return Err(ReplayError::Status {
+            status,
+            body: body.trim().to_string(),
+        });
+    }
+    Ok(body)
+}
+
+/// The request of a trial document (`{"request": {...}, ...}`), or of a bare request.
+fn request_of(text: &str) -> Result<TrialRequest, ReplayError> {
+    #[derive(Deserialize)]
+    struct Probe {
+        request: Option<IgnoredAny>,
+    }
+    #[derive(Deserialize)]
+    struct Doc {
+        request: TrialRequest,
+    }
+    // Read twice so that the error names what is wrong in the form the text has.
+    Ok(match serde_json::from_str::<Probe>(text)?.request {
+        Some(_) => serde_json::from_str::<Doc>(text)?.request,
+        None => serde_json::from_str(text)?,
+    })
+}
+
+fn from_request(req: &TrialRequest) -> Result<Experiment, ReplayError> {
+    let rig = req.rig.as_deref().ok_or(ReplayError::Missing("rig"))?;
+    let kind = RigKind::from_name(rig).ok_or_else(|| ReplayError::UnknownRig(rig.into()))?;
+    let rate_hz = req.rate_hz.ok_or(ReplayError::Missing("rate_hz"))?;
+    let (spec, traj) =
+        build_spec(kind, &req.trajectory).map_err(|source| ReplayError::Trajectory {
+            name: req.trajectory.clone(),
+            source,
+        })?;
+    let strategies: Vec<String> = req
+        .strategies
         .iter()
-        .map(|s| {
-            s.as_str()
-                .map(str::to_string)
-                .ok_or("a strategy is not a name")
-        })
-        .collect::<Result<_, _>>()?;
-    let repeats = field("repeats")?
-        .as_u64()
-        .and_then(|r| u32::try_from(r).ok())
-        .ok_or("`repeats` is not a count")?;
-    let seed = field("seed")?.as_u64().ok_or("`seed` is not a number")?;
-    let rate_hz = field("rate_hz")?
-        .as_f64()
-        .ok_or("`rate_hz` is not a number")?;
+        .map(|s| s.name().to_string())
+        .collect();
     let mut gains = GainSet::defaults(kind);
-    if let Some(Value::Object(m)) = req.get("gains") {
-        for (sname, values) in m {
-            let st = kind.strategy(sname)?;
-            let Value::Object(values) = values else {
-                return Err(format!("`gains.{sname}` is not an object"));
-            };
-            for (g, v) in values {
-                let v = v
-                    .as_f64()
-                    .ok_or_else(|| format!("`gains.{sname}.{g}` is not a number"))?;
-                gains[st].set(kind, st, g, v)?;
-            }
+    for (sname, values) in req.gains.iter().flatten() {
+        let st = kind.strategy(sname).map_err(ReplayError::Gains)?;
+        for (g, &v) in values {
+            gains[st].set(kind, st, g, v).map_err(ReplayError::Gains)?;
         }
     }
-    let overrides: Vec<(String, f64)> = match req.get("overrides") {
-        Some(Value::Object(m)) => m
-            .iter()
-            .map(|(k, v)| {
-                v.as_f64()
-                    .map(|x| (k.clone(), x))
-                    .ok_or_else(|| format!("`overrides.{k}` is not a number"))
-            })
-            .collect::<Result<_, _>>()?,
-        _ => Vec::new(),
-    };
-    Experiment::new(ExperimentInput {
+    let overrides: Vec<(String, f64)> =
+        req.overrides.iter().map(|(k, &v)| (k.clone(), v)).collect();
+    Ok(Experiment::new(ExperimentInput {
         kind,
         traj,
         spec: Some(spec),
         strategy: None,
         strategies: &strategies,
-        repeats,
-        seed,
+        repeats: req.repeats,
+        seed: req.seed,
         rate_hz,
         overrides: &overrides,
         base_gains: Some(gains),
-        paired: req.get("paired").and_then(Value::as_bool).unwrap_or(true),
+        paired: req.paired.unwrap_or(true),
         // Trials stored before presets existed ran on the first release's plant.
-        preset: Some(req.get("preset").and_then(Value::as_str).unwrap_or("ideal")),
-    })
+        preset: Some(req.preset.as_deref().unwrap_or("ideal")),
+    })?)
 }
 
-/// GET of `host[:port]/path` over plain HTTP/1.1; the body of a 200.
-fn fetch(rest: &str) -> Result<String, String> {
-    use std::net::ToSocketAddrs;
-    let (host, path) = match rest.split_once('/') {
-        Some((h, p)) => (h, format!("/{p}")),
-        None => (rest, "/".to_string()),
-    };
-    let addr = host
-        .to_socket_addrs()
-        .map_err(|e| format!("cannot resolve {host}: {e}"))?
-        .next()
-        .ok_or_else(|| format!("cannot resolve {host}"))?;
-    let mut s = std::net::TcpStream::connect_timeout(&addr, Duration::from_secs(5))
-        .map_err(|e| format!("cannot connect to {host}: {e}"))?;
-    s.set_read_timeout(Some(Duration::from_secs(30)))
-        .map_err(|e| e.to_string())?;
-    write!(
-        s,
-        "GET {path} HTTP/1.1\r\nHost: {host}\r\nAccept: application/json\r\nConnection: close\r\n\r\n"
-    )
-    .map_err(|e| format!("cannot send to {host}: {e}"))?;
-    let mut raw = Vec::new();
-    s.take(MAX_DOC)
-        .read_to_end(&mut raw)
-        .map_err(|e| format!("cannot read from {host}: {e}"))?;
-    let split = raw
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .ok_or("not an HTTP response")?;
-    let head = String::from_utf8_lossy(&raw[..split]).to_string();
-    let mut body = raw[split + 4..].to_vec();
-    let status = head.split_whitespace().nth(1).unwrap_or("");
-    if head.lines().any(|l| {
-        l.to_ascii_lowercase().starts_with("transfer-encoding:")
-            && l.to_ascii_lowercase().contains("chunked")
-    }) {
-        body = dechunk(&body)?;
-    }
-    let text = String::from_utf8(body).map_err(|_| "the body is not UTF-8".to_string())?;
-    if status != "200" {
-        return Err(format!("the server answered {status}: {}", text.trim()));
-    }
-    Ok(text)
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// Decodes a chunked transfer encoding.
-fn dechunk(mut b: &[u8]) -> Result<Vec<u8>, String> {
-    let mut out = Vec::new();
-    loop {
-        let line = b
-            .windows(2)
-            .position(|w| w == b"\r\n")
-            .ok_or("a malformed chunk")?;
-        let size_text = String::from_utf8_lossy(&b[..line]);
-        let size = usize::from_str_radix(size_text.split(';').next().unwrap_or("").trim(), 16)
-            .map_err(|_| "a malformed chunk size".to_string())?;
-        b = &b[line + 2..];
-        if size == 0 {
-            return Ok(out);
-        }
-        if b.len() < size + 2 {
-            return Err("a truncated chunk".into());
-        }
-        out.extend_from_slice(&b[..size]);
-        b = &b[size + 2..];
+    #[test]
+    fn a_document_or_a_bare_request_reads_and_a_broken_one_says_what_is_wrong() {
+        let req = r#"{"rig": "rrr3", "rate_hz": 1000, "trajectory": "step", "strategies":
+            ["single"], "repeats": 1, "seed": 3, "on": "sim", "sample_hz": 100,
+            "gains_from": null, "gains": null, "plant": null, "version": null, "paired": null}"#;
+        let bare = request_of(req).unwrap();
+        let doc = request_of(&format!(r#"{{"id": 4, "request": {req}}}"#)).unwrap();
+        assert_eq!(bare, doc);
+        assert_eq!(bare.seed, 3);
+        let e = request_of(r#"{"request": {"rig": "mapaman"}}"#).unwrap_err();
+        assert!(e.to_string().contains("missing field"), "{e}");
+        let e = request_of(r#"{"request": {"rig": 3}}"#).unwrap_err();
+        assert!(matches!(e, ReplayError::Document(_)), "{e}");
+        let mut r = bare.clone();
+        r.rig = Some("hexapod".into());
+        assert!(matches!(from_request(&r), Err(ReplayError::UnknownRig(_))));
+        r.rig = None;
+        assert!(matches!(from_request(&r), Err(ReplayError::Missing("rig"))));
     }
 }

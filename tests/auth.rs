@@ -1,7 +1,7 @@
 //! `GET /api/auth`: the operator token checked without changing anything, against the real
 //! binary.
 
-mod util;
+use crate::util;
 
 use util::*;
 

@@ -3,7 +3,7 @@
 //! command line over the trial's `samples.csv`, its `recording.mcap` and `trial:ID`; each within
 //! 25 % of the set value. Bad recordings exit with 2 and a sentence.
 
-mod util;
+use crate::util;
 
 use serde_json::{json, Value};
 use std::process::Command;

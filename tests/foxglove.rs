@@ -4,7 +4,7 @@
 //! let an anonymous client set them, refused when an operator token is configured; the
 //! subprotocol required; a busy port a warning.
 
-mod util;
+use crate::util;
 
 use serde_json::Value;
 use std::process::Command;

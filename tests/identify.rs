@@ -2,6 +2,7 @@
 //! plant parameters are recovered from a trial run on a rig that has them, and bad arguments
 //! are refused with exit code 2 and a sentence.
 
+use crate::util;
 use controller::presets::preset;
 use controller::rig::RigKind;
 use std::process::{Command, Output};
@@ -37,6 +38,7 @@ fn fitted(out: &Output) -> Vec<(String, f64)> {
 /// iteration count).
 #[test]
 fn the_paper_preset_is_what_identify_prints() {
+    let _guard = util::cpu_hungry();
     for kind in RigKind::ALL {
         let out = labconsole(&[
             "identify",
@@ -64,6 +66,7 @@ fn the_paper_preset_is_what_identify_prints() {
 /// tolerance is the bounded iteration count's).
 #[test]
 fn identify_recovers_known_parameters_from_a_trial() {
+    let _guard = util::cpu_hungry();
     let dir = std::env::temp_dir().join(format!("labconsole-identify-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("target.json");

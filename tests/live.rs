@@ -1,7 +1,7 @@
 //! The live rig from the outside: `labconsole run` in real time on the in-process plant and over
 //! UDP against `labconsole emulate`, including the emulator dying mid-run.
 
-mod util;
+use crate::util;
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -55,6 +55,7 @@ fn emulator_with(rig: &str, extra: &[&str]) -> (Emulator, String) {
 
 #[test]
 fn a_short_live_run_on_the_simulated_rig_completes_in_real_time() {
+    let _guard = util::timing_bound();
     let t0 = Instant::now();
     let out = bin()
         .args([
@@ -96,6 +97,7 @@ fn a_short_live_run_on_the_simulated_rig_completes_in_real_time() {
 
 #[test]
 fn killing_the_emulator_faults_the_run_within_a_second() {
+    let _guard = util::timing_bound();
     let (mut emu, addr) = emulator("mapaman");
     let plant = format!("udp://{addr}");
     let run = bin()
@@ -144,6 +146,7 @@ fn killing_the_emulator_faults_the_run_within_a_second() {
 
 #[test]
 fn a_live_run_over_udp_matches_the_rig_and_completes() {
+    let _guard = util::timing_bound();
     let (emu, addr) = emulator("rrr3");
     let plant = format!("udp://{addr}");
     // The wrong rig is refused before anything moves.
@@ -186,6 +189,7 @@ fn a_live_run_over_udp_matches_the_rig_and_completes() {
 
 #[test]
 fn bad_plant_specs_exit_2() {
+    let _guard = util::timing_bound();
     for plant in [
         "tcp://x",
         "udp://",
@@ -223,6 +227,7 @@ const SINE: &str = "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=3";
 /// enables where the rig is and approaches its start on a profile.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_displaced_rig_is_not_moved_until_a_run_and_then_approaches_without_a_fault() {
+    let _guard = util::timing_bound();
     use futures_util::StreamExt;
     let (_emu, addr) = emulator_with("mapaman", &["--initial-joints-deg", "13.5,-19,7"]);
     let dir = tempfile::tempdir().unwrap();
@@ -303,6 +308,7 @@ async fn a_displaced_rig_is_not_moved_until_a_run_and_then_approaches_without_a_
 /// rig still stopped.
 #[test]
 fn a_stalled_console_is_communication_lost_and_the_rig_stays_stopped() {
+    let _guard = util::timing_bound();
     let (_emu, addr) = emulator("mapaman");
     let child = run_udp_cmd(&addr, &["--trajectory", SINE, "--json"])
         .stdout(Stdio::piped())
@@ -344,6 +350,7 @@ fn a_stalled_console_is_communication_lost_and_the_rig_stays_stopped() {
 /// refused, and gains change only while no run moves the rig.
 #[test]
 fn gains_that_would_shake_a_real_rig_are_refused() {
+    let _guard = util::timing_bound();
     let (_emu, addr) = emulator("mapaman");
     let hot = [
         "--strategy",
@@ -418,6 +425,7 @@ fn gains_that_would_shake_a_real_rig_are_refused() {
 /// a sentence.
 #[test]
 fn injections_keys_and_versions_on_a_rig() {
+    let _guard = util::timing_bound();
     let (_emu, addr) = emulator("mapaman");
     let inject = "bias:sensor=motor,joint=1,offset_deg=0.5,at_s=0.5";
     let out = run_udp(&addr, &["--inject", inject]);
@@ -496,6 +504,7 @@ fn injections_keys_and_versions_on_a_rig() {
 /// move a drive without the explicit enable.
 #[test]
 fn nobody_without_the_key_or_an_enable_moves_an_idle_rig() {
+    let _guard = util::timing_bound();
     use controller::live::drive::{Controlword, DriveState};
     let (_emu, addr) = emulator("mapaman");
     let addr: std::net::SocketAddr = addr.parse().unwrap();
@@ -523,6 +532,7 @@ fn nobody_without_the_key_or_an_enable_moves_an_idle_rig() {
 /// 2 with a sentence and starts no emulator.
 #[test]
 fn bad_initial_joints_exit_2() {
+    let _guard = util::timing_bound();
     for bad in [
         "",
         "1,2",

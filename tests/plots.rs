@@ -3,7 +3,7 @@
 //! decodes at the SVG's size and is not blank; bad queries, unknown trials and trials without
 //! samples are 4xx in the error shape.
 
-mod util;
+use crate::util;
 
 use serde_json::{json, Value};
 use util::figures::{check_figure, parse_xml};

@@ -2,7 +2,7 @@
 //! package from PyPI): a stored trial's file (channels, schemas, one message per sample per
 //! topic, metadata) and a live run recorded with `"record": true`; the recording limit.
 
-mod util;
+use crate::util;
 
 use serde_json::{json, Value};
 use std::process::Command;

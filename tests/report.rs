@@ -3,7 +3,7 @@
 //! version line apart), and every report is self-contained and well-formed, its figures with
 //! units on their axes and one trace per strategy.
 
-mod util;
+use crate::util;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

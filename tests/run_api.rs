@@ -2,7 +2,7 @@
 //! gain PUTs lose no update, two concurrent run starts cannot both be accepted, the run's
 //! strategy goes with its start, and the status forgets a run's trajectory when it ends.
 
-mod util;
+use crate::util;
 
 use serde_json::json;
 use std::time::{Duration, Instant};
@@ -153,18 +153,22 @@ fn a_trial_records_the_gains_plant_and_version_it_used() {
     }
     // Different gains, different results.
     assert_ne!(docs[0]["result"], docs[2]["result"]);
-    for bad in [
-        json!("tuned"),
-        json!({"dual": {"kpo": -1}}),
-        json!({"triple": {}}),
-        json!(3),
+    // A value the type takes but the rig does not (a strategy or gain it lacks, a value out of
+    // range) is `invalid_gains`; a shape the type does not take, `invalid_body`.
+    for (bad, want) in [
+        (json!("tuned"), "invalid_body"),
+        (json!({"dual": {"kpo": -1}}), "invalid_gains"),
+        (json!({"dual": {"kpx": 1}}), "invalid_gains"),
+        (json!({"triple": {}}), "invalid_gains"),
+        (json!({"dual": {"kpo": "1"}}), "invalid_body"),
+        (json!(3), "invalid_body"),
     ] {
         let (code, doc) = s.call(
             "POST",
             "/api/trials",
             Some(json!({"strategy": "dual", "repeats": 1, "gains": bad})),
         );
-        util::assert_error(code, &doc, 422, "invalid_gains");
+        util::assert_error(code, &doc, 422, want);
     }
 }
 

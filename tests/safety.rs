@@ -3,7 +3,7 @@
 //! with a second client and with link faults, fault injection over REST with its reactions and
 //! clean resets, and the panic guard (`loop.alive`, 503 `control_down`).
 
-mod util;
+use crate::util;
 
 use controller::live::drive::Controlword;
 use controller::rig::RigKind;
@@ -50,6 +50,7 @@ fn faulted(st: &Value) -> bool {
 /// the rig recovers brings it back.
 #[test]
 fn a_non_finite_sample_time_faults_and_the_loop_lives() {
+    let _guard = util::timing_bound();
     let rig = fake_rig(Box::new(|n, _h, f| {
         if (300..400).contains(&n) {
             if let Some(t) = f.tablet.as_mut() {
@@ -75,6 +76,7 @@ fn a_non_finite_sample_time_faults_and_the_loop_lives() {
 /// Regression: frames whose clock stood still were taken as fresh forever.
 #[test]
 fn a_frozen_rig_clock_trips_the_watchdog() {
+    let _guard = util::timing_bound();
     let rig = fake_rig(Box::new(|n, h, _f| {
         if n > 300 {
             h.t_us = 300_000;
@@ -91,6 +93,7 @@ fn a_frozen_rig_clock_trips_the_watchdog() {
 /// rebooted drive has lost its state and its incremental encoders their zero.
 #[test]
 fn a_sequence_jump_is_dropped_and_a_reboot_is_a_fault() {
+    let _guard = util::timing_bound();
     let rig = fake_rig(Box::new(|n, h, _f| {
         if n == 300 {
             h.seq = h.seq.wrapping_add(1 << 30);
@@ -165,6 +168,7 @@ fn converse(socket: &UdpSocket, to: SocketAddr, ms: u64, seq: &mut u32) -> usize
 /// Regression: `labconsole emulate` obeyed whoever sent the last datagram.
 #[test]
 fn the_emulator_serves_one_client_until_it_is_silent() {
+    let _guard = util::timing_bound();
     let (_emu, addr) = emulator(&[]);
     let a = UdpSocket::bind("127.0.0.1:0").unwrap();
     let b = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -189,6 +193,7 @@ fn the_emulator_serves_one_client_until_it_is_silent() {
 /// Link faults injected by the emulator, and the console's reaction during a real run.
 #[test]
 fn link_faults_from_the_emulator() {
+    let _guard = util::timing_bound();
     let cases: &[(&str, bool, &str)] = &[
         // Loss of a third of the frames, duplicates, reordering, 20 ms of latency: the run
         // completes.
@@ -235,6 +240,7 @@ fn link_faults_from_the_emulator() {
 /// a reset after `DELETE /api/faults` brings the console back.
 #[test]
 fn rest_fault_injection_trips_and_resets() {
+    let _guard = util::timing_bound();
     let s = Server::start("mapaman");
     let cases: &[(Value, &str)] = &[
         (
@@ -316,6 +322,7 @@ fn rest_fault_injection_trips_and_resets() {
 /// mutation answers 503 `control_down`.
 #[test]
 fn a_dead_control_thread_is_reported_and_refuses_mutations() {
+    let _guard = util::timing_bound();
     let s = Server::start("rrr3");
     let (code, doc) = s.call("POST", "/api/faults", Some(json!({"fault": "panic"})));
     assert_eq!(code, 201, "{doc}");
@@ -348,6 +355,7 @@ fn a_dead_control_thread_is_reported_and_refuses_mutations() {
 /// sentence; the e-stop too.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fault_is_its_own_websocket_frame() {
+    let _guard = util::timing_bound();
     use futures_util::StreamExt;
     let s = Server::start("mapaman");
     let url = format!("ws://{}/ws", s.addr);
@@ -386,6 +394,7 @@ async fn a_fault_is_its_own_websocket_frame() {
 /// sensors the rig lacks, out-of-range values, link faults on `run`, `panic` on `emulate`.
 #[test]
 fn bad_inject_specs_exit_2() {
+    let _guard = util::timing_bound();
     for args in [
         vec![
             "run",
@@ -434,6 +443,7 @@ fn bad_inject_specs_exit_2() {
 /// stands.
 #[test]
 fn a_reset_clears_only_the_estops_its_sender_has_seen() {
+    let _guard = util::timing_bound();
     let s = Server::start("rrr3");
     let estop = || assert_eq!(s.call_as("POST", "/api/estop", None, None).0, 200);
     let seq_is = |n: u64| wait_status(&s, 2.0, |st| st["estop_seq"] == n);

@@ -3,7 +3,7 @@
 //! trajectory builds off the async workers, the operator token, security headers, the error
 //! shape of 404/405, the mutation rate limit and bounded metric labels (TLS: tests/tls.rs).
 
-mod util;
+use crate::util;
 
 use futures_util::StreamExt;
 use serde_json::{json, Value};
@@ -261,6 +261,7 @@ fn slowloris(addr: &str, give_up: Duration) -> Duration {
 
 #[test]
 fn slow_headers_are_cut_off() {
+    let _guard = util::timing_bound();
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start_with(
         "mapaman",
@@ -351,6 +352,7 @@ fn network_options_come_from_the_config_file_too() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stalled_websocket_reader_is_closed_and_others_keep_receiving() {
+    let _guard = util::timing_bound();
     let s = Server::start("mapaman");
     // The default header timeout (10 s), checked meanwhile.
     let addr = s.addr.clone();
@@ -414,6 +416,7 @@ async fn a_stalled_websocket_reader_is_closed_and_others_keep_receiving() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_clients_are_capped_and_health_stays_fast() {
+    let _guard = util::timing_bound();
     let s = Server::start("mapaman");
     let stop = Arc::new(AtomicBool::new(false));
     let probes = Arc::new(AtomicUsize::new(0));
@@ -534,6 +537,7 @@ fn connections_are_capped() {
 
 #[test]
 fn heavy_builds_run_off_the_async_workers_and_are_cached() {
+    let _guard = util::cpu_hungry();
     const SEEDS: [u32; 6] = [4, 5, 7, 8, 10, 11];
     let s = Server::start("mapaman");
     let stop = Arc::new(AtomicBool::new(false));
@@ -570,7 +574,7 @@ fn heavy_builds_run_off_the_async_workers_and_are_cached() {
             assert_eq!(v["duration_s"], 1800.0, "{v}");
             built += 1;
         } else {
-            assert_error(*st, v, 503, "busy");
+            assert_error(*st, v, 429, "busy");
         }
     }
     assert!(built >= 1, "{answers:?}");

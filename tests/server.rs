@@ -1,7 +1,7 @@
 //! The real server on port 0, over HTTP and WebSocket: every route's success and failures,
 //! access control, telemetry, trials, and persistence across a restart.
 
-mod util;
+use crate::util;
 
 use futures_util::StreamExt;
 use serde_json::{json, Value};
@@ -321,6 +321,7 @@ fn a_live_run_with_strategy_switch_pause_and_stop() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_hello_telemetry_events_and_origin() {
+    let _guard = util::timing_bound();
     let s = Server::start("rrr3");
     let url = format!("ws://{}/ws", s.addr);
     let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
@@ -660,6 +661,7 @@ fn uploads_and_trials_survive_a_restart_and_unfinished_trials_are_aborted() {
 
 #[test]
 fn a_trial_on_the_live_rig_runs_in_real_time_repeat_after_repeat() {
+    let _guard = util::timing_bound();
     let s = Server::start("rrr3");
     let t0 = Instant::now();
     let (st, v) = s.call(

@@ -3,7 +3,7 @@
 //! shards as a job array and the merge as a dependent job, and the merged table equals the
 //! local run's, bit for bit (wall times aside). Needs root, as CI has.
 
-mod sweep_util;
+use crate::sweep_util;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -58,6 +58,7 @@ impl Drop for Cluster {
 
 #[test]
 fn a_sweep_through_sbatch_on_a_real_cluster_equals_the_local_run() {
+    let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     let cluster = Cluster::start(&tmp.path().join("slurm"));
     let spec = spec_file(tmp.path(), SPEC);

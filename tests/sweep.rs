@@ -2,12 +2,13 @@
 //! four shards merged bit for bit equal to it, a resume that computes only what is missing,
 //! the Slurm scripts, and bad specs refused with exit code 2 and the key named.
 
-mod sweep_util;
+use crate::sweep_util;
 
 use sweep_util::{column, labconsole, ok, read, results, slurm_scripts, spec_file, SPEC};
 
 #[test]
 fn shards_merged_and_a_resume_equal_the_local_run_bit_for_bit() {
+    let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     let spec = spec_file(tmp.path(), SPEC);
     let local = tmp.path().join("local");
@@ -101,6 +102,7 @@ fn shards_merged_and_a_resume_equal_the_local_run_bit_for_bit() {
 
 #[test]
 fn random_and_lhs_sweeps_draw_the_spec_count() {
+    let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     for method in ["random", "lhs"] {
         let text = format!(
@@ -124,6 +126,7 @@ fn random_and_lhs_sweeps_draw_the_spec_count() {
 
 #[test]
 fn bad_specs_exit_2_naming_the_key_and_write_nothing() {
+    let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     for (text, key) in [
         (
@@ -167,6 +170,7 @@ fn bad_specs_exit_2_naming_the_key_and_write_nothing() {
 
 #[test]
 fn parts_of_other_specs_are_not_merged_or_resumed_into() {
+    let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     let small = |kp: &str| {
         format!(
@@ -201,6 +205,7 @@ fn parts_of_other_specs_are_not_merged_or_resumed_into() {
 
 #[test]
 fn slurm_scripts_submit_the_array_and_a_dependent_merge() {
+    let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     let spec = spec_file(tmp.path(), SPEC);
     let dir = tmp.path().join("cluster");

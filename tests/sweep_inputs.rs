@@ -4,7 +4,7 @@
 //! Slurm scripts, and a symbolic link in place of the summary. Each is refused with exit 2
 //! and a sentence, and nothing is written.
 
-mod sweep_util;
+use crate::sweep_util;
 
 use arrow_array::{Array, ArrayRef, RecordBatch, UInt64Array};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;

@@ -1,7 +1,7 @@
 //! TLS against the real server on port 0 (HTTPS and WSS with a certificate made in the test),
 //! the warning of a non-loopback bind without TLS, and bad network options at start-up.
 
-mod util;
+use crate::util;
 
 use futures_util::StreamExt;
 use serde_json::Value;

@@ -2,17 +2,10 @@
 //! the OpenAPI document), the REST automation example, and the dashboard in headless Chromium.
 //! `scripts/test` installs the tools these need (pinned versions).
 
-mod util;
+use crate::util;
 
 use std::process::Command;
 use util::{Server, TOKEN};
-
-/// The external clients run one at a time: each is CPU-hungry, and the machine has 2 cores.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn need(tool: &str, what: &str) {
     let ok = Command::new("sh")
@@ -28,7 +21,8 @@ fn repo(path: &str) -> String {
 
 #[test]
 fn schemathesis_finds_no_server_error_and_no_schema_violation() {
-    let _one = serial();
+    // One at a time, and never beside a timing-bound test: each is CPU-hungry.
+    let _one = util::cpu_hungry();
     need("schemathesis", "pip install schemathesis==4.32.5");
     // The mutation rate limit off: schemathesis sends bursts of mutations faster than the
     // default 100/s, and a 429 would stand in for the answer under test (the limit has its own
@@ -79,7 +73,8 @@ fn schemathesis_finds_no_server_error_and_no_schema_violation() {
 
 #[test]
 fn the_rest_example_runs_the_papers_experiment() {
-    let _one = serial();
+    // One at a time, and never beside a timing-bound test: each is CPU-hungry.
+    let _one = util::cpu_hungry();
     need(
         "python3",
         "Python 3 (the table needs only its standard library)",
@@ -123,7 +118,8 @@ fn the_rest_example_runs_the_papers_experiment() {
 
 #[test]
 fn the_dashboard_in_headless_chromium() {
-    let _one = serial();
+    // One at a time, and never beside a timing-bound test: each is CPU-hungry.
+    let _one = util::cpu_hungry();
     need("node", "Node.js");
     need("chromium", "Debian's chromium package");
     assert!(

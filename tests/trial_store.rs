@@ -2,7 +2,7 @@
 //! (kill -9 keeps them), cancel, the decimated columnar series, the streamed CSV with bounded
 //! server memory, Parquet read back by pyarrow, and trial events in order.
 
-mod util;
+use crate::util;
 
 use serde_json::{json, Value};
 use std::io::{Read, Write};

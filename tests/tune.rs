@@ -2,6 +2,7 @@
 //! tuned gains improve the held-out truth RMS over the default gains, and the live loop runs
 //! them on every held-out variant without a fault; bad arguments exit with code 2.
 
+use crate::util;
 use serde_json::Value;
 use std::process::{Command, Output};
 
@@ -26,6 +27,7 @@ const RIG: [&str; 8] = [
 
 #[test]
 fn tune_improves_the_held_out_truth_rms_and_its_gains_do_not_fault_live() {
+    let _guard = util::cpu_hungry();
     let mut args = vec!["tune"];
     args.extend(RIG);
     args.extend([

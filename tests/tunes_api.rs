@@ -2,7 +2,7 @@
 //! improve the held-out truth RMS, never an infeasible candidate), the result applied to the
 //! live gains with `PUT /api/gains`, and refusals (422, 404, 401 without the token).
 
-mod util;
+use crate::util;
 
 use serde_json::{json, Value};
 use util::{assert_error, Server};
@@ -20,6 +20,7 @@ fn wait_tune(s: &Server, id: u64) -> Value {
 
 #[test]
 fn a_tuning_is_queued_run_and_applied_to_the_live_gains() {
+    let _guard = util::cpu_hungry();
     let s = Server::start("mapaman");
     let (st, q) = s.call(
         "POST",
@@ -158,6 +159,7 @@ fn bad_tunings_are_refused_and_change_nothing() {
 /// (an active one cannot).
 #[test]
 fn tunings_are_stored_and_survive_a_restart() {
+    let _guard = util::cpu_hungry();
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("trials.sqlite");
     let mut s = Server::start_with("mapaman", &db, &[]);

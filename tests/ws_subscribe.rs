@@ -1,7 +1,7 @@
 //! `/ws` subscriptions against the real binary: a client that subscribes gets only its
 //! channels at its rate; bad, huge and too many messages are refused and change nothing.
 
-mod util;
+use crate::util;
 
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};

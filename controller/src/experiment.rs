@@ -5,7 +5,7 @@
 use crate::params::PlantParams;
 use crate::rig::{Kinematics, Plan, RigKind, Strategy};
 use crate::strategy::Gains;
-use crate::trial::{run_trial, TrialResult, TrialSpec};
+use crate::trial::{run_trial, TrialError, TrialResult, TrialSpec};
 use trajectories::{Spec, Trajectory};
 
 /// Largest number of repeats per strategy.
@@ -77,30 +77,105 @@ pub fn default_trajectory(kind: RigKind) -> &'static str {
     }
 }
 
+/// Why an experiment was not built or did not run. Each variant has a stable [`code`], the one
+/// the API answers with and the CLI names; the message is a sentence for the user.
+///
+/// [`code`]: ExperimentError::code
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExperimentError {
+    /// A strategy the rig does not have (the message names those it has).
+    #[error("{0}")]
+    UnknownStrategy(String),
+    /// Repeats out of 1..=[`MAX_REPEATS`].
+    #[error("repeats must be between 1 and {MAX_REPEATS}, not {0}")]
+    Repeats(u32),
+    /// A control rate out of 100..=10000 Hz, or one that does not divide the physics rate.
+    #[error("{0}")]
+    Rate(String),
+    /// A plant preset that does not exist (the message names those that do).
+    #[error("{0}")]
+    UnknownPreset(String),
+    /// The trajectory spec does not parse or build.
+    #[error(transparent)]
+    Trajectory(#[from] trajectories::TrajectoryError),
+    /// The trajectory leaves the rig's workspace or limits.
+    #[error("trajectory {name} is not feasible: {source}")]
+    Infeasible {
+        /// The trajectory's name.
+        name: String,
+        /// Where and why.
+        source: crate::rig::PathError,
+    },
+    /// An override that names nothing, or a value out of its range.
+    #[error("{0}")]
+    Override(String),
+    /// A strategy's runs failed.
+    #[error("{strategy} trial failed: {source}")]
+    Trial {
+        /// The strategy.
+        strategy: &'static str,
+        /// Why.
+        source: TrialError,
+    },
+}
+
+impl ExperimentError {
+    /// The stable code (snake_case).
+    pub fn code(&self) -> &'static str {
+        match self {
+            ExperimentError::UnknownStrategy(_) => "unknown_strategy",
+            ExperimentError::Repeats(_) => "invalid_repeats",
+            ExperimentError::Rate(_) => "invalid_rate",
+            ExperimentError::UnknownPreset(_) => "unknown_preset",
+            ExperimentError::Trajectory(_) => "invalid_trajectory",
+            ExperimentError::Infeasible { .. } => "unreachable_trajectory",
+            ExperimentError::Override(_) => "invalid_override",
+            ExperimentError::Trial { .. } => "trial_failed",
+        }
+    }
+
+    /// Whether the input was at fault (every variant but a failed run).
+    pub fn is_input(&self) -> bool {
+        !matches!(self, ExperimentError::Trial { .. })
+    }
+}
+
 /// Parses and builds a trajectory spec for a rig.
-pub fn build_spec(kind: RigKind, text: &str) -> Result<(Spec, Trajectory), String> {
-    let spec: Spec = text
-        .parse()
-        .map_err(|e: trajectories::TrajectoryError| e.to_string())?;
-    let traj = spec.build(&kind.frame()).map_err(|e| e.to_string())?;
+pub fn build_spec(kind: RigKind, text: &str) -> Result<(Spec, Trajectory), ExperimentError> {
+    let spec: Spec = text.parse()?;
+    let traj = spec.build(&kind.frame())?;
     Ok((spec, traj))
 }
 
 /// Checks a trajectory against the rig and plans it.
-pub fn plan(kind: RigKind, traj: &Trajectory) -> Result<Plan, String> {
+pub fn plan(kind: RigKind, traj: &Trajectory) -> Result<Plan, ExperimentError> {
     Kinematics::nominal(kind)
         .plan(traj)
-        .map_err(|e| format!("trajectory {} is not feasible: {e}", traj.name))
+        .map_err(|source| ExperimentError::Infeasible {
+            name: traj.name.clone(),
+            source,
+        })
+}
+
+/// The plant at a control rate, or why that rate does not fit it.
+fn check_rate(kind: RigKind, params: PlantParams, rate_hz: f64) -> Result<(), ExperimentError> {
+    crate::plant::Plant::new(kind, params, 0, rate_hz)
+        .map(drop)
+        .map_err(|e| ExperimentError::Rate(e.to_string()))
 }
 
 impl Experiment {
     /// Validates the input; every error is a sentence for the user, and nothing is built.
-    pub fn new(input: ExperimentInput<'_>) -> Result<Experiment, String> {
+    pub fn new(input: ExperimentInput<'_>) -> Result<Experiment, ExperimentError> {
         let kind = input.kind;
+        let strategy = |name: &str| {
+            kind.strategy(name)
+                .map_err(ExperimentError::UnknownStrategy)
+        };
         let strategies: Vec<Strategy> = if !input.strategies.is_empty() {
             let mut v = Vec::new();
             for s in input.strategies {
-                let s = kind.strategy(s)?;
+                let s = strategy(s)?;
                 if !v.contains(&s) {
                     v.push(s);
                 }
@@ -108,21 +183,20 @@ impl Experiment {
             v
         } else {
             match input.strategy {
-                Some(s) => vec![kind.strategy(s)?],
+                Some(s) => vec![strategy(s)?],
                 None => kind.strategies().to_vec(),
             }
         };
         if input.repeats == 0 || input.repeats > MAX_REPEATS {
-            return Err(format!(
-                "repeats must be between 1 and {MAX_REPEATS}, not {}",
-                input.repeats
-            ));
+            return Err(ExperimentError::Repeats(input.repeats));
         }
         if !(input.rate_hz.is_finite() && (100.0..=10_000.0).contains(&input.rate_hz)) {
-            return Err("the control rate must be between 100 and 10000 Hz".into());
+            return Err(ExperimentError::Rate(
+                "the control rate must be between 100 and 10000 Hz".into(),
+            ));
         }
-        let preset =
-            crate::presets::preset(input.preset.unwrap_or(crate::presets::DEFAULT_PRESET))?;
+        let preset = crate::presets::preset(input.preset.unwrap_or(crate::presets::DEFAULT_PRESET))
+            .map_err(ExperimentError::UnknownPreset)?;
         let plan = plan(kind, &input.traj)?;
         let mut params = preset.params(kind);
         let mut gains: Vec<(Strategy, Gains)> = strategies
@@ -134,9 +208,10 @@ impl Experiment {
                 (s, g)
             })
             .collect();
-        apply_overrides(kind, &mut gains, &mut params, input.overrides)?;
+        apply_overrides(kind, &mut gains, &mut params, input.overrides)
+            .map_err(ExperimentError::Override)?;
         // The control rate must divide the physics rate.
-        crate::plant::Plant::new(kind, params, 0, input.rate_hz).map_err(|e| e.to_string())?;
+        check_rate(kind, params, input.rate_hz)?;
         Ok(Experiment {
             kind,
             spec: input.spec,
@@ -153,11 +228,14 @@ impl Experiment {
 
     /// This experiment with further overrides (the same names and refusals as in
     /// [`Experiment::new`]) on its plant and gains; the plan is kept, nothing is re-planned.
-    pub fn with_overrides(&self, overrides: &[(String, f64)]) -> Result<Experiment, String> {
+    pub fn with_overrides(
+        &self,
+        overrides: &[(String, f64)],
+    ) -> Result<Experiment, ExperimentError> {
         let mut out = self.clone();
-        apply_overrides(self.kind, &mut out.strategies, &mut out.params, overrides)?;
-        crate::plant::Plant::new(self.kind, out.params, 0, self.rate_hz)
-            .map_err(|e| e.to_string())?;
+        apply_overrides(self.kind, &mut out.strategies, &mut out.params, overrides)
+            .map_err(ExperimentError::Override)?;
+        check_rate(self.kind, out.params, self.rate_hz)?;
         Ok(out)
     }
 
@@ -168,7 +246,7 @@ impl Experiment {
         &self,
         workers: usize,
         mut progress: impl FnMut(u32, u32),
-    ) -> Result<Vec<(Strategy, TrialResult)>, String> {
+    ) -> Result<Vec<(Strategy, TrialResult)>, ExperimentError> {
         let total = self.repeats * self.strategies.len() as u32;
         let mut out = Vec::new();
         for (i, &(strategy, gains)) in self.strategies.iter().enumerate() {
@@ -177,7 +255,10 @@ impl Experiment {
             let r = run_trial(&spec, &self.plan, workers, |done, _| {
                 progress(base + done, total)
             })
-            .map_err(|e| format!("{} trial failed: {e}", strategy.name()))?;
+            .map_err(|source| ExperimentError::Trial {
+                strategy: strategy.name(),
+                source,
+            })?;
             out.push((strategy, r));
         }
         Ok(out)

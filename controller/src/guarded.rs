@@ -1,8 +1,8 @@
 //! A simulated trial under the live rig's safety checks: every tick's frame and control output
 //! go through the live loop's [`Checker`] (values, plausibility, rate, range, frozen-world
 //! checks) and its following-error check, with the live limits ([`Limits::for_rig`]). A run
-//! that would have tripped the live loop stops there with the fault's sentence: the tuner
-//! counts such gains as infeasible.
+//! that would have tripped the live loop stops there with the typed fault: the tuner counts
+//! such gains as infeasible.
 
 use crate::live::safety::{Checker, Fault, Limits};
 use crate::rig::{Kinematics, Plan};
@@ -13,12 +13,32 @@ use crate::trial::{run_once, Metrics, Sample, TrialError, TrialSpec};
 pub enum Guarded {
     /// It ran to the end without a fault: the averaged metrics.
     Ok(Metrics),
-    /// The live loop would have faulted: the first fault, as its sentence, and how far the
-    /// trial got (0 to 1, over its runs), which tells a search which infeasible gains are
+    /// The live loop would have faulted: the first fault, where, and how far the trial got
+    /// (`progress`, 0 to 1 over its runs), which tells a search which infeasible gains are
     /// nearer to feasible.
-    Fault(String, f64),
+    Fault {
+        /// The live loop's fault.
+        fault: Fault,
+        /// The run it happened in (0-based).
+        run: u32,
+        /// Its time in the run, s.
+        t: f64,
+        /// The share of the trial that ran before it.
+        progress: f64,
+    },
     /// The simulation itself failed (the mechanism left its workspace).
-    Failed(String),
+    Failed(TrialError),
+}
+
+impl std::fmt::Display for Guarded {
+    /// The outcome as a sentence: `run 0 at t = 1.234 s: <the fault>` for a fault.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Guarded::Ok(_) => write!(f, "ran to the end"),
+            Guarded::Fault { fault, run, t, .. } => write!(f, "run {run} at t = {t:.3} s: {fault}"),
+            Guarded::Failed(e) => write!(f, "{e}"),
+        }
+    }
 }
 
 /// The live loop's checks of one tick.
@@ -85,14 +105,19 @@ pub fn run_guarded(spec: &TrialSpec, plan: &Plan) -> Guarded {
             Err(f) => {
                 let done = (f64::from(run) + (s.t / duration).clamp(0.0, 1.0))
                     / f64::from(spec.repeats.max(1));
-                fault = Some((format!("run {run} at t = {:.3} s: {f}", s.t), done));
+                fault = Some(Guarded::Fault {
+                    fault: f,
+                    run,
+                    t: s.t,
+                    progress: done,
+                });
                 false
             }
         });
         match (r, fault) {
             (Ok(m), _) => runs.push(m),
-            (Err(TrialError::Cancelled), Some((f, done))) => return Guarded::Fault(f, done),
-            (Err(e), _) => return Guarded::Failed(e.to_string()),
+            (Err(TrialError::Cancelled), Some(faulted)) => return faulted,
+            (Err(e), _) => return Guarded::Failed(e),
         }
     }
     Guarded::Ok(Metrics::mean(&runs))
@@ -132,17 +157,19 @@ mod tests {
                 run_guarded(&spec(kind, g), &plan)
             );
             // A far too soft inner loop cannot follow the step: the live loop would trip (on
-            // the following error, or on an encoder that stands still while commanded).
+            // the following error, or on an encoder that stands still while commanded: a stall
+            // or a frozen encoder).
             let mut soft = g;
             soft.kp = 1.0;
             soft.kd = 0.0;
             match run_guarded(&spec(kind, soft), &plan) {
-                Guarded::Fault(f, _) => {
-                    assert!(
-                        f.contains("ollowing") || f.contains("frozen"),
-                        "{kind:?}: {f}"
-                    )
-                }
+                Guarded::Fault { fault, .. } => assert!(
+                    matches!(
+                        fault,
+                        Fault::FollowingError { .. } | Fault::Stall { .. } | Fault::Frozen { .. }
+                    ),
+                    "{kind:?}: {fault}"
+                ),
                 other => panic!("{kind:?}: {other:?}"),
             }
         }

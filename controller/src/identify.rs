@@ -83,8 +83,9 @@ impl Target {
             cells: Vec::new(),
         };
         for text in crate::reference::paper_trajectories(kind) {
-            let (spec, traj) = crate::experiment::build_spec(kind, text)?;
-            let plan = crate::experiment::plan(kind, &traj)?;
+            let (spec, traj) =
+                crate::experiment::build_spec(kind, text).map_err(|e| e.to_string())?;
+            let plan = crate::experiment::plan(kind, &traj).map_err(|e| e.to_string())?;
             let i = t.trajectories.len();
             t.trajectories.push((text.to_string(), plan));
             t.add_paper_cells(i, &spec);

@@ -472,12 +472,12 @@ impl TuneConfig {
                 why: "the trial has no truth".into(),
                 progress: 1.0,
             }),
-            Guarded::Fault(f, progress) => Err(Infeasible {
-                why: format!("faults on variant {{{}}}: {f}", what()),
+            g @ Guarded::Fault { progress, .. } => Err(Infeasible {
+                why: format!("faults on variant {{{}}}: {g}", what()),
                 progress,
             }),
-            Guarded::Failed(e) => Err(Infeasible {
-                why: format!("fails on variant {{{}}}: {e}", what()),
+            g @ Guarded::Failed(_) => Err(Infeasible {
+                why: format!("fails on variant {{{}}}: {g}", what()),
                 progress: 0.0,
             }),
         }

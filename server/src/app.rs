@@ -6,7 +6,7 @@ use crate::api;
 use crate::catalog;
 use crate::error::ApiError;
 use crate::state::{
-    hub, lock, AppState, Config, Counters, FrameBytes, Inner, RunInfo, CLIENT_QUEUE,
+    hub, lock, AppState, Config, Counters, EventFrame, FrameBytes, Inner, RunInfo, CLIENT_QUEUE,
 };
 use crate::wire::{self, Frame};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -251,7 +251,7 @@ async fn client(
     s: AppState,
     socket: WebSocket,
     mut rx: broadcast::Receiver<FrameBytes>,
-    (id, mut events): (u64, tokio::sync::mpsc::Receiver<FrameBytes>),
+    (id, mut events): (u64, tokio::sync::mpsc::Receiver<EventFrame>),
     _slot: tokio::sync::OwnedSemaphorePermit,
 ) {
     s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
@@ -277,7 +277,7 @@ async fn client(
         tokio::select! {
             biased;
             e = events.recv() => match e {
-                Some(frame) => ok = send(&mut tx, Message::Text(frame), t).await,
+                Some(frame) => ok = send(&mut tx, Message::Text(frame.text), t).await,
                 None => {
                     // The hub dropped this client's queue: it fell a whole queue of events
                     // behind. Closed, with the reason, rather than left missing events.

@@ -388,8 +388,7 @@ fn add_trajectory(
     };
     let mut traj = traj;
     traj.name = name.to_string();
-    let plan = controller::experiment::plan(kind, &traj)
-        .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
+    let plan = controller::experiment::plan(kind, &traj)?;
     let doc = trajectory_doc(s, name, &plan, false, source);
     // Checked and stored under the catalogue's lock, so two uploads cannot both take the last
     // place; a refused upload stores nothing.
@@ -527,7 +526,10 @@ pub async fn delete_trajectory(
             "no uploaded trajectory `{name}`"
         )));
     }
-    s.store.delete_trajectory(s.kind().name(), &name)?;
+    let (rig, n) = (s.kind().name(), name.clone());
+    s.store
+        .call(move |st| st.delete_trajectory(rig, &n))
+        .await?;
     lock(&s.uploaded).remove(&name);
     Ok(StatusCode::NO_CONTENT)
 }

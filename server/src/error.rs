@@ -2,7 +2,7 @@
 //! `{"error": {"code": "snake_case", "message": "sentence"}}`, including malformed JSON, a wrong
 //! content type, unknown fields and bodies over the limit.
 
-use axum::extract::rejection::JsonRejection;
+use axum::extract::rejection::{BytesRejection, FailedToBufferBody, JsonRejection};
 use axum::extract::{FromRequest, Request};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
@@ -49,7 +49,10 @@ impl ApiError {
         Self::new(StatusCode::CONFLICT, code, message)
     }
 
-    /// 429 `busy`: a bounded queue is full; try again later.
+    /// 429 `busy`: one of the bounded queues clients fill (the control thread's commands,
+    /// trials, tunings, trajectory builds, figures) is full; try again shortly. A 429, not a
+    /// 503: the server is up and answering, the clients asked for more than it queues (503 is
+    /// for the server's own state: a stopped control thread, no font, its connection limits).
     pub fn busy(message: impl Into<String>) -> Self {
         Self::new(StatusCode::TOO_MANY_REQUESTS, "busy", message)
     }
@@ -57,6 +60,20 @@ impl ApiError {
     /// 500 `internal` (a bug or the store failed); the message says what.
     pub fn internal(message: impl Into<String>) -> Self {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
+    }
+}
+
+impl From<controller::experiment::ExperimentError> for ApiError {
+    /// An experiment refused: its own stable code; 422 for the input, 500 for a failed run.
+    fn from(e: controller::experiment::ExperimentError) -> Self {
+        use controller::experiment::ExperimentError as E;
+        let status = match &e {
+            // A name the request could not spell: 400, as the handlers' own preset check says.
+            E::UnknownPreset(_) => StatusCode::BAD_REQUEST,
+            e if e.is_input() => StatusCode::UNPROCESSABLE_ENTITY,
+            _ => StatusCode::INTERNAL_SERVER_ERROR,
+        };
+        ApiError::new(status, e.code(), e.to_string())
     }
 }
 
@@ -128,17 +145,15 @@ fn rejection(r: JsonRejection) -> ApiError {
             "invalid_body",
             format!("the body does not fit: {}", e.body_text()),
         ),
+        JsonRejection::BytesRejection(BytesRejection::FailedToBufferBody(
+            FailedToBufferBody::LengthLimitError(_),
+        )) => ApiError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body_too_large",
+            "the body is larger than the server's limit",
+        ),
         JsonRejection::BytesRejection(e) => {
-            let text = e.body_text();
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE || text.contains("length limit") {
-                ApiError::new(
-                    StatusCode::PAYLOAD_TOO_LARGE,
-                    "body_too_large",
-                    "the body is larger than the server's limit",
-                )
-            } else {
-                ApiError::bad_request(format!("cannot read the body: {text}"))
-            }
+            ApiError::bad_request(format!("cannot read the body: {}", e.body_text()))
         }
         other => ApiError::bad_request(other.body_text()),
     }
@@ -186,5 +201,52 @@ where
             Ok(axum::extract::Query(v)) => Ok(Query(v)),
             Err(e) => Err(ApiError::bad_request(e.body_text())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::body::Body;
+    use tower::ServiceExt;
+
+    /// The status and code a small router (body limit 64 bytes) answers `body` with.
+    async fn answer(body: Body) -> (StatusCode, String) {
+        let app = axum::Router::new()
+            .route(
+                "/",
+                axum::routing::post(|Json(v): Json<Vec<u8>>| async move { v.len().to_string() }),
+            )
+            .layer(axum::extract::DefaultBodyLimit::max(64));
+        let req = Request::post("/")
+            .header("content-type", "application/json")
+            .body(body)
+            .unwrap();
+        let resp = app.oneshot(req).await.unwrap();
+        let status = resp.status();
+        let bytes = axum::body::to_bytes(resp.into_body(), 1 << 16)
+            .await
+            .unwrap();
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        (status, text)
+    }
+
+    #[tokio::test]
+    async fn a_body_over_the_limit_is_413_with_its_length_or_chunked() {
+        let big = format!("[{}0]", "0,".repeat(100));
+        let (status, text) = answer(Body::from(big.clone())).await;
+        assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE, "{text}");
+        assert!(text.contains("\"body_too_large\""), "{text}");
+        // No Content-Length: the limit trips while the body streams in.
+        let chunks: Vec<Result<bytes::Bytes, std::io::Error>> = big
+            .as_bytes()
+            .chunks(16)
+            .map(|c| Ok(bytes::Bytes::copy_from_slice(c)))
+            .collect();
+        let (status, text) = answer(Body::from_stream(futures_util::stream::iter(chunks))).await;
+        assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE, "{text}");
+        assert!(text.contains("\"body_too_large\""), "{text}");
+        let (status, text) = answer(Body::from("[1,2]")).await;
+        assert_eq!((status, text.as_str()), (StatusCode::OK, "2"));
     }
 }

@@ -140,11 +140,7 @@ pub struct Builds {
 }
 
 fn busy() -> ApiError {
-    ApiError::new(
-        StatusCode::SERVICE_UNAVAILABLE,
-        "busy",
-        "the server is busy building other trajectories or figures; try again shortly",
-    )
+    ApiError::busy("the server is busy building other trajectories or figures; try again shortly")
 }
 
 impl Builds {
@@ -159,7 +155,7 @@ impl Builds {
         }
     }
 
-    /// Runs `f` on a blocking thread once a worker is free; a full queue is a 503 `busy`.
+    /// Runs `f` on a blocking thread once a worker is free; a full queue is a 429 `busy`.
     /// The slot and the worker stay taken until `f` returns, even if the request is gone.
     pub async fn run<T: Send + 'static>(
         &self,
@@ -219,8 +215,7 @@ impl Builds {
                 let traj = spec
                     .build(&kind.frame())
                     .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
-                let plan = controller::experiment::plan(kind, &traj)
-                    .map_err(|e| ApiError::invalid("unreachable_trajectory", e))?;
+                let plan = controller::experiment::plan(kind, &traj)?;
                 Ok(Arc::new(plan))
             })
             .await;

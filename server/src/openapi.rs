@@ -107,11 +107,11 @@ fn operations(item: &mut utoipa::openapi::PathItem) -> [(Option<&mut Operation>,
 /// The error responses each operation can give, all in the one error shape (`ErrorBody`,
 /// which also replaces whatever body an operation's own 4xx/5xx declared):
 /// every request: 400 (no Host, a malformed body or parameter), 403 (a foreign browser origin),
-/// 421 (a foreign Host), 503 (a limit of the server: connections; builds; a dead control
-/// thread for mutations); a path with a parameter, or a run or trial naming a trajectory: 404;
-/// a mutation: 401 and 429 (the rate
-/// limit, a full command queue), except the e-stop, which anyone may send unlimited; a body:
-/// 413, 415, 422; the routes over the store and the build pool: 500.
+/// 421 (a foreign Host), 503 (the server's own state: its connection limit, no font, a dead
+/// control thread for mutations); a path with a parameter, or a run or trial naming a
+/// trajectory: 404; a mutation: 401 and 429 (the rate limit, a full queue: `busy`), except the
+/// e-stop, which anyone may send unlimited; a body: 413, 415, 422; the routes over the store
+/// and the build pool: 429 (`busy`: builds and figures queue there) and 500.
 struct ErrorResponses;
 
 impl utoipa::Modify for ErrorResponses {
@@ -140,9 +140,9 @@ impl utoipa::Modify for ErrorResponses {
                     (
                         "503",
                         if mutating {
-                            "A limit of the server is reached (connections, trajectory or figure builds), or the control thread has stopped (`control_down`); try again"
+                            "A limit of the server is reached (connections), or the control thread has stopped (`control_down`); try again"
                         } else {
-                            "A limit of the server is reached (connections, trajectory or figure builds; no font for a PNG figure); try again"
+                            "A limit of the server is reached (connections; no font for a PNG figure); try again"
                         },
                     ),
                 ];
@@ -153,9 +153,11 @@ impl utoipa::Modify for ErrorResponses {
                 }
                 if (mutating && !estop) || path == "/api/auth" {
                     codes.push(("401", "The operator token is missing or wrong"));
+                }
+                if (mutating && !estop) || path == "/api/auth" || stored {
                     codes.push((
                         "429",
-                        "Too many changes from this address (see Retry-After), or a bounded queue is full; try again",
+                        "Too many changes from this address (see Retry-After), or a bounded queue is full (`busy`: commands, trials, tunings, builds, figures); try again",
                     ));
                 }
                 if op.request_body.is_some() {

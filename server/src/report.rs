@@ -1,10 +1,12 @@
 //! Metrics at the edge: the `--json` document of INTERFACE.md and the paper-style tables, with
 //! the papers' reference values beside ours. SI → degrees and millimetres happens here.
 
+use crate::wire::num;
+use crate::wire::trials::{MetricsDoc, Stat, StrategyResult, TrialResult as TrialResultDoc};
 use controller::experiment::Experiment;
 use controller::rig::Strategy;
-use controller::trial::{sources, Metrics, Source, TrialResult};
-use serde_json::{json, Map, Value};
+use controller::trial::{sources, Channel, Metrics, Source, Stat as Stats, TrialResult};
+use serde_json::Value;
 use std::fmt::Write as _;
 
 /// A paper's value for (strategy, source, channel): (max, rms), edge units.
@@ -21,75 +23,81 @@ fn improvement(base: f64, x: f64) -> f64 {
     }
 }
 
-/// One set of metrics as JSON: per source, per channel, `max` and `rms` in edge units.
-pub fn metrics_json(m: &Metrics) -> Value {
-    let mut out = Map::new();
-    for (src, chans) in &m.sources {
-        let mut c = Map::new();
-        for (ch, st) in chans {
-            c.insert(
-                ch.name.into(),
-                json!({"max": round(ch.unit.from_si(st.max)), "rms": round(ch.unit.from_si(st.rms))}),
-            );
-        }
-        out.insert(src.name().into(), Value::Object(c));
-    }
-    Value::Object(out)
+/// A document of `m`'s every source and channel, each channel's [`Stat`] made by `stat`.
+fn per_channel(m: &Metrics, stat: impl Fn(Source, &Channel, Stats) -> Stat) -> MetricsDoc {
+    m.sources
+        .iter()
+        .map(|(src, chans)| {
+            let c = chans
+                .iter()
+                .map(|(ch, st)| (ch.name.to_string(), stat(*src, ch, *st)))
+                .collect();
+            (src.name().to_string(), c)
+        })
+        .collect()
 }
 
-fn improvement_json(base: &Metrics, m: &Metrics) -> Value {
-    let mut out = Map::new();
-    for (src, chans) in &m.sources {
-        let mut c = Map::new();
-        for (ch, st) in chans {
-            let b = base.get(*src, ch.name).unwrap_or_default();
-            c.insert(
-                ch.name.into(),
-                json!({"max": round(improvement(b.max, st.max)), "rms": round(improvement(b.rms, st.rms))}),
-            );
-        }
-        out.insert(src.name().into(), Value::Object(c));
-    }
-    Value::Object(out)
+/// One set of metrics: per source, per channel, `max` and `rms` in edge units.
+pub fn metrics_doc(m: &Metrics) -> MetricsDoc {
+    per_channel(m, |_, ch, st| Stat {
+        max: num(ch.unit.from_si(st.max)),
+        rms: num(ch.unit.from_si(st.rms)),
+    })
 }
 
-/// Rounds to 6 significant decimals, so documents are stable and readable.
+/// The improvement of every metric of `m` over `base`, percent.
+fn improvement_doc(base: &Metrics, m: &Metrics) -> MetricsDoc {
+    per_channel(m, |src, ch, st| {
+        let b = base.get(src, ch.name).unwrap_or_default();
+        Stat {
+            max: num(improvement(b.max, st.max)),
+            rms: num(improvement(b.rms, st.rms)),
+        }
+    })
+}
+
+/// Rounds to 6 decimals, so documents are stable and readable.
 fn round(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
 
-/// The `--json` document (INTERFACE.md, "Metrics").
-pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> Value {
+/// The result document of an experiment (INTERFACE.md, "Metrics"): the `--json` output and,
+/// with where it ran, the stored result of a trial. Built once, as its type.
+pub fn result(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> TrialResultDoc {
     let base = results
         .iter()
         .find(|(s, _)| *s == Strategy::Single)
-        .map(|(_, r)| r.metrics.clone());
-    let mut strategies = Map::new();
-    for (s, r) in results {
-        let mut o = Map::new();
-        o.insert("metrics".into(), metrics_json(&r.metrics));
-        if let Some(b) = &base {
-            o.insert("improvement_pct".into(), improvement_json(b, &r.metrics));
-        }
-        o.insert("simulated_s".into(), json!(round(r.simulated_s)));
-        o.insert("wall_s".into(), json!(round(r.wall_s)));
-        o.insert(
-            "realtime_factor".into(),
-            json!(round(r.simulated_s / r.wall_s.max(1e-9))),
-        );
-        strategies.insert(s.name().into(), Value::Object(o));
+        .map(|(_, r)| &r.metrics);
+    let strategies = results
+        .iter()
+        .map(|(s, r)| {
+            let doc = StrategyResult {
+                metrics: metrics_doc(&r.metrics),
+                improvement_pct: base.map(|b| improvement_doc(b, &r.metrics)),
+                simulated_s: round(r.simulated_s),
+                wall_s: round(r.wall_s),
+                realtime_factor: round(r.simulated_s / r.wall_s.max(1e-9)),
+            };
+            (s.name().to_string(), doc)
+        })
+        .collect();
+    TrialResultDoc {
+        rig: exp.kind.name().to_string(),
+        trajectory: exp.plan.traj.name.clone(),
+        repeats: exp.repeats,
+        seed: exp.seed,
+        paired: Some(exp.paired),
+        preset: Some(exp.preset.to_string()),
+        rate_hz: exp.rate_hz,
+        on: None,
+        strategies,
     }
-    let doc = json!({
-        "rig": exp.kind.name(),
-        "trajectory": exp.plan.traj.name,
-        "repeats": exp.repeats,
-        "seed": exp.seed,
-        "paired": exp.paired,
-        "preset": exp.preset,
-        "rate_hz": exp.rate_hz,
-        "strategies": strategies,
-    });
-    doc
+}
+
+/// The `--json` document (INTERFACE.md, "Metrics") as JSON, for the CLI's documents that add
+/// fields of their own (a live run's outcome and loop statistics).
+pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> Value {
+    serde_json::to_value(result(exp, results)).unwrap_or(Value::Null)
 }
 
 /// Pretty JSON text of a document.
@@ -302,4 +310,49 @@ pub fn tables(exp: &Experiment, results: &[(Strategy, TrialResult)], compare: bo
         );
     }
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use controller::experiment::{build_spec, ExperimentInput};
+    use controller::rig::RigKind;
+
+    /// The stored result is the type the API reads back: built once, it reads back equal
+    /// (it was built as JSON and read back with `.ok()`, so a drift served `result: null`).
+    #[test]
+    fn a_result_reads_back_as_the_type_it_was_built_as() {
+        let (spec, traj) = build_spec(RigKind::Rrr3, "step").unwrap();
+        let exp = Experiment::new(ExperimentInput {
+            kind: RigKind::Rrr3,
+            traj,
+            spec: Some(spec),
+            strategy: None,
+            strategies: &[],
+            repeats: 1,
+            seed: 3,
+            rate_hz: 1000.0,
+            overrides: &[],
+            base_gains: None,
+            paired: true,
+            preset: None,
+        })
+        .unwrap();
+        let results = exp.run(1, |_, _| {}).unwrap();
+        let mut doc = result(&exp, &results);
+        doc.on = Some(crate::wire::TrialOn::Sim);
+        let text = serde_json::to_string(&doc).unwrap();
+        let back: TrialResultDoc = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, doc);
+        assert_eq!(back.strategies.len(), 2);
+        let dual = &back.strategies["dual"];
+        assert!(dual.improvement_pct.is_some() && !dual.metrics.is_empty());
+        // The CLI's document is the same without `on`.
+        let cli = json(&exp, &results);
+        assert!(cli.get("on").is_none(), "{cli}");
+        assert_eq!(
+            cli["strategies"]["dual"]["metrics"],
+            serde_json::to_value(&dual.metrics).unwrap()
+        );
+    }
 }

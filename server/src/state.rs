@@ -64,6 +64,31 @@ pub struct Config {
     pub rig_key: Option<controller::live::RigKey>,
 }
 
+impl Config {
+    /// A console simulating `rig` on loopback (an OS-chosen port), with the store at `db` and
+    /// every other setting at its default: what the benches and embedding programs start from.
+    pub fn loopback(rig: controller::rig::RigKind, db: PathBuf) -> Config {
+        Config {
+            bind: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+            rig,
+            plant: "sim".into(),
+            rate_hz: 1000.0,
+            db,
+            operator_token: None,
+            allow_origin: Vec::new(),
+            body_limit: 1 << 20,
+            max_queued_trials: 16,
+            max_csv_rows: 1_000_000,
+            allow_host: Vec::new(),
+            tls: None,
+            limits: crate::limits::Limits::default(),
+            foxglove: None,
+            params: controller::params::PlantParams::for_rig(rig),
+            rig_key: None,
+        }
+    }
+}
+
 /// The PEM files of `--tls-cert` and `--tls-key`.
 #[derive(Debug, Clone)]
 pub struct TlsFiles {
@@ -77,6 +102,16 @@ pub struct TlsFiles {
 /// bytes).
 pub type FrameBytes = axum::extract::ws::Utf8Bytes;
 
+/// An event frame on its way to the clients: its text, sent as is to every one, and its route,
+/// which the Foxglove endpoint and the recorder split frames by without reading the text.
+#[derive(Debug, Clone)]
+pub struct EventFrame {
+    /// Where it goes.
+    pub route: crate::wire::frames::Route,
+    /// Its JSON text.
+    pub text: FrameBytes,
+}
+
 /// Telemetry batches per second to WebSocket clients.
 pub const BATCH_HZ: f64 = 50.0;
 /// Telemetry batches a WebSocket client may fall behind before it loses the oldest.
@@ -89,7 +124,7 @@ pub const EVENT_QUEUE: usize = 256;
 #[derive(Default)]
 pub struct Clients {
     next: AtomicU64,
-    queues: Mutex<Vec<(u64, tokio::sync::mpsc::Sender<FrameBytes>)>>,
+    queues: Mutex<Vec<(u64, tokio::sync::mpsc::Sender<EventFrame>)>>,
     /// Clients closed because their event queue overflowed.
     pub overflowed: AtomicU64,
 }
@@ -97,7 +132,7 @@ pub struct Clients {
 impl Clients {
     /// A new client's id and queue. When the queue is closed with nothing left in it, the
     /// client fell [`EVENT_QUEUE`] events behind and must be closed.
-    pub fn join(&self) -> (u64, tokio::sync::mpsc::Receiver<FrameBytes>) {
+    pub fn join(&self) -> (u64, tokio::sync::mpsc::Receiver<EventFrame>) {
         let id = self.next.fetch_add(1, Ordering::Relaxed);
         let (tx, rx) = tokio::sync::mpsc::channel(EVENT_QUEUE);
         lock(&self.queues).push((id, tx));
@@ -111,7 +146,7 @@ impl Clients {
 
     /// Queues a frame for every client, never waiting: a client whose queue is full loses its
     /// queue (it is closed once it has read what is in it), one that has gone is forgotten.
-    pub fn send(&self, frame: &FrameBytes) {
+    pub fn send(&self, frame: &EventFrame) {
         use tokio::sync::mpsc::error::TrySendError;
         lock(&self.queues).retain(|(_, tx)| match tx.try_send(frame.clone()) {
             Ok(()) => true,
@@ -289,11 +324,14 @@ impl Inner {
 
     /// Sends an event frame to every WebSocket client, in order, through their own queues.
     pub fn broadcast(&self, frame: Frame) {
-        let text = FrameBytes::from(frame.text());
+        let frame = EventFrame {
+            route: frame.route(),
+            text: FrameBytes::from(frame.text()),
+        };
         if let Some(r) = lock(&self.recording).as_ref() {
-            r.frame(&text);
+            r.frame(&frame);
         }
-        self.clients.send(&text);
+        self.clients.send(&frame);
     }
 }
 

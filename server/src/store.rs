@@ -7,12 +7,17 @@
 //! runs' recordings and tunings (`store/tunes.rs`) are kept too.
 
 use crate::series::Series;
+use crate::wire::TrialState;
 use controller::rig::RigKind;
 use rusqlite::{params, Connection, OptionalExtension, Transaction};
 use std::path::Path;
 use std::sync::Mutex;
 
+mod pool;
+mod stream;
 mod tunes;
+
+pub use stream::BlobChunks;
 
 /// Why the store failed.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +46,12 @@ pub enum StoreError {
     /// A stored sample series could not be read or written.
     #[error("{0}")]
     Series(String),
+    /// A blocking store task panicked or was cancelled (the server is stopping).
+    #[error("the store's worker failed: {0}")]
+    Worker(#[from] tokio::task::JoinError),
+    /// A recording was deleted or replaced while it was downloaded.
+    #[error("the recording of run {0} changed while it was read")]
+    Changed(u64),
 }
 
 /// One schema step.
@@ -174,8 +185,8 @@ pub struct TrialRow {
     pub id: i64,
     /// RFC 3339 creation time.
     pub created: String,
-    /// `queued`, `running`, `done`, `failed`, `aborted`, `cancelled`.
-    pub state: String,
+    /// Where it is (stored by its wire name).
+    pub state: TrialState,
     /// 0..1.
     pub progress: f64,
     /// The request, JSON text.
@@ -218,10 +229,12 @@ pub struct RecordingRow {
     pub bytes: u64,
 }
 
-/// The store. A std Mutex around one connection: held only inside these methods, never across
-/// an await.
+/// The store: one writer connection behind a std Mutex and a few read-only connections
+/// (`store/pool.rs`), each held only inside these methods. Every method is blocking I/O: the
+/// async server calls them through [`Store::call`], never on an async worker.
 pub struct Store {
-    conn: Mutex<Connection>,
+    writer: Mutex<Connection>,
+    readers: pool::Readers,
     /// Trials marked aborted when the store was opened.
     pub aborted_on_open: usize,
 }
@@ -230,8 +243,22 @@ fn now() -> String {
     humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
 }
 
-/// States a trial ends in.
-pub const FINISHED: [&str; 4] = ["done", "failed", "aborted", "cancelled"];
+/// A trial's state is stored as its wire name (`queued`, `running`, ...); a name the console
+/// does not know is a corrupt row, an error, never read as some other state.
+impl rusqlite::types::ToSql for TrialState {
+    fn to_sql(&self) -> rusqlite::Result<rusqlite::types::ToSqlOutput<'_>> {
+        Ok(self.name().into())
+    }
+}
+
+impl rusqlite::types::FromSql for TrialState {
+    fn column_result(v: rusqlite::types::ValueRef<'_>) -> rusqlite::types::FromSqlResult<Self> {
+        let name = v.as_str()?;
+        TrialState::from_name(name).ok_or_else(|| {
+            rusqlite::types::FromSqlError::Other(format!("unknown trial state `{name}`").into())
+        })
+    }
+}
 
 impl Store {
     /// Opens (creating if missing) the store at `path`, migrates it, and aborts unfinished
@@ -270,22 +297,49 @@ impl Store {
         )?;
         tunes::abort_unfinished(&conn)?;
         Ok(Store {
-            conn: Mutex::new(conn),
+            readers: pool::Readers::open(path, pool::READERS)?,
+            writer: Mutex::new(conn),
             aborted_on_open: aborted,
         })
     }
 
-    fn with<T>(
+    /// Runs `f` on the writer (writes are serialised).
+    fn write<T>(
         &self,
         f: impl FnOnce(&Connection) -> Result<T, StoreError>,
     ) -> Result<T, StoreError> {
-        let c = self.conn.lock().unwrap_or_else(|e| e.into_inner());
+        let c = self.writer.lock().unwrap_or_else(|e| e.into_inner());
         f(&c)
+    }
+
+    /// Runs `f` on a read-only connection: it sees the last commit and waits for no writer.
+    fn read<T>(
+        &self,
+        f: impl FnOnce(&Connection) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
+        f(&self.readers.lend())
+    }
+
+    /// Runs blocking store work on tokio's blocking pool: how the async handlers reach the
+    /// store, so that no SQLite I/O runs on an async worker. The work's error is the store's,
+    /// or a domain's that a store error converts into (the backlash estimate's, say).
+    pub async fn call<T, E>(
+        self: &std::sync::Arc<Self>,
+        f: impl FnOnce(&Store) -> Result<T, E> + Send + 'static,
+    ) -> Result<T, E>
+    where
+        T: Send + 'static,
+        E: From<StoreError> + Send + 'static,
+    {
+        let store = self.clone();
+        tokio::task::spawn_blocking(move || f(&store))
+            .await
+            .map_err(|e| E::from(StoreError::Worker(e)))?
     }
 
     /// Stores a new queued trial; returns its id.
     pub fn insert_trial(&self, request: &str) -> Result<i64, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             c.execute(
                 "INSERT INTO trials (created, state, request) VALUES (?1, 'queued', ?2)",
                 params![now(), request],
@@ -296,7 +350,7 @@ impl Store {
 
     /// Moves a queued trial to `running`; false if it is no longer queued (cancelled).
     pub fn start(&self, id: i64) -> Result<bool, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             Ok(c.execute(
                 "UPDATE trials SET state = 'running' WHERE id = ?1 AND state = 'queued'",
                 params![id],
@@ -318,7 +372,7 @@ impl Store {
         progress: f64,
     ) -> Result<(), StoreError> {
         let blob = series.encode().map_err(StoreError::Series)?;
-        self.with(|c| {
+        self.write(|c| {
             let tx = c.unchecked_transaction()?;
             tx.execute(
                 "INSERT INTO repeats (trial_id, ord, strategy, repeat, metrics, n, samples) \
@@ -344,7 +398,7 @@ impl Store {
 
     /// Marks a trial done with its result.
     pub fn finish(&self, id: i64, result: &str) -> Result<(), StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             c.execute(
                 "UPDATE trials SET state = 'done', progress = 1, result = ?2 WHERE id = ?1",
                 params![id, result],
@@ -355,8 +409,8 @@ impl Store {
 
     /// Ends a trial that did not finish: `failed`, `aborted` or `cancelled`, with the reason
     /// (its committed repeats stay).
-    pub fn end(&self, id: i64, state: &str, reason: &str) -> Result<(), StoreError> {
-        self.with(|c| {
+    pub fn end(&self, id: i64, state: TrialState, reason: &str) -> Result<(), StoreError> {
+        self.write(|c| {
             c.execute(
                 "UPDATE trials SET state = ?2, error = ?3 WHERE id = ?1",
                 params![id, state, reason],
@@ -367,7 +421,7 @@ impl Store {
 
     /// Cancels a trial that is still queued; false if it is not queued any more.
     pub fn cancel_queued(&self, id: i64) -> Result<bool, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             Ok(c.execute(
                 "UPDATE trials SET state = 'cancelled', error = 'cancelled before it started' \
                  WHERE id = ?1 AND state = 'queued'",
@@ -391,7 +445,7 @@ impl Store {
 
     /// One trial.
     pub fn trial(&self, id: i64) -> Result<Option<TrialRow>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             Ok(c.query_row(
                 "SELECT id, created, state, progress, request, result, error, \
                  (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id) \
@@ -411,7 +465,7 @@ impl Store {
     /// Up to `limit` trials with ids below `before`, newest first (without their results): one
     /// page of a cursor walk (the next page starts before the last id of this one).
     pub fn trials_before(&self, before: i64, limit: usize) -> Result<Vec<TrialRow>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             let mut st = c.prepare(
                 "SELECT id, created, state, progress, request, NULL, error, \
                  (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id) \
@@ -424,7 +478,7 @@ impl Store {
 
     /// Deletes a finished trial and its repeats in one transaction; false if there is none.
     pub fn delete_trial(&self, id: i64) -> Result<bool, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             let tx = c.unchecked_transaction()?;
             tx.execute("DELETE FROM repeats WHERE trial_id = ?1", params![id])?;
             let n = tx.execute("DELETE FROM trials WHERE id = ?1", params![id])?;
@@ -436,7 +490,7 @@ impl Store {
     /// A trial's committed repeats (without their samples), in trial order: strategy by
     /// strategy, repeat by repeat.
     pub fn repeats(&self, id: i64) -> Result<Vec<RepeatRow>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             let mut st = c.prepare(
                 "SELECT ord, strategy, repeat, metrics, n, length(samples) FROM repeats \
                  WHERE trial_id = ?1 ORDER BY ord, repeat",
@@ -462,7 +516,7 @@ impl Store {
         strategy: &str,
         repeat: u32,
     ) -> Result<Option<Vec<u8>>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             Ok(c.query_row(
                 "SELECT samples FROM repeats WHERE trial_id = ?1 AND strategy = ?2 AND repeat = ?3",
                 params![id, strategy, repeat],
@@ -496,7 +550,7 @@ impl Store {
         trajectory: &str,
         mcap: &[u8],
     ) -> Result<(), StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             c.execute(
                 "INSERT OR REPLACE INTO recordings (run_id, created, trajectory, mcap) \
                  VALUES (?1, ?2, ?3, ?4)",
@@ -508,7 +562,7 @@ impl Store {
 
     /// A run's recording, if there is one.
     pub fn recording(&self, run_id: u64) -> Result<Option<Vec<u8>>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             Ok(c.query_row(
                 "SELECT mcap FROM recordings WHERE run_id = ?1",
                 params![run_id as i64],
@@ -520,7 +574,7 @@ impl Store {
 
     /// The stored recordings, newest first: run id, when, trajectory, bytes.
     pub fn recordings(&self) -> Result<Vec<RecordingRow>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             let mut st = c.prepare(
                 "SELECT run_id, created, trajectory, length(mcap) FROM recordings \
                  ORDER BY run_id DESC",
@@ -539,7 +593,7 @@ impl Store {
 
     /// Deletes a recording; false if there was none.
     pub fn delete_recording(&self, run_id: u64) -> Result<bool, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             Ok(c.execute(
                 "DELETE FROM recordings WHERE run_id = ?1",
                 params![run_id as i64],
@@ -549,7 +603,7 @@ impl Store {
 
     /// The largest run id ever recorded (live run ids continue after it across restarts).
     pub fn last_recorded_run(&self) -> Result<u64, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             Ok(
                 c.query_row("SELECT COALESCE(MAX(run_id), 0) FROM recordings", [], |r| {
                     r.get::<_, i64>(0)
@@ -560,7 +614,7 @@ impl Store {
 
     /// Stores (or replaces) an uploaded trajectory's body (its JSON or CSV text).
     pub fn save_trajectory(&self, rig: &str, name: &str, body: &str) -> Result<(), StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             c.execute(
                 "INSERT OR REPLACE INTO trajectories (rig, name, created, body) VALUES (?1, ?2, ?3, ?4)",
                 params![rig, name, now(), body],
@@ -571,7 +625,7 @@ impl Store {
 
     /// Deletes an uploaded trajectory; whether it existed.
     pub fn delete_trajectory(&self, rig: &str, name: &str) -> Result<bool, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             Ok(c.execute(
                 "DELETE FROM trajectories WHERE rig = ?1 AND name = ?2",
                 params![rig, name],
@@ -581,7 +635,7 @@ impl Store {
 
     /// Every uploaded trajectory of a rig: (name, body).
     pub fn trajectories(&self, rig: &str) -> Result<Vec<(String, String)>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             let mut st =
                 c.prepare("SELECT name, body FROM trajectories WHERE rig = ?1 ORDER BY name")?;
             let rows = st.query_map(params![rig], |r| Ok((r.get(0)?, r.get(1)?)))?;
@@ -640,7 +694,7 @@ mod tests {
         assert_eq!(s.aborted_on_open, 1);
         let t = s.trials(10).unwrap();
         assert_eq!(t.len(), 2);
-        assert_eq!(t[0].state, "aborted");
+        assert_eq!(t[0].state, TrialState::Aborted);
         assert_eq!(t[0].completed_repeats, 2);
         assert_eq!(t[0].progress, 0.2);
         assert!(t[0]
@@ -654,7 +708,7 @@ mod tests {
             ["single", "dual"]
         );
         let a = s.trial(t[1].id).unwrap().unwrap();
-        assert_eq!(a.state, "done");
+        assert_eq!(a.state, TrialState::Done);
         assert_eq!(a.result.as_deref(), Some("{\"ok\":true}"));
         let back = s
             .series(RigKind::Mapaman, a.id, "dual", 0, None)
@@ -695,7 +749,7 @@ mod tests {
         let b = s.insert_trial("{}").unwrap();
         assert!(s.start(b).unwrap());
         assert!(!s.cancel_queued(b).unwrap());
-        assert_eq!(s.trial(a).unwrap().unwrap().state, "cancelled");
+        assert_eq!(s.trial(a).unwrap().unwrap().state, TrialState::Cancelled);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -6,14 +6,13 @@
 //! worker in memory and a crash keeps every finished repeat.
 
 use crate::channels;
-use crate::job::{Job, On};
+use crate::job::Job;
 use crate::series::Series;
 use crate::state::{lock, AppState, HubMsg};
-use crate::wire::{Frame, TrialState};
+use crate::wire::{Frame, TrialOn, TrialState};
 use controller::experiment::workers;
 use controller::live::{Command, LiveRun, RunOutcome, State};
 use controller::trial::{run_trial_recorded, Metrics, TrialError, TrialResult};
-use serde_json::json;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -56,7 +55,8 @@ impl Progress<'_> {
         series: &Series,
     ) -> Result<(), crate::store::StoreError> {
         let p = f64::from(self.done + 1) / f64::from(self.total.max(1));
-        let metrics = crate::report::metrics_json(m).to_string();
+        // String keys and numbers only: serialising cannot fail.
+        let metrics = serde_json::to_string(&crate::report::metrics_doc(m)).unwrap_or_default();
         self.state
             .store
             .commit_repeat(self.id, ord as u32, strategy, repeat, &metrics, series, p)?;
@@ -105,21 +105,24 @@ fn run_job(state: &AppState, job: &Job) {
         total: job.exp.repeats * job.exp.strategies.len() as u32,
     };
     let r = match job.on {
-        On::Sim => run_sim(job, &mut progress),
-        On::Rig => run_rig(job, &mut progress),
+        TrialOn::Sim => run_sim(job, &mut progress),
+        TrialOn::Rig => run_rig(job, &mut progress),
     };
     let (done, p) = (progress.done, progress.fraction());
     let end = |st: TrialState, why: &str| {
-        if let Err(e) = state.store.end(id, st.name(), why) {
+        if let Err(e) = state.store.end(id, st, why) {
             tracing::error!("trial {id}: {e}");
         }
         emit(state, id, st, p, done, Some(why));
     };
     match r {
         Ok(results) => {
-            let mut doc = crate::report::json(&job.exp, &results);
-            doc["on"] = json!(job.on.name());
-            match state.store.finish(id, &doc.to_string()) {
+            let mut result = crate::report::result(&job.exp, &results);
+            result.on = Some(job.on);
+            // The stored result is the type the API reads back (`TrialDoc::result`); string
+            // keys and numbers only, so serialising cannot fail.
+            let text = serde_json::to_string(&result).unwrap_or_default();
+            match state.store.finish(id, &text) {
                 Ok(()) => {
                     state.counters.trials_done.fetch_add(1, Ordering::Relaxed);
                     emit(state, id, TrialState::Done, 1.0, done, None);

@@ -109,7 +109,7 @@ fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
         if let Some(a) = lock(&shared.active).get_mut(&job.id) {
             a.state = TuneState::Running;
             let doc = a.doc(job.id);
-            if let Err(e) = store.update_tune(job.id as i64, "running", &text(&doc)) {
+            if let Err(e) = store.update_tune(job.id as i64, TuneState::Running, &text(&doc)) {
                 tracing::warn!("tuning {}: the store did not take its start: {e}", job.id);
             }
         }
@@ -138,9 +138,9 @@ fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
             }
         }
         let state = if doc.result.is_some() {
-            "done"
+            TuneState::Done
         } else {
-            "failed"
+            TuneState::Failed
         };
         if let Err(e) = store.update_tune(job.id as i64, state, &text(&doc)) {
             tracing::warn!(
@@ -178,7 +178,7 @@ impl Tunes {
             iterations: cfg.iterations,
         };
         let id = store
-            .insert_tune(rig, "queued", |id| text(&entry.doc(id as u64)))
+            .insert_tune(rig, TuneState::Queued, |id| text(&entry.doc(id as u64)))
             .map_err(SubmitError::Store)? as u64;
         let job = Job {
             id,
@@ -203,7 +203,7 @@ impl Tunes {
                 error: Some(why.into()),
                 ..doc
             };
-            let _ = store.update_tune(id as i64, "failed", &text(&failed));
+            let _ = store.update_tune(id as i64, TuneState::Failed, &text(&failed));
             return Err(SubmitError::Busy(why.into()));
         }
         active.insert(id, entry);
@@ -295,9 +295,13 @@ mod tests {
                 result: None,
             })
         };
-        let a = store.insert_tune("mapaman", "failed", good).unwrap() as u64;
+        let a = store
+            .insert_tune("mapaman", TuneState::Failed, good)
+            .unwrap() as u64;
         let b = store
-            .insert_tune("mapaman", "done", |_| r#"{"id": 1, "state": "do"#.into())
+            .insert_tune("mapaman", TuneState::Done, |_| {
+                r#"{"id": 1, "state": "do"#.into()
+            })
             .unwrap() as u64;
         let tunes = Tunes::default();
         let list = tunes.list(&store).unwrap();
@@ -308,7 +312,9 @@ mod tests {
         assert_eq!(tunes.get(&store, b).unwrap().unwrap(), list[0]);
         assert_eq!(tunes.delete(&store, b).unwrap(), Deleted::Yes);
         // Finished in memory only (the store would not take it): its row, still running, goes.
-        let c = store.insert_tune("mapaman", "running", good).unwrap() as u64;
+        let c = store
+            .insert_tune("mapaman", TuneState::Running, good)
+            .unwrap() as u64;
         let mut done = tunes.get(&store, a).unwrap().unwrap();
         done.id = c;
         lock(&tunes.shared.unsaved).insert(c, done);

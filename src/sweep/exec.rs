@@ -75,7 +75,9 @@ pub fn compute(
     let mut bases: HashMap<&str, Experiment> = HashMap::new();
     for w in &work {
         if !bases.contains_key(w.trajectory.as_str()) {
-            let e = spec.base(&w.trajectory, spec.seed)?;
+            let e = spec
+                .base(&w.trajectory, spec.seed)
+                .map_err(|e| e.to_string())?;
             bases.insert(&w.trajectory, e);
         }
     }
@@ -132,7 +134,9 @@ fn progress(n: u64) -> indicatif::ProgressBar {
 
 /// One trial: the base experiment with the point's overrides and seed.
 fn trial(base: &Experiment, w: &Work) -> Result<(Metrics, f64), String> {
-    let mut exp = base.with_overrides(&w.overrides)?;
+    let mut exp = base
+        .with_overrides(&w.overrides)
+        .map_err(|e| e.to_string())?;
     exp.seed = w.seed;
     let gains = exp
         .strategies

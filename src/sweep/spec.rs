@@ -2,7 +2,9 @@
 //! `controller::experiment` (an axis value is refused exactly as `--set` refuses it), and the
 //! expansion into points (grid, random, Latin hypercube).
 
-use controller::experiment::{build_spec, Experiment, ExperimentInput, MAX_REPEATS};
+use controller::experiment::{
+    build_spec, Experiment, ExperimentError, ExperimentInput, MAX_REPEATS,
+};
 use controller::rig::RigKind;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -379,7 +381,7 @@ impl SweepSpec {
     }
 
     /// The experiment of the spec's fixed part on a trajectory (all strategies, `[set]`).
-    pub fn base(&self, trajectory: &str, seed: u64) -> Result<Experiment, String> {
+    pub fn base(&self, trajectory: &str, seed: u64) -> Result<Experiment, ExperimentError> {
         if self.planned.inputs.as_ref() == Some(&self.base_inputs(seed)) {
             if let Some((_, e)) = self.planned.list.iter().find(|(t, _)| t == trajectory) {
                 return Ok(e.clone());

@@ -12,6 +12,33 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+/// Timing-bound and CPU-hungry tests, kept apart. The suite is one binary, so its tests share two
+/// cores; a test that measures deadlines (a real-time run, a stall, a timeout) takes
+/// [`timing_bound`], one that loads both cores for a while (a browser, schemathesis, a sweep,
+/// Slurm) takes [`cpu_hungry`]. Timing-bound tests run beside each other and beside any untagged
+/// test, as they did when each file was its own binary; a CPU-hungry one runs alone among the
+/// tagged ones. A test that failed and poisoned the lock does not stop the others.
+static KEEP_APART: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// A test's place in [`KEEP_APART`], held until it is dropped at the test's end (also across
+/// the awaits of an async test: the lock orders whole tests, no task of a test waits for it).
+pub enum KeptApart {
+    /// Beside other timing-bound tests.
+    Timing(#[allow(dead_code)] std::sync::RwLockReadGuard<'static, ()>),
+    /// Alone among the tagged tests.
+    Hungry(#[allow(dead_code)] std::sync::RwLockWriteGuard<'static, ()>),
+}
+
+/// See [`KEEP_APART`]: held for the whole of a test that measures time.
+pub fn timing_bound() -> KeptApart {
+    KeptApart::Timing(KEEP_APART.read().unwrap_or_else(|e| e.into_inner()))
+}
+
+/// See [`KEEP_APART`]: held for the whole of a test that loads the machine.
+pub fn cpu_hungry() -> KeptApart {
+    KeptApart::Hungry(KEEP_APART.write().unwrap_or_else(|e| e.into_inner()))
+}
+
 /// The operator token the test servers use.
 pub const TOKEN: &str = "test-token";
 

@@ -38,12 +38,12 @@ pub async fn identify_backlash(
             )
         }),
         Some(id) => {
-            let st = s.clone();
-            let r =
-                tokio::task::spawn_blocking(move || crate::backlash::of_trial(&st.store, kind, id))
-                    .await
-                    .map_err(|e| ApiError::internal(e.to_string()))?
-                    .map_err(ApiError::internal)?;
+            // A stored series that cannot be read is the server's failure: 500.
+            let r = s
+                .store
+                .call(move |st| crate::backlash::of_trial(st, kind, id))
+                .await
+                .map_err(|e| ApiError::internal(e.to_string()))?;
             r.map(Json)
                 .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
         }

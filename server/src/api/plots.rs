@@ -41,9 +41,15 @@ async fn figure_svg(s: AppState, id: i64, q: PlotQuery) -> ApiResult<String> {
     let kind = s.kind();
     let fig = Figure::parse(kind, q.kind.as_deref(), q.axis.as_deref())
         .map_err(|(code, msg)| ApiError::invalid(code, msg))?;
-    let row = s
+    let (row, repeats) = s
         .store
-        .trial(id)?
+        .call(move |st| -> Result<_, crate::store::StoreError> {
+            Ok(match st.trial(id)? {
+                Some(row) => Some((row, st.repeats(id)?)),
+                None => None,
+            })
+        })
+        .await?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
     let request: Option<TrialRequest> = serde_json::from_str(&row.request).ok();
     let repeat = q.repeat.unwrap_or(0);
@@ -60,7 +66,7 @@ async fn figure_svg(s: AppState, id: i64, q: PlotQuery) -> ApiResult<String> {
     }
     // The strategies with that repeat committed, in the order they ran.
     let mut strategies: Vec<String> = Vec::new();
-    for r in s.store.repeats(id)? {
+    for r in repeats {
         if r.repeat == repeat && !strategies.contains(&r.strategy) {
             strategies.push(r.strategy);
         }
@@ -101,7 +107,7 @@ async fn figure_svg(s: AppState, id: i64, q: PlotQuery) -> ApiResult<String> {
     responses((status = 200, description = "The figure: desired and measured (or the error) of one axis over time, or the 3-RRR path; one trace per strategy (`class=\"trace strategy-NAME\"`), the desired motion (`class=\"desired\"`), units on both axes, a legend", content_type = "image/svg+xml", body = String),
               (status = 404, description = "No such trial (`not_found`), or no committed samples of that repeat (`no_samples`)", body = Object),
               (status = 422, description = "Unknown kind or axis, or a repeat beyond the trial's (`invalid_kind`, `invalid_axis`, `invalid_repeat`)", body = Object),
-              (status = 503, description = "The figure pool is busy (`busy`)", body = Object)))]
+              (status = 429, description = "The figure pool is busy (`busy`)", body = Object)))]
 /// A stored trial's figure as SVG.
 pub async fn plot_svg(
     State(s): State<AppState>,
@@ -116,7 +122,8 @@ pub async fn plot_svg(
     responses((status = 200, description = "The same figure as `plot.svg`, rendered at its size", content_type = "image/png", body = Vec<u8>),
               (status = 404, description = "No such trial (`not_found`), or no committed samples of that repeat (`no_samples`)", body = Object),
               (status = 422, description = "Unknown kind or axis, or a repeat beyond the trial's (`invalid_kind`, `invalid_axis`, `invalid_repeat`)", body = Object),
-              (status = 503, description = "The figure pool is busy (`busy`), or the machine has no font for the text (`no_font`)", body = Object)))]
+              (status = 429, description = "The figure pool is busy (`busy`)", body = Object),
+              (status = 503, description = "The machine has no font for the text (`no_font`)", body = Object)))]
 /// A stored trial's figure as PNG.
 pub async fn plot_png(
     State(s): State<AppState>,

@@ -2,7 +2,7 @@
 //! stored series as it is downloaded) and live runs' (`"record": true` on `POST /api/run`,
 //! stored when the run ends; listed, downloaded and deleted here).
 
-use super::samples::{broken, repeats_of, stream, ChunkWriter};
+use super::samples::{broken, stream, ChunkWriter};
 use super::ApiResult;
 use crate::error::{ApiError, Path};
 use crate::recording::live::Recorder;
@@ -38,10 +38,10 @@ pub async fn trial_recording(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<Response> {
-    repeats_of(&s, id)?;
     let row = s
         .store
-        .trial(id)?
+        .call(move |st| st.trial(id))
+        .await?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
     let kind = s.kind();
     let body = stream(move |tx| {
@@ -63,9 +63,9 @@ pub async fn trial_recording(
 }
 
 /// 409 when the store holds as many recordings as it keeps.
-pub(crate) fn room_for_one(s: &AppState) -> ApiResult<()> {
+pub(crate) async fn room_for_one(s: &AppState) -> ApiResult<()> {
     let max = s.cfg.limits.max_recordings;
-    if s.store.recordings()?.len() >= max {
+    if s.store.call(|st| st.recordings()).await?.len() >= max {
         return Err(ApiError::conflict(
             "too_many_recordings",
             format!(
@@ -138,7 +138,7 @@ pub async fn run_recording(
     State(s): State<AppState>,
     Path(run_id): Path<u64>,
 ) -> ApiResult<Response> {
-    let bytes = match s.store.recording(run_id)? {
+    let blob = match s.store.recording_stream(run_id).await? {
         Some(b) => b,
         None if lock(&s.recordings_pending).contains(&run_id) => {
             return Err(ApiError::conflict(
@@ -152,7 +152,15 @@ pub async fn run_recording(
         )))
         }
     };
-    Ok(mcap_response(bytes.into(), format!("run-{run_id}.mcap")))
+    // Streamed from the store a chunk at a time (a recording can be hundreds of MB); a
+    // recording deleted meanwhile cuts the transfer, which its length header shows as short.
+    let mut r = mcap_response(
+        axum::body::Body::from_stream(blob.chunks),
+        format!("run-{run_id}.mcap"),
+    );
+    r.headers_mut()
+        .insert(header::CONTENT_LENGTH, blob.len.into());
+    Ok(r)
 }
 
 #[utoipa::path(get, path = "/api/recordings",
@@ -161,7 +169,8 @@ pub async fn run_recording(
 pub async fn list_recordings(State(s): State<AppState>) -> ApiResult<axum::Json<RecordingList>> {
     let recordings = s
         .store
-        .recordings()?
+        .call(|st| st.recordings())
+        .await?
         .into_iter()
         .map(|r| RecordingDoc {
             url: format!("/api/runs/{}/recording.mcap", r.run_id),
@@ -186,7 +195,7 @@ pub async fn delete_recording(
     State(s): State<AppState>,
     Path(run_id): Path<u64>,
 ) -> ApiResult<axum::Json<RecordingDeleted>> {
-    if !s.store.delete_recording(run_id)? {
+    if !s.store.call(move |st| st.delete_recording(run_id)).await? {
         return Err(ApiError::not_found(format!("no recording of run {run_id}")));
     }
     Ok(axum::Json(RecordingDeleted {

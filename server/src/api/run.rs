@@ -51,7 +51,8 @@ fn require_idle(s: &AppState) -> ApiResult<()> {
               (status = 404, description = "No trajectory of that name"),
               (status = 409, description = "The rig is not idle, or a trial runs on it (`not_idle`)"),
               (status = 422, description = "Unknown strategy, or an invalid or unreachable trajectory"),
-              (status = 503, description = "Trajectory builds are at their limit (`busy`), the control thread did not answer (`control_busy`) or has stopped (`control_down`)")))]
+              (status = 429, description = "Trajectory builds or the control thread's command queue are at their limit (`busy`)"),
+              (status = 503, description = "The control thread did not answer (`control_busy`) or has stopped (`control_down`)")))]
 /// Starts a live run.
 pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiResult<Response> {
     let strategy = b
@@ -76,7 +77,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     // cannot both be accepted.
     let record = b.record.unwrap_or(false);
     if record {
-        super::recordings::room_for_one(&s)?;
+        super::recordings::room_for_one(&s).await?;
     }
     let id = s.next_run.fetch_add(1, Ordering::Relaxed);
     if record {

@@ -38,11 +38,14 @@ pub(super) fn stream(produce: impl FnOnce(mpsc::Sender<Chunk>) + Send + 'static)
 }
 
 /// The trial's repeats, or 404 when there is no such trial.
-pub(super) fn repeats_of(s: &AppState, id: i64) -> ApiResult<Vec<RepeatRow>> {
-    if s.store.trial(id)?.is_none() {
-        return Err(ApiError::not_found(format!("no trial {id}")));
-    }
-    Ok(s.store.repeats(id)?)
+pub(super) async fn repeats_of(s: &AppState, id: i64) -> ApiResult<Vec<RepeatRow>> {
+    s.store
+        .call(move |st| match st.trial(id)? {
+            Some(_) => st.repeats(id).map(Some),
+            None => Ok(None),
+        })
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
 }
 
 /// The stream's error: the body ends there (the client sees a cut transfer, never a body that
@@ -56,7 +59,7 @@ pub(super) fn broken(e: impl std::fmt::Display) -> Chunk {
               (status = 404, description = "No such trial", body = Object)))]
 /// A trial's recorded series as CSV, streamed.
 pub async fn samples_csv(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
-    let reps = repeats_of(&s, id)?;
+    let reps = repeats_of(&s, id).await?;
     let kind = s.kind();
     let body = stream(move |tx| {
         let mut buf = crate::channels::csv_header(kind);
@@ -163,7 +166,7 @@ pub async fn samples_parquet(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<Response> {
-    let reps = repeats_of(&s, id)?;
+    let reps = repeats_of(&s, id).await?;
     let kind = s.kind();
     let body = stream(move |tx| {
         let schema = download_schema(kind);
@@ -295,7 +298,7 @@ pub async fn samples_json(
             Some(v)
         }
     };
-    let reps = repeats_of(&s, id)?;
+    let reps = repeats_of(&s, id).await?;
     let strategy = match &q.strategy {
         Some(st) => kind
             .strategy(st)

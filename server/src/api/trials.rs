@@ -3,9 +3,9 @@
 use super::ApiResult;
 use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json, Path, Query};
-use crate::job::{Job, On};
+use crate::job::Job;
 use crate::state::{lock, AppState};
-use crate::wire::trials::GainValues;
+use crate::wire::trials::{GainValues, NamedGains};
 use crate::wire::{
     Frame, GainsFrom, RunDoc, TrialDeleted, TrialDoc, TrialOn, TrialPage, TrialQueued,
     TrialRequest, TrialState,
@@ -17,7 +17,6 @@ use controller::experiment::{default_trajectory, Experiment, ExperimentInput, MA
 use controller::rig::Strategy;
 use controller::strategy::{gain_defs, Gains};
 use serde::Deserialize;
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
 use utoipa::ToSchema;
@@ -42,13 +41,12 @@ pub struct PostTrial {
     /// Plant parameters (`backlash_deg`) or gains (`dual.kpo`); gains only on the rig.
     pub overrides: Option<BTreeMap<String, f64>>,
     /// `sim` (default) or `rig`.
-    pub on: Option<String>,
+    pub on: Option<TrialOn>,
     /// Stored sample rate, Hz (default 100, at most the control rate).
     pub sample_hz: Option<f64>,
     /// The gains to start from: `"live"` (default: what the console runs now), `"defaults"`,
     /// or `{STRATEGY: {GAIN: value}}` over the defaults. `overrides` apply on top.
-    #[schema(value_type = Option<Object>)]
-    pub gains: Option<Value>,
+    pub gains: Option<GainsFrom>,
     /// Whether every strategy sees the same sensor draws (default true); false gives each
     /// strategy its own, as separate sessions on a real rig would.
     pub paired: Option<bool>,
@@ -60,32 +58,19 @@ pub struct PostTrial {
 /// The base gains a trial request names.
 fn trial_gains(
     s: &AppState,
-    g: Option<&Value>,
+    g: Option<&GainsFrom>,
 ) -> ApiResult<Option<controller::strategy::GainSet>> {
     let kind = s.kind();
     match g {
-        None => Ok(Some(*lock(&s.gains))),
-        Some(Value::String(w)) if w == "live" => Ok(Some(*lock(&s.gains))),
-        Some(Value::String(w)) if w == "defaults" => Ok(None),
-        Some(Value::Object(m)) => {
+        None | Some(GainsFrom::Named(NamedGains::Live)) => Ok(Some(*lock(&s.gains))),
+        Some(GainsFrom::Named(NamedGains::Defaults)) => Ok(None),
+        Some(GainsFrom::Values(m)) => {
             let mut set = controller::strategy::GainSet::defaults(kind);
             for (sname, gains) in m {
                 let st = kind
                     .strategy(sname)
                     .map_err(|e| ApiError::invalid("invalid_gains", e))?;
-                let Value::Object(gains) = gains else {
-                    return Err(ApiError::invalid(
-                        "invalid_gains",
-                        format!("gains.{sname} must be an object of gain values"),
-                    ));
-                };
-                for (g, v) in gains {
-                    let v = v.as_f64().ok_or_else(|| {
-                        ApiError::invalid(
-                            "invalid_gains",
-                            format!("gains.{sname}.{g} must be a number"),
-                        )
-                    })?;
+                for (g, &v) in gains {
                     set[st]
                         .set(kind, st, g, v)
                         .map_err(|e| ApiError::invalid("invalid_gains", format!("{sname}.{e}")))?;
@@ -93,10 +78,6 @@ fn trial_gains(
             }
             Ok(Some(set))
         }
-        Some(_) => Err(ApiError::invalid(
-            "invalid_gains",
-            "gains is \"live\", \"defaults\" or {STRATEGY: {GAIN: value}}",
-        )),
     }
 }
 
@@ -129,23 +110,14 @@ pub(crate) fn plant_map(p: &controller::params::PlantParams) -> BTreeMap<String,
     responses((status = 202, description = "Queued", body = TrialQueued),
               (status = 400, description = "Unknown preset; nothing queued", body = Object),
               (status = 422, description = "Invalid request; nothing queued", body = Object),
-              (status = 503, description = "The trial queue is full", body = Object)))]
+              (status = 429, description = "The trial queue is full (`busy`)", body = Object)))]
 /// Queues a trial (one strategy, or a whole comparison).
 pub async fn post_trial(
     State(s): State<AppState>,
     Json(b): Json<PostTrial>,
 ) -> ApiResult<Response> {
     let kind = s.kind();
-    let on = match b.on.as_deref() {
-        None | Some("sim") => On::Sim,
-        Some("rig") => On::Rig,
-        Some(o) => {
-            return Err(ApiError::invalid(
-                "invalid_on",
-                format!("`on` is `sim` or `rig`, not `{o}`"),
-            ))
-        }
-    };
+    let on = b.on.unwrap_or(TrialOn::Sim);
     let repeats = b.repeats.unwrap_or(5);
     if repeats == 0 || repeats > MAX_REPEATS {
         return Err(ApiError::invalid(
@@ -159,7 +131,7 @@ pub async fn post_trial(
         .unwrap_or_default()
         .into_iter()
         .collect();
-    if on == On::Rig {
+    if on == TrialOn::Rig {
         if let Some((k, _)) = overrides
             .iter()
             .find(|(k, _)| controller::params::plant_param(k).is_some())
@@ -171,7 +143,7 @@ pub async fn post_trial(
         }
     }
     let preset = match b.preset.as_deref() {
-        Some(_) if on == On::Rig => {
+        Some(_) if on == TrialOn::Rig => {
             return Err(ApiError::invalid(
                 "invalid_override",
                 "a preset names a simulated plant; the live rig's plant cannot be changed",
@@ -224,18 +196,10 @@ pub async fn post_trial(
                 paired,
                 preset: Some(preset.name),
             })
-            .map_err(|e| ApiError::invalid("invalid_trial", e))
+            .map_err(ApiError::from)
         })
         .await?;
-    let pending = s.trials_pending.fetch_add(1, Ordering::Relaxed);
-    if pending >= s.cfg.max_queued_trials {
-        s.trials_pending.fetch_sub(1, Ordering::Relaxed);
-        return Err(ApiError::busy(format!(
-            "{pending} trials are queued or running; the limit is {}",
-            s.cfg.max_queued_trials
-        )));
-    }
-    if on == On::Rig && s.live.plant() != "sim" {
+    if on == TrialOn::Rig && s.live.plant() != "sim" {
         // A trial on a real rig runs its gains there: the same check as PUT /api/gains.
         for &(st, g) in &exp.strategies {
             super::gains::twin_check(&s, st, &g)?;
@@ -251,52 +215,29 @@ pub async fn post_trial(
         paired: Some(exp.paired),
         preset: Some(exp.preset.to_string()),
         overrides: b.overrides.clone().unwrap_or_default(),
-        on: match on {
-            On::Sim => TrialOn::Sim,
-            On::Rig => TrialOn::Rig,
-        },
+        on,
         sample_hz,
-        gains_from: Some(match &b.gains {
-            Some(Value::String(w)) => GainsFrom::Named(w.clone()),
-            Some(v) => serde_json::from_value(v.clone())
-                .unwrap_or_else(|_| GainsFrom::Named("custom".into())),
-            None => GainsFrom::Named("live".into()),
-        }),
+        gains_from: Some(
+            b.gains
+                .clone()
+                .unwrap_or(GainsFrom::Named(NamedGains::Live)),
+        ),
         gains: Some(gains_map(kind, &exp.strategies)),
         plant: Some(plant_map(&exp.params)),
         version: Some(crate::VERSION.to_string()),
     };
     let text = serde_json::to_string(&request).map_err(|e| ApiError::internal(e.to_string()))?;
-    let id = match s.store.insert_trial(&text) {
-        Ok(id) => id,
-        Err(e) => {
-            s.trials_pending.fetch_sub(1, Ordering::Relaxed);
-            return Err(e.into());
-        }
-    };
-    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    lock(&s.trial_cancels).insert(id, cancel.clone());
-    // Told before the worker can see the job, so that `queued` comes before `running`.
-    s.broadcast(Frame::Trial {
-        id,
-        state: TrialState::Queued,
-        progress: 0.0,
-        error: None,
-        completed_repeats: Some(0),
-    });
     let job = Job {
-        id,
+        id: 0,
         exp,
         on,
         sample_hz,
-        cancel,
+        cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
     };
-    if lock(&s.trials).send(job).is_err() {
-        s.trials_pending.fetch_sub(1, Ordering::Relaxed);
-        lock(&s.trial_cancels).remove(&id);
-        let _ = s.store.end(id, "failed", "the trial worker has stopped");
-        return Err(ApiError::internal("the trial worker has stopped"));
-    }
+    let st = s.clone();
+    let id = tokio::task::spawn_blocking(move || enqueue(&st, &text, job))
+        .await
+        .map_err(|e| ApiError::internal(format!("the trial could not be queued: {e}")))??;
     Ok((
         StatusCode::ACCEPTED,
         axum::Json(TrialQueued {
@@ -308,19 +249,68 @@ pub async fn post_trial(
         .into_response())
 }
 
+/// Takes a place in the trial queue, stores the trial, registers its cancel flag, tells the
+/// clients and hands it to the worker; returns its id. One blocking task from the first step
+/// to the last: a client that goes away meanwhile (its handler dropped at an await) cannot
+/// leave a stored `queued` trial no worker runs, nor a queue place taken for good.
+fn enqueue(s: &AppState, request: &str, mut job: Job) -> ApiResult<i64> {
+    let pending = s.trials_pending.fetch_add(1, Ordering::Relaxed);
+    let give_back = || s.trials_pending.fetch_sub(1, Ordering::Relaxed);
+    if pending >= s.cfg.max_queued_trials {
+        give_back();
+        return Err(ApiError::busy(format!(
+            "{pending} trials are queued or running; the limit is {}",
+            s.cfg.max_queued_trials
+        )));
+    }
+    let id = s.store.insert_trial(request).inspect_err(|_| {
+        give_back();
+    })?;
+    job.id = id;
+    lock(&s.trial_cancels).insert(id, job.cancel.clone());
+    // Told before the worker can see the job, so that `queued` comes before `running`.
+    s.broadcast(Frame::Trial {
+        id,
+        state: TrialState::Queued,
+        progress: 0.0,
+        error: None,
+        completed_repeats: Some(0),
+    });
+    if lock(&s.trials).send(job).is_err() {
+        give_back();
+        lock(&s.trial_cancels).remove(&id);
+        let why = "the trial worker has stopped";
+        if let Err(e) = s.store.end(id, TrialState::Failed, why) {
+            tracing::error!("trial {id}: {e}");
+        }
+        return Err(ApiError::internal(why));
+    }
+    Ok(id)
+}
+
 /// A stored trial as a document (without its runs).
 fn trial_doc(row: &crate::store::TrialRow) -> TrialDoc {
     TrialDoc {
         id: row.id,
         created: row.created.clone(),
-        state: TrialState::from_name(&row.state).unwrap_or(TrialState::Failed),
+        state: row.state,
         progress: row.progress,
         completed_repeats: row.completed_repeats,
         request: serde_json::from_str(&row.request).ok(),
         result: row
             .result
             .as_deref()
-            .and_then(|r| serde_json::from_str(r).ok()),
+            .and_then(|r| match serde_json::from_str(r) {
+                Ok(doc) => Some(doc),
+                Err(e) => {
+                    // Written as the same type, so only a store edited by hand gets here.
+                    tracing::error!(
+                        "trial {}: its stored result does not read back: {e}",
+                        row.id
+                    );
+                    None
+                }
+            }),
         error: row.error.clone(),
         runs: None,
         stored_bytes: None,
@@ -353,9 +343,11 @@ pub async fn list_trials(
             format!("limit must be between 1 and 200, not {limit}"),
         ));
     }
+    let before = q.before.unwrap_or(i64::MAX);
     let rows = s
         .store
-        .trials_before(q.before.unwrap_or(i64::MAX), limit as usize)?;
+        .call(move |st| st.trials_before(before, limit as usize))
+        .await?;
     let next = (rows.len() == limit as usize)
         .then(|| rows.last().map(|r| r.id))
         .flatten();
@@ -366,9 +358,10 @@ pub async fn list_trials(
 }
 
 /// A stored trial, or 404.
-fn stored_trial(s: &AppState, id: i64) -> ApiResult<crate::store::TrialRow> {
+async fn stored_trial(s: &AppState, id: i64) -> ApiResult<crate::store::TrialRow> {
     s.store
-        .trial(id)?
+        .call(move |st| st.trial(id))
+        .await?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
 }
 
@@ -381,8 +374,8 @@ pub async fn delete_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<axum::Json<TrialDeleted>> {
-    let row = stored_trial(&s, id)?;
-    if matches!(row.state.as_str(), "queued" | "running") {
+    let row = stored_trial(&s, id).await?;
+    if !row.state.finished() {
         return Err(ApiError::conflict(
             "trial_active",
             format!(
@@ -391,7 +384,7 @@ pub async fn delete_trial(
             ),
         ));
     }
-    s.store.delete_trial(id)?;
+    s.store.call(move |st| st.delete_trial(id)).await?;
     Ok(axum::Json(TrialDeleted { deleted: id }))
 }
 
@@ -403,9 +396,9 @@ pub async fn get_trial(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<axum::Json<TrialDoc>> {
-    let row = stored_trial(&s, id)?;
+    let row = stored_trial(&s, id).await?;
     let mut doc = trial_doc(&row);
-    let reps = s.store.repeats(id)?;
+    let reps = s.store.call(move |st| st.repeats(id)).await?;
     doc.stored_bytes = Some(reps.iter().map(|r| r.bytes).sum());
     let is_step = doc
         .request
@@ -449,8 +442,8 @@ pub async fn get_trial(
               (status = 409, description = "The trial has already ended", body = Object)))]
 /// Cancels a queued or running trial; what it finished stays.
 pub async fn cancel_trial(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
-    let row = stored_trial(&s, id)?;
-    if crate::store::FINISHED.contains(&row.state.as_str()) {
+    let row = stored_trial(&s, id).await?;
+    if row.state.finished() {
         return Err(ApiError::conflict(
             "trial_ended",
             format!("trial {id} has already ended ({})", row.state),
@@ -460,7 +453,7 @@ pub async fn cancel_trial(State(s): State<AppState>, Path(id): Path<i64>) -> Api
     if let Some(f) = &flag {
         f.store(true, Ordering::Relaxed);
     }
-    if s.store.cancel_queued(id)? {
+    if s.store.call(move |st| st.cancel_queued(id)).await? {
         s.broadcast(Frame::Trial {
             id,
             state: TrialState::Cancelled,
@@ -472,12 +465,12 @@ pub async fn cancel_trial(State(s): State<AppState>, Path(id): Path<i64>) -> Api
     // A running trial stops at its next sample (a rig run at its next tick): wait a little
     // for the worker to say so.
     for _ in 0..50 {
-        let row = stored_trial(&s, id)?;
-        if crate::store::FINISHED.contains(&row.state.as_str()) {
+        let row = stored_trial(&s, id).await?;
+        if row.state.finished() {
             return Ok((StatusCode::OK, axum::Json(trial_doc(&row))).into_response());
         }
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     }
-    let row = stored_trial(&s, id)?;
+    let row = stored_trial(&s, id).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(trial_doc(&row))).into_response())
 }

@@ -68,7 +68,7 @@ fn bad(code: &'static str, m: impl Into<String>) -> ApiError {
     responses((status = 202, description = "Queued", body = TuneDoc),
               (status = 400, description = "Unknown preset; nothing queued", body = Object),
               (status = 422, description = "Invalid request; nothing queued", body = Object),
-              (status = 429, description = "The tuning queue is full", body = Object)))]
+              (status = 429, description = "The tuning queue is full (`busy`)", body = Object)))]
 /// Queues a tuning of a strategy's gains for the worst (or mean) truth RMS over a robustness
 /// set of simulated plant variants; candidates that would trip the live loop's safety checks
 /// are infeasible.
@@ -175,13 +175,16 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
             ),
         ));
     }
-    let doc = s
-        .tunes
-        .submit(&s.store, kind.name(), cfg, name)
-        .map_err(|e| match e {
-            SubmitError::Busy(m) => ApiError::busy(m),
-            SubmitError::Store(e) => e.into(),
-        })?;
+    // The tuning's row is written on the blocking pool, never on an async worker.
+    let st = s.clone();
+    let doc =
+        tokio::task::spawn_blocking(move || st.tunes.submit(&st.store, kind.name(), cfg, name))
+            .await
+            .map_err(crate::store::StoreError::Worker)?
+            .map_err(|e| match e {
+                SubmitError::Busy(m) => ApiError::busy(m),
+                SubmitError::Store(e) => e.into(),
+            })?;
     Ok((StatusCode::ACCEPTED, axum::Json(doc)).into_response())
 }
 
@@ -190,7 +193,10 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
 /// The newest 32 tunings, queued, running and finished, newest first (older ones by id).
 pub async fn list_tunes(State(s): State<AppState>) -> ApiResult<axum::Json<TuneList>> {
     Ok(axum::Json(TuneList {
-        tunes: s.tunes.list(&s.store)?,
+        tunes: {
+            let st = s.clone();
+            s.store.call(move |store| st.tunes.list(store)).await?
+        },
     }))
 }
 
@@ -202,8 +208,10 @@ pub async fn get_tune(
     State(s): State<AppState>,
     Path(id): Path<u64>,
 ) -> ApiResult<axum::Json<TuneDoc>> {
-    s.tunes
-        .get(&s.store, id)?
+    let st = s.clone();
+    s.store
+        .call(move |store| st.tunes.get(store, id))
+        .await?
         .map(axum::Json)
         .ok_or_else(|| ApiError::not_found(format!("no tuning {id}")))
 }
@@ -217,7 +225,12 @@ pub async fn delete_tune(
     State(s): State<AppState>,
     Path(id): Path<u64>,
 ) -> ApiResult<axum::Json<TuneDeleted>> {
-    match s.tunes.delete(&s.store, id)? {
+    let st = s.clone();
+    match s
+        .store
+        .call(move |store| st.tunes.delete(store, id))
+        .await?
+    {
         Deleted::Yes => Ok(axum::Json(TuneDeleted { deleted: id })),
         Deleted::NotFound => Err(ApiError::not_found(format!("no tuning {id}"))),
         Deleted::Active => Err(ApiError::conflict(

@@ -22,7 +22,8 @@ pub mod protocol;
 use crate::error::ApiError;
 use crate::recording::layout::{frame_schema, sample_topics, Row, EVENTS, STATUS};
 use crate::recording::mcap::ns;
-use crate::state::{lock, AppState, FrameBytes};
+use crate::state::{lock, AppState, EventFrame};
+use crate::wire::frames::Route;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode, Uri};
@@ -291,12 +292,11 @@ impl Session {
     }
 
     /// A `/ws` frame: on the status or events channel, and a gains frame as parameter updates.
-    fn frame(&self, s: &AppState, frame: &FrameBytes, now_ns: u64, out: &mut Vec<Out>) {
-        let text = frame.as_str();
-        let channel = if text.starts_with("{\"type\":\"status\"") {
-            STATUS_ID
-        } else {
-            EVENTS_ID
+    fn frame(&self, s: &AppState, frame: &EventFrame, now_ns: u64, out: &mut Vec<Out>) {
+        let text = frame.text.as_str();
+        let channel = match frame.route {
+            Route::Status => STATUS_ID,
+            Route::Gains(_) | Route::Event => EVENTS_ID,
         };
         for sub in self.subscribed(channel) {
             out.push(Out::Binary(protocol::message_data(
@@ -305,11 +305,8 @@ impl Session {
                 text.as_bytes(),
             )));
         }
-        if text.starts_with("{\"type\":\"gains\"") && !self.param_subs.is_empty() {
-            let Ok(v) = serde_json::from_str::<serde_json::Value>(text) else {
-                return;
-            };
-            let st = v["strategy"].as_str().unwrap_or("");
+        if let Route::Gains(strategy) = frame.route {
+            let st = strategy.name();
             let params: Vec<Parameter> = self
                 .param_subs
                 .iter()
@@ -359,7 +356,7 @@ async fn session(
     s: AppState,
     socket: WebSocket,
     mut samples: broadcast::Receiver<Arc<Vec<Telemetry>>>,
-    (cid, mut events): (u64, tokio::sync::mpsc::Receiver<FrameBytes>),
+    (cid, mut events): (u64, tokio::sync::mpsc::Receiver<EventFrame>),
     _slot: tokio::sync::OwnedSemaphorePermit,
 ) {
     s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);

@@ -10,7 +10,8 @@
 
 use super::layout::Row;
 use super::mcap::{ns, McapOut};
-use crate::state::{lock, AppState, FrameBytes};
+use crate::state::{lock, AppState, EventFrame};
+use crate::wire::frames::Route;
 use controller::live::Telemetry;
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -26,7 +27,7 @@ const MARGIN: usize = 4 << 20;
 
 enum Msg {
     Samples(Vec<Telemetry>),
-    Frame(FrameBytes),
+    Frame(EventFrame),
 }
 
 #[derive(Default)]
@@ -114,7 +115,7 @@ impl Recorder {
     }
 
     /// Hands over a frame sent to WebSocket clients (never waits).
-    pub fn frame(&self, f: &FrameBytes) {
+    pub fn frame(&self, f: &EventFrame) {
         self.put(Msg::Frame(f.clone()));
     }
 
@@ -190,13 +191,12 @@ fn record(
                 }
             }
             Msg::Samples(_) => {}
-            Msg::Frame(text) => {
-                let chan = if text.as_str().starts_with("{\"type\":\"status\"") {
-                    &mut status
-                } else {
-                    &mut events
+            Msg::Frame(frame) => {
+                let chan = match frame.route {
+                    Route::Status => &mut status,
+                    Route::Gains(_) | Route::Event => &mut events,
                 };
-                f.frame(chan, text.as_str(), last_ns)?;
+                f.frame(chan, frame.text.as_str(), last_ns)?;
             }
         }
     }

@@ -25,7 +25,7 @@ fn trial_metadata(
         ("id".to_string(), row.id.to_string()),
         ("rig".to_string(), kind.name().to_string()),
         ("created".to_string(), row.created.clone()),
-        ("state".to_string(), row.state.clone()),
+        ("state".to_string(), row.state.name().to_string()),
         (
             "completed_repeats".to_string(),
             row.completed_repeats.to_string(),

@@ -4,7 +4,24 @@
 //! that was queued or running when the server stopped is marked `failed` with that reason.
 
 use super::{now, Store, StoreError};
+use crate::wire::tunes::TuneState;
+use rusqlite::types::{FromSql, FromSqlError, FromSqlResult, ToSql, ToSqlOutput, ValueRef};
 use rusqlite::{params, Connection, OptionalExtension};
+
+/// Stored by its wire name; a name the console does not know is a corrupt row, an error.
+impl ToSql for TuneState {
+    fn to_sql(&self) -> rusqlite::Result<ToSqlOutput<'_>> {
+        Ok(self.name().into())
+    }
+}
+
+impl FromSql for TuneState {
+    fn column_result(v: ValueRef<'_>) -> FromSqlResult<Self> {
+        let name = v.as_str()?;
+        TuneState::from_name(name)
+            .ok_or_else(|| FromSqlError::Other(format!("unknown tuning state `{name}`").into()))
+    }
+}
 
 /// Schema 5.
 pub(super) const TABLE: &str = "CREATE TABLE tunes (
@@ -31,10 +48,10 @@ impl Store {
     pub fn insert_tune(
         &self,
         rig: &str,
-        state: &str,
+        state: TuneState,
         doc: impl FnOnce(i64) -> String,
     ) -> Result<i64, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             let tx = c.unchecked_transaction()?;
             tx.execute(
                 "INSERT INTO tunes (created, rig, state, doc) VALUES (?1, ?2, ?3, '{}')",
@@ -51,8 +68,8 @@ impl Store {
     }
 
     /// Rewrites a tuning's state and document.
-    pub fn update_tune(&self, id: i64, state: &str, doc: &str) -> Result<(), StoreError> {
-        self.with(|c| {
+    pub fn update_tune(&self, id: i64, state: TuneState, doc: &str) -> Result<(), StoreError> {
+        self.write(|c| {
             c.execute(
                 "UPDATE tunes SET state = ?2, doc = ?3 WHERE id = ?1",
                 params![id, state, doc],
@@ -62,8 +79,8 @@ impl Store {
     }
 
     /// A tuning's state and document.
-    pub fn tune(&self, id: i64) -> Result<Option<(String, String)>, StoreError> {
-        self.with(|c| {
+    pub fn tune(&self, id: i64) -> Result<Option<(TuneState, String)>, StoreError> {
+        self.read(|c| {
             Ok(c.query_row(
                 "SELECT state, doc FROM tunes WHERE id = ?1",
                 params![id],
@@ -75,7 +92,7 @@ impl Store {
 
     /// The ids and documents of the newest `limit` tunings, newest first.
     pub fn tunes(&self, limit: usize) -> Result<Vec<(i64, String)>, StoreError> {
-        self.with(|c| {
+        self.read(|c| {
             let mut st = c.prepare("SELECT id, doc FROM tunes ORDER BY id DESC LIMIT ?1")?;
             let rows = st.query_map(params![limit as i64], |r| Ok((r.get(0)?, r.get(1)?)))?;
             Ok(rows.collect::<Result<_, _>>()?)
@@ -85,7 +102,7 @@ impl Store {
     /// Deletes a tuning that is no longer queued or running (or, with `even_unfinished`, one
     /// whose row was left so); false if there is none such.
     pub fn delete_tune(&self, id: i64, even_unfinished: bool) -> Result<bool, StoreError> {
-        self.with(|c| {
+        self.write(|c| {
             Ok(c.execute(
                 "DELETE FROM tunes WHERE id = ?1 AND (?2 OR state NOT IN ('queued', 'running'))",
                 params![id, even_unfinished],
@@ -108,8 +125,12 @@ mod tests {
         let doc = |state: &'static str| {
             move |id: i64| format!(r#"{{"id":{id},"state":"{state}","error":null}}"#)
         };
-        let a = s.insert_tune("mapaman", "done", doc("done")).unwrap();
-        let b = s.insert_tune("mapaman", "running", doc("running")).unwrap();
+        let a = s
+            .insert_tune("mapaman", TuneState::Done, doc("done"))
+            .unwrap();
+        let b = s
+            .insert_tune("mapaman", TuneState::Running, doc("running"))
+            .unwrap();
         assert!(
             !s.delete_tune(b, false).unwrap(),
             "an active tuning is kept"
@@ -117,23 +138,25 @@ mod tests {
         drop(s);
         let s = Store::open(&path).unwrap();
         let (state, text) = s.tune(b).unwrap().unwrap();
-        assert_eq!(state, "failed");
+        assert_eq!(state, TuneState::Failed);
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         assert_eq!(v["state"], "failed");
         assert_eq!(v["id"], b);
         assert!(v["error"].as_str().unwrap().contains("was running"), "{v}");
-        assert_eq!(s.tune(a).unwrap().unwrap().0, "done");
+        assert_eq!(s.tune(a).unwrap().unwrap().0, TuneState::Done);
         // A damaged document left running: the store still opens, the row is failed.
         let d = s
-            .insert_tune("mapaman", "running", |_| "{not json".into())
+            .insert_tune("mapaman", TuneState::Running, |_| "{not json".into())
             .unwrap();
         drop(s);
         let s = Store::open(&path).unwrap();
         assert_eq!(
             s.tune(d).unwrap().unwrap(),
-            ("failed".into(), "{not json".into())
+            (TuneState::Failed, "{not json".into())
         );
-        let c = s.insert_tune("mapaman", "queued", doc("queued")).unwrap();
+        let c = s
+            .insert_tune("mapaman", TuneState::Queued, doc("queued"))
+            .unwrap();
         assert!(c > b);
         assert_eq!(s.tunes(2).unwrap().len(), 2);
         assert_eq!(s.tunes(9).unwrap()[0].0, c);

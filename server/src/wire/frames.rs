@@ -10,6 +10,17 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use utoipa::ToSchema;
 
+/// How an event frame is routed (see [`Frame::route`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Route {
+    /// A `status` frame: the status channel and topic.
+    Status,
+    /// A `gains` frame of a strategy: an event, and Foxglove's parameter updates.
+    Gains(Strategy),
+    /// Any other frame: the events channel and topic.
+    Event,
+}
+
 /// A WebSocket frame.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -196,6 +207,16 @@ impl Frame {
         }
     }
 
+    /// Where the frame goes among the streams that split event frames: the Foxglove
+    /// endpoint's channels and a recording's topics (read off the frame, never its text).
+    pub fn route(&self) -> Route {
+        match self {
+            Frame::Status(_) => Route::Status,
+            Frame::Gains { strategy, .. } => Route::Gains(*strategy),
+            _ => Route::Event,
+        }
+    }
+
     /// A `trial` frame without repeat counts.
     pub fn trial(id: i64, state: TrialState, progress: f64, error: Option<String>) -> Frame {
         Frame::Trial {
@@ -345,6 +366,15 @@ mod tests {
         for f in &frames {
             let v: serde_json::Value = serde_json::from_str(&f.text()).unwrap();
             assert_eq!(v["type"], f.kind(), "{v}");
+            // The route agrees with the text the clients get.
+            match f.route() {
+                Route::Status => assert_eq!(v["type"], "status"),
+                Route::Gains(st) => {
+                    assert_eq!(v["type"], "gains");
+                    assert_eq!(v["strategy"], st.name());
+                }
+                Route::Event => assert!(v["type"] != "status" && v["type"] != "gains", "{v}"),
+            }
         }
         let t: serde_json::Value = serde_json::from_str(&frames[1].text()).unwrap();
         assert_eq!(

@@ -29,6 +29,23 @@ impl From<controller::rig::Strategy> for Strategy {
     }
 }
 
+impl Strategy {
+    /// The wire name (`single`, `dual`, `double-dual`): the controller's.
+    pub fn name(self) -> &'static str {
+        controller::rig::Strategy::from(self).name()
+    }
+}
+
+impl From<Strategy> for controller::rig::Strategy {
+    fn from(s: Strategy) -> Self {
+        match s {
+            Strategy::Single => controller::rig::Strategy::Single,
+            Strategy::Dual => controller::rig::Strategy::Dual,
+            Strategy::DoubleDual => controller::rig::Strategy::DoubleDual,
+        }
+    }
+}
+
 /// The strategies of a rig, as wire names.
 pub fn strategies(kind: controller::rig::RigKind) -> Vec<Strategy> {
     kind.strategies().iter().map(|&s| s.into()).collect()
@@ -133,6 +150,17 @@ impl TrialState {
     pub fn from_name(name: &str) -> Option<TrialState> {
         TrialState::ALL.into_iter().find(|s| s.name() == name)
     }
+
+    /// Whether the trial has ended (done, failed, aborted or cancelled).
+    pub fn finished(self) -> bool {
+        !matches!(self, TrialState::Queued | TrialState::Running)
+    }
+}
+
+impl std::fmt::Display for TrialState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 #[cfg(test)]
@@ -154,6 +182,10 @@ mod tests {
         for t in TrialState::ALL {
             assert_eq!(serde_json::to_value(t).unwrap(), t.name());
             assert_eq!(TrialState::from_name(t.name()), Some(t));
+        }
+        for t in crate::wire::tunes::TuneState::ALL {
+            assert_eq!(serde_json::to_value(t).unwrap(), t.name());
+            assert_eq!(crate::wire::tunes::TuneState::from_name(t.name()), Some(t));
         }
         use controller::trial::Source as S;
         for s in [S::Computed, S::Imu, S::Tablet, S::Truth] {

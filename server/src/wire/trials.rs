@@ -23,14 +23,25 @@ pub enum TrialOn {
     Rig,
 }
 
-/// Where a trial's gains came from: `"live"`, `"defaults"`, or the values asked for.
+/// The gains a trial starts from (`POST /api/trials`' `gains`, stored as the request's
+/// `gains_from`): `"live"`, `"defaults"`, or `{STRATEGY: {GAIN: value}}` over the defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(untagged)]
 pub enum GainsFrom {
     /// `live` or `defaults`.
-    Named(String),
+    Named(NamedGains),
     /// `{STRATEGY: {GAIN: value}}` over the defaults.
     Values(GainValues),
+}
+
+/// A named gain set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum NamedGains {
+    /// What the console runs now.
+    Live,
+    /// The rig's default gains.
+    Defaults,
 }
 
 /// A trial's request as stored: what was asked, and what was actually used.
@@ -119,7 +130,8 @@ pub struct TrialResult {
     pub preset: Option<String>,
     /// Control rate, Hz.
     pub rate_hz: f64,
-    /// Where it ran.
+    /// Where it ran (a trial's result; absent from the CLI's documents).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on: Option<TrialOn>,
     /// By strategy.
     pub strategies: BTreeMap<String, StrategyResult>,

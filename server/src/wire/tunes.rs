@@ -149,6 +149,31 @@ pub enum TuneState {
     Failed,
 }
 
+impl TuneState {
+    /// Every tuning state.
+    pub const ALL: [TuneState; 4] = [
+        TuneState::Queued,
+        TuneState::Running,
+        TuneState::Done,
+        TuneState::Failed,
+    ];
+
+    /// The wire name (`queued`, `running`, `done`, `failed`), as the store records it too.
+    pub fn name(self) -> &'static str {
+        match self {
+            TuneState::Queued => "queued",
+            TuneState::Running => "running",
+            TuneState::Done => "done",
+            TuneState::Failed => "failed",
+        }
+    }
+
+    /// The state of a wire name.
+    pub fn from_name(name: &str) -> Option<TuneState> {
+        TuneState::ALL.into_iter().find(|s| s.name() == name)
+    }
+}
+
 /// A tuning of `POST /api/tunes`, as `GET /api/tunes/{id}` answers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TuneDoc {
