@@ -66,9 +66,8 @@ pub enum Command {
 
 #[derive(Args, Debug)]
 pub struct TuneArgs {
-    /// Rig: `mapaman` or `rrr3`.
-    #[arg(long, default_value = "mapaman")]
-    pub rig: String,
+    #[command(flatten)]
+    pub setup: PlantArgs,
     /// The strategy whose gains are tuned.
     #[arg(long, default_value = "dual")]
     pub strategy: String,
@@ -97,12 +96,6 @@ pub struct TuneArgs {
     /// Held-out variants, drawn in the ranges with other seeds (1 to 100).
     #[arg(long = "held-out", default_value_t = 4)]
     pub held_out: usize,
-    /// Plant preset the variants vary [default: the default preset].
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Plant override or start gain, KEY=VALUE (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
     /// Print one JSON document (with the whole trace) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -153,9 +146,8 @@ pub struct SweepMergeArgs {
 
 #[derive(Args, Debug)]
 pub struct IdentifyArgs {
-    /// Rig: `mapaman` or `rrr3`.
-    #[arg(long, default_value = "mapaman")]
-    pub rig: String,
+    #[command(flatten)]
+    pub setup: PlantArgs,
     /// Plant parameters to fit, comma-separated [default: those of the `paper` preset].
     #[arg(long, value_delimiter = ',', value_name = "P1,P2,...")]
     pub fit: Vec<String>,
@@ -165,12 +157,6 @@ pub struct IdentifyArgs {
     /// Strategies whose values are fitted, comma-separated; the others are predicted.
     #[arg(long, value_delimiter = ',', default_value = "single")]
     pub strategies: Vec<String>,
-    /// The plant the fit starts from and sets its parameters on [default: ideal].
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Plant override on the base plant, KEY=VALUE (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
     /// Runs per strategy and candidate.
     #[arg(long, default_value_t = controller::presets::PAPER_REPEATS)]
     pub repeats: u32,
@@ -196,7 +182,9 @@ pub struct IdentifyArgs {
     pub json: bool,
 }
 
-#[derive(Args, Debug, Default, serde::Deserialize)]
+/// `serve`'s options, also the keys of its `--config` file (kebab-case, as the options): the
+/// one type both are read into (`serve::merged`).
+#[derive(Args, Debug, Default, Clone, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct ServeArgs {
     /// Listen address [default: 127.0.0.1:8080].
@@ -211,7 +199,7 @@ pub struct ServeArgs {
     /// A simulated plant parameter over the preset, KEY=VALUE (repeatable; gains are set over
     /// REST).
     #[arg(long = "set", value_name = "KEY=VALUE")]
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub set: Vec<String>,
     /// `sim` or `udp://HOST:PORT` [default: sim].
     #[arg(long)]
@@ -238,12 +226,12 @@ pub struct ServeArgs {
     pub operator_token_file: Option<String>,
     /// Extra browser origin allowed to open WebSockets and call the API (repeatable).
     #[arg(long = "allow-origin")]
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub allow_origin: Vec<String>,
     /// Extra host name the `Host` header may give besides the bind address, localhost,
     /// 127.0.0.1 and [::1] (repeatable; DNS-rebinding defence).
     #[arg(long = "allow-host", value_name = "NAME")]
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub allow_host: Vec<String>,
     /// TLS certificate chain (PEM): serve HTTPS and WSS (with --tls-key).
     #[arg(long = "tls-cert", value_name = "PEM")]
@@ -286,9 +274,8 @@ pub struct ServeArgs {
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// Rig: `mapaman` or `rrr3`.
-    #[arg(long, default_value = "mapaman")]
-    pub rig: String,
+    #[command(flatten)]
+    pub setup: PlantArgs,
     /// `sim` (in-process simulated plant) or `udp://HOST:PORT` (a rig, or `labconsole emulate`).
     #[arg(long, default_value = "sim")]
     pub plant: String,
@@ -304,13 +291,6 @@ pub struct RunArgs {
     /// Seed of the simulated plant's sensors.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Plant preset: `paper` (calibrated, the default) or `ideal` (the first release's
-    /// plant); `--set` applies on top.
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Plant or gain override, KEY=VALUE (repeatable), as for `trial`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
     /// Print one JSON document instead of tables.
     #[arg(long)]
     pub json: bool,
@@ -332,22 +312,14 @@ pub struct EmulateArgs {
     /// UDP address to listen on.
     #[arg(long, default_value = "127.0.0.1:9750")]
     pub listen: String,
-    /// Rig: `mapaman` or `rrr3`.
-    #[arg(long, default_value = "mapaman")]
-    pub rig: String,
+    #[command(flatten)]
+    pub setup: PlantArgs,
     /// Physics-tick rate of the emulated rig, Hz.
     #[arg(long = "rate-hz", default_value_t = 1000.0)]
     pub rate_hz: f64,
     /// Seed of the simulated sensors.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Plant preset: `paper` (calibrated, the default) or `ideal` (the first release's
-    /// plant); `--set` applies on top.
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Plant override, KEY=VALUE (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
     /// Stop after this many seconds (default: run until killed).
     #[arg(long = "duration-s")]
     pub duration_s: Option<f64>,
@@ -367,11 +339,54 @@ pub struct EmulateArgs {
     pub initial_joints_deg: Option<String>,
 }
 
+/// The simulated plant of a command: `--rig`, `--preset`, `--set` (the options every command
+/// that simulates or drives a rig takes; `serve` has its own, which a config file can give).
 #[derive(Args, Debug, Clone)]
-pub struct CommonArgs {
+pub struct PlantArgs {
     /// Rig: `mapaman` (MaPaMan-I) or `rrr3` (planar 3-RRR).
     #[arg(long, default_value = "mapaman")]
     pub rig: String,
+    /// Plant preset: `paper` (calibrated on the papers' single-loop results) or `ideal` (the
+    /// first release's plant); `--set` applies on top [default: `paper`; `identify` fits from
+    /// `ideal`].
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Override, KEY=VALUE (repeatable): a plant parameter (`backlash_deg=1.2`), or where the
+    /// command runs a controller (`trial`, `compare`, `run`, `tune`) a gain as STRATEGY.NAME
+    /// (`dual.kpo=0.8`; on `trial` and `tune`, a bare gain NAME too).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl PlantArgs {
+    /// The rig of `--rig`.
+    pub fn kind(&self) -> Result<RigKind, CliError> {
+        rig(&self.rig)
+    }
+
+    /// The plant: the preset `--preset` names (or `default`) with every `--set` on top, each
+    /// of which must be a plant parameter.
+    pub fn plant(
+        &self,
+        kind: RigKind,
+        default: &str,
+    ) -> Result<controller::params::PlantParams, CliError> {
+        preset_plant(kind, self.preset.as_deref(), default, &self.set)
+    }
+
+    /// The `--set` pairs, parsed.
+    pub fn overrides(&self) -> Result<Vec<(String, f64)>, CliError> {
+        self.set
+            .iter()
+            .map(|kv| parse_set(kv).map(|(k, v)| (k.to_string(), v)))
+            .collect()
+    }
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct CommonArgs {
+    #[command(flatten)]
+    pub setup: PlantArgs,
     /// Trajectory spec, NAME[:key=value,...] (default: bicycle8 on mapaman, the 80 mm circle
     /// at 21 mm/s on rrr3).
     #[arg(long)]
@@ -385,14 +400,6 @@ pub struct CommonArgs {
     /// Control-loop rate, Hz.
     #[arg(long = "rate-hz", default_value_t = 1000.0)]
     pub rate_hz: f64,
-    /// Plant preset: `paper` (calibrated, the default) or `ideal` (the first release's
-    /// plant); `--set` applies on top.
-    #[arg(long)]
-    pub preset: Option<String>,
-    /// Plant or gain override, KEY=VALUE (repeatable): a plant parameter (`backlash_deg=1.2`)
-    /// or a gain as STRATEGY.NAME (`dual.kpo=0.8`; on `trial`, a bare gain NAME too).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
     /// Print one JSON document instead of tables.
     #[arg(long)]
     pub json: bool,
@@ -485,8 +492,7 @@ pub fn parse_set(kv: &str) -> Result<(&str, f64), CliError> {
 
 /// Builds the validated experiment of `trial`, `compare` or `run`.
 pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, CliError> {
-    let kind = RigKind::from_name(&a.rig)
-        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
+    let kind = a.setup.kind()?;
     if let Some(s) = strategy {
         kind.strategy(s).map_err(usage)?;
     }
@@ -504,11 +510,7 @@ pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, 
         .clone()
         .unwrap_or_else(|| default_trajectory(kind).to_string());
     let (spec, traj) = build_spec(kind, &text)?;
-    let overrides = a
-        .set
-        .iter()
-        .map(|kv| parse_set(kv).map(|(k, v)| (k.to_string(), v)))
-        .collect::<Result<Vec<_>, _>>()?;
+    let overrides = a.setup.overrides()?;
     Experiment::new(ExperimentInput {
         kind,
         traj,
@@ -521,7 +523,7 @@ pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, 
         overrides: &overrides,
         base_gains: None,
         paired: !a.unpaired,
-        preset: a.preset.as_deref(),
+        preset: a.setup.preset.as_deref(),
     })
     .map_err(|e| usage(format!("--preset/--set/--trajectory: {e}")))
 }
@@ -529,15 +531,13 @@ pub fn experiment(a: &CommonArgs, strategy: Option<&str>) -> Result<Experiment, 
 /// The experiment of one live run from `run`'s options.
 pub fn run_experiment(r: &RunArgs) -> Result<Experiment, CliError> {
     let common = CommonArgs {
-        rig: r.rig.clone(),
+        setup: r.setup.clone(),
         trajectory: r.trajectory.clone(),
         repeats: 1,
         seed: r.seed,
         rate_hz: r.rate_hz,
-        set: r.set.clone(),
         json: r.json,
         unpaired: false,
-        preset: r.preset.clone(),
     };
     experiment(&common, Some(&r.strategy))
 }

@@ -11,8 +11,7 @@ use std::process::ExitCode;
 
 /// `identify --backlash`.
 pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
-    let kind = RigKind::from_name(&a.rig)
-        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
+    let kind = a.setup.kind()?;
     if let Some(why) = server::backlash::unsupported(kind) {
         return Err(usage(format!("--backlash: {why}")));
     }
@@ -24,7 +23,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         .as_deref()
         .ok_or_else(|| usage("--backlash needs --recording trial:ID, FILE.csv or FILE.mcap"))?;
     let report = if let Some(id) = src.strip_prefix("trial:") {
-        if a.preset.is_some() || !a.set.is_empty() {
+        if a.setup.preset.is_some() || !a.setup.set.is_empty() {
             return Err(usage(
                 "--recording trial:ID takes the trial's own plant; --preset and --set are for files",
             ));
@@ -60,12 +59,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
 
 /// A CSV or MCAP file, read with the nominal plant of `--preset` and `--set`.
 fn of_file(a: &IdentifyArgs, kind: RigKind, path: &str) -> Result<BacklashReport, CliError> {
-    let params = crate::args::preset_plant(
-        kind,
-        a.preset.as_deref(),
-        controller::presets::DEFAULT_PRESET,
-        &a.set,
-    )?;
+    let params = a.setup.plant(kind, controller::presets::DEFAULT_PRESET)?;
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|f| {

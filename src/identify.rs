@@ -27,11 +27,11 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
             "--recording, --db and --json go with --backlash (a fit prints tables)",
         ));
     }
-    let kind = crate::args::rig(&a.rig)?;
+    let kind = a.setup.kind()?;
     crate::args::in_range("repeats", a.repeats, 1, MAX_REPEATS)?;
     crate::args::in_range("iterations", a.iterations, 1, MAX_ITERATIONS)?;
-    let preset = a.preset.as_deref().unwrap_or("ideal");
-    let base = crate::args::preset_plant(kind, Some(preset), preset, &a.set)?;
+    let preset = a.setup.preset.as_deref().unwrap_or("ideal");
+    let base = a.setup.plant(kind, preset)?;
     let names: Vec<&str> = if a.fit.is_empty() {
         controller::presets::PAPER_FITS
             .iter()

@@ -1,6 +1,6 @@
 //! `labconsole run` and `labconsole emulate`: the live rig from the command line.
 
-use crate::args::{parse_set, run_experiment, usage, CliError, EmulateArgs, RunArgs};
+use crate::args::{run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig, UdpRig};
@@ -244,22 +244,11 @@ fn parse_injections(
 
 /// `labconsole emulate`: the simulated plant behind the rig protocol, until killed.
 pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
-    let kind = RigKind::from_name(&a.rig)
-        .ok_or_else(|| usage(format!("unknown rig `{}`; rigs: mapaman, rrr3", a.rig)))?;
+    let kind = a.setup.kind()?;
     if !(a.rate_hz.is_finite() && (100.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(usage("--rate-hz must be between 100 and 10000"));
     }
-    let mut params = controller::presets::preset(
-        a.preset
-            .as_deref()
-            .unwrap_or(controller::presets::DEFAULT_PRESET),
-    )
-    .map_err(|e| usage(format!("--preset: {e}")))?
-    .params(kind);
-    for kv in &a.set {
-        let (k, v) = parse_set(kv)?;
-        params.set(k, v).map_err(usage)?;
-    }
+    let params = a.setup.plant(kind, controller::presets::DEFAULT_PRESET)?;
     if let Some(d) = a.duration_s {
         if !(d.is_finite() && d > 0.0) {
             return Err(usage("--duration-s must be a positive number of seconds"));

@@ -7,52 +7,21 @@ use rand::Rng;
 use std::net::SocketAddr;
 use std::process::ExitCode;
 
-/// Merges the options: the command line wins over the file, the file over the defaults.
+/// Merges the options: the command line wins over the file, the file over the defaults. Both
+/// go through the one type: the file is read as `ServeArgs` (its errors name the line), the
+/// command line's options that were given (`None` and empty lists are left out) are laid over
+/// the file's table, key by key, and the result is read back as `ServeArgs`.
 fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
-    let file: ServeArgs = match &a.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| usage(format!("cannot read the config file {path}: {e}")))?;
-            toml::from_str(&text).map_err(|e| usage(format!("config file {path}: {e}")))?
-        }
-        None => ServeArgs::default(),
+    let Some(path) = &a.config else {
+        return Ok(a.clone());
     };
-    Ok(ServeArgs {
-        bind: a.bind.clone().or(file.bind),
-        rig: a.rig.clone().or(file.rig),
-        plant: a.plant.clone().or(file.plant),
-        preset: a.preset.clone().or(file.preset),
-        set: if a.set.is_empty() {
-            file.set
-        } else {
-            a.set.clone()
-        },
-        rate_hz: a.rate_hz.or(file.rate_hz),
-        rig_key_file: a.rig_key_file.clone().or(file.rig_key_file),
-        db: a.db.clone().or(file.db),
-        operator_token: a.operator_token.clone().or(file.operator_token),
-        operator_token_file: a.operator_token_file.clone().or(file.operator_token_file),
-        allow_origin: if a.allow_origin.is_empty() {
-            file.allow_origin
-        } else {
-            a.allow_origin.clone()
-        },
-        allow_host: if a.allow_host.is_empty() {
-            file.allow_host
-        } else {
-            a.allow_host.clone()
-        },
-        tls_cert: a.tls_cert.clone().or(file.tls_cert),
-        tls_key: a.tls_key.clone().or(file.tls_key),
-        max_ws_clients: a.max_ws_clients.or(file.max_ws_clients),
-        max_connections: a.max_connections.or(file.max_connections),
-        max_recordings: a.max_recordings.or(file.max_recordings),
-        foxglove: a.foxglove.clone().or(file.foxglove),
-        mutation_rate_limit: a.mutation_rate_limit.or(file.mutation_rate_limit),
-        header_read_timeout_s: a.header_read_timeout_s.or(file.header_read_timeout_s),
-        ws_send_timeout_s: a.ws_send_timeout_s.or(file.ws_send_timeout_s),
-        config: None,
-    })
+    let bad = |e: &dyn std::fmt::Display| usage(format!("config file {path}: {e}"));
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| usage(format!("cannot read the config file {path}: {e}")))?;
+    toml::from_str::<ServeArgs>(&text).map_err(|e| bad(&e))?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(&e))?;
+    table.extend(toml::Table::try_from(a).map_err(|e| bad(&e))?);
+    table.try_into().map_err(|e| bad(&e))
 }
 
 /// Validates the merged options; returns the config and whether a token was generated.

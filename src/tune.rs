@@ -3,7 +3,7 @@
 //! (`controller::tune`); prints the tuned gains, the objective before and after, the held-out
 //! check and the search's trace.
 
-use crate::args::{in_range, parse_set, rig, usage, CliError, TuneArgs};
+use crate::args::{in_range, parse_set, usage, CliError, TuneArgs};
 use controller::experiment::{build_spec, default_trajectory, plan, workers, MAX_REPEATS};
 use controller::params::plant_param;
 use controller::strategy::Gains;
@@ -20,7 +20,7 @@ const MAX_VARIANTS: u64 = 4096;
 
 /// `labconsole tune`.
 pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
-    let kind = rig(&a.rig)?;
+    let kind = a.setup.kind()?;
     let strategy = kind
         .strategy(&a.strategy)
         .map_err(|e| usage(format!("--strategy: {e}")))?;
@@ -45,14 +45,15 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
     let (_, traj) = build_spec(kind, &text).map_err(|e| usage(format!("--trajectory: {e}")))?;
     let plan = plan(kind, &traj).map_err(|e| usage(format!("--trajectory: {e}")))?;
     let mut base = controller::presets::preset(
-        a.preset
+        a.setup
+            .preset
             .as_deref()
             .unwrap_or(controller::presets::DEFAULT_PRESET),
     )
     .map_err(|e| usage(format!("--preset: {e}")))?
     .params(kind);
     let mut start = Gains::default_for(kind, strategy);
-    for kv in &a.set {
+    for kv in &a.setup.set {
         let (k, v) = parse_set(kv)?;
         let gain = k
             .strip_prefix(&format!("{}.", strategy.name()))
