@@ -435,8 +435,8 @@ pub struct TrialArgs {
 }
 
 /// A usage error (exit code 2).
-pub fn usage(msg: impl Into<String>) -> CliError {
-    CliError::Usage(msg.into())
+pub fn usage(msg: impl std::fmt::Display) -> CliError {
+    CliError::Usage(msg.to_string())
 }
 
 /// The rig of `--rig NAME`.

@@ -198,7 +198,7 @@ fn target_file(kind: RigKind, path: &str) -> Result<Target, String> {
         .ok_or("it has no `strategies` object")?;
     let mut cells = Vec::new();
     for (sname, sdoc) in strategies {
-        let strategy: Strategy = kind.strategy(sname)?;
+        let strategy: Strategy = kind.strategy(sname).map_err(|e| e.to_string())?;
         let Some(metrics) = sdoc.get("metrics").and_then(Value::as_object) else {
             return Err(format!("strategies.{sname} has no `metrics` object"));
         };

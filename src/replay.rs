@@ -40,9 +40,9 @@ enum ReplayError {
         name: String,
         source: ExperimentError,
     },
-    /// A stored gain the rig does not take (the controller's sentence).
+    /// A stored gain the rig does not take.
     #[error("`gains`: {0}")]
-    Gains(String),
+    Gains(controller::spec::SpecError),
     #[error(transparent)]
     Experiment(#[from] ExperimentError),
 }

@@ -83,18 +83,16 @@ pub fn default_trajectory(kind: RigKind) -> &'static str {
 /// [`code`]: ExperimentError::code
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ExperimentError {
-    /// A strategy the rig does not have (the message names those it has).
-    #[error("{0}")]
-    UnknownStrategy(String),
+    /// A strategy the rig does not have, or a preset that does not exist (the message names
+    /// those there are).
+    #[error(transparent)]
+    Name(crate::spec::SpecError),
     /// Repeats out of 1..=[`MAX_REPEATS`].
     #[error("repeats must be between 1 and {MAX_REPEATS}, not {0}")]
     Repeats(u32),
     /// A control rate out of 100..=10000 Hz, or one that does not divide the physics rate.
     #[error("{0}")]
     Rate(String),
-    /// A plant preset that does not exist (the message names those that do).
-    #[error("{0}")]
-    UnknownPreset(String),
     /// The trajectory spec does not parse or build.
     #[error(transparent)]
     Trajectory(#[from] trajectories::TrajectoryError),
@@ -106,9 +104,29 @@ pub enum ExperimentError {
         /// Where and why.
         source: crate::rig::PathError,
     },
-    /// An override that names nothing, or a value out of its range.
-    #[error("{0}")]
-    Override(String),
+    /// An override's value out of its range, or a name the plant or the strategy lacks.
+    #[error(transparent)]
+    Override(crate::spec::SpecError),
+    /// `STRATEGY.GAIN` of a strategy the experiment does not run.
+    #[error("{key}: strategy {strategy} is not part of this experiment")]
+    NotRun {
+        /// The override's key.
+        key: String,
+        /// Its strategy.
+        strategy: String,
+    },
+    /// A bare name that is no plant parameter, in an experiment of one strategy that lacks
+    /// the gain too.
+    #[error("{key}: not a plant parameter, and {source}")]
+    NoSuchName {
+        /// The override's key.
+        key: String,
+        /// Why it is no gain either.
+        source: crate::spec::SpecError,
+    },
+    /// A bare name that is no plant parameter, with several strategies.
+    #[error("{0}: not a plant parameter; gains are set as STRATEGY.NAME")]
+    BareGain(String),
     /// A strategy's runs failed.
     #[error("{strategy} trial failed: {source}")]
     Trial {
@@ -123,13 +141,15 @@ impl ExperimentError {
     /// The stable code (snake_case).
     pub fn code(&self) -> &'static str {
         match self {
-            ExperimentError::UnknownStrategy(_) => "unknown_strategy",
+            ExperimentError::Name(e) => e.code(),
             ExperimentError::Repeats(_) => "invalid_repeats",
             ExperimentError::Rate(_) => "invalid_rate",
-            ExperimentError::UnknownPreset(_) => "unknown_preset",
             ExperimentError::Trajectory(_) => "invalid_trajectory",
             ExperimentError::Infeasible { .. } => "unreachable_trajectory",
-            ExperimentError::Override(_) => "invalid_override",
+            ExperimentError::Override(_)
+            | ExperimentError::NotRun { .. }
+            | ExperimentError::NoSuchName { .. }
+            | ExperimentError::BareGain(_) => "invalid_override",
             ExperimentError::Trial { .. } => "trial_failed",
         }
     }
@@ -168,10 +188,7 @@ impl Experiment {
     /// Validates the input; every error is a sentence for the user, and nothing is built.
     pub fn new(input: ExperimentInput<'_>) -> Result<Experiment, ExperimentError> {
         let kind = input.kind;
-        let strategy = |name: &str| {
-            kind.strategy(name)
-                .map_err(ExperimentError::UnknownStrategy)
-        };
+        let strategy = |name: &str| kind.strategy(name).map_err(ExperimentError::Name);
         let strategies: Vec<Strategy> = if !input.strategies.is_empty() {
             let mut v = Vec::new();
             for s in input.strategies {
@@ -196,7 +213,7 @@ impl Experiment {
             ));
         }
         let preset = crate::presets::preset(input.preset.unwrap_or(crate::presets::DEFAULT_PRESET))
-            .map_err(ExperimentError::UnknownPreset)?;
+            .map_err(ExperimentError::Name)?;
         let plan = plan(kind, &input.traj)?;
         let mut params = preset.params(kind);
         let mut gains: Vec<(Strategy, Gains)> = strategies
@@ -208,8 +225,7 @@ impl Experiment {
                 (s, g)
             })
             .collect();
-        apply_overrides(kind, &mut gains, &mut params, input.overrides)
-            .map_err(ExperimentError::Override)?;
+        apply_overrides(kind, &mut gains, &mut params, input.overrides)?;
         // The control rate must divide the physics rate.
         check_rate(kind, params, input.rate_hz)?;
         Ok(Experiment {
@@ -233,8 +249,7 @@ impl Experiment {
         overrides: &[(String, f64)],
     ) -> Result<Experiment, ExperimentError> {
         let mut out = self.clone();
-        apply_overrides(self.kind, &mut out.strategies, &mut out.params, overrides)
-            .map_err(ExperimentError::Override)?;
+        apply_overrides(self.kind, &mut out.strategies, &mut out.params, overrides)?;
         check_rate(self.kind, out.params, self.rate_hz)?;
         Ok(out)
     }
@@ -301,27 +316,30 @@ fn apply_overrides(
     gains: &mut [(Strategy, Gains)],
     params: &mut PlantParams,
     overrides: &[(String, f64)],
-) -> Result<(), String> {
+) -> Result<(), ExperimentError> {
+    use ExperimentError::Override;
     for (key, v) in overrides {
         let key = key.trim();
         if let Some((sname, gname)) = key.split_once('.') {
-            let s = kind.strategy(sname)?;
+            let s = kind.strategy(sname).map_err(Override)?;
             let Some(entry) = gains.iter_mut().find(|(st, _)| *st == s) else {
-                return Err(format!(
-                    "{key}: strategy {sname} is not part of this experiment"
-                ));
+                return Err(ExperimentError::NotRun {
+                    key: key.into(),
+                    strategy: sname.into(),
+                });
             };
-            entry.1.set(kind, s, gname, *v)?;
+            entry.1.set(kind, s, gname, *v).map_err(Override)?;
         } else if crate::params::plant_param(key).is_some() {
-            params.set(key, *v)?;
+            params.set(key, *v).map_err(Override)?;
         } else if gains.len() == 1 {
             let (s, g) = &mut gains[0];
             g.set(kind, *s, key, *v)
-                .map_err(|e| format!("{key}: not a plant parameter, and {e}"))?;
+                .map_err(|source| ExperimentError::NoSuchName {
+                    key: key.into(),
+                    source,
+                })?;
         } else {
-            return Err(format!(
-                "{key}: not a plant parameter; gains are set as STRATEGY.NAME"
-            ));
+            return Err(ExperimentError::BareGain(key.into()));
         }
     }
     Ok(())

@@ -22,6 +22,7 @@ pub mod reference;
 pub mod rig;
 pub mod rrr3;
 pub mod sensors;
+pub mod spec;
 pub mod step;
 pub mod strategy;
 pub mod trial;

@@ -4,6 +4,7 @@
 //! read through the table are in that unit and converted to SI here, in one place.
 
 use crate::rig::RigKind;
+use crate::spec::SpecError;
 
 /// Geared DC motor and gearhead of one joint (MODELS.md §4.2). SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -588,14 +589,14 @@ pub fn plant_param(name: &str) -> Option<&'static ParamDef> {
 impl PlantParams {
     /// Sets a parameter by name (edge units), checking range and finiteness; nothing changes
     /// on error.
-    pub fn set(&mut self, name: &str, value: f64) -> Result<(), String> {
-        let d = plant_param(name).ok_or_else(|| format!("unknown plant parameter `{name}`"))?;
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), SpecError> {
+        let d = plant_param(name).ok_or_else(|| SpecError::UnknownParameter(name.into()))?;
         if let Some(rig) = d.only.filter(|r| *r != self.kind) {
-            return Err(format!(
-                "`{name}` is a parameter of the {} rig, not of {}",
-                rig.name(),
-                self.kind.name()
-            ));
+            return Err(SpecError::OtherRig {
+                name: name.into(),
+                of: rig.name(),
+                not: self.kind.name(),
+            });
         }
         check_range(name, value, d.min, d.max, d.unit)?;
         (d.set)(self, value);
@@ -604,9 +605,9 @@ impl PlantParams {
 }
 
 /// The common range check of plant parameters and gains.
-pub fn check_range(name: &str, v: f64, min: f64, max: f64, unit: &str) -> Result<(), String> {
+pub fn check_range(name: &str, v: f64, min: f64, max: f64, unit: &str) -> Result<(), SpecError> {
     if !v.is_finite() {
-        return Err(format!("`{name}` must be a finite number"));
+        return Err(SpecError::NotFinite(name.into()));
     }
     if v < min || v > max {
         let unit = if unit == "1" {
@@ -614,9 +615,13 @@ pub fn check_range(name: &str, v: f64, min: f64, max: f64, unit: &str) -> Result
         } else {
             format!(" {unit}")
         };
-        return Err(format!(
-            "`{name}` = {v} is outside its range [{min}, {max}]{unit}"
-        ));
+        return Err(SpecError::OutOfRange {
+            name: name.into(),
+            value: v,
+            min,
+            max,
+            unit,
+        });
     }
     Ok(())
 }
@@ -665,10 +670,14 @@ mod tests {
         assert!(p.set("no_such_thing", 1.0).is_err());
         assert_eq!(p, before);
         // A parameter of the other rig, and out-of-range or non-finite new parameters.
-        assert!(p
-            .set("tablet_scale", 1.01)
-            .unwrap_err()
-            .contains("of the rrr3 rig"));
+        assert_eq!(
+            p.set("tablet_scale", 1.01),
+            Err(SpecError::OtherRig {
+                name: "tablet_scale".into(),
+                of: "rrr3",
+                not: "mapaman"
+            })
+        );
         for (name, bad) in [
             ("link_stribeck_nm", f64::INFINITY),
             ("stribeck_vel_deg_s", 0.0),

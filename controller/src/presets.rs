@@ -76,14 +76,13 @@ pub const PRESETS: &[Preset] = &[
 ];
 
 /// The preset of a name, or a sentence naming the presets.
-pub fn preset(name: &str) -> Result<&'static Preset, String> {
+pub fn preset(name: &str) -> Result<&'static Preset, crate::spec::SpecError> {
     PRESETS.iter().find(|p| p.name == name).ok_or_else(|| {
         let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
-        format!(
-            "unknown preset `{}`; presets: {}",
-            trajectories::quote(name),
-            names.join(", ")
-        )
+        crate::spec::SpecError::UnknownPreset {
+            name: trajectories::quote(name),
+            has: names.join(", "),
+        }
     })
 }
 
@@ -135,7 +134,7 @@ mod tests {
 
     #[test]
     fn unknown_presets_are_refused_with_the_names() {
-        let e = preset("perfect\n").err().unwrap();
+        let e = preset("perfect\n").err().unwrap().to_string();
         assert!(e.contains("ideal, paper") && !e.contains('\n'), "{e}");
     }
 

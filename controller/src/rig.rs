@@ -61,18 +61,18 @@ impl RigKind {
     }
 
     /// Parses a strategy name of this rig, or says which names it has.
-    pub fn strategy(self, name: &str) -> Result<Strategy, String> {
+    pub fn strategy(self, name: &str) -> Result<Strategy, crate::spec::SpecError> {
         self.strategies()
             .iter()
             .copied()
             .find(|s| s.name() == name)
             .ok_or_else(|| {
                 let names: Vec<&str> = self.strategies().iter().map(|s| s.name()).collect();
-                format!(
-                    "unknown strategy `{name}` for rig {}; it has: {}",
-                    self.name(),
-                    names.join(", ")
-                )
+                crate::spec::SpecError::UnknownStrategy {
+                    name: name.to_string(),
+                    rig: self.name(),
+                    has: names.join(", "),
+                }
             })
     }
 
@@ -597,6 +597,7 @@ mod tests {
             Ok(Strategy::DoubleDual)
         );
         let e = RigKind::Rrr3.strategy("double-dual").unwrap_err();
-        assert!(e.contains("single, dual"));
+        assert_eq!(e.code(), "unknown_strategy");
+        assert!(e.to_string().contains("single, dual"), "{e}");
     }
 }

@@ -290,11 +290,20 @@ impl Gains {
     }
 
     /// Sets a gain by name with its range check; nothing changes on error.
-    pub fn set(&mut self, kind: RigKind, s: Strategy, name: &str, v: f64) -> Result<(), String> {
+    pub fn set(
+        &mut self,
+        kind: RigKind,
+        s: Strategy,
+        name: &str,
+        v: f64,
+    ) -> Result<(), crate::spec::SpecError> {
         let d = gain_defs(kind, s)
             .iter()
             .find(|d| d.name == name)
-            .ok_or_else(|| format!("strategy {} has no gain `{name}`", s.name()))?;
+            .ok_or_else(|| crate::spec::SpecError::UnknownGain {
+                strategy: s.name(),
+                name: name.into(),
+            })?;
         crate::params::check_range(name, v, d.min, d.max, d.unit)?;
         *(d.field)(self) = v;
         if kind == RigKind::Rrr3 && name == "ki" {

@@ -435,7 +435,7 @@ impl TuneConfig {
     }
 
     /// The base plant with a variant's values.
-    fn params_of(&self, v: &Variant) -> Result<PlantParams, String> {
+    fn params_of(&self, v: &Variant) -> Result<PlantParams, crate::spec::SpecError> {
         let mut p = self.base;
         for (r, x) in self.robust.iter().zip(&v.values) {
             p.set(r.def.name, *x)?;
@@ -454,9 +454,10 @@ impl TuneConfig {
     }
 
     fn evaluate_one(&self, gains: Gains, v: &Variant) -> Result<f64, Infeasible> {
-        let params = self
-            .params_of(v)
-            .map_err(|why| Infeasible { why, progress: 0.0 })?;
+        let params = self.params_of(v).map_err(|e| Infeasible {
+            why: e.to_string(),
+            progress: 0.0,
+        })?;
         let spec = TrialSpec {
             kind: self.kind,
             strategy: self.strategy,

@@ -20,32 +20,32 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    /// An error with status, code and message.
-    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+    /// An error with status, code and message (a sentence, or a typed error's `Display`).
+    pub fn new(status: StatusCode, code: &'static str, message: impl std::fmt::Display) -> Self {
         ApiError {
             status,
             code,
-            message: message.into(),
+            message: message.to_string(),
         }
     }
 
     /// 400 `bad_request`.
-    pub fn bad_request(message: impl Into<String>) -> Self {
+    pub fn bad_request(message: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::BAD_REQUEST, "bad_request", message)
     }
 
     /// 422 with a code.
-    pub fn invalid(code: &'static str, message: impl Into<String>) -> Self {
+    pub fn invalid(code: &'static str, message: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::UNPROCESSABLE_ENTITY, code, message)
     }
 
     /// 404 `not_found`.
-    pub fn not_found(message: impl Into<String>) -> Self {
+    pub fn not_found(message: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::NOT_FOUND, "not_found", message)
     }
 
     /// 409 with a code.
-    pub fn conflict(code: &'static str, message: impl Into<String>) -> Self {
+    pub fn conflict(code: &'static str, message: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::CONFLICT, code, message)
     }
 
@@ -53,12 +53,12 @@ impl ApiError {
     /// trials, tunings, trajectory builds, figures) is full; try again shortly. A 429, not a
     /// 503: the server is up and answering, the clients asked for more than it queues (503 is
     /// for the server's own state: a stopped control thread, no font, its connection limits).
-    pub fn busy(message: impl Into<String>) -> Self {
+    pub fn busy(message: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::TOO_MANY_REQUESTS, "busy", message)
     }
 
     /// 500 `internal` (a bug or the store failed); the message says what.
-    pub fn internal(message: impl Into<String>) -> Self {
+    pub fn internal(message: impl std::fmt::Display) -> Self {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
     }
 }
@@ -69,7 +69,7 @@ impl From<controller::experiment::ExperimentError> for ApiError {
         use controller::experiment::ExperimentError as E;
         let status = match &e {
             // A name the request could not spell: 400, as the handlers' own preset check says.
-            E::UnknownPreset(_) => StatusCode::BAD_REQUEST,
+            E::Name(controller::spec::SpecError::UnknownPreset { .. }) => StatusCode::BAD_REQUEST,
             e if e.is_input() => StatusCode::UNPROCESSABLE_ENTITY,
             _ => StatusCode::INTERNAL_SERVER_ERROR,
         };

@@ -60,7 +60,7 @@ pub struct PostTune {
     pub preset: Option<String>,
 }
 
-fn bad(code: &'static str, m: impl Into<String>) -> ApiError {
+fn bad(code: &'static str, m: impl std::fmt::Display) -> ApiError {
     ApiError::invalid(code, m)
 }
 
