@@ -1,5 +1,6 @@
 //! docs/API.md and docs/CLI.md are kept true where it is cheap: every route of the router,
-//! WebSocket frame type, error code and metric is in API.md; every command and option the
+//! WebSocket frame type, error code and metric is in API.md, each error code in one row of its
+//! status table with the status the server answers it with; every command and option the
 //! binary's help lists is in CLI.md; the README links both.
 
 use std::process::Command;
@@ -175,4 +176,126 @@ fn cli_md_has_every_command_and_option() {
             "the README does not link {d}"
         );
     }
+}
+
+/// The status of each error code in docs/API.md's table of statuses (`| 409 | `a`, `b` | ...`).
+fn documented_statuses(doc: &str) -> Vec<(u16, String)> {
+    let mut out = Vec::new();
+    for line in doc.lines() {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let Some(status) = cells.get(1).and_then(|c| c.parse::<u16>().ok()) else {
+            continue;
+        };
+        if !(400..600).contains(&status) {
+            continue;
+        }
+        for code in cells[2].split(',') {
+            let code = code.trim().trim_matches('`');
+            if !code.is_empty() {
+                out.push((status, code.to_string()));
+            }
+        }
+    }
+    out
+}
+
+/// One meaning per code: every error code is in one row of API.md's status table, and every
+/// place in the server that answers with a code gives it that row's status (a code the handlers
+/// answered with two statuses, `busy` as 429 and as 503, was how the two drifted apart).
+#[test]
+fn every_error_code_has_one_status_in_the_docs_and_in_the_code() {
+    let doc = read("docs/API.md");
+    let table = documented_statuses(&doc);
+    assert!(table.len() > 40, "{table:?}");
+    let mut status_of = std::collections::BTreeMap::new();
+    for (st, code) in &table {
+        if let Some(other) = status_of.insert(code.clone(), *st) {
+            assert_eq!(other, *st, "`{code}` is documented as {other} and as {st}");
+        }
+    }
+    // (constructor, how many arguments come before the code, the status it gives).
+    let fixed = [
+        ("ApiError::invalid(", 0, Some(422)),
+        ("ApiError::conflict(", 0, Some(409)),
+        ("ApiError::new(StatusCode::", 1, None),
+        ("ApiError::new(\n", 1, None),
+        ("Self::new(StatusCode::", 1, None),
+    ];
+    let mut seen = 0;
+    let mut problems = Vec::new();
+    let dir = format!("{}/server/src", env!("CARGO_MANIFEST_DIR"));
+    let mut files = vec![std::path::PathBuf::from(&dir)];
+    while let Some(p) = files.pop() {
+        if p.is_dir() {
+            files.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
+            continue;
+        }
+        if p.extension().is_none_or(|e| e != "rs") {
+            continue;
+        }
+        let src = std::fs::read_to_string(&p).unwrap();
+        let src = src.split("#[cfg(test)]").next().unwrap_or("");
+        for (marker, skip, status) in fixed {
+            for (at, _) in src.match_indices(marker) {
+                let call = &src[at..];
+                let status = status.or_else(|| status_named(call));
+                let Some(code) = literal_at(&call[marker.len()..], skip) else {
+                    continue;
+                };
+                let Some(status) = status else { continue };
+                let name = p.strip_prefix(&dir).unwrap_or(&p).display().to_string();
+                match status_of.get(&code) {
+                    None => problems.push(format!("{name}: `{code}` is not in the table")),
+                    Some(&want) if want != status => problems.push(format!(
+                        "{name}: `{code}` answered with {status}; the table says {want}"
+                    )),
+                    Some(_) => {}
+                }
+                seen += 1;
+            }
+        }
+    }
+    assert!(seen > 40, "only {seen} error sites found");
+    problems.sort();
+    problems.dedup();
+    assert!(
+        problems.is_empty(),
+        "docs/API.md's status table and the server disagree:\n{}",
+        problems.join("\n")
+    );
+}
+
+/// The string literal that starts `rest` after `skip` commas (of this call only: none if
+/// something else stands there).
+fn literal_at(mut rest: &str, skip: usize) -> Option<String> {
+    for _ in 0..skip {
+        rest = &rest[rest.find(',')? + 1..];
+    }
+    let lit = rest.trim_start().strip_prefix('"')?;
+    Some(lit[..lit.find('"')?].to_string())
+}
+
+/// The status of an `ApiError::new(StatusCode::NAME, ...)` call, by the constant's name.
+fn status_named(call: &str) -> Option<u16> {
+    let at = call.find("StatusCode::")? + "StatusCode::".len();
+    let name: String = call[at..]
+        .chars()
+        .take_while(|c| c.is_ascii_uppercase() || *c == '_')
+        .collect();
+    Some(match name.as_str() {
+        "BAD_REQUEST" => 400,
+        "UNAUTHORIZED" => 401,
+        "FORBIDDEN" => 403,
+        "NOT_FOUND" => 404,
+        "METHOD_NOT_ALLOWED" => 405,
+        "CONFLICT" => 409,
+        "PAYLOAD_TOO_LARGE" => 413,
+        "UNSUPPORTED_MEDIA_TYPE" => 415,
+        "MISDIRECTED_REQUEST" => 421,
+        "UNPROCESSABLE_ENTITY" => 422,
+        "TOO_MANY_REQUESTS" => 429,
+        "INTERNAL_SERVER_ERROR" => 500,
+        "SERVICE_UNAVAILABLE" => 503,
+        other => panic!("a status the test does not know: {other}"),
+    })
 }
