@@ -3,8 +3,9 @@
 use crate::args::{run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
-use controller::live::io::{RigIo, SimRig, UdpRig};
+use controller::live::io::{RigIo, SimRig};
 use controller::live::plant::{PlantSpec, PlantSpecError};
+use controller::live::udp::UdpRig;
 use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RigKey, RunOutcome};
 use controller::params::PlantParams;
 use controller::rig::RigKind;
@@ -309,7 +310,7 @@ fn initial_joints(s: &str, kind: RigKind) -> Result<[f64; 3], CliError> {
         return Err(bad());
     }
     let mut joints = [0.0; 3];
-    let ranges = controller::limits::joint_ranges(kind);
+    let ranges = controller::rig::limits::joint_ranges(kind);
     for k in 0..3 {
         let v: f64 = parts[k].parse().map_err(|_| bad())?;
         let (lo, hi) = ranges[k];

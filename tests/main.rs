@@ -15,6 +15,7 @@ mod docs;
 mod foxglove;
 mod identify;
 mod live;
+mod modules;
 mod plots;
 mod recordings;
 mod report;

@@ -219,7 +219,7 @@ fn simulate(
     let dt = 1.0 / rate_hz;
     let mut ctl = Controller::new(kind, strategy, *g, rate_hz, params.drive.v_max);
     let mut monitor = OutputMonitor::new(dt);
-    let limit = crate::limits::FOLLOWING_ERROR;
+    let limit = crate::rig::limits::FOLLOWING_ERROR;
     let mut queue = [[0.0; 3]; MAX_DELAY_TICKS];
     let n = ((plan.traj.duration() + 0.3) * rate_hz).ceil() as usize;
     for tick in 0..n {

@@ -11,7 +11,6 @@ pub mod envelope;
 pub mod experiment;
 pub mod guarded;
 pub mod identify;
-pub mod limits;
 pub mod live;
 pub mod mapaman;
 pub mod math;

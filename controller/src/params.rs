@@ -180,11 +180,6 @@ pub struct PlantParams {
 }
 
 impl PlantParams {
-    /// The default plant of a rig: the default preset ([`crate::presets::DEFAULT_PRESET`]).
-    pub fn for_rig(kind: RigKind) -> PlantParams {
-        crate::presets::default_params(kind)
-    }
-
     /// The first release's plant of a rig: every calibration parameter neutral (the `ideal`
     /// preset).
     pub fn ideal(kind: RigKind) -> PlantParams {

@@ -99,6 +99,14 @@ impl Preset {
     }
 }
 
+impl PlantParams {
+    /// The default plant of a rig: the default preset ([`DEFAULT_PRESET`]). Here, not in
+    /// `params`, so that the presets build on the parameters and not the other way round.
+    pub fn for_rig(kind: RigKind) -> PlantParams {
+        default_params(kind)
+    }
+}
+
 /// The plant of the default preset.
 pub fn default_params(kind: RigKind) -> PlantParams {
     PRESETS

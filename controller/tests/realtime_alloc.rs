@@ -9,7 +9,8 @@
 
 use controller::live::emulator;
 use controller::live::inject::InjectSpec;
-use controller::live::io::{RigIo, SimRig, UdpRig};
+use controller::live::io::{RigIo, SimRig};
+use controller::live::udp::UdpRig;
 use controller::live::{Command, LiveConfig, LiveRun, LoopCore, RigKey};
 use controller::params::PlantParams;
 use controller::rig::{Kinematics, RigKind};

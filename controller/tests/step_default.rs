@@ -99,7 +99,7 @@ fn the_default_step_runs_on_both_rigs_under_every_strategy_without_a_fault() {
                 // The loop trips at 5°; the default step keeps inside it, and inside the
                 // plan check's estimate.
                 assert!(
-                    worst < controller::limits::FOLLOWING_ERROR,
+                    worst < controller::rig::limits::FOLLOWING_ERROR,
                     "{kind:?} {strategy:?} {spec}: {:.2}°",
                     worst.to_degrees()
                 );

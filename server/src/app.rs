@@ -4,10 +4,10 @@
 
 use crate::api;
 use crate::catalog;
+use crate::clients::{EventFrame, FrameBytes, CLIENT_QUEUE};
 use crate::error::ApiError;
-use crate::state::{
-    hub, lock, AppState, Config, Counters, EventFrame, FrameBytes, Inner, RunInfo, CLIENT_QUEUE,
-};
+use crate::state::{hub, AppState, Config, Counters, Inner, RunInfo};
+use crate::sync::lock;
 use crate::wire::{self, Frame};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{MatchedPath, Request, State};
@@ -16,7 +16,8 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::Router;
-use controller::live::io::{RigIo, SimRig, UdpRig};
+use controller::live::io::{RigIo, SimRig};
+use controller::live::udp::UdpRig;
 use controller::live::{LiveConfig, LiveHandle, PlantSpec};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
@@ -24,12 +25,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
-
-#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "This document (OpenAPI 3.1), for this server's rig", body = crate::wire::OpenApiDocument)))]
-/// The OpenAPI document.
-pub async fn openapi_json(State(s): State<AppState>) -> impl IntoResponse {
-    axum::Json(crate::openapi::document(s.kind()))
-}
 
 /// The application router over `state`.
 pub fn app(state: AppState) -> Router {
@@ -90,7 +85,7 @@ pub fn app(state: AppState) -> Router {
             "/api/tunes/{id}",
             get(api::get_tune).delete(api::delete_tune),
         )
-        .route("/api/openapi.json", get(openapi_json))
+        .route("/api/openapi.json", get(crate::openapi::openapi_json))
         .route("/ws", get(ws))
         .route("/metrics", get(crate::metrics::metrics))
         .fallback(fallback)
@@ -105,7 +100,7 @@ pub fn app(state: AppState) -> Router {
         ))
         .layer(middleware::from_fn_with_state(
             state.clone(),
-            crate::security::guard,
+            crate::api::guard::guard,
         ))
         .layer(middleware::from_fn_with_state(state.clone(), count));
     crate::security::headers(router).with_state(state)
@@ -163,20 +158,6 @@ async fn count(State(s): State<AppState>, req: Request, next: Next) -> Response 
     r
 }
 
-/// A WebSocket client slot (`/ws` and the Foxglove endpoint share them), or 503.
-pub(crate) fn ws_slot(s: &AppState) -> Result<tokio::sync::OwnedSemaphorePermit, ApiError> {
-    s.ws_slots.clone().try_acquire_owned().map_err(|_| {
-        ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "too_many_clients",
-            format!(
-                "the console has {} WebSocket clients, its limit; try again later",
-                s.cfg.limits.max_ws_clients
-            ),
-        )
-    })
-}
-
 /// `GET /ws`: telemetry and events.
 async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade) -> Response {
     if !s.access.origin_allowed(&headers) {
@@ -187,7 +168,7 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
         )
         .into_response();
     }
-    let slot = match ws_slot(&s) {
+    let slot = match s.ws_slot() {
         Ok(slot) => slot,
         Err(e) => return e.into_response(),
     };
@@ -263,7 +244,7 @@ async fn client(
     let hello = Frame::Hello(wire::Hello {
         rig: kind.name(),
         rate_hz,
-        batch_hz: crate::state::BATCH_HZ,
+        batch_hz: crate::clients::BATCH_HZ,
         channels: wire::ChannelInfo::of(kind),
         strategies: wire::names::strategies(kind),
         axes: wire::Axis::of(kind),
@@ -283,7 +264,7 @@ async fn client(
                     // behind. Closed, with the reason, rather than left missing events.
                     let reason = format!(
                         "more than {} events behind; reconnect",
-                        crate::state::EVENT_QUEUE
+                        crate::clients::EVENT_QUEUE
                     );
                     close(&mut tx, &mut inbound, reason, t).await;
                     break;
@@ -438,7 +419,7 @@ pub async fn serve(
         live_strategy: Mutex::new(None),
         next_run: AtomicU64::new(last_run + 1),
         recording: Mutex::new(None),
-        recordings_pending: Mutex::new(Default::default()),
+        recordings_pending: Arc::new(Mutex::new(Default::default())),
         backlash: Mutex::new(crate::backlash::LiveBacklash::new(&cfg.params)),
         trials_pending: AtomicUsize::new(0),
         trials: Mutex::new(tx),

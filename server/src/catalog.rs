@@ -3,7 +3,8 @@
 //! uploads run off the async workers, through [`crate::limits::Builds`].
 
 use crate::error::{ApiError, Path, Query};
-use crate::state::{lock, AppState, Uploaded};
+use crate::state::{AppState, Uploaded};
+use crate::sync::lock;
 use crate::wire::{self, TrajectoryDoc, TrajectoryList, TrajectorySummary};
 use axum::body::Bytes;
 use axum::extract::State;

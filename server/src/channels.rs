@@ -87,25 +87,6 @@ pub fn channels(kind: RigKind) -> Vec<&'static ChannelDef> {
     v
 }
 
-/// A columnar telemetry batch frame ([`crate::wire::Frame::Telemetry`]) as JSON text.
-pub fn batch(kind: RigKind, seq: u64, samples: &[Telemetry]) -> String {
-    use crate::wire::{frames::Columns, Frame, TelemetryBatch};
-    let col =
-        |get: fn(&Telemetry) -> f64| samples.iter().map(|s| crate::wire::num(get(s))).collect();
-    let channels = Columns(
-        channels(kind)
-            .iter()
-            .map(|c| (c.name, col(c.get)))
-            .collect(),
-    );
-    Frame::Telemetry(TelemetryBatch {
-        seq,
-        t_s: col(|s| s.t_s),
-        channels,
-    })
-    .text()
-}
-
 /// A trial sample as a telemetry sample (so one channel table serves both).
 pub fn from_sample(s: &Sample) -> Telemetry {
     let nan3 = [f64::NAN; 3];

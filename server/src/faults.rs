@@ -4,7 +4,8 @@
 use crate::error::{ApiError, Json};
 
 type ApiResult<T> = Result<T, ApiError>;
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::{FaultListing, InjectedFault};
 use axum::extract::{Request, State};
 use axum::http::{Method, StatusCode};

@@ -178,7 +178,7 @@ impl Builds {
     }
 
     fn cached(&self, key: &str) -> Option<Built> {
-        let mut c = crate::state::lock(&self.cache);
+        let mut c = crate::sync::lock(&self.cache);
         let i = c.iter().position(|(k, _)| k == key)?;
         let hit = c.remove(i)?;
         let v = hit.1.clone();
@@ -191,7 +191,7 @@ impl Builds {
         if weight(&built) > self.cache_samples || self.cache_entries == 0 {
             return;
         }
-        let mut c = crate::state::lock(&self.cache);
+        let mut c = crate::sync::lock(&self.cache);
         c.retain(|(k, _)| *k != key);
         c.push_front((key, built));
         let mut total: usize = c.iter().map(|(_, b)| weight(b)).sum();
@@ -246,7 +246,7 @@ mod tests {
         assert!(Arc::ptr_eq(&p1, &p2), "the same spec was built twice");
         b.plan(kind, spec("step:hold_s=2")).await.unwrap();
         b.plan(kind, spec("step:hold_s=3")).await.unwrap();
-        assert_eq!(crate::state::lock(&b.cache).len(), 2);
+        assert_eq!(crate::sync::lock(&b.cache).len(), 2);
         let p3 = b.plan(kind, spec("step:hold_s=1")).await.unwrap();
         assert!(!Arc::ptr_eq(&p1, &p3), "the oldest entry was kept");
         let e = b

@@ -1,7 +1,8 @@
 //! `GET /metrics`: the console's counters and gauges as OpenMetrics text, encoded by
 //! `prometheus-client` from a registry built per scrape from the current values.
 
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use prometheus_client::encoding::text::encode;

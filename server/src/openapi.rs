@@ -54,7 +54,7 @@ use utoipa::OpenApi;
         api::list_tunes,
         api::get_tune,
         api::delete_tune,
-        crate::app::openapi_json
+        openapi_json
     ),
     components(schemas(
         api::PutGains,
@@ -322,4 +322,12 @@ mod tests {
             serde_json::json!(["computed", "imu", "tablet", "truth"])
         );
     }
+}
+
+#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "This document (OpenAPI 3.1), for this server's rig", body = crate::wire::OpenApiDocument)))]
+/// The OpenAPI document.
+pub async fn openapi_json(
+    axum::extract::State(s): axum::extract::State<crate::state::AppState>,
+) -> impl axum::response::IntoResponse {
+    axum::Json(document(s.kind()))
 }

@@ -12,9 +12,10 @@
 //! subscription's frames instead ([`crate::subscribe`]), decimated and serialised once per
 //! distinct subscription.
 
-use crate::channels;
+use crate::clients::{Clients, EventFrame, FrameBytes, BATCH_HZ};
 use crate::store::Store;
-use crate::wire::{self, Frame, RunEvent};
+use crate::sync::lock;
+use crate::wire::{self, Frame, RunEvent, TelemetryBatch};
 use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
 use controller::rig::{Plan, RigKind, Strategy};
 use controller::strategy::GainSet;
@@ -96,67 +97,6 @@ pub struct TlsFiles {
     pub cert: PathBuf,
     /// Private key.
     pub key: PathBuf,
-}
-
-/// A WebSocket text frame, serialised once and shared by every client (reference-counted
-/// bytes).
-pub type FrameBytes = axum::extract::ws::Utf8Bytes;
-
-/// An event frame on its way to the clients: its text, sent as is to every one, and its route,
-/// which the Foxglove endpoint and the recorder split frames by without reading the text.
-#[derive(Debug, Clone)]
-pub struct EventFrame {
-    /// Where it goes.
-    pub route: crate::wire::frames::Route,
-    /// Its JSON text.
-    pub text: FrameBytes,
-}
-
-/// Telemetry batches per second to WebSocket clients.
-pub const BATCH_HZ: f64 = 50.0;
-/// Telemetry batches a WebSocket client may fall behind before it loses the oldest.
-pub const CLIENT_QUEUE: usize = 128;
-/// Event frames a WebSocket client may fall behind before it is closed (events are never
-/// dropped silently).
-pub const EVENT_QUEUE: usize = 256;
-
-/// Each WebSocket client's own bounded queue of event frames (everything but telemetry).
-#[derive(Default)]
-pub struct Clients {
-    next: AtomicU64,
-    queues: Mutex<Vec<(u64, tokio::sync::mpsc::Sender<EventFrame>)>>,
-    /// Clients closed because their event queue overflowed.
-    pub overflowed: AtomicU64,
-}
-
-impl Clients {
-    /// A new client's id and queue. When the queue is closed with nothing left in it, the
-    /// client fell [`EVENT_QUEUE`] events behind and must be closed.
-    pub fn join(&self) -> (u64, tokio::sync::mpsc::Receiver<EventFrame>) {
-        let id = self.next.fetch_add(1, Ordering::Relaxed);
-        let (tx, rx) = tokio::sync::mpsc::channel(EVENT_QUEUE);
-        lock(&self.queues).push((id, tx));
-        (id, rx)
-    }
-
-    /// Forgets a client.
-    pub fn leave(&self, id: u64) {
-        lock(&self.queues).retain(|(c, _)| *c != id);
-    }
-
-    /// Queues a frame for every client, never waiting: a client whose queue is full loses its
-    /// queue (it is closed once it has read what is in it), one that has gone is forgotten.
-    pub fn send(&self, frame: &EventFrame) {
-        use tokio::sync::mpsc::error::TrySendError;
-        lock(&self.queues).retain(|(_, tx)| match tx.try_send(frame.clone()) {
-            Ok(()) => true,
-            Err(TrySendError::Full(_)) => {
-                self.overflowed.fetch_add(1, Ordering::Relaxed);
-                false
-            }
-            Err(TrySendError::Closed(_)) => false,
-        });
-    }
 }
 
 /// An uploaded trajectory.
@@ -260,7 +200,7 @@ pub struct Inner {
     pub recording: Mutex<Option<crate::recording::live::Recorder>>,
     /// Runs whose recording is being made or stored (the recorder thread removes its run
     /// once the file is in the store, or dropped).
-    pub recordings_pending: Mutex<std::collections::BTreeSet<u64>>,
+    pub recordings_pending: Arc<Mutex<std::collections::BTreeSet<u64>>>,
     /// Counters.
     pub counters: Counters,
     /// Set when the server stops.
@@ -295,12 +235,48 @@ impl std::ops::Deref for AppState {
     }
 }
 
-/// Locks a std Mutex, recovering from poisoning (the data are plain values).
-pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 impl Inner {
+    /// A WebSocket client slot (`/ws` and the Foxglove endpoint share them), or 503.
+    pub fn ws_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, crate::error::ApiError> {
+        self.ws_slots.clone().try_acquire_owned().map_err(|_| {
+            crate::error::ApiError::new(
+                axum::http::StatusCode::SERVICE_UNAVAILABLE,
+                "too_many_clients",
+                format!(
+                    "the console has {} WebSocket clients, its limit; try again later",
+                    self.cfg.limits.max_ws_clients
+                ),
+            )
+        })
+    }
+
+    /// Ends the recording of run `id` if one is being made (the hub calls it after the run's
+    /// end frame): the recorder thread writes what is queued, finishes the file and stores it.
+    pub fn end_recording(&self, id: u64) {
+        let mut r = lock(&self.recording);
+        if r.as_ref().is_some_and(|r| r.run_id == id) {
+            *r = None;
+        }
+    }
+
+    /// Ends whatever recording is being made and waits until its file is stored.
+    pub fn finish_recording(&self) {
+        let r = lock(&self.recording).take();
+        if let Some(r) = r {
+            r.finish();
+        }
+    }
+
+    /// What a recorder of this server needs.
+    pub fn recorder_setup(&self) -> crate::recording::live::Setup {
+        crate::recording::live::Setup {
+            kind: self.kind(),
+            store: self.store.clone(),
+            pending: self.recordings_pending.clone(),
+            max_bytes: self.cfg.limits.max_recording_bytes,
+        }
+    }
+
     /// The rig.
     pub fn kind(&self) -> RigKind {
         self.cfg.rig
@@ -408,9 +384,9 @@ pub fn hub(state: AppState) {
         if !tel.is_empty() {
             seq += 1;
             if state.frames.receiver_count() > 0 {
-                let _ = state
-                    .frames
-                    .send(FrameBytes::from(channels::batch(kind, seq, &tel)));
+                let _ = state.frames.send(FrameBytes::from(
+                    Frame::Telemetry(TelemetryBatch::of(kind, seq, &tel)).text(),
+                ));
             }
             state.subs.feed(&tel);
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
@@ -490,7 +466,7 @@ pub fn hub(state: AppState) {
                 });
             }
             if let Event::RunEnded { id, .. } = e {
-                crate::recording::live::end(&state, *id);
+                state.end_recording(*id);
             }
         }
         if tick.is_multiple_of(25) {
@@ -500,10 +476,10 @@ pub fn hub(state: AppState) {
             // A control thread that died ends no run: its recording ends here, with the
             // status frames that say so.
             if !state.live.alive() {
-                crate::recording::live::finish(&state);
+                state.finish_recording();
             }
         }
     }
     // The server stops: a recording in progress is finished and stored before it exits.
-    crate::recording::live::finish(&state);
+    state.finish_recording();
 }

@@ -15,7 +15,8 @@
 //! rather than rig seconds keeps a glitching clock from changing the rate.
 
 use crate::channels::{self, ChannelDef};
-use crate::state::{lock, FrameBytes, CLIENT_QUEUE};
+use crate::clients::{FrameBytes, CLIENT_QUEUE};
+use crate::sync::lock;
 use crate::wire::frames::Columns;
 use crate::wire::{ChannelInfo, Frame, TelemetryBatch};
 use controller::live::Telemetry;

@@ -8,7 +8,8 @@
 use crate::channels;
 use crate::job::Job;
 use crate::series::Series;
-use crate::state::{lock, AppState, HubMsg};
+use crate::state::{AppState, HubMsg};
+use crate::sync::lock;
 use crate::wire::{Frame, TrialOn, TrialState};
 use controller::experiment::workers;
 use controller::live::{Command, LiveRun, RunOutcome, State};

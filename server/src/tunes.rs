@@ -5,8 +5,8 @@
 //! result and trace of a finished one included. Should the store fail to take a finished
 //! document, it is kept here for this server's run instead of being lost.
 
-use crate::state::lock;
 use crate::store::{Store, StoreError};
+use crate::sync::lock;
 use crate::wire::tunes::{TuneDoc, TuneResult, TuneState};
 use controller::tune::{tune_with, TuneConfig};
 use std::collections::BTreeMap;

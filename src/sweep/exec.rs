@@ -3,7 +3,7 @@
 //! an ETA on a terminal. Rows whose trial would be the same (a gain axis of another strategy)
 //! share one trial.
 
-use super::spec::{resolve, AxisValue, Point, SweepSpec};
+use super::spec::{inputs, resolve, AxisValue, Point, SweepSpec};
 use super::table::{metric_values, Row};
 use controller::experiment::Experiment;
 use controller::rig::Strategy;
@@ -147,22 +147,6 @@ fn trial(base: &Experiment, w: &Work) -> Result<(Metrics, f64), String> {
     let spec = exp.trial_spec(w.strategy, gains);
     let r = run_trial(&spec, &exp.plan, 1, |_, _| {}).map_err(|e| e.to_string())?;
     Ok((r.metrics, r.wall_s))
-}
-
-/// A point's inputs as its rows hold them: trajectory, seed, and the numeric axes' values.
-pub fn inputs(spec: &SweepSpec, point: &[AxisValue]) -> (String, u64, Vec<f64>) {
-    let (_, trajectory, seed) = resolve(spec, point);
-    let axes = spec
-        .axes
-        .iter()
-        .zip(point)
-        .filter(|(a, _)| a.kind == super::spec::AxisKind::Override)
-        .map(|(_, v)| match v {
-            AxisValue::Num(x) => *x,
-            AxisValue::Text(_) => f64::NAN,
-        })
-        .collect();
-    (trajectory.to_string(), seed, axes)
 }
 
 fn row(

@@ -773,3 +773,19 @@ pub fn numeric_axes(spec: &SweepSpec) -> BTreeMap<usize, &str> {
 #[cfg(test)]
 #[path = "spec_tests.rs"]
 mod tests;
+
+/// A point's inputs as its rows hold them: trajectory, seed, and the numeric axes' values.
+pub fn inputs(spec: &SweepSpec, point: &[AxisValue]) -> (String, u64, Vec<f64>) {
+    let (_, trajectory, seed) = resolve(spec, point);
+    let axes = spec
+        .axes
+        .iter()
+        .zip(point)
+        .filter(|(a, _)| a.kind == AxisKind::Override)
+        .map(|(_, v)| match v {
+            AxisValue::Num(x) => *x,
+            AxisValue::Text(_) => f64::NAN,
+        })
+        .collect();
+    (trajectory.to_string(), seed, axes)
+}

@@ -300,7 +300,7 @@ fn belongs(rows: &[Row], spec: &SweepSpec, version: &str) -> Result<(), String> 
         if !spec.strategies.contains(&r.strategy) {
             return Err(what("names a strategy its spec does not run"));
         }
-        let (trajectory, seed, axes) = super::exec::inputs(spec, p);
+        let (trajectory, seed, axes) = super::spec::inputs(spec, p);
         let same_axes = axes.len() == r.axes.len()
             && axes
                 .iter()

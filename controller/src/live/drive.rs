@@ -12,8 +12,6 @@
 //! has come for [`COMMAND_TIMEOUT_S`] it runs the same quick stop as a fault reaction and
 //! latches `fault`, which only [`Controlword::FAULT_RESET`] clears. It never enables itself.
 
-use super::io::DriveHold;
-
 /// How long a drive's last command stays valid, s (its communication watchdog).
 pub const COMMAND_TIMEOUT_S: f64 = 0.05;
 /// The quick stop's deceleration at the link, rad/s² (≈ 1150°/s²: a joint at its 3 rad/s rate
@@ -299,7 +297,7 @@ impl DriveModel {
         if !motor.iter().all(|v| v.is_finite()) {
             return None;
         }
-        let limit = crate::limits::JOINT_RATE;
+        let limit = crate::rig::limits::JOINT_RATE;
         let (pos, vel, still) =
             self.stop
                 .get_or_insert((motor, rate.map(|r| r.clamp(-limit, limit)), 0.0));
@@ -324,6 +322,59 @@ impl DriveModel {
         }
         let target = *pos;
         Some(self.hold.track(target, motor, self.dt))
+    }
+}
+
+/// A drive's own position hold, as servo amplifiers have: a PD on the drive's motor position
+/// at the link, engaged where the motor is when the hold starts. Used by the simulated rigs
+/// when the console asks them to hold, or when commands stop coming.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DriveHold {
+    at: Option<[f64; 3]>,
+    prev: Option<[f64; 3]>,
+    integral: [f64; 3],
+}
+
+/// Gains of the drive hold: a PID on the motor position (V/rad, V/(rad·s), V·s/rad at the
+/// link). The integral takes up the load (gravity) within about a tenth of a second; it acts
+/// on the motor side of the gearhead, so the backlash cannot make it hunt.
+const DRIVE_HOLD_KP: f64 = 70.0;
+const DRIVE_HOLD_KI: f64 = 700.0;
+const DRIVE_HOLD_KD: f64 = 0.1;
+/// Clamp of the integral term, V.
+const DRIVE_HOLD_I_MAX: f64 = 6.0;
+
+impl DriveHold {
+    /// The hold's voltages for the motor position `motor` (rad at the link), period `dt`.
+    pub fn volts(&mut self, motor: [f64; 3], dt: f64) -> [f64; 3] {
+        if self.at.is_none() {
+            self.integral = [0.0; 3];
+        }
+        let at = *self.at.get_or_insert(motor);
+        let prev = self.prev.unwrap_or(motor);
+        self.prev = Some(motor);
+        [0, 1, 2].map(|k| {
+            let e = at[k] - motor[k];
+            self.integral[k] = (self.integral[k] + DRIVE_HOLD_KI * e * dt)
+                .clamp(-DRIVE_HOLD_I_MAX, DRIVE_HOLD_I_MAX);
+            DRIVE_HOLD_KP * e + self.integral[k] - DRIVE_HOLD_KD * (motor[k] - prev[k]) / dt
+        })
+    }
+
+    /// The voltages that bring the motor position `motor` to `target` (a moving hold: a quick
+    /// stop's profile), period `dt`.
+    pub fn track(&mut self, target: [f64; 3], motor: [f64; 3], dt: f64) -> [f64; 3] {
+        if self.at.is_none() {
+            self.integral = [0.0; 3];
+        }
+        self.at = Some(target);
+        self.volts(motor, dt)
+    }
+
+    /// Releases the hold (the console commands again).
+    pub fn release(&mut self, motor: [f64; 3]) {
+        self.at = None;
+        self.prev = Some(motor);
     }
 }
 

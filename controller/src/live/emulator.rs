@@ -13,12 +13,12 @@
 
 use super::drive::{Controlword, DriveModel, COMMAND_TIMEOUT_S};
 use super::inject::{InjectSpec, Injector, LinkFaults};
-use super::io::{boot_id, send_dropped};
 use super::key::{random_seed, RigKey};
 use super::os;
 use super::protocol::{
     self, Auth, DriveReport, Header, Kind, Packet, SeqTracker, FLAG_BUSY, FLAG_RIG_HOLDING, MAX_LEN,
 };
+use super::udp::{boot_id, send_dropped};
 use crate::params::PlantParams;
 use crate::plant::{Plant, PlantError};
 use crate::rig::RigKind;

@@ -10,8 +10,6 @@ use crate::plant::{Plant, PlantError, Truth};
 use crate::rig::RigKind;
 use crate::sensors::SensorFrame;
 
-pub use super::udp::{boot_id, send_dropped, ConnectError, UdpRig, DATAGRAMS_PER_TICK};
-
 /// A rig as the control loop sees it. Every method returns at once.
 pub trait RigIo: Send {
     /// Which rig.
@@ -77,59 +75,6 @@ pub struct LinkStatus {
     pub drive_fault: Option<DriveFault>,
     /// The rig answered with another boot id than its session's: it restarted.
     pub restarted: bool,
-}
-
-/// A drive's own position hold, as servo amplifiers have: a PD on the drive's motor position
-/// at the link, engaged where the motor is when the hold starts. Used by the simulated rigs
-/// when the console asks them to hold, or when commands stop coming.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct DriveHold {
-    at: Option<[f64; 3]>,
-    prev: Option<[f64; 3]>,
-    integral: [f64; 3],
-}
-
-/// Gains of the drive hold: a PID on the motor position (V/rad, V/(rad·s), V·s/rad at the
-/// link). The integral takes up the load (gravity) within about a tenth of a second; it acts
-/// on the motor side of the gearhead, so the backlash cannot make it hunt.
-const DRIVE_HOLD_KP: f64 = 70.0;
-const DRIVE_HOLD_KI: f64 = 700.0;
-const DRIVE_HOLD_KD: f64 = 0.1;
-/// Clamp of the integral term, V.
-const DRIVE_HOLD_I_MAX: f64 = 6.0;
-
-impl DriveHold {
-    /// The hold's voltages for the motor position `motor` (rad at the link), period `dt`.
-    pub fn volts(&mut self, motor: [f64; 3], dt: f64) -> [f64; 3] {
-        if self.at.is_none() {
-            self.integral = [0.0; 3];
-        }
-        let at = *self.at.get_or_insert(motor);
-        let prev = self.prev.unwrap_or(motor);
-        self.prev = Some(motor);
-        [0, 1, 2].map(|k| {
-            let e = at[k] - motor[k];
-            self.integral[k] = (self.integral[k] + DRIVE_HOLD_KI * e * dt)
-                .clamp(-DRIVE_HOLD_I_MAX, DRIVE_HOLD_I_MAX);
-            DRIVE_HOLD_KP * e + self.integral[k] - DRIVE_HOLD_KD * (motor[k] - prev[k]) / dt
-        })
-    }
-
-    /// The voltages that bring the motor position `motor` to `target` (a moving hold: a quick
-    /// stop's profile), period `dt`.
-    pub fn track(&mut self, target: [f64; 3], motor: [f64; 3], dt: f64) -> [f64; 3] {
-        if self.at.is_none() {
-            self.integral = [0.0; 3];
-        }
-        self.at = Some(target);
-        self.volts(motor, dt)
-    }
-
-    /// Releases the hold (the console commands again).
-    pub fn release(&mut self, motor: [f64; 3]) {
-        self.at = None;
-        self.prev = Some(motor);
-    }
 }
 
 /// Most missed periods the simulated plant steps in one tick.

@@ -39,10 +39,11 @@ pub mod os;
 pub mod plant;
 pub mod protocol;
 mod publish;
+mod rings;
 pub mod safety;
 pub mod stats;
 mod thread;
-mod udp;
+pub mod udp;
 
 pub use self::core::{LiveConfig, LoopCore};
 pub use drive::{Controlword, DriveState};

@@ -9,7 +9,7 @@ use std::str::FromStr;
 pub enum PlantSpec {
     /// The in-process simulated plant ([`super::io::SimRig`]).
     Sim,
-    /// A rig (or `labconsole emulate`) over UDP ([`super::io::UdpRig`]), at the first address
+    /// A rig (or `labconsole emulate`) over UDP ([`super::udp::UdpRig`]), at the first address
     /// its host resolves to.
     Udp(SocketAddr),
 }

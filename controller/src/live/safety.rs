@@ -73,10 +73,10 @@ pub struct Limits {
 
 impl Limits {
     /// Defaults for a rig: the joint ranges, rate, following-error, jump and watchdog limits that
-    /// plans are checked against too ([`crate::limits`]), and the frozen-world checks
+    /// plans are checked against too ([`crate::rig::limits`]), and the frozen-world checks
     /// (docs/SAFETY.md).
     pub fn for_rig(kind: RigKind) -> Limits {
-        use crate::limits;
+        use crate::rig::limits;
         Limits {
             joint: limits::joint_ranges(kind),
             rate: limits::JOINT_RATE,

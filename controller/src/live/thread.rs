@@ -7,6 +7,7 @@ use super::core::{LiveConfig, LoopCore};
 use super::io::RigIo;
 use super::messages::{Command, Event, LiveRun, State, Status, Telemetry};
 use super::os;
+use super::rings::{Rings, Shared};
 use super::safety::Fault;
 use super::stats::{Aggregator, TickTime};
 use crate::rig::RigKind;
@@ -15,29 +16,6 @@ use rtrb::{Consumer, Producer, RingBuffer};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
-
-/// The atomics both sides see.
-pub(super) struct Shared {
-    /// E-stop requests so far; the loop latches each new one on its next tick.
-    pub estop_requests: AtomicU64,
-    /// False once the control thread has stopped, for any reason.
-    pub alive: AtomicBool,
-    /// The tick count, written every tick.
-    pub heartbeat: AtomicU64,
-    /// Whether a thread runs the loop (a detached core is stepped by hand: no heartbeat watch).
-    pub threaded: AtomicBool,
-}
-
-/// The control thread's ends of the rings.
-pub(super) struct Rings {
-    pub commands: Consumer<Command>,
-    pub telemetry: Producer<Telemetry>,
-    pub events: Producer<Event>,
-    pub status: Producer<Status>,
-    pub trash: Producer<Box<LiveRun>>,
-    pub spent: Producer<Box<GainSet>>,
-    pub times: Producer<TickTime>,
-}
 
 /// The non-real-time side's ends.
 struct Far {

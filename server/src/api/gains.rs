@@ -2,7 +2,8 @@
 
 use super::{rig_free, ApiResult};
 use crate::error::{ApiError, Json};
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::{self, GainRange, GainsDoc, StrategyDoc};
 use axum::extract::State;
 use controller::envelope;

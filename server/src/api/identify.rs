@@ -3,7 +3,8 @@
 
 use super::ApiResult;
 use crate::error::{ApiError, Query};
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::BacklashReport;
 use axum::extract::State;
 use axum::Json;

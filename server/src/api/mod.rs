@@ -3,11 +3,13 @@
 //! [`crate::wire`] types.
 
 use crate::error::ApiError;
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
 pub mod gains;
+pub mod guard;
 pub mod identify;
 pub mod plots;
 pub mod recordings;

@@ -6,7 +6,8 @@ use super::samples::{broken, stream, ChunkWriter};
 use super::ApiResult;
 use crate::error::{ApiError, Path};
 use crate::recording::live::Recorder;
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::{RecordingDeleted, RecordingDoc, RecordingList};
 use axum::extract::State;
 use axum::http::header;
@@ -116,7 +117,8 @@ pub(crate) fn recorder(
             .collect();
         meta.push(("labconsole.plant", plant));
     }
-    Recorder::start(s, id, trajectory.to_string(), meta).map_err(ApiError::internal)
+    Recorder::start(s.recorder_setup(), id, trajectory.to_string(), meta)
+        .map_err(|e| ApiError::internal(format!("the recorder thread did not start: {e}")))
 }
 
 /// Drops the recorder of a run that did not start.

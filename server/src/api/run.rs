@@ -4,7 +4,8 @@
 use super::{status_now, ApiResult};
 use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json};
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::{RunStarted, Status};
 use axum::extract::State;
 use axum::http::StatusCode;

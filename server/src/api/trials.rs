@@ -4,7 +4,8 @@ use super::ApiResult;
 use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json, Path, Query};
 use crate::job::Job;
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::trials::{GainValues, NamedGains};
 use crate::wire::{
     Frame, GainsFrom, RunDoc, TrialDeleted, TrialDoc, TrialOn, TrialPage, TrialQueued,

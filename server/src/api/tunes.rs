@@ -5,7 +5,8 @@
 use super::ApiResult;
 use crate::catalog::{resolve, TrajectoryRef};
 use crate::error::{ApiError, Json, Path};
-use crate::state::{lock, AppState};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::tunes::{Deleted, SubmitError};
 use crate::wire::tunes::{TuneDeleted, TuneDoc, TuneList};
 use axum::extract::State;

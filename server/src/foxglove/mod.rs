@@ -19,10 +19,12 @@
 
 pub mod protocol;
 
+use crate::clients::EventFrame;
 use crate::error::ApiError;
 use crate::recording::layout::{frame_schema, sample_topics, Row, EVENTS, STATUS};
 use crate::recording::mcap::ns;
-use crate::state::{lock, AppState, EventFrame};
+use crate::state::AppState;
+use crate::sync::lock;
 use crate::wire::frames::Route;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
@@ -96,7 +98,7 @@ async fn upgrade(
         ))
         .into_response();
     }
-    let slot = match crate::app::ws_slot(&s) {
+    let slot = match s.ws_slot() {
         Ok(slot) => slot,
         Err(e) => return e.into_response(),
     };
@@ -432,7 +434,7 @@ async fn session(
                 Some(frame) => sess.frame(&s, &frame, last_ns, &mut out),
                 None => {
                     out.push(Out::Text(status(Level::Error, &format!(
-                        "more than {} events behind; reconnect", crate::state::EVENT_QUEUE))));
+                        "more than {} events behind; reconnect", crate::clients::EVENT_QUEUE))));
                     let _ = flush(&mut tx, &mut out, timeout).await;
                     break;
                 }

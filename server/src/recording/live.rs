@@ -10,15 +10,30 @@
 
 use super::layout::Row;
 use super::mcap::{ns, McapOut};
-use crate::state::{lock, AppState, EventFrame};
+use crate::clients::EventFrame;
+use crate::store::Store;
+use crate::sync::lock;
 use crate::wire::frames::Route;
 use controller::live::Telemetry;
 use serde_json::json;
 use std::collections::BTreeMap;
+use std::collections::BTreeSet;
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+
+/// Where a recorder stores its file, and what it is allowed.
+pub struct Setup {
+    /// The rig.
+    pub kind: controller::rig::RigKind,
+    /// The store the file goes into.
+    pub store: Arc<Store>,
+    /// The runs whose recordings are still being written (this one's id while it is).
+    pub pending: Arc<Mutex<BTreeSet<u64>>>,
+    /// The file's size limit, bytes.
+    pub max_bytes: usize,
+}
 
 /// Batches (20 ms each) or frames the recorder may fall behind: about 10 s.
 const QUEUE: usize = 512;
@@ -66,34 +81,32 @@ impl Recorder {
     /// Starts recording run `run_id` (its recorder thread); `meta` are the file's metadata
     /// records.
     pub fn start(
-        state: &AppState,
+        setup: Setup,
         run_id: u64,
         trajectory: String,
         meta: Vec<(&'static str, BTreeMap<String, String>)>,
-    ) -> Result<Recorder, String> {
+    ) -> Result<Recorder, std::io::Error> {
         let (tx, rx) = sync_channel(QUEUE);
         let shared = Arc::new(Shared::default());
-        let (s, sh) = (state.clone(), shared.clone());
-        let max = state.cfg.limits.max_recording_bytes;
-        lock(&state.recordings_pending).insert(run_id);
+        let sh = shared.clone();
+        let pending = setup.pending.clone();
+        lock(&pending).insert(run_id);
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                let kind = s.kind();
-                match record(kind, rx, &sh, meta, max) {
+                match record(setup.kind, rx, &sh, meta, setup.max_bytes) {
                     Ok(_) if sh.discard.load(Ordering::Relaxed) => {}
                     Ok(bytes) => {
-                        if let Err(e) = s.store.save_recording(run_id, &trajectory, &bytes) {
+                        if let Err(e) = setup.store.save_recording(run_id, &trajectory, &bytes) {
                             tracing::warn!("the recording of run {run_id} was not stored: {e}");
                         }
                     }
                     Err(e) => tracing::warn!("the recording of run {run_id} failed: {e}"),
                 }
-                lock(&s.recordings_pending).remove(&run_id);
+                lock(&setup.pending).remove(&run_id);
             })
-            .map_err(|e| {
-                lock(&state.recordings_pending).remove(&run_id);
-                format!("the recorder thread did not start: {e}")
+            .inspect_err(|_| {
+                lock(&pending).remove(&run_id);
             })?;
         Ok(Recorder {
             run_id,
@@ -125,21 +138,12 @@ impl Recorder {
     }
 }
 
-/// Ends the recording of run `id` if one is being made (the hub calls it after the run's end
-/// frame): the recorder thread writes what is queued, finishes the file and stores it.
-pub fn end(state: &AppState, id: u64) {
-    let mut r = lock(&state.recording);
-    if r.as_ref().is_some_and(|r| r.run_id == id) {
-        *r = None;
-    }
-}
-
-/// Ends whatever recording is being made (the run did not end: the control thread died, or
-/// the server stops) and waits until its file is stored.
-pub fn finish(state: &AppState) {
-    let r = lock(&state.recording).take();
-    if let Some(r) = r {
-        let Recorder { tx, thread, .. } = r;
+impl Recorder {
+    /// Ends the recording now (the run did not end: the control thread died, or the server
+    /// stops) and waits until its file is stored. Dropped instead, a recorder ends as soon as
+    /// its thread has written what is queued.
+    pub fn finish(self) {
+        let Recorder { tx, thread, .. } = self;
         drop(tx);
         let _ = thread.join();
     }

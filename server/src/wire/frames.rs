@@ -2,7 +2,7 @@
 //! The dashboard's list of frame types (`FRAME_TYPES` in `web/api.js`) mirrors it, and a test
 //! compares the two. Telemetry batches are serialised once by the hub and shared by every
 //! client; every other frame is an event, delivered in order to each client through its own
-//! bounded queue (`crate::state::Clients`).
+//! bounded queue (`crate::clients::Clients`).
 
 use super::{Axis, ChannelInfo, State, Status, Strategy, TrialState};
 use serde::ser::SerializeMap;
@@ -154,6 +154,30 @@ pub struct TelemetryBatch {
     /// such signal).
     #[schema(value_type = BTreeMap<String, Vec<Option<f64>>>)]
     pub channels: Columns,
+}
+
+impl TelemetryBatch {
+    /// The batch of `samples`, one column per channel of the rig's table
+    /// ([`crate::channels::channels`]).
+    pub fn of(
+        kind: controller::rig::RigKind,
+        seq: u64,
+        samples: &[controller::live::Telemetry],
+    ) -> TelemetryBatch {
+        type Get = fn(&controller::live::Telemetry) -> f64;
+        let col = |get: Get| samples.iter().map(|s| super::num(get(s))).collect();
+        let channels = Columns(
+            crate::channels::channels(kind)
+                .iter()
+                .map(|c| (c.name, col(c.get)))
+                .collect(),
+        );
+        TelemetryBatch {
+            seq,
+            t_s: col(|s| s.t_s),
+            channels,
+        }
+    }
 }
 
 /// Named columns, serialised as a JSON object in the channel table's order.

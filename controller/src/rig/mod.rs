@@ -1,6 +1,8 @@
 //! The two rigs behind one enum: names, task axes, strategies, nominal kinematics.
 
-use crate::{limits, mapaman, rrr3, KinError};
+use crate::{mapaman, rrr3, KinError};
+
+pub mod limits;
 use trajectories::{Axis, TaskFrame, Trajectory, Unit};
 
 /// Which rig.
@@ -211,10 +213,10 @@ impl Kinematics {
     /// tick has to solve the inverse kinematics of the desired pose again.
     ///
     /// Besides the workspace (every pose reachable, away from singularities, no branch flip),
-    /// the planned joints are checked against the live loop's limits ([`crate::limits`]), so
+    /// the planned joints are checked against the live loop's limits ([`crate::rig::limits`]), so
     /// that a plan the loop would fault on is refused before it starts: the joint ranges, the
     /// joint rate limit, and an estimate of the following error
-    /// ([`crate::limits::FollowingEstimate`]) against the following-error limit. Rates and
+    /// ([`crate::rig::limits::FollowingEstimate`]) against the following-error limit. Rates and
     /// accelerations are central differences over ±10 ms ([`MOTION_WINDOW_S`]), the inner
     /// loop's time scale, with the trajectory held at rest before its start and after its end
     /// (as the loop holds it); so a sharp step counts as the fast move it is, while the corners
