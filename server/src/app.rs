@@ -21,7 +21,7 @@ use controller::live::udp::UdpRig;
 use controller::live::{LiveConfig, LiveHandle, PlantSpec};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
@@ -421,9 +421,7 @@ pub async fn serve(
         recording: Mutex::new(None),
         recordings_pending: Arc::new(Mutex::new(Default::default())),
         backlash: Mutex::new(crate::backlash::LiveBacklash::new(&cfg.params)),
-        trials_pending: AtomicUsize::new(0),
-        trials: Mutex::new(tx),
-        trial_cancels: Mutex::new(Default::default()),
+        trials: crate::job::TrialQueue::new(tx, cfg.max_queued_trials),
         rig_trial: Mutex::new(None),
         tunes: Default::default(),
         counters: Counters::default(),
@@ -478,8 +476,7 @@ pub async fn serve(
     }
     state.stopping.store(true, Ordering::SeqCst);
     // Close the trial queue so the worker ends after its current trial step.
-    let (dead, _) = std::sync::mpsc::channel();
-    *lock(&state.trials) = dead;
+    state.trials.close();
     let _ = hub_thread.join();
     let _ = worker.join();
     live.shutdown();

@@ -126,7 +126,7 @@ pub async fn metrics(axum::extract::State(s): axum::extract::State<AppState>) ->
         r,
         "labconsole_trials_pending",
         "Trials queued or running",
-        s.trials_pending.load(Ordering::Relaxed) as u64,
+        s.trials.pending() as u64,
     );
     let outcome = |o: &str| vec![("outcome", o.to_string())];
     counters(

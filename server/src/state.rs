@@ -186,12 +186,8 @@ pub struct Inner {
     pub run: Mutex<RunInfo>,
     /// Next live run id.
     pub next_run: AtomicU64,
-    /// Trials queued or running.
-    pub trials_pending: AtomicUsize,
-    /// The trial queue.
-    pub trials: Mutex<std::sync::mpsc::Sender<crate::job::Job>>,
-    /// Cancel flags of queued and running trials, by id.
-    pub trial_cancels: Mutex<std::collections::HashMap<i64, Arc<AtomicBool>>>,
+    /// The trial queue (places, the worker's channel, cancel flags).
+    pub trials: crate::job::TrialQueue,
     /// A rig trial's listener, while one runs.
     pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
     /// The backlash estimate of the last live run, fed by the hub.

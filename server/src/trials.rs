@@ -91,8 +91,7 @@ pub fn worker(state: AppState, rx: std::sync::mpsc::Receiver<Job>) {
             Ok(false) => {}
             Err(e) => tracing::error!("trial {id}: {e}"),
         }
-        lock(&state.trial_cancels).remove(&id);
-        state.trials_pending.fetch_sub(1, Ordering::Relaxed);
+        state.trials.finished(id);
     }
 }
 

@@ -36,16 +36,9 @@ fn acting(strategy: &str, overrides: Vec<(String, f64)>) -> Vec<(String, f64)> {
         .collect()
 }
 
-/// Runs `rows` (point, strategy index) of `spec` on `workers` threads; `done(row)` takes each
-/// row on the calling thread as it finishes (its error stops the sweep).
-pub fn compute(
-    spec: &SweepSpec,
-    points: &[Point],
-    rows: &[(u64, usize)],
-    workers: usize,
-    mut done: impl FnMut(Row) -> Result<(), String>,
-) -> Result<Stats, String> {
-    // Group rows into trials.
+/// The rows grouped into trials: rows whose trial would be the same (a gain axis of another
+/// strategy) share one.
+fn group(spec: &SweepSpec, points: &[Point], rows: &[(u64, usize)]) -> Vec<Work> {
     let mut work: Vec<Work> = Vec::new();
     let mut index: HashMap<String, usize> = HashMap::new();
     for &(p, s) in rows {
@@ -71,9 +64,13 @@ pub fn compute(
         });
         work[i].rows.push((p, s));
     }
-    // One planned experiment per trajectory.
+    work
+}
+
+/// One planned experiment per trajectory of the work.
+fn bases<'w>(spec: &SweepSpec, work: &'w [Work]) -> Result<HashMap<&'w str, Experiment>, String> {
     let mut bases: HashMap<&str, Experiment> = HashMap::new();
-    for w in &work {
+    for w in work {
         if !bases.contains_key(w.trajectory.as_str()) {
             let e = spec
                 .base(&w.trajectory, spec.seed)
@@ -81,6 +78,20 @@ pub fn compute(
             bases.insert(&w.trajectory, e);
         }
     }
+    Ok(bases)
+}
+
+/// Runs `rows` (point, strategy index) of `spec` on `workers` threads; `done(row)` takes each
+/// row on the calling thread as it finishes (its error stops the sweep).
+pub fn compute(
+    spec: &SweepSpec,
+    points: &[Point],
+    rows: &[(u64, usize)],
+    workers: usize,
+    mut done: impl FnMut(Row) -> Result<(), String>,
+) -> Result<Stats, String> {
+    let work = group(spec, points, rows);
+    let bases = bases(spec, &work)?;
     let bar = progress(rows.len() as u64);
     let next = AtomicUsize::new(0);
     let (tx, rx) = std::sync::mpsc::channel();

@@ -67,7 +67,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
         .transpose()?;
     let (_, plan, name) = resolve(&s, &b.trajectory).await?;
     require_idle(&s)?;
-    if s.trials_pending.load(Ordering::Relaxed) > 0 && lock(&s.rig_trial).is_some() {
+    if s.trials.pending() > 0 && lock(&s.rig_trial).is_some() {
         return Err(ApiError::conflict(
             "not_idle",
             "a trial is running on the rig",

@@ -255,36 +255,29 @@ pub async fn post_trial(
 /// to the last: a client that goes away meanwhile (its handler dropped at an await) cannot
 /// leave a stored `queued` trial no worker runs, nor a queue place taken for good.
 fn enqueue(s: &AppState, request: &str, mut job: Job) -> ApiResult<i64> {
-    let pending = s.trials_pending.fetch_add(1, Ordering::Relaxed);
-    let give_back = || s.trials_pending.fetch_sub(1, Ordering::Relaxed);
-    if pending >= s.cfg.max_queued_trials {
-        give_back();
-        return Err(ApiError::busy(format!(
-            "{pending} trials are queued or running; the limit is {}",
-            s.cfg.max_queued_trials
-        )));
-    }
+    s.trials.reserve().map_err(|(taken, max)| {
+        ApiError::busy(format!(
+            "{taken} trials are queued or running; the limit is {max}"
+        ))
+    })?;
     let id = s.store.insert_trial(request).inspect_err(|_| {
-        give_back();
+        s.trials.release();
     })?;
     job.id = id;
-    lock(&s.trial_cancels).insert(id, job.cancel.clone());
-    // Told before the worker can see the job, so that `queued` comes before `running`.
-    s.broadcast(Frame::Trial {
-        id,
-        state: TrialState::Queued,
-        progress: 0.0,
-        error: None,
-        completed_repeats: Some(0),
-    });
-    if lock(&s.trials).send(job).is_err() {
-        give_back();
-        lock(&s.trial_cancels).remove(&id);
-        let why = "the trial worker has stopped";
-        if let Err(e) = s.store.end(id, TrialState::Failed, why) {
+    let announce = || {
+        s.broadcast(Frame::Trial {
+            id,
+            state: TrialState::Queued,
+            progress: 0.0,
+            error: None,
+            completed_repeats: Some(0),
+        })
+    };
+    if let Err(stopped) = s.trials.submit(job, announce) {
+        if let Err(e) = s.store.end(id, TrialState::Failed, &stopped.to_string()) {
             tracing::error!("trial {id}: {e}");
         }
-        return Err(ApiError::internal(why));
+        return Err(ApiError::internal(stopped));
     }
     Ok(id)
 }
@@ -450,7 +443,7 @@ pub async fn cancel_trial(State(s): State<AppState>, Path(id): Path<i64>) -> Api
             format!("trial {id} has already ended ({})", row.state),
         ));
     }
-    let flag = lock(&s.trial_cancels).get(&id).cloned();
+    let flag = s.trials.cancel_flag(id);
     if let Some(f) = &flag {
         f.store(true, Ordering::Relaxed);
     }
