@@ -403,10 +403,16 @@ pub async fn serve(
         .as_ref()
         .map(|(_, a)| format!("{}://{a}", if tls.is_some() { "wss" } else { "ws" }));
     let (tx, rx) = std::sync::mpsc::channel();
+    let store = Arc::new(store);
+    let recordings = crate::recording::live::Recordings::new(
+        cfg.rig,
+        store.clone(),
+        cfg.limits.max_recording_bytes,
+    );
     let state = AppState(Arc::new(Inner {
         gains: Mutex::new(api::default_gains(cfg.rig)),
         live: live.clone(),
-        store: Arc::new(store),
+        store,
         frames,
         samples,
         foxglove_access,
@@ -418,8 +424,7 @@ pub async fn serve(
         run_waiters: Mutex::new(Default::default()),
         live_strategy: Mutex::new(None),
         next_run: AtomicU64::new(last_run + 1),
-        recording: Mutex::new(None),
-        recordings_pending: Arc::new(Mutex::new(Default::default())),
+        recordings,
         backlash: Mutex::new(crate::backlash::LiveBacklash::new(&cfg.params)),
         trials: crate::job::TrialQueue::new(tx, cfg.max_queued_trials),
         rig_trial: Mutex::new(None),

@@ -192,11 +192,9 @@ pub struct Inner {
     pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
     /// The backlash estimate of the last live run, fed by the hub.
     pub backlash: Mutex<crate::backlash::LiveBacklash>,
-    /// The live run's recorder, while a run with `"record": true` lasts.
-    pub recording: Mutex<Option<crate::recording::live::Recorder>>,
-    /// Runs whose recording is being made or stored (the recorder thread removes its run
-    /// once the file is in the store, or dropped).
-    pub recordings_pending: Arc<Mutex<std::collections::BTreeSet<u64>>>,
+    /// The live runs' recordings (the one being made, the files still being written).
+    pub recordings: crate::recording::live::Recordings,
+
     /// Counters.
     pub counters: Counters,
     /// Set when the server stops.
@@ -246,33 +244,6 @@ impl Inner {
         })
     }
 
-    /// Ends the recording of run `id` if one is being made (the hub calls it after the run's
-    /// end frame): the recorder thread writes what is queued, finishes the file and stores it.
-    pub fn end_recording(&self, id: u64) {
-        let mut r = lock(&self.recording);
-        if r.as_ref().is_some_and(|r| r.run_id == id) {
-            *r = None;
-        }
-    }
-
-    /// Ends whatever recording is being made and waits until its file is stored.
-    pub fn finish_recording(&self) {
-        let r = lock(&self.recording).take();
-        if let Some(r) = r {
-            r.finish();
-        }
-    }
-
-    /// What a recorder of this server needs.
-    pub fn recorder_setup(&self) -> crate::recording::live::Setup {
-        crate::recording::live::Setup {
-            kind: self.kind(),
-            store: self.store.clone(),
-            pending: self.recordings_pending.clone(),
-            max_bytes: self.cfg.limits.max_recording_bytes,
-        }
-    }
-
     /// The rig.
     pub fn kind(&self) -> RigKind {
         self.cfg.rig
@@ -300,9 +271,7 @@ impl Inner {
             route: frame.route(),
             text: FrameBytes::from(frame.text()),
         };
-        if let Some(r) = lock(&self.recording).as_ref() {
-            r.frame(&frame);
-        }
+        self.recordings.frame(&frame);
         self.clients.send(&frame);
     }
 }
@@ -386,9 +355,7 @@ pub fn hub(state: AppState) {
             }
             state.subs.feed(&tel);
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
-            if let Some(r) = lock(&state.recording).as_ref() {
-                r.samples(&tel);
-            }
+            state.recordings.samples(&tel);
             {
                 let mut b = lock(&state.backlash);
                 for e in &events {
@@ -462,7 +429,7 @@ pub fn hub(state: AppState) {
                 });
             }
             if let Event::RunEnded { id, .. } = e {
-                state.end_recording(*id);
+                state.recordings.end(*id);
             }
         }
         if tick.is_multiple_of(25) {
@@ -472,10 +439,10 @@ pub fn hub(state: AppState) {
             // A control thread that died ends no run: its recording ends here, with the
             // status frames that say so.
             if !state.live.alive() {
-                state.finish_recording();
+                state.recordings.finish();
             }
         }
     }
     // The server stops: a recording in progress is finished and stored before it exits.
-    state.finish_recording();
+    state.recordings.finish();
 }

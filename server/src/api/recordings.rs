@@ -117,18 +117,14 @@ pub(crate) fn recorder(
             .collect();
         meta.push(("labconsole.plant", plant));
     }
-    Recorder::start(s.recorder_setup(), id, trajectory.to_string(), meta)
+    s.recordings
+        .start(id, trajectory.to_string(), meta)
         .map_err(|e| ApiError::internal(format!("the recorder thread did not start: {e}")))
 }
 
 /// Drops the recorder of a run that did not start.
 pub(crate) fn drop_recorder(s: &AppState, id: u64) {
-    let mut r = lock(&s.recording);
-    if r.as_ref().is_some_and(|r| r.run_id == id) {
-        if let Some(r) = r.take() {
-            r.discard();
-        }
-    }
+    s.recordings.discard(id);
 }
 
 #[utoipa::path(get, path = "/api/runs/{run}/recording.mcap", params(("run" = u64, Path, description = "Live run id (a run id: `run_id` of POST /api/run)")),
@@ -142,7 +138,7 @@ pub async fn run_recording(
 ) -> ApiResult<Response> {
     let blob = match s.store.recording_stream(run_id).await? {
         Some(b) => b,
-        None if lock(&s.recordings_pending).contains(&run_id) => {
+        None if s.recordings.writing(run_id) => {
             return Err(ApiError::conflict(
                 "recording_in_progress",
                 format!("run {run_id} is still being recorded; its file is ready when it ends"),
@@ -184,7 +180,7 @@ pub async fn list_recordings(State(s): State<AppState>) -> ApiResult<axum::Json<
         .collect();
     Ok(axum::Json(RecordingList {
         recordings,
-        recording_now: lock(&s.recording).as_ref().map(|r| r.run_id),
+        recording_now: s.recordings.current_run(),
         max_recordings: s.cfg.limits.max_recordings,
     }))
 }

@@ -83,9 +83,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     let id = s.next_run.fetch_add(1, Ordering::Relaxed);
     if record {
         let rec = super::recordings::recorder(&s, id, &name, strategy)?;
-        if let Some(old) = lock(&s.recording).replace(rec) {
-            old.discard();
-        }
+        s.recordings.install(rec);
     }
     let (tx, rx) = tokio::sync::oneshot::channel();
     lock(&s.run_waiters).insert(id, (tx, name.clone()));

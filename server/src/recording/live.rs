@@ -23,18 +23,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 
-/// Where a recorder stores its file, and what it is allowed.
-pub struct Setup {
-    /// The rig.
-    pub kind: controller::rig::RigKind,
-    /// The store the file goes into.
-    pub store: Arc<Store>,
-    /// The runs whose recordings are still being written (this one's id while it is).
-    pub pending: Arc<Mutex<BTreeSet<u64>>>,
-    /// The file's size limit, bytes.
-    pub max_bytes: usize,
-}
-
 /// Batches (20 ms each) or frames the recorder may fall behind: about 10 s.
 const QUEUE: usize = 512;
 /// Room kept below the size limit for the chunk being filled and the summary.
@@ -77,11 +65,103 @@ impl Write for Counted {
     }
 }
 
-impl Recorder {
-    /// Starts recording run `run_id` (its recorder thread); `meta` are the file's metadata
-    /// records.
+/// The live runs' recordings, a service: the recorder of the run being recorded (while it
+/// lasts) and the runs whose files are still being written. The hub hands it what it sends;
+/// the run handlers start, install and drop recorders through it.
+pub struct Recordings {
+    current: Mutex<Option<Recorder>>,
+    pending: Arc<Mutex<BTreeSet<u64>>>,
+    kind: controller::rig::RigKind,
+    store: Arc<Store>,
+    max_bytes: usize,
+}
+
+impl Recordings {
+    /// Recordings of `kind`'s runs into `store`, each file at most `max_bytes`.
+    pub fn new(kind: controller::rig::RigKind, store: Arc<Store>, max_bytes: usize) -> Self {
+        Recordings {
+            current: Mutex::new(None),
+            pending: Arc::new(Mutex::new(BTreeSet::new())),
+            kind,
+            store,
+            max_bytes,
+        }
+    }
+
+    /// Starts a recorder for run `run_id` (its thread; `meta` are the file's metadata
+    /// records), not yet the current one: [`Recordings::install`] makes it so.
     pub fn start(
-        setup: Setup,
+        &self,
+        run_id: u64,
+        trajectory: String,
+        meta: Vec<(&'static str, BTreeMap<String, String>)>,
+    ) -> Result<Recorder, std::io::Error> {
+        Recorder::start(self, run_id, trajectory, meta)
+    }
+
+    /// Makes `rec` the current recorder; one still current (its run never started) is
+    /// discarded.
+    pub fn install(&self, rec: Recorder) {
+        if let Some(old) = lock(&self.current).replace(rec) {
+            old.discard();
+        }
+    }
+
+    /// Drops the recorder of run `id`, which did not start: nothing is stored.
+    pub fn discard(&self, id: u64) {
+        let mut r = lock(&self.current);
+        if r.as_ref().is_some_and(|r| r.run_id == id) {
+            if let Some(r) = r.take() {
+                r.discard();
+            }
+        }
+    }
+
+    /// Ends the recording of run `id` if one is being made (the hub calls it after the run's
+    /// end frame): the recorder thread writes what is queued, finishes the file and stores it.
+    pub fn end(&self, id: u64) {
+        let mut r = lock(&self.current);
+        if r.as_ref().is_some_and(|r| r.run_id == id) {
+            *r = None;
+        }
+    }
+
+    /// Ends whatever recording is being made and waits until its file is stored.
+    pub fn finish(&self) {
+        let r = lock(&self.current).take();
+        if let Some(r) = r {
+            r.finish();
+        }
+    }
+
+    /// The run being recorded.
+    pub fn current_run(&self) -> Option<u64> {
+        lock(&self.current).as_ref().map(|r| r.run_id)
+    }
+
+    /// Whether run `run_id`'s file is still being written.
+    pub fn writing(&self, run_id: u64) -> bool {
+        lock(&self.pending).contains(&run_id)
+    }
+
+    /// Hands a telemetry batch to the current recorder (never waits).
+    pub fn samples(&self, tel: &[Telemetry]) {
+        if let Some(r) = lock(&self.current).as_ref() {
+            r.samples(tel);
+        }
+    }
+
+    /// Hands a frame sent to WebSocket clients to the current recorder (never waits).
+    pub fn frame(&self, f: &EventFrame) {
+        if let Some(r) = lock(&self.current).as_ref() {
+            r.frame(f);
+        }
+    }
+}
+
+impl Recorder {
+    fn start(
+        recordings: &Recordings,
         run_id: u64,
         trajectory: String,
         meta: Vec<(&'static str, BTreeMap<String, String>)>,
@@ -89,21 +169,27 @@ impl Recorder {
         let (tx, rx) = sync_channel(QUEUE);
         let shared = Arc::new(Shared::default());
         let sh = shared.clone();
-        let pending = setup.pending.clone();
+        let (kind, max, store) = (
+            recordings.kind,
+            recordings.max_bytes,
+            recordings.store.clone(),
+        );
+        let pending = recordings.pending.clone();
         lock(&pending).insert(run_id);
+        let done = pending.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                match record(setup.kind, rx, &sh, meta, setup.max_bytes) {
+                match record(kind, rx, &sh, meta, max) {
                     Ok(_) if sh.discard.load(Ordering::Relaxed) => {}
                     Ok(bytes) => {
-                        if let Err(e) = setup.store.save_recording(run_id, &trajectory, &bytes) {
+                        if let Err(e) = store.save_recording(run_id, &trajectory, &bytes) {
                             tracing::warn!("the recording of run {run_id} was not stored: {e}");
                         }
                     }
                     Err(e) => tracing::warn!("the recording of run {run_id} failed: {e}"),
                 }
-                lock(&setup.pending).remove(&run_id);
+                lock(&done).remove(&run_id);
             })
             .inspect_err(|_| {
                 lock(&pending).remove(&run_id);
@@ -122,18 +208,16 @@ impl Recorder {
         }
     }
 
-    /// Hands over a telemetry batch (never waits).
-    pub fn samples(&self, tel: &[Telemetry]) {
+    fn samples(&self, tel: &[Telemetry]) {
         self.put(Msg::Samples(tel.to_vec()));
     }
 
-    /// Hands over a frame sent to WebSocket clients (never waits).
-    pub fn frame(&self, f: &EventFrame) {
+    fn frame(&self, f: &EventFrame) {
         self.put(Msg::Frame(f.clone()));
     }
 
     /// The run did not start: keep nothing.
-    pub fn discard(self) {
+    fn discard(self) {
         self.shared.discard.store(true, Ordering::Relaxed);
     }
 }
@@ -142,7 +226,7 @@ impl Recorder {
     /// Ends the recording now (the run did not end: the control thread died, or the server
     /// stops) and waits until its file is stored. Dropped instead, a recorder ends as soon as
     /// its thread has written what is queued.
-    pub fn finish(self) {
+    fn finish(self) {
         let Recorder { tx, thread, .. } = self;
         drop(tx);
         let _ = thread.join();
