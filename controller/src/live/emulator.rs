@@ -53,9 +53,12 @@ pub enum EmulatorError {
     /// The socket failed.
     #[error("the emulator's socket failed: {0}")]
     Socket(#[from] std::io::Error),
-    /// An injected fault is not for this rig, or there are too many.
-    #[error("{0}")]
-    Inject(String),
+    /// An injected fault is not for this rig.
+    #[error(transparent)]
+    Inject(#[from] super::inject::InjectError),
+    /// More injected faults than the table holds.
+    #[error("too many injected faults")]
+    TooManyFaults,
 }
 
 /// How to emulate a rig.
@@ -143,7 +146,7 @@ impl Emulator {
             spec.check_rig(cfg.kind).map_err(EmulatorError::Inject)?;
             injector
                 .add(*spec)
-                .map_err(|_| EmulatorError::Inject("too many injected faults".into()))?;
+                .map_err(|_| EmulatorError::TooManyFaults)?;
         }
         let dt = 1.0 / cfg.rate_hz;
         Ok(Emulator {

@@ -101,20 +101,110 @@ pub struct InjectSpec {
     pub duration_s: Option<f64>,
 }
 
-fn num(key: &str, v: &str, lo: f64, hi: f64) -> Result<f64, String> {
-    let x: f64 = v
-        .trim()
-        .parse()
-        .map_err(|_| format!("{key} must be a number, not {v:?}"))?;
+/// Why an injected fault's spec is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InjectError {
+    /// A parameter that is not `key=value`.
+    #[error("expected key=value, not {0:?}")]
+    NotKeyValue(String),
+    /// A kind of fault there is not.
+    #[error("unknown fault {kind:?}; the kinds are {kinds}")]
+    UnknownKind {
+        /// The kind given.
+        kind: String,
+        /// The kinds, comma-separated.
+        kinds: String,
+    },
+    /// A parameter the kind does not take.
+    #[error("fault {kind} takes no parameter {key:?}")]
+    UnknownParameter {
+        /// The kind.
+        kind: String,
+        /// The parameter.
+        key: String,
+    },
+    /// A value that is not a number.
+    #[error("{key} must be a number, not {text:?}")]
+    NotNumber {
+        /// The parameter.
+        key: String,
+        /// Its text.
+        text: String,
+    },
+    /// A number out of its range.
+    #[error("{key} must be between {lo} and {hi}, not {text}")]
+    OutOfRange {
+        /// The parameter.
+        key: String,
+        /// Its least value.
+        lo: f64,
+        /// Its greatest value.
+        hi: f64,
+        /// Its text.
+        text: String,
+    },
+    /// A size (`NAME_deg` or `NAME_mm`) missing.
+    #[error("{kind} needs {deg} (or {mm} for the tablet)")]
+    NeedsSize {
+        /// The kind.
+        kind: String,
+        /// The size in degrees' name.
+        deg: String,
+        /// The size in millimetres' name.
+        mm: String,
+    },
+    /// Both sizes given.
+    #[error("give {deg} or {mm}, not both")]
+    BothSizes {
+        /// The size in degrees' name.
+        deg: String,
+        /// The size in millimetres' name.
+        mm: String,
+    },
+    /// No `sensor=`.
+    #[error("fault {0} needs sensor=motor|rocker|strut|imu|tablet")]
+    NeedsSensor(String),
+    /// A sensor there is not.
+    #[error("unknown sensor {0:?}; the sensors are motor, rocker, strut, imu, tablet")]
+    UnknownSensor(String),
+    /// No `joint=`.
+    #[error("fault {0} needs joint=1..3")]
+    NeedsJoint(String),
+    /// A joint that is not 1, 2 or 3.
+    #[error("joint must be 1, 2 or 3, not {0}")]
+    Joint(String),
+    /// A tablet axis past y.
+    #[error("the tablet has two axes: joint=1 (x) or joint=2 (y)")]
+    TabletAxis,
+    /// A sensor the rig does not have.
+    #[error("the {rig} rig has no {sensor}")]
+    NoSensor {
+        /// The rig.
+        rig: &'static str,
+        /// The sensor.
+        sensor: &'static str,
+    },
+}
+
+fn num(key: &str, v: &str, lo: f64, hi: f64) -> Result<f64, InjectError> {
+    let x: f64 = v.trim().parse().map_err(|_| InjectError::NotNumber {
+        key: key.into(),
+        text: v.into(),
+    })?;
     if !x.is_finite() || x < lo || x > hi {
-        return Err(format!("{key} must be between {lo} and {hi}, not {v}"));
+        return Err(InjectError::OutOfRange {
+            key: key.into(),
+            lo,
+            hi,
+            text: v.into(),
+        });
     }
     Ok(x)
 }
 
 impl InjectSpec {
     /// Parses the CLI form `KIND:sensor=rocker,joint=1,at_s=2,duration_s=0.5,size_deg=3`.
-    pub fn parse(s: &str) -> Result<InjectSpec, String> {
+    pub fn parse(s: &str) -> Result<InjectSpec, InjectError> {
         let (kind, rest) = s.split_once(':').unwrap_or((s, ""));
         let pairs = rest
             .split(',')
@@ -122,7 +212,7 @@ impl InjectSpec {
             .map(|p| {
                 p.split_once('=')
                     .map(|(k, v)| (k.trim(), v.trim()))
-                    .ok_or_else(|| format!("expected key=value, not {p:?}"))
+                    .ok_or_else(|| InjectError::NotKeyValue(p.into()))
             })
             .collect::<Result<Vec<_>, _>>()?;
         Self::from_pairs(kind.trim(), &pairs)
@@ -130,18 +220,22 @@ impl InjectSpec {
 
     /// Builds a spec from its kind and `key=value` parameters (the CLI's and REST's shared
     /// form; values as text). Unknown keys and out-of-range values are refused.
-    pub fn from_pairs(kind: &str, pairs: &[(&str, &str)]) -> Result<InjectSpec, String> {
+    pub fn from_pairs(kind: &str, pairs: &[(&str, &str)]) -> Result<InjectSpec, InjectError> {
         let get = |k: &str| pairs.iter().find(|(key, _)| *key == k).map(|(_, v)| *v);
         let deg = std::f64::consts::PI / 180.0;
         // A size: `NAME_deg` (angles) or `NAME_mm` (the tablet), in SI.
-        let size = |name: &str, lo: f64, hi: f64| -> Result<f64, String> {
+        let size = |name: &str, lo: f64, hi: f64| -> Result<f64, InjectError> {
             let d = format!("{name}_deg");
             let m = format!("{name}_mm");
             match (get(&d), get(&m)) {
                 (Some(v), None) => Ok(num(&d, v, lo, hi)? * deg),
                 (None, Some(v)) => Ok(num(&m, v, lo, hi)? * 1e-3),
-                (None, None) => Err(format!("{kind} needs {d} (or {m} for the tablet)")),
-                (Some(_), Some(_)) => Err(format!("give {d} or {m}, not both")),
+                (None, None) => Err(InjectError::NeedsSize {
+                    kind: kind.into(),
+                    deg: d,
+                    mm: m,
+                }),
+                (Some(_), Some(_)) => Err(InjectError::BothSizes { deg: d, mm: m }),
             }
         };
         let p = || num("p", get("p").unwrap_or("1"), 0.0, 1.0);
@@ -171,10 +265,10 @@ impl InjectSpec {
             "restart" => (InjectKind::Restart, &[]),
             "panic" => (InjectKind::Panic, &[]),
             other => {
-                return Err(format!(
-                    "unknown fault {other:?}; the kinds are {}",
-                    KINDS.join(", ")
-                ))
+                return Err(InjectError::UnknownKind {
+                    kind: other.into(),
+                    kinds: KINDS.join(", "),
+                })
             }
         };
         let sensorless = k.is_link() || k == InjectKind::Panic;
@@ -187,31 +281,30 @@ impl InjectSpec {
             .iter()
             .find(|(key, _)| !common.contains(key) && !allowed.contains(key))
         {
-            return Err(format!("fault {kind} takes no parameter {key:?}"));
+            return Err(InjectError::UnknownParameter {
+                kind: kind.into(),
+                key: (*key).into(),
+            });
         }
         let sensor = if sensorless {
             None
         } else {
-            let s = get("sensor").ok_or_else(|| {
-                format!("fault {kind} needs sensor=motor|rocker|strut|imu|tablet")
-            })?;
-            Some(SensorKind::parse(s).ok_or_else(|| {
-                format!("unknown sensor {s:?}; the sensors are motor, rocker, strut, imu, tablet")
-            })?)
+            let s = get("sensor").ok_or_else(|| InjectError::NeedsSensor(kind.into()))?;
+            Some(SensorKind::parse(s).ok_or_else(|| InjectError::UnknownSensor(s.into()))?)
         };
         let joint = match get("joint") {
             Some(v) => {
                 let j = num("joint", v, 1.0, 3.0)?;
                 if j.fract() != 0.0 {
-                    return Err(format!("joint must be 1, 2 or 3, not {v}"));
+                    return Err(InjectError::Joint(v.into()));
                 }
                 j as usize - 1
             }
             None if sensorless => 0,
-            None => return Err(format!("fault {kind} needs joint=1..3")),
+            None => return Err(InjectError::NeedsJoint(kind.into())),
         };
         if sensor == Some(SensorKind::Tablet) && joint > 1 {
-            return Err("the tablet has two axes: joint=1 (x) or joint=2 (y)".into());
+            return Err(InjectError::TabletAxis);
         }
         let at_s = num("at_s", get("at_s").unwrap_or("0"), 0.0, 86_400.0)?;
         let duration_s = get("duration_s")
@@ -227,9 +320,12 @@ impl InjectSpec {
     }
 
     /// Whether rig `kind` has the sensor this fault names.
-    pub fn check_rig(&self, kind: RigKind) -> Result<(), String> {
+    pub fn check_rig(&self, kind: RigKind) -> Result<(), InjectError> {
         match self.sensor {
-            Some(s) if !s.on(kind) => Err(format!("the {} rig has no {}", kind.name(), s.name())),
+            Some(s) if !s.on(kind) => Err(InjectError::NoSensor {
+                rig: kind.name(),
+                sensor: s.name(),
+            }),
             _ => Ok(()),
         }
     }
@@ -463,35 +559,59 @@ mod tests {
             InjectSpec::parse("restart:at_s=2").unwrap().kind,
             InjectKind::Restart
         );
-        for bad in [
-            "",
-            "melt:sensor=motor,joint=1",
-            "stuck",
-            "stuck:sensor=motor",
-            "stuck:sensor=elbow,joint=1",
-            "stuck:sensor=motor,joint=4",
-            "stuck:sensor=motor,joint=1.5",
-            "stuck:sensor=motor,joint=0",
-            "stuck:sensor=motor,joint=1,at_s=-1",
-            "stuck:sensor=motor,joint=1,at_s=NaN",
-            "stuck:sensor=motor,joint=1,at_s=inf",
-            "stuck:sensor=motor,joint=1,duration_s=0",
-            "stuck:sensor=motor,joint=1,colour=red",
-            "jump:sensor=motor,joint=1",
-            "jump:sensor=motor,joint=1,size_deg=1e9",
-            "jump:sensor=motor,joint=1,size_deg=1,size_mm=1",
-            "noise:sensor=imu,joint=1,sigma_deg=-1",
-            "loss:p=1.5",
-            "loss:sensor=motor",
-            "delay:ms=5000",
-            "stuck:sensor=tablet,joint=3",
-            "stuck:sensor=motor,joint",
+        use InjectError as E;
+        let variant = |e: &InjectError| match e {
+            E::NotKeyValue(_) => "key=value",
+            E::UnknownKind { .. } => "kind",
+            E::UnknownParameter { .. } => "parameter",
+            E::NotNumber { .. } => "number",
+            E::OutOfRange { .. } => "range",
+            E::NeedsSize { .. } => "size",
+            E::BothSizes { .. } => "both sizes",
+            E::NeedsSensor(_) => "needs sensor",
+            E::UnknownSensor(_) => "sensor",
+            E::NeedsJoint(_) => "needs joint",
+            E::Joint(_) => "joint",
+            E::TabletAxis => "tablet axis",
+            E::NoSensor { .. } => "no sensor",
+        };
+        for (bad, want) in [
+            ("", "kind"),
+            ("melt:sensor=motor,joint=1", "kind"),
+            ("stuck", "needs sensor"),
+            ("stuck:sensor=motor", "needs joint"),
+            ("stuck:sensor=elbow,joint=1", "sensor"),
+            ("stuck:sensor=motor,joint=4", "range"),
+            ("stuck:sensor=motor,joint=1.5", "joint"),
+            ("stuck:sensor=motor,joint=0", "range"),
+            ("stuck:sensor=motor,joint=1,at_s=-1", "range"),
+            ("stuck:sensor=motor,joint=1,at_s=NaN", "range"),
+            ("stuck:sensor=motor,joint=1,at_s=inf", "range"),
+            ("stuck:sensor=motor,joint=1,duration_s=0", "range"),
+            ("stuck:sensor=motor,joint=1,at_s=soon", "number"),
+            ("stuck:sensor=motor,joint=1,colour=red", "parameter"),
+            ("jump:sensor=motor,joint=1", "size"),
+            ("jump:sensor=motor,joint=1,size_deg=1e9", "range"),
+            (
+                "jump:sensor=motor,joint=1,size_deg=1,size_mm=1",
+                "both sizes",
+            ),
+            ("noise:sensor=imu,joint=1,sigma_deg=-1", "range"),
+            ("loss:p=1.5", "range"),
+            ("loss:sensor=motor", "parameter"),
+            ("delay:ms=5000", "range"),
+            ("stuck:sensor=tablet,joint=3", "tablet axis"),
+            ("stuck:sensor=motor,joint", "key=value"),
         ] {
             let e = InjectSpec::parse(bad).unwrap_err();
-            assert!(!e.is_empty(), "{bad}");
+            assert_eq!(variant(&e), want, "{bad}: {e}");
+            assert!(!e.to_string().is_empty());
         }
         let imu = InjectSpec::parse("stuck:sensor=imu,joint=1").unwrap();
-        assert!(imu.check_rig(RigKind::Rrr3).is_err());
+        assert!(matches!(
+            imu.check_rig(RigKind::Rrr3),
+            Err(InjectError::NoSensor { rig: "rrr3", .. })
+        ));
         assert!(imu.check_rig(RigKind::Mapaman).is_ok());
     }
 
