@@ -439,6 +439,11 @@ pub fn usage(msg: impl std::fmt::Display) -> CliError {
     CliError::Usage(msg.to_string())
 }
 
+/// The work failed (exit 1), with the error's sentence.
+pub fn failed(e: impl std::fmt::Display) -> CliError {
+    CliError::Failed(e.to_string())
+}
+
 /// The rig of `--rig NAME`.
 pub fn rig(name: &str) -> Result<RigKind, CliError> {
     RigKind::from_name(name)

@@ -1,13 +1,14 @@
 //! `labconsole identify`: plant parameters fitted to a metrics table (`controller::identify`),
 //! the table being the papers' (`--target paper`) or a `compare --json` document.
 
-use crate::args::{usage, CliError, IdentifyArgs};
+use crate::args::{failed, usage, CliError, IdentifyArgs};
 use controller::experiment::{build_spec, plan, workers, MAX_REPEATS};
 use controller::identify::{channel, fit, Cell, Compared, FitConfig, StatKind, Target};
 use controller::params::plant_param;
 use controller::rig::{RigKind, Strategy};
 use controller::trial::{sources, Source};
-use serde_json::Value;
+use server::wire::trials::MetricsDoc;
+use std::collections::BTreeMap;
 use std::io::Read;
 use std::process::ExitCode;
 
@@ -76,7 +77,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         }
     }
     let target = if a.target == "paper" {
-        Target::paper(kind).map_err(CliError::Failed)?
+        Target::paper(kind).map_err(failed)?
     } else {
         target_file(kind, &a.target).map_err(|e| usage(format!("--target {}: {e}", a.target)))?
     };
@@ -101,7 +102,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         iterations: a.iterations,
         workers: workers(),
     };
-    let r = fit(&target, &cfg).map_err(CliError::Failed)?;
+    let r = fit(&target, &cfg).map_err(failed)?;
     let fitted_names: Vec<&str> = cfg.strategies.iter().map(|s| s.name()).collect();
     println!(
         "identify: rig {}, base preset {preset}, target {}, fitted on {} ({} values), {} runs per \
@@ -169,70 +170,101 @@ fn table(title: &str, target: &Target, cells: &[Compared]) -> String {
     o
 }
 
+/// The part of a `compare --json` (or `trial --json`) document a target reads.
+#[derive(serde::Deserialize)]
+struct TargetDoc {
+    rig: String,
+    trajectory: String,
+    strategies: BTreeMap<String, TargetStrategy>,
+}
+
+#[derive(serde::Deserialize)]
+struct TargetStrategy {
+    metrics: MetricsDoc,
+}
+
+/// Why a target document is refused.
+#[derive(Debug, thiserror::Error)]
+enum TargetError {
+    /// The file cannot be read.
+    #[error("cannot read it ({0})")]
+    Read(std::io::Error),
+    /// Not the document.
+    #[error("not a compare --json document ({0})")]
+    Json(serde_json::Error),
+    /// Another rig's document.
+    #[error("its rig is `{found}`, not {rig}")]
+    Rig {
+        /// The document's rig.
+        found: String,
+        /// Ours.
+        rig: &'static str,
+    },
+    /// Its trajectory does not build or plan.
+    #[error(transparent)]
+    Experiment(#[from] controller::experiment::ExperimentError),
+    /// A strategy the rig does not have.
+    #[error(transparent)]
+    Strategy(#[from] controller::spec::SpecError),
+    /// A source the rig does not have.
+    #[error("`{0}` is not an error source of this rig")]
+    Source(String),
+    /// A channel the source does not have.
+    #[error("`{channel}` is not a channel of {of}")]
+    Channel {
+        /// The channel.
+        channel: String,
+        /// The source.
+        of: String,
+    },
+    /// A value that cannot be an error's size.
+    #[error("{at} = {value} is not a positive error")]
+    Value {
+        /// `STRATEGY.SOURCE.CHANNEL.STAT`.
+        at: String,
+        /// The value.
+        value: f64,
+    },
+}
+
 /// A target from a `compare --json` (or `trial --json`) document.
-fn target_file(kind: RigKind, path: &str) -> Result<Target, String> {
-    let f = std::fs::File::open(path).map_err(|e| format!("cannot read it ({e})"))?;
+fn target_file(kind: RigKind, path: &str) -> Result<Target, TargetError> {
+    let f = std::fs::File::open(path).map_err(TargetError::Read)?;
     let mut text = String::new();
     f.take(MAX_DOC)
         .read_to_string(&mut text)
-        .map_err(|e| format!("cannot read it ({e})"))?;
-    let doc: Value =
-        serde_json::from_str(&text).map_err(|e| format!("not a compare --json document ({e})"))?;
-    let rig = doc.get("rig").and_then(Value::as_str).unwrap_or("");
-    if rig != kind.name() {
-        return Err(format!(
-            "its rig is `{}`, not {}",
-            trajectories::quote(rig),
-            kind.name()
-        ));
+        .map_err(TargetError::Read)?;
+    let doc: TargetDoc = serde_json::from_str(&text).map_err(TargetError::Json)?;
+    if doc.rig != kind.name() {
+        return Err(TargetError::Rig {
+            found: trajectories::quote(&doc.rig).to_string(),
+            rig: kind.name(),
+        });
     }
-    let name = doc
-        .get("trajectory")
-        .and_then(Value::as_str)
-        .ok_or("it has no `trajectory`")?;
-    let (_, traj) = build_spec(kind, name).map_err(|e| e.to_string())?;
-    let plan = plan(kind, &traj).map_err(|e| e.to_string())?;
-    let strategies = doc
-        .get("strategies")
-        .and_then(Value::as_object)
-        .ok_or("it has no `strategies` object")?;
+    let (_, traj) = build_spec(kind, &doc.trajectory)?;
+    let plan = plan(kind, &traj)?;
     let mut cells = Vec::new();
-    for (sname, sdoc) in strategies {
-        let strategy: Strategy = kind.strategy(sname).map_err(|e| e.to_string())?;
-        let Some(metrics) = sdoc.get("metrics").and_then(Value::as_object) else {
-            return Err(format!("strategies.{sname} has no `metrics` object"));
-        };
-        for (srcname, chans) in metrics {
+    for (sname, sdoc) in &doc.strategies {
+        let strategy: Strategy = kind.strategy(sname)?;
+        for (srcname, chans) in &sdoc.metrics {
             let source: Source = sources(kind)
                 .iter()
                 .map(|(s, _)| *s)
                 .find(|s| s.name() == srcname)
-                .ok_or_else(|| {
-                    format!(
-                        "`{}` is not an error source of this rig",
-                        trajectories::quote(srcname)
-                    )
-                })?;
-            let Some(chans) = chans.as_object() else {
-                return Err(format!("metrics.{srcname} is not an object"));
-            };
+                .ok_or_else(|| TargetError::Source(trajectories::quote(srcname).to_string()))?;
             for (cname, stat) in chans {
-                let ch = channel(kind, source, cname).ok_or_else(|| {
-                    format!(
-                        "`{}` is not a channel of {srcname}",
-                        trajectories::quote(cname)
-                    )
+                let ch = channel(kind, source, cname).ok_or_else(|| TargetError::Channel {
+                    channel: trajectories::quote(cname).to_string(),
+                    of: srcname.clone(),
                 })?;
-                for kind_ in [StatKind::Max, StatKind::Rms] {
+                for (kind_, v) in [(StatKind::Max, stat.max), (StatKind::Rms, stat.rms)] {
                     // null (a value that was not a number) is left out of the fit.
-                    let Some(v) = stat.get(kind_.name()).and_then(Value::as_f64) else {
-                        continue;
-                    };
+                    let Some(v) = v else { continue };
                     if !(v.is_finite() && v > 0.0 && v < 1e6) {
-                        return Err(format!(
-                            "{sname}.{srcname}.{cname}.{} = {v} is not a positive error",
-                            kind_.name()
-                        ));
+                        return Err(TargetError::Value {
+                            at: format!("{sname}.{srcname}.{cname}.{}", kind_.name()),
+                            value: v,
+                        });
                     }
                     cells.push(Cell {
                         traj: 0,
@@ -248,7 +280,7 @@ fn target_file(kind: RigKind, path: &str) -> Result<Target, String> {
     }
     Ok(Target {
         kind,
-        trajectories: vec![(name.to_string(), plan)],
+        trajectories: vec![(doc.trajectory, plan)],
         cells,
     })
 }

@@ -1,6 +1,6 @@
 //! `labconsole run` and `labconsole emulate`: the live rig from the command line.
 
-use crate::args::{run_experiment, usage, CliError, EmulateArgs, RunArgs};
+use crate::args::{failed, run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig};
@@ -100,7 +100,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     cfg.gains[strategy] = gains;
     cfg.v_max = exp.params.drive.v_max;
     cfg.limits.imu_lag_s = exp.params.sensors.imu_lag;
-    let handle = LiveHandle::spawn(cfg, io).map_err(CliError::Failed)?;
+    let handle = LiveHandle::spawn(cfg, io).map_err(failed)?;
     for spec in injections {
         handle
             .send(Command::Inject(spec))

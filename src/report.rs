@@ -17,13 +17,15 @@ pub fn compare(exp: &Experiment, json: bool, dir: &Path) -> Result<ExitCode, Cli
             dir.display()
         ))
     })?;
-    let rec = report_html::run_recorded(exp, workers()).map_err(CliError::Failed)?;
+    let rec =
+        report_html::run_recorded(exp, workers()).map_err(|e| CliError::Failed(e.to_string()))?;
     if json {
         println!("{}", report::pretty(&report::json(exp, &rec.results)));
     } else {
         print!("{}", report::tables(exp, &rec.results, true));
     }
-    let files = report_html::files(exp, &rec, server::VERSION).map_err(CliError::Failed)?;
+    let files = report_html::files(exp, &rec, server::VERSION)
+        .map_err(|e| CliError::Failed(e.to_string()))?;
     for (name, text) in files {
         let path = dir.join(name);
         std::fs::write(&path, text)

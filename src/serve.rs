@@ -252,7 +252,7 @@ pub fn serve(a: &ServeArgs) -> Result<ExitCode, CliError> {
         let _ = std::io::stdout().flush();
         server::serve(cfg, listener, shutdown_signal())
             .await
-            .map_err(CliError::Failed)
+            .map_err(|e| CliError::Failed(e.to_string()))
     })?;
     Ok(ExitCode::SUCCESS)
 }

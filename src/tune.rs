@@ -3,7 +3,7 @@
 //! (`controller::tune`); prints the tuned gains, the objective before and after, the held-out
 //! check and the search's trace.
 
-use crate::args::{in_range, parse_set, usage, CliError, TuneArgs};
+use crate::args::{failed, in_range, parse_set, usage, CliError, TuneArgs};
 use controller::experiment::{build_spec, default_trajectory, plan, workers, MAX_REPEATS};
 use controller::params::plant_param;
 use controller::strategy::Gains;
@@ -94,7 +94,7 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
     }
     cfg.check_variants()
         .map_err(|e| usage(format!("--robust: {e}")))?;
-    let t = tune(&cfg).map_err(CliError::Failed)?;
+    let t = tune(&cfg).map_err(failed)?;
     let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
     if a.json {
         let doc = server::wire::tunes::TuneResult::of(&cfg, &text, &t);

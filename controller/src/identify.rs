@@ -74,18 +74,44 @@ pub fn channel(kind: RigKind, source: Source, name: &str) -> Option<Channel> {
         .copied()
 }
 
+/// Why an identification cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum IdentifyError {
+    /// A target's trajectory does not build or plan on the rig.
+    #[error(transparent)]
+    Experiment(#[from] crate::experiment::ExperimentError),
+    /// A simulated trial of a cell failed.
+    #[error("{trajectory}, {strategy}: {why}")]
+    Trial {
+        /// The trajectory's text.
+        trajectory: String,
+        /// The strategy.
+        strategy: &'static str,
+        /// Why.
+        why: crate::trial::TrialError,
+    },
+    /// No parameter named.
+    #[error("nothing to fit: name at least one plant parameter")]
+    NothingToFit,
+    /// The target has no cell of the fitted strategies.
+    #[error("the target has no values for the fitted strategies")]
+    NoValues,
+    /// The optimiser itself failed.
+    #[error("the optimiser failed: {0}")]
+    Optimiser(argmin::core::Error),
+}
+
 impl Target {
     /// The papers' table of a rig (MaPaMan-I Tables III–V; 3-RRR Table 1), every strategy.
-    pub fn paper(kind: RigKind) -> Result<Target, String> {
+    pub fn paper(kind: RigKind) -> Result<Target, IdentifyError> {
         let mut t = Target {
             kind,
             trajectories: Vec::new(),
             cells: Vec::new(),
         };
         for text in crate::reference::paper_trajectories(kind) {
-            let (spec, traj) =
-                crate::experiment::build_spec(kind, text).map_err(|e| e.to_string())?;
-            let plan = crate::experiment::plan(kind, &traj).map_err(|e| e.to_string())?;
+            let (spec, traj) = crate::experiment::build_spec(kind, text)?;
+            let plan = crate::experiment::plan(kind, &traj)?;
             let i = t.trajectories.len();
             t.trajectories.push((text.to_string(), plan));
             t.add_paper_cells(i, &spec);
@@ -191,7 +217,7 @@ pub fn simulate(
     p: &PlantParams,
     strategies: &[Strategy],
     cfg: &FitConfig,
-) -> Result<Vec<Compared>, String> {
+) -> Result<Vec<Compared>, IdentifyError> {
     let mut out = Vec::new();
     for (i, (name, plan)) in target.trajectories.iter().enumerate() {
         for &strategy in strategies {
@@ -212,8 +238,13 @@ pub fn simulate(
                 repeats: cfg.repeats,
                 seed: cfg.seed,
             };
-            let r = run_trial(&spec, plan, cfg.workers, |_, _| {})
-                .map_err(|e| format!("{name}, {}: {e}", strategy.name()))?;
+            let r = run_trial(&spec, plan, cfg.workers, |_, _| {}).map_err(|why| {
+                IdentifyError::Trial {
+                    trajectory: name.clone(),
+                    strategy: strategy.name(),
+                    why,
+                }
+            })?;
             for c in cells {
                 let st = r.metrics.get(c.source, c.channel).unwrap_or_default();
                 let unit = channel(target.kind, c.source, c.channel).map(|x| x.unit);
@@ -277,16 +308,16 @@ impl CostFunction for Objective<'_> {
 }
 
 /// Fits `cfg.names` to the target's cells of `cfg.strategies`, then predicts the others.
-pub fn fit(target: &Target, cfg: &FitConfig) -> Result<Fit, String> {
+pub fn fit(target: &Target, cfg: &FitConfig) -> Result<Fit, IdentifyError> {
     if cfg.names.is_empty() {
-        return Err("nothing to fit: name at least one plant parameter".into());
+        return Err(IdentifyError::NothingToFit);
     }
     if !target
         .cells
         .iter()
         .any(|c| cfg.strategies.contains(&c.strategy))
     {
-        return Err("the target has no values for the fitted strategies".into());
+        return Err(IdentifyError::NoValues);
     }
     // Start at the base plant's values; the simplex spans a tenth of each range.
     let u0: Vec<f64> = cfg
@@ -302,7 +333,7 @@ pub fn fit(target: &Target, cfg: &FitConfig) -> Result<Fit, String> {
     }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-4)
-        .map_err(|e| e.to_string())?;
+        .map_err(IdentifyError::Optimiser)?;
     let objective = Objective {
         target,
         cfg,
@@ -311,7 +342,7 @@ pub fn fit(target: &Target, cfg: &FitConfig) -> Result<Fit, String> {
     let res = Executor::new(objective, solver)
         .configure(|s| s.max_iters(cfg.iterations))
         .run()
-        .map_err(|e| format!("the optimiser failed: {e}"))?;
+        .map_err(IdentifyError::Optimiser)?;
     let best = res.state.best_param.clone().unwrap_or(u0.clone());
     let evaluations = res.problem.problem.as_ref().map_or(0, |o| {
         o.evaluations.load(std::sync::atomic::Ordering::Relaxed)

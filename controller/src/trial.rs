@@ -328,7 +328,8 @@ pub enum TrialError {
     /// Cancelled by the caller.
     #[error("cancelled")]
     Cancelled,
-    /// The caller could not keep a finished run (its store failed).
+    /// The caller could not keep a finished run (its store failed): its error's sentence, so
+    /// that the trial's error stays `Clone` whatever the caller's is.
     #[error("{0}")]
     Store(String),
 }
@@ -434,7 +435,7 @@ pub fn run_trial(
         |_, _, ()| {
             done += 1;
             progress(done, total);
-            Ok(())
+            Ok::<(), std::convert::Infallible>(())
         },
     )
 }
@@ -445,13 +446,13 @@ pub fn run_trial(
 /// (not necessarily run order): the caller can store it and let it go, so a long trial holds
 /// at most one recorder per worker. An error from `finished` stops the trial (runs in flight
 /// are cancelled) and is returned as [`TrialError::Store`].
-pub fn run_trial_recorded<R: Send>(
+pub fn run_trial_recorded<R: Send, E: std::fmt::Display>(
     spec: &TrialSpec,
     plan: &Plan,
     workers: usize,
     make: impl Fn(u32) -> R + Sync,
     each: impl Fn(&mut R, &Sample) -> bool + Sync,
-    mut finished: impl FnMut(u32, &Metrics, R) -> Result<(), String>,
+    mut finished: impl FnMut(u32, &Metrics, R) -> Result<(), E>,
 ) -> Result<TrialResult, TrialError> {
     let t0 = std::time::Instant::now();
     let total = spec.repeats;
@@ -488,7 +489,7 @@ pub fn run_trial_recorded<R: Send>(
             match res {
                 Ok((m, rec)) if first_err.is_none() => {
                     if let Err(e) = finished(r, &m, rec) {
-                        first_err = Some(TrialError::Store(e));
+                        first_err = Some(TrialError::Store(e.to_string()));
                         next.store(total, std::sync::atomic::Ordering::Relaxed);
                         stop.store(true, std::sync::atomic::Ordering::Relaxed);
                     }

@@ -7,6 +7,7 @@
 use crate::guarded::{run_guarded, Guarded};
 use crate::params::{ParamDef, PlantParams};
 use crate::rig::{Plan, RigKind, Strategy};
+use crate::spec::SpecError;
 use crate::strategy::{gain_defs, GainDef, Gains};
 use crate::trial::{sources, Metrics, Source, TrialSpec};
 use argmin::core::{CostFunction, Executor};
@@ -195,46 +196,152 @@ pub fn default_gains(kind: RigKind, s: Strategy, start: &Gains) -> Vec<&'static 
         .collect()
 }
 
+/// Why a tuning is refused or fails.
+#[derive(Debug, thiserror::Error)]
+pub enum TuneError {
+    /// A robustness item that is not `KEY=LO..HI`.
+    #[error("`{0}` is not KEY=LO..HI")]
+    NotRange(String),
+    /// A robustness key that names no plant parameter.
+    #[error("`{0}` is not a plant parameter (see docs/CLI.md)")]
+    NotParameter(String),
+    /// A range's end that is not a number.
+    #[error("{key}: `{text}` is not a number")]
+    NotNumber {
+        /// The parameter.
+        key: String,
+        /// The end's text.
+        text: String,
+    },
+    /// A range whose top is below its bottom.
+    #[error("{key}: the range {lo}..{hi} is empty")]
+    EmptyRange {
+        /// The parameter.
+        key: String,
+        /// Bottom.
+        lo: f64,
+        /// Top.
+        hi: f64,
+    },
+    /// A whole-number parameter given fractions.
+    #[error("{key} takes whole numbers, not {lo}..{hi}")]
+    NotWhole {
+        /// The parameter.
+        key: String,
+        /// Bottom.
+        lo: f64,
+        /// Top.
+        hi: f64,
+    },
+    /// A range's end that the parameter refuses.
+    #[error("{key}: {why}")]
+    Parameter {
+        /// The parameter.
+        key: String,
+        /// Why.
+        why: SpecError,
+    },
+    /// A parameter named twice.
+    #[error("{0} is named twice")]
+    Twice(String),
+    /// An empty robustness set.
+    #[error("name at least one KEY=LO..HI")]
+    NoRange,
+    /// No gain of the strategy starts above 0.
+    #[error("every gain of {0} that a tuning varies starts at 0; name the gains to tune")]
+    AllZero(&'static str),
+    /// A gain the strategy does not have.
+    #[error("strategy {strategy} has no gain `{gain}`")]
+    NoGain {
+        /// The strategy.
+        strategy: &'static str,
+        /// The name given.
+        gain: String,
+    },
+    /// A named gain that starts at 0.
+    #[error("{0} starts at 0; the search scales gains from a positive start")]
+    ZeroStart(&'static str),
+    /// A variant whose parameters the plant refuses.
+    #[error("{what} {{{variant}}}: {why}")]
+    Variant {
+        /// "a search variant" or "a held-out variant".
+        what: &'static str,
+        /// The variant, `KEY=V,...`.
+        variant: String,
+        /// Why.
+        why: SpecError,
+    },
+    /// A variant whose plant cannot be built.
+    #[error("{what} {{{variant}}} cannot run: {why}")]
+    CannotRun {
+        /// "a search variant" or "a held-out variant".
+        what: &'static str,
+        /// The variant, `KEY=V,...`.
+        variant: String,
+        /// Why.
+        why: crate::plant::PlantError,
+    },
+    /// Nothing to tune.
+    #[error("no gains to tune (each needs a positive start value)")]
+    NoGains,
+    /// The optimiser itself failed (or the tuning was cancelled).
+    #[error("the optimiser failed: {0}")]
+    Optimiser(argmin::core::Error),
+    /// No candidate, not even the start, is feasible everywhere.
+    #[error("no candidate is feasible on every variant, the start gains included ({0})")]
+    NoneFeasible(String),
+}
+
 /// Parses a robustness set, `KEY=LO..HI,KEY=V`, each parameter and end checked on the rig as
 /// `--set` checks it.
-pub fn parse_robust(kind: RigKind, text: &str) -> Result<Vec<Robust>, String> {
+pub fn parse_robust(kind: RigKind, text: &str) -> Result<Vec<Robust>, TuneError> {
     let mut out: Vec<Robust> = Vec::new();
     for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let (key, range) = item
             .split_once('=')
-            .ok_or_else(|| format!("`{}` is not KEY=LO..HI", trajectories::quote(item)))?;
+            .ok_or_else(|| TuneError::NotRange(trajectories::quote(item).to_string()))?;
         let key = key.trim();
-        let def = crate::params::plant_param(key).ok_or_else(|| {
-            format!(
-                "`{}` is not a plant parameter (see docs/CLI.md)",
-                trajectories::quote(key)
-            )
-        })?;
+        let def = crate::params::plant_param(key)
+            .ok_or_else(|| TuneError::NotParameter(trajectories::quote(key).to_string()))?;
         let (lo, hi) = match range.split_once("..") {
             Some((a, b)) => (a.trim(), b.trim()),
             None => (range.trim(), range.trim()),
         };
         let num = |s: &str| {
-            s.parse::<f64>()
-                .map_err(|_| format!("{key}: `{}` is not a number", trajectories::quote(s)))
+            s.parse::<f64>().map_err(|_| TuneError::NotNumber {
+                key: key.into(),
+                text: trajectories::quote(s).to_string(),
+            })
         };
         let (lo, hi) = (num(lo)?, num(hi)?);
         if hi < lo {
-            return Err(format!("{key}: the range {lo}..{hi} is empty"));
+            return Err(TuneError::EmptyRange {
+                key: key.into(),
+                lo,
+                hi,
+            });
         }
         if INTEGER_PARAMS.contains(&def.name) && (lo.fract() != 0.0 || hi.fract() != 0.0) {
-            return Err(format!("{key} takes whole numbers, not {lo}..{hi}"));
+            return Err(TuneError::NotWhole {
+                key: key.into(),
+                lo,
+                hi,
+            });
         }
         let mut p = PlantParams::for_rig(kind);
-        p.set(key, lo).map_err(|e| format!("{key}: {e}"))?;
-        p.set(key, hi).map_err(|e| format!("{key}: {e}"))?;
+        let at = |e| TuneError::Parameter {
+            key: key.into(),
+            why: e,
+        };
+        p.set(key, lo).map_err(at)?;
+        p.set(key, hi).map_err(at)?;
         if out.iter().any(|r| r.def.name == def.name) {
-            return Err(format!("{key} is named twice"));
+            return Err(TuneError::Twice(key.into()));
         }
         out.push(Robust { def, lo, hi });
     }
     if out.is_empty() {
-        return Err("name at least one KEY=LO..HI".into());
+        return Err(TuneError::NoRange);
     }
     Ok(out)
 }
@@ -246,14 +353,11 @@ pub fn resolve_gains(
     s: Strategy,
     start: &Gains,
     names: &[String],
-) -> Result<Vec<&'static GainDef>, String> {
+) -> Result<Vec<&'static GainDef>, TuneError> {
     if names.is_empty() {
         let d = default_gains(kind, s, start);
         if d.is_empty() {
-            return Err(format!(
-                "every gain of {} that a tuning varies starts at 0; name the gains to tune",
-                s.name()
-            ));
+            return Err(TuneError::AllZero(s.name()));
         }
         return Ok(d);
     }
@@ -262,18 +366,12 @@ pub fn resolve_gains(
         let d = gain_defs(kind, s)
             .iter()
             .find(|d| d.name == n.trim())
-            .ok_or_else(|| {
-                format!(
-                    "strategy {} has no gain `{}`",
-                    s.name(),
-                    trajectories::quote(n)
-                )
+            .ok_or_else(|| TuneError::NoGain {
+                strategy: s.name(),
+                gain: trajectories::quote(n).to_string(),
             })?;
         if start.get(kind, s, d.name).is_none_or(|v| v <= 0.0) {
-            return Err(format!(
-                "{} starts at 0; the search scales gains from a positive start",
-                d.name
-            ));
+            return Err(TuneError::ZeroStart(d.name));
         }
         if !out.iter().any(|x| x.name == d.name) {
             out.push(d);
@@ -330,7 +428,7 @@ impl TuneConfig {
     /// Checks that every variant, of the search and held out, makes a plant that runs (a
     /// physics rate that the control rate divides, say), before anything runs; the error names
     /// the variant. Call after [`TuneConfig::training_len`] is known to be small.
-    pub fn check_variants(&self) -> Result<(), String> {
+    pub fn check_variants(&self) -> Result<(), TuneError> {
         for (what, v) in self
             .training()
             .into_iter()
@@ -341,11 +439,18 @@ impl TuneConfig {
                     .map(|v| ("a held-out variant", v)),
             )
         {
-            let p = self
-                .params_of(&v)
-                .map_err(|e| format!("{what} {{{}}}: {e}", self.describe(&v)))?;
-            crate::plant::Plant::new(self.kind, p, 0, self.rate_hz)
-                .map_err(|e| format!("{what} {{{}}} cannot run: {e}", self.describe(&v)))?;
+            let p = self.params_of(&v).map_err(|e| TuneError::Variant {
+                what,
+                variant: self.describe(&v),
+                why: e,
+            })?;
+            crate::plant::Plant::new(self.kind, p, 0, self.rate_hz).map_err(|e| {
+                TuneError::CannotRun {
+                    what,
+                    variant: self.describe(&v),
+                    why: e,
+                }
+            })?;
         }
         Ok(())
     }
@@ -559,7 +664,7 @@ impl CostFunction for Objective<'_> {
 /// Tunes the gains. The proposal is the best candidate of the search that is also feasible on
 /// every held-out variant (of the five best, else the start gains): the tuner never proposes
 /// gains that fault on a variant it ran.
-pub fn tune(cfg: &TuneConfig) -> Result<Tuned, String> {
+pub fn tune(cfg: &TuneConfig) -> Result<Tuned, TuneError> {
     tune_with(cfg, &|_| true)
 }
 
@@ -568,9 +673,9 @@ pub fn tune(cfg: &TuneConfig) -> Result<Tuned, String> {
 pub fn tune_with(
     cfg: &TuneConfig,
     on_step: &(dyn Fn(usize) -> bool + Sync),
-) -> Result<Tuned, String> {
+) -> Result<Tuned, TuneError> {
     if cfg.gains.is_empty() {
-        return Err("no gains to tune (each needs a positive start value)".into());
+        return Err(TuneError::NoGains);
     }
     let training = cfg.training();
     let held = cfg.held_out();
@@ -584,7 +689,7 @@ pub fn tune_with(
     }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-4)
-        .map_err(|e| e.to_string())?;
+        .map_err(TuneError::Optimiser)?;
     let objective = Objective {
         cfg,
         training: &training,
@@ -594,7 +699,7 @@ pub fn tune_with(
     let res = Executor::new(objective, solver)
         .configure(|s| s.max_iters(cfg.iterations))
         .run()
-        .map_err(|e| format!("the optimiser failed: {e}"))?;
+        .map_err(TuneError::Optimiser)?;
     let trace = res
         .problem
         .problem
@@ -626,13 +731,12 @@ pub fn tune_with(
         Some(p) => p,
         None => {
             let (Some(b), Some(h)) = (before, held_before) else {
-                return Err(format!(
-                    "no candidate is feasible on every variant, the start gains included ({})",
+                return Err(TuneError::NoneFeasible(
                     cfg.evaluate(cfg.start, &training)
                         .err()
                         .or_else(|| cfg.evaluate(cfg.start, &held).err())
                         .map(|e| e.why)
-                        .unwrap_or_default()
+                        .unwrap_or_default(),
                 ));
             };
             (cfg.start, start_values.clone(), b, h)

@@ -79,7 +79,7 @@ fn the_search_uses_the_levels_and_holds_out_interior_draws() {
     g.set(RigKind::Mapaman, Strategy::Dual, "kp", 0.0).unwrap();
     g.set(RigKind::Mapaman, Strategy::Dual, "kd", 0.0).unwrap();
     let e = resolve_gains(RigKind::Mapaman, Strategy::Dual, &g, &[]).err();
-    assert!(e.unwrap().contains("starts at 0"));
+    assert!(matches!(e, Some(TuneError::AllZero("dual"))), "{e:?}");
 }
 
 #[test]
@@ -126,11 +126,12 @@ fn variant_counts_are_known_before_the_variants_and_bad_variants_are_refused_up_
     for set in ["physics_hz=1500", "physics_hz=1000..3000"] {
         cfg.robust = parse_robust(RigKind::Mapaman, set).unwrap();
         let e = cfg.check_variants().unwrap_err();
-        assert!(e.contains("variant {physics_hz="), "{set}: {e}");
+        assert!(matches!(e, TuneError::CannotRun { .. }), "{set}: {e}");
+        assert!(e.to_string().contains("variant {physics_hz="), "{set}: {e}");
     }
     for set in ["mech_seed=1.5..2.5", "physics_hz=2000.5"] {
         let e = parse_robust(RigKind::Mapaman, set).err().unwrap();
-        assert!(e.contains("whole numbers"), "{set}: {e}");
+        assert!(matches!(e, TuneError::NotWhole { .. }), "{set}: {e}");
     }
 }
 

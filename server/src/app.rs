@@ -321,24 +321,50 @@ async fn client(
 }
 
 /// Opens the rig's I/O for a `--plant` spec.
-pub fn open_rig(cfg: &Config, params: PlantParams, seed: u64) -> Result<Box<dyn RigIo>, String> {
-    Ok(
-        match cfg.plant.parse::<PlantSpec>().map_err(|e| e.to_string())? {
-            PlantSpec::Sim => Box::new(
-                SimRig::new(cfg.rig, params, seed, cfg.rate_hz).map_err(|e| e.to_string())?,
-            ),
-            PlantSpec::Udp(addr) => {
-                let key = cfg.rig_key.as_ref().ok_or_else(|| {
-                    "--plant udp://... needs --rig-key-file (the rig protocol's shared key)"
-                        .to_string()
-                })?;
-                Box::new(
-                    UdpRig::connect(cfg.rig, addr, key, Duration::from_secs(3))
-                        .map_err(|e| e.to_string())?,
-                )
-            }
-        },
-    )
+pub fn open_rig(
+    cfg: &Config,
+    params: PlantParams,
+    seed: u64,
+) -> Result<Box<dyn RigIo>, ServeError> {
+    Ok(match cfg.plant.parse::<PlantSpec>()? {
+        PlantSpec::Sim => Box::new(SimRig::new(cfg.rig, params, seed, cfg.rate_hz)?),
+        PlantSpec::Udp(addr) => {
+            let key = cfg.rig_key.as_ref().ok_or(ServeError::NoRigKey)?;
+            Box::new(UdpRig::connect(cfg.rig, addr, key, Duration::from_secs(3))?)
+        }
+    })
+}
+
+/// Why the console cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The `--plant` spec is refused.
+    #[error(transparent)]
+    Plant(#[from] controller::live::plant::PlantSpecError),
+    /// The simulated plant cannot be built with these parameters.
+    #[error(transparent)]
+    Sim(#[from] controller::plant::PlantError),
+    /// A UDP rig without the protocol's key.
+    #[error("--plant udp://... needs --rig-key-file (the rig protocol's shared key)")]
+    NoRigKey,
+    /// The UDP rig does not answer or refuses.
+    #[error(transparent)]
+    Udp(#[from] controller::live::udp::ConnectError),
+    /// The TLS certificate or key.
+    #[error(transparent)]
+    Tls(#[from] crate::net::TlsError),
+    /// The listener has no local address.
+    #[error("the listener has no address: {0}")]
+    Listener(std::io::Error),
+    /// The store cannot be opened or read.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    /// The control loop cannot start.
+    #[error(transparent)]
+    Live(#[from] controller::live::StartError),
+    /// The operating system refused one of the console's threads.
+    #[error("cannot start the {0} thread: {1}")]
+    Thread(&'static str, std::io::Error),
 }
 
 /// Runs the console: the control thread (idle, holding home) from start-up, the hub, the trial
@@ -347,15 +373,13 @@ pub async fn serve(
     cfg: Config,
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
-) -> Result<(), String> {
+) -> Result<(), ServeError> {
     let tls = match &cfg.tls {
         Some(t) => Some(crate::net::tls_acceptor(&t.cert, &t.key)?),
         None => None,
     };
-    let local = listener
-        .local_addr()
-        .map_err(|e| format!("the listener has no address: {e}"))?;
-    let store = crate::store::Store::open(&cfg.db).map_err(|e| e.to_string())?;
+    let local = listener.local_addr().map_err(ServeError::Listener)?;
+    let store = crate::store::Store::open(&cfg.db)?;
     if store.aborted_on_open > 0 {
         tracing::warn!(
             "{} trials were unfinished when the server last stopped; marked aborted",
@@ -363,7 +387,7 @@ pub async fn serve(
         );
     }
     // Run ids continue after the last recorded run, so a recording is never overwritten.
-    let last_run = store.last_recorded_run().map_err(|e| e.to_string())?;
+    let last_run = store.last_recorded_run()?;
     let io = open_rig(&cfg, cfg.params, 1)?;
     let mut live_cfg = LiveConfig::for_rig(cfg.rig);
     live_cfg.rate_hz = cfg.rate_hz;
@@ -449,14 +473,14 @@ pub async fn serve(
         std::thread::Builder::new()
             .name("hub".into())
             .spawn(move || hub(s))
-            .map_err(|e| e.to_string())?
+            .map_err(|e| ServeError::Thread("hub", e))?
     };
     let worker = {
         let s = state.clone();
         std::thread::Builder::new()
             .name("trials".into())
             .spawn(move || crate::trials::worker(s, rx))
-            .map_err(|e| e.to_string())?
+            .map_err(|e| ServeError::Thread("trials", e))?
     };
     let limits = state.cfg.limits.clone();
     let (fox_stop, fox_stopped) = tokio::sync::watch::channel(false);

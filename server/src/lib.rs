@@ -37,7 +37,7 @@ pub mod tunes;
 pub mod web;
 pub mod wire;
 
-pub use app::{app, serve};
+pub use app::{app, serve, ServeError};
 
 /// The console's version as stored with every trial: the crate version and the git commit it
 /// was built from (`unknown` outside a git checkout), embedded at build time by `build.rs`.

@@ -17,21 +17,53 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{watch, Semaphore};
 use tower::ServiceExt;
 
+/// Why the TLS certificate and key cannot serve.
+#[derive(Debug, thiserror::Error)]
+pub enum TlsError {
+    /// The certificate file cannot be read as PEM.
+    #[error("--tls-cert {}: {why}", path.display())]
+    Cert {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        why: rustls::pki_types::pem::Error,
+    },
+    /// The certificate file holds no certificate.
+    #[error("--tls-cert {}: no certificate in the file", .0.display())]
+    NoCert(std::path::PathBuf),
+    /// The key file cannot be read as PEM.
+    #[error("--tls-key {}: {why}", path.display())]
+    Key {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        why: rustls::pki_types::pem::Error,
+    },
+    /// rustls refuses its protocol versions.
+    #[error("TLS: {0}")]
+    Protocols(rustls::Error),
+    /// The certificate and key do not make a pair rustls takes.
+    #[error("--tls-cert/--tls-key: {0}")]
+    Pair(rustls::Error),
+}
+
 /// Loads a PEM certificate chain and private key into a TLS acceptor (HTTP/1.1 over ALPN).
-pub fn tls_acceptor(cert: &Path, key: &Path) -> Result<tokio_rustls::TlsAcceptor, String> {
+pub fn tls_acceptor(cert: &Path, key: &Path) -> Result<tokio_rustls::TlsAcceptor, TlsError> {
     use rustls::pki_types::pem::PemObject;
     use rustls::pki_types::{CertificateDer, PrivateKeyDer};
     let certs = CertificateDer::pem_file_iter(cert)
         .and_then(|it| it.collect::<Result<Vec<_>, _>>())
-        .map_err(|e| format!("--tls-cert {}: {e}", cert.display()))?;
+        .map_err(|why| TlsError::Cert {
+            path: cert.to_path_buf(),
+            why,
+        })?;
     if certs.is_empty() {
-        return Err(format!(
-            "--tls-cert {}: no certificate in the file",
-            cert.display()
-        ));
+        return Err(TlsError::NoCert(cert.to_path_buf()));
     }
-    let key = PrivateKeyDer::from_pem_file(key)
-        .map_err(|e| format!("--tls-key {}: {e}", key.display()))?;
+    let key = PrivateKeyDer::from_pem_file(key).map_err(|why| TlsError::Key {
+        path: key.to_path_buf(),
+        why,
+    })?;
     // ring rather than aws-lc-rs: no C library to build with cmake on every machine. rustls
     // deprecates ring's provider for lacking post-quantum key exchange, which a lab console's
     // TLS does not need today.
@@ -39,10 +71,10 @@ pub fn tls_acceptor(cert: &Path, key: &Path) -> Result<tokio_rustls::TlsAcceptor
     let provider = rustls::crypto::ring::default_provider();
     let mut cfg = rustls::ServerConfig::builder_with_provider(Arc::new(provider))
         .with_safe_default_protocol_versions()
-        .map_err(|e| format!("TLS: {e}"))?
+        .map_err(TlsError::Protocols)?
         .with_no_client_auth()
         .with_single_cert(certs, key)
-        .map_err(|e| format!("--tls-cert/--tls-key: {e}"))?;
+        .map_err(TlsError::Pair)?;
     cfg.alpn_protocols = vec![b"http/1.1".to_vec()];
     Ok(tokio_rustls::TlsAcceptor::from(Arc::new(cfg)))
 }

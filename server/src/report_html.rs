@@ -37,9 +37,25 @@ pub struct Recorded {
     pub series: Vec<(Strategy, Series)>,
 }
 
+/// Why a report cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A strategy's trial failed.
+    #[error("{strategy} trial failed: {why}")]
+    Trial {
+        /// The strategy.
+        strategy: &'static str,
+        /// Why.
+        why: controller::trial::TrialError,
+    },
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Figure(#[from] figures::FigureError),
+}
+
 /// Runs every strategy of the experiment (as [`Experiment::run`], the same metrics) and keeps
 /// the samples of each strategy's first repeat.
-pub fn run_recorded(exp: &Experiment, workers: usize) -> Result<Recorded, String> {
+pub fn run_recorded(exp: &Experiment, workers: usize) -> Result<Recorded, ReportError> {
     let kind = exp.kind;
     let every = (exp.rate_hz / SAMPLE_HZ).round().max(1.0) as u64;
     let mut out = Recorded {
@@ -67,10 +83,13 @@ pub fn run_recorded(exp: &Experiment, workers: usize) -> Result<Recorded, String
                 if let Some((series, _)) = rec {
                     first = Some(series);
                 }
-                Ok(())
+                Ok::<(), std::convert::Infallible>(())
             },
         )
-        .map_err(|e| format!("{} trial failed: {e}", strategy.name()))?;
+        .map_err(|why| ReportError::Trial {
+            strategy: strategy.name(),
+            why,
+        })?;
         out.results.push((strategy, result));
         out.series
             .push((strategy, first.unwrap_or_else(|| Series::new(kind))));
@@ -104,7 +123,7 @@ pub fn files(
     exp: &Experiment,
     rec: &Recorded,
     version: &str,
-) -> Result<Vec<(String, String)>, String> {
+) -> Result<Vec<(String, String)>, ReportError> {
     let kind = exp.kind;
     let traj = &exp.plan.traj.name;
     let names: Vec<&str> = exp.strategies.iter().map(|(s, _)| s.name()).collect();
@@ -121,7 +140,7 @@ pub fn files(
     for fig in Figure::all(kind) {
         let what = fig.describe(kind);
         let title = format!("{traj} · {what}, repeat 0");
-        let svg = figures::svg(fig, &title, &traces).map_err(|e| e.to_string())?;
+        let svg = figures::svg(fig, &title, &traces)?;
         let file = format!("{}.svg", fig.stem());
         let _ = writeln!(
             figs_html,

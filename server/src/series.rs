@@ -25,6 +25,32 @@ use parquet::file::properties::WriterProperties;
 use parquet::schema::types::ColumnPath;
 use std::sync::Arc;
 
+/// Why a series cannot be made into a batch, stored or read back.
+#[derive(Debug, thiserror::Error)]
+pub enum SeriesError {
+    /// Its columns do not make an Arrow batch (a bug).
+    #[error("a sample batch: {0}")]
+    Batch(arrow_schema::ArrowError),
+    /// Parquet refused to write it.
+    #[error("encoding samples: {0}")]
+    Encode(parquet::errors::ParquetError),
+    /// The stored bytes are not a Parquet series.
+    #[error("a stored sample series: {0}")]
+    Decode(parquet::errors::ParquetError),
+    /// A stored batch does not decode.
+    #[error("a stored sample series: {0}")]
+    Read(arrow_schema::ArrowError),
+    /// A stored column that is not fixed point.
+    #[error("a stored sample series has a column that is not i64")]
+    NotI64,
+    /// No time column first.
+    #[error("a stored sample series has no time column")]
+    NoTime,
+    /// A column no channel of the rig has.
+    #[error("a stored sample series has an unknown column")]
+    UnknownColumn,
+}
+
 /// The stored resolution of every channel, in its edge unit.
 pub const QUANTUM: f64 = 1e-5;
 /// Quanta per edge unit (divided by, not multiplied with the quantum, so that decimal values
@@ -89,18 +115,18 @@ impl Series {
     }
 
     /// The series as one Arrow batch (NaN as null).
-    pub fn batch(&self) -> Result<RecordBatch, String> {
+    pub fn batch(&self) -> Result<RecordBatch, SeriesError> {
         let mut arrays: Vec<ArrayRef> = vec![Arc::new(Float64Array::from(self.t_s.clone()))];
         for col in &self.cols {
             arrays.push(Arc::new(Float32Array::from_iter(
                 col.iter().map(|v| v.is_finite().then_some(*v)),
             )));
         }
-        RecordBatch::try_new(self.schema(), arrays).map_err(|e| format!("a sample batch: {e}"))
+        RecordBatch::try_new(self.schema(), arrays).map_err(SeriesError::Batch)
     }
 
     /// The stored form: a Parquet file of the columns in fixed point (see the module doc).
-    pub fn encode(&self) -> Result<Vec<u8>, String> {
+    pub fn encode(&self) -> Result<Vec<u8>, SeriesError> {
         let mut fields = vec![Field::new("t_ns", DataType::Int64, false)];
         fields.extend(
             self.names
@@ -118,8 +144,7 @@ impl Series {
                     .then(|| (f64::from(*v) * PER_UNIT).round() as i64)
             }))));
         }
-        let batch = RecordBatch::try_new(schema.clone(), arrays)
-            .map_err(|e| format!("a sample batch: {e}"))?;
+        let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(SeriesError::Batch)?;
         let mut props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::try_new(6).unwrap_or_default()))
             .set_dictionary_enabled(false)
@@ -131,19 +156,23 @@ impl Series {
         )]));
         let mut out = Vec::new();
         let mut w = ArrowWriter::try_new(&mut out, schema, Some(props.build()))
-            .map_err(|e| format!("encoding samples: {e}"))?;
+            .map_err(SeriesError::Encode)?;
         w.write(&batch)
             .and_then(|_| w.close().map(|_| ()))
-            .map_err(|e| format!("encoding samples: {e}"))?;
+            .map_err(SeriesError::Encode)?;
         Ok(out)
     }
 
     /// Reads a stored series back: every column, or only `only` (channel names; time always
     /// comes). Channels the file has but this console does not know are skipped; channels it
     /// lacks are left out.
-    pub fn decode(kind: RigKind, bytes: Vec<u8>, only: Option<&[&str]>) -> Result<Series, String> {
+    pub fn decode(
+        kind: RigKind,
+        bytes: Vec<u8>,
+        only: Option<&[&str]>,
+    ) -> Result<Series, SeriesError> {
         let known = channels(kind);
-        let bad = |e: parquet::errors::ParquetError| format!("a stored sample series: {e}");
+        let bad = SeriesError::Decode;
         let b = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes)).map_err(bad)?;
         let wanted: Vec<usize> = b
             .schema()
@@ -163,26 +192,26 @@ impl Series {
             .with_batch_size(65_536)
             .build()
             .map_err(bad)?;
-        let ints = |a: &ArrayRef| -> Result<Int64Array, String> {
+        let ints = |a: &ArrayRef| -> Result<Int64Array, SeriesError> {
             a.as_any()
                 .downcast_ref::<Int64Array>()
                 .cloned()
-                .ok_or_else(|| "a stored sample series has a column that is not i64".into())
+                .ok_or(SeriesError::NotI64)
         };
         let mut s = Series::default();
         let mut first = true;
         for batch in reader {
-            let batch = batch.map_err(|e| format!("a stored sample series: {e}"))?;
+            let batch = batch.map_err(SeriesError::Read)?;
             if first {
                 let schema = batch.schema();
                 if schema.fields().first().map(|f| f.name().as_str()) != Some("t_ns") {
-                    return Err("a stored sample series has no time column".into());
+                    return Err(SeriesError::NoTime);
                 }
                 for f in schema.fields().iter().skip(1) {
                     let def: &&ChannelDef = known
                         .iter()
                         .find(|c| c.name == f.name())
-                        .ok_or("a stored sample series has an unknown column")?;
+                        .ok_or(SeriesError::UnknownColumn)?;
                     s.names.push(def.name);
                 }
                 s.cols = vec![Vec::new(); s.names.len()];

@@ -44,8 +44,8 @@ pub enum StoreError {
         ours: usize,
     },
     /// A stored sample series could not be read or written.
-    #[error("{0}")]
-    Series(String),
+    #[error(transparent)]
+    Series(#[from] crate::series::SeriesError),
     /// A blocking store task panicked or was cancelled (the server is stopping).
     #[error("the store's worker failed: {0}")]
     Worker(#[from] tokio::task::JoinError),

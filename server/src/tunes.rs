@@ -121,7 +121,8 @@ fn worker(shared: Arc<Shared>, store: Arc<Store>, rx: mpsc::Receiver<Job>) {
                 true
             })
         }))
-        .unwrap_or_else(|_| Err("the tuning stopped on an internal error".into()));
+        .map_err(|_| "the tuning stopped on an internal error".to_string())
+        .and_then(|r| r.map_err(|e| e.to_string()));
         let mut doc = TuneDoc {
             id: job.id,
             state: TuneState::Done,

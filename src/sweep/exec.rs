@@ -3,9 +3,10 @@
 //! an ETA on a terminal. Rows whose trial would be the same (a gain axis of another strategy)
 //! share one trial.
 
+use super::error::{RowError, SweepError};
 use super::spec::{inputs, resolve, AxisValue, Point, SweepSpec};
 use super::table::{metric_values, Row};
-use controller::experiment::Experiment;
+use controller::experiment::{Experiment, ExperimentError};
 use controller::rig::Strategy;
 use controller::trial::{run_trial, Metrics};
 use std::collections::HashMap;
@@ -68,13 +69,14 @@ fn group(spec: &SweepSpec, points: &[Point], rows: &[(u64, usize)]) -> Vec<Work>
 }
 
 /// One planned experiment per trajectory of the work.
-fn bases<'w>(spec: &SweepSpec, work: &'w [Work]) -> Result<HashMap<&'w str, Experiment>, String> {
+fn bases<'w>(
+    spec: &SweepSpec,
+    work: &'w [Work],
+) -> Result<HashMap<&'w str, Experiment>, ExperimentError> {
     let mut bases: HashMap<&str, Experiment> = HashMap::new();
     for w in work {
         if !bases.contains_key(w.trajectory.as_str()) {
-            let e = spec
-                .base(&w.trajectory, spec.seed)
-                .map_err(|e| e.to_string())?;
+            let e = spec.base(&w.trajectory, spec.seed)?;
             bases.insert(&w.trajectory, e);
         }
     }
@@ -88,8 +90,8 @@ pub fn compute(
     points: &[Point],
     rows: &[(u64, usize)],
     workers: usize,
-    mut done: impl FnMut(Row) -> Result<(), String>,
-) -> Result<Stats, String> {
+    mut done: impl FnMut(Row) -> Result<(), SweepError>,
+) -> Result<Stats, SweepError> {
     let work = group(spec, points, rows);
     let bases = bases(spec, &work)?;
     let bar = progress(rows.len() as u64);
@@ -144,19 +146,17 @@ fn progress(n: u64) -> indicatif::ProgressBar {
 }
 
 /// One trial: the base experiment with the point's overrides and seed.
-fn trial(base: &Experiment, w: &Work) -> Result<(Metrics, f64), String> {
-    let mut exp = base
-        .with_overrides(&w.overrides)
-        .map_err(|e| e.to_string())?;
+fn trial(base: &Experiment, w: &Work) -> Result<(Metrics, f64), RowError> {
+    let mut exp = base.with_overrides(&w.overrides)?;
     exp.seed = w.seed;
     let gains = exp
         .strategies
         .iter()
         .find(|(s, _)| *s == w.strategy)
         .map(|(_, g)| *g)
-        .ok_or("the strategy is not part of the sweep")?;
+        .ok_or(RowError::NotInSweep)?;
     let spec = exp.trial_spec(w.strategy, gains);
-    let r = run_trial(&spec, &exp.plan, 1, |_, _| {}).map_err(|e| e.to_string())?;
+    let r = run_trial(&spec, &exp.plan, 1, |_, _| {})?;
     Ok((r.metrics, r.wall_s))
 }
 
@@ -166,13 +166,13 @@ fn row(
     p: u64,
     s: usize,
     w: &Work,
-    r: &Result<(Metrics, f64), String>,
+    r: &Result<(Metrics, f64), RowError>,
 ) -> Row {
     let (_, _, axes) = inputs(spec, point);
     let ncols = super::table::metric_columns(spec.rig).len();
     let (metrics, error, wall_s) = match r {
         Ok((m, wall)) => (metric_values(spec.rig, m), None, *wall),
-        Err(e) => (vec![None; ncols], Some(e.clone()), 0.0),
+        Err(e) => (vec![None; ncols], Some(e.to_string()), 0.0),
     };
     Row {
         point: p,

@@ -2,6 +2,7 @@
 //! or plant-parameter axes (mean over the rows that share the pair, when there are more axes),
 //! as `DIR/heatmap-STRATEGY.svg`.
 
+use super::error::SweepError;
 use super::spec::{numeric_axes, AxisKind, Sampling, SweepSpec, Values};
 use super::summary::row_truth_rms;
 use super::table::{metric_columns, Table};
@@ -25,7 +26,7 @@ fn grid_values(spec: &SweepSpec, k: usize) -> Vec<f64> {
 
 /// Writes the heat maps of a grid sweep with at least two numeric axes; returns their paths
 /// (none for other sweeps).
-pub fn write(spec: &SweepSpec, t: &Table, dir: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn write(spec: &SweepSpec, t: &Table, dir: &Path) -> Result<Vec<PathBuf>, SweepError> {
     let numeric: Vec<usize> = numeric_axes(spec).keys().copied().collect();
     if spec.sampling != Sampling::Grid || numeric.len() < 2 {
         return Ok(Vec::new());

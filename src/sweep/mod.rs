@@ -2,6 +2,7 @@
 //! results and a summary, resumable; `--shard I/N` runs one slice, `--slurm` writes the job
 //! array that runs them all on a cluster, `sweep merge` joins the slices.
 
+pub mod error;
 mod exec;
 mod figure;
 mod slurm;
@@ -9,7 +10,8 @@ pub mod spec;
 mod summary;
 pub mod table;
 
-use crate::args::{usage, CliError, SweepArgs, SweepCommand, SweepMergeArgs};
+use crate::args::{failed, usage, CliError, SweepArgs, SweepCommand, SweepMergeArgs};
+use error::SweepError;
 use spec::SweepSpec;
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -33,13 +35,8 @@ impl Shard {
     pub const ALL: Shard = Shard { index: 0, count: 1 };
 
     /// Parses `I/N`.
-    pub fn parse(s: &str) -> Result<Shard, String> {
-        let bad = || {
-            format!(
-                "--shard takes I/N with 0 <= I < N, not `{}`",
-                trajectories::quote(s)
-            )
-        };
+    pub fn parse(s: &str) -> Result<Shard, SweepError> {
+        let bad = || SweepError::Shard(trajectories::quote(s).to_string());
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let (index, count): (u64, u64) = (
             i.trim().parse().map_err(|_| bad())?,
@@ -115,7 +112,7 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         let dir = prepare_dir(out)?;
         let _lock = lock_dir(&dir)?;
         ours(&dir)?;
-        let script = slurm::write(&dir, &text, &spec, a.shards).map_err(CliError::Failed)?;
+        let script = slurm::write(&dir, &text, &spec, a.shards).map_err(failed)?;
         println!(
             "sweep {}: wrote {} ({} shards, {} points); submit with: sh {}",
             spec.hash,
@@ -185,12 +182,12 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         }
         Ok(())
     })
-    .map_err(CliError::Failed)?;
+    .map_err(failed)?;
     table.sort(&spec);
-    table.write(&spec, &dir).map_err(CliError::Failed)?;
-    figure::write(&spec, &table, &dir).map_err(CliError::Failed)?;
+    table.write(&spec, &dir).map_err(failed)?;
+    figure::write(&spec, &table, &dir).map_err(failed)?;
     let report = summary::text(&spec, &table, Some(shard));
-    write_file(&dir, "summary.txt", report.as_bytes()).map_err(CliError::Failed)?;
+    write_file(&dir, "summary.txt", report.as_bytes()).map_err(failed)?;
     print!("{report}");
     eprintln!(
         "sweep {}: {computed} rows computed ({} trials, {skipped} rows already there) in {:.1} s on {} workers",
@@ -282,7 +279,7 @@ fn lock_dir(dir: &Path) -> Result<std::fs::File, CliError> {
 
 /// Writes `dir/name` through a new temporary file renamed over it: a symbolic link there is
 /// replaced, never followed, and a reader sees the old file or the new one.
-pub fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), String> {
+pub fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), SweepError> {
     use std::io::Write;
     let path = dir.join(name);
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
@@ -295,7 +292,10 @@ pub fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), String> {
         .and_then(|()| std::fs::rename(&tmp, &path));
     r.map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        format!("cannot write {}: {e}", path.display())
+        SweepError::Write {
+            path,
+            why: e.into(),
+        }
     })
 }
 
@@ -414,10 +414,10 @@ fn merge(m: &SweepMergeArgs) -> Result<ExitCode, CliError> {
             l
         }
     };
-    merged.write(&spec, &dir).map_err(CliError::Failed)?;
-    figure::write(&spec, &merged, &dir).map_err(CliError::Failed)?;
+    merged.write(&spec, &dir).map_err(failed)?;
+    figure::write(&spec, &merged, &dir).map_err(failed)?;
     let report = summary::text(&spec, &merged, None);
-    write_file(&dir, "summary.txt", report.as_bytes()).map_err(CliError::Failed)?;
+    write_file(&dir, "summary.txt", report.as_bytes()).map_err(failed)?;
     print!("{report}");
     Ok(ExitCode::SUCCESS)
 }

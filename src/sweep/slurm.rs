@@ -5,6 +5,7 @@
 //! `DIR/shard.sbatch` is the array (task I runs `--shard I/N` into `DIR/shards/I`);
 //! `DIR/merge.sbatch` merges them into `DIR`; `DIR/submit.sh` submits both.
 
+use super::error::SweepError;
 use super::spec::SweepSpec;
 use std::path::{Path, PathBuf};
 
@@ -13,10 +14,11 @@ fn quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 
-fn path_str(p: &Path) -> Result<String, String> {
+fn path_str(p: &Path) -> Result<String, SweepError> {
     p.to_str()
+        .filter(|s| !s.chars().any(char::is_control))
         .map(str::to_string)
-        .ok_or_else(|| format!("{} is not valid UTF-8", p.display()))
+        .ok_or_else(|| SweepError::ScriptPath(p.to_path_buf()))
 }
 
 /// Writes the scripts into `dir`; returns the path of `submit.sh`.
@@ -25,22 +27,22 @@ pub fn write(
     spec_text: &str,
     spec: &SweepSpec,
     shards: u32,
-) -> Result<PathBuf, String> {
-    let dir = dir
-        .canonicalize()
-        .map_err(|e| format!("{}: {e}", dir.display()))?;
-    let exe =
-        std::env::current_exe().map_err(|e| format!("cannot find the labconsole binary: {e}"))?;
+) -> Result<PathBuf, SweepError> {
+    let dir = dir.canonicalize().map_err(|why| SweepError::Locate {
+        path: dir.to_path_buf(),
+        why,
+    })?;
+    let exe = std::env::current_exe().map_err(|why| SweepError::Locate {
+        path: "the labconsole binary".into(),
+        why,
+    })?;
     let (d, exe) = (path_str(&dir)?, path_str(&exe)?);
-    for p in [&d, &exe] {
-        if p.chars().any(char::is_control) {
-            return Err(format!(
-                "{p:?}: a path with control characters cannot go into the Slurm scripts"
-            ));
-        }
-    }
     let io = |name: &str, text: &str| super::write_file(&dir, name, text.as_bytes());
-    std::fs::create_dir_all(dir.join("logs")).map_err(|e| format!("cannot create logs/: {e}"))?;
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs).map_err(|e| SweepError::Write {
+        path: logs,
+        why: e.into(),
+    })?;
     io("spec.toml", spec_text)?;
     let q = |s: &str| quote(s);
     let last = shards - 1;

@@ -2,6 +2,7 @@
 //! `controller::experiment` (an axis value is refused exactly as `--set` refuses it), and the
 //! expansion into points (grid, random, Latin hypercube).
 
+use super::error::SpecError;
 use controller::experiment::{
     build_spec, Experiment, ExperimentError, ExperimentInput, MAX_REPEATS,
 };
@@ -143,11 +144,14 @@ fn type_name(v: &Toml) -> &'static str {
 }
 
 /// A refusal that names the key.
-fn bad(key: &str, why: impl std::fmt::Display) -> String {
-    format!("`{key}`: {why}")
+fn bad(key: &str, why: impl std::fmt::Display) -> SpecError {
+    SpecError::Key {
+        key: key.to_string(),
+        why: why.to_string(),
+    }
 }
 
-fn number(key: &str, v: &Toml) -> Result<f64, String> {
+fn number(key: &str, v: &Toml) -> Result<f64, SpecError> {
     let x = match v {
         Toml::Integer(i) => *i as f64,
         Toml::Float(f) => *f,
@@ -164,7 +168,7 @@ fn number(key: &str, v: &Toml) -> Result<f64, String> {
     Ok(x)
 }
 
-fn whole(key: &str, v: &Toml, lo: i64, hi: i64) -> Result<i64, String> {
+fn whole(key: &str, v: &Toml, lo: i64, hi: i64) -> Result<i64, SpecError> {
     match v {
         Toml::Integer(i) if (lo..=hi).contains(i) => Ok(*i),
         Toml::Integer(i) => Err(bad(key, format!("must be between {lo} and {hi}, not {i}"))),
@@ -175,18 +179,18 @@ fn whole(key: &str, v: &Toml, lo: i64, hi: i64) -> Result<i64, String> {
     }
 }
 
-fn text<'a>(key: &str, v: &'a Toml) -> Result<&'a str, String> {
+fn text<'a>(key: &str, v: &'a Toml) -> Result<&'a str, SpecError> {
     v.as_str()
         .ok_or_else(|| bad(key, format!("expected a string, found a {}", type_name(v))))
 }
 
-fn table<'a>(key: &str, v: &'a Toml) -> Result<&'a toml::Table, String> {
+fn table<'a>(key: &str, v: &'a Toml) -> Result<&'a toml::Table, SpecError> {
     v.as_table()
         .ok_or_else(|| bad(key, format!("expected a table, found a {}", type_name(v))))
 }
 
 /// Refuses keys of `t` outside `known`.
-fn only_keys(prefix: &str, t: &toml::Table, known: &[&str]) -> Result<(), String> {
+fn only_keys(prefix: &str, t: &toml::Table, known: &[&str]) -> Result<(), SpecError> {
     match t.keys().find(|k| !known.contains(&k.as_str())) {
         Some(k) => Err(bad(
             &format!("{prefix}{k}"),
@@ -199,10 +203,10 @@ fn only_keys(prefix: &str, t: &toml::Table, known: &[&str]) -> Result<(), String
 impl SweepSpec {
     /// Parses and validates a spec: every axis value is checked on the rig (gains, plant
     /// parameters, trajectories) before anything runs. The error names the key.
-    pub fn parse(source: &str) -> Result<SweepSpec, String> {
+    pub fn parse(source: &str) -> Result<SweepSpec, SpecError> {
         let doc: toml::Table = source
             .parse()
-            .map_err(|e: toml::de::Error| format!("not valid TOML: {}", e.message()))?;
+            .map_err(|e: toml::de::Error| SpecError::Toml(e.message().to_string()))?;
         only_keys(
             "",
             &doc,
@@ -407,7 +411,7 @@ impl SweepSpec {
     /// Every value an axis can take is tried on the base experiment, alone: a gain out of
     /// range, a parameter of the other rig, a strategy not in the sweep, an unreachable
     /// trajectory are refused here, naming the key, before anything runs.
-    fn check(&mut self) -> Result<(), String> {
+    fn check(&mut self) -> Result<(), SpecError> {
         let mut planned = Vec::new();
         let base = self.base(&self.trajectory, self.seed).map_err(|e| {
             let key = if self.set.is_empty() {
@@ -593,7 +597,7 @@ impl Axis {
     }
 }
 
-fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
+fn axis(key: &str, v: &Toml) -> Result<Axis, SpecError> {
     let path = format!("axes.{key}");
     let kind = match key {
         "trajectory" => AxisKind::Trajectory,
@@ -694,7 +698,7 @@ fn axis(key: &str, v: &Toml) -> Result<Axis, String> {
     })
 }
 
-fn sampling(t: &toml::Table) -> Result<Sampling, String> {
+fn sampling(t: &toml::Table) -> Result<Sampling, SpecError> {
     only_keys("sampling.", t, &["method", "n", "seed"])?;
     let method = t
         .get("method")

@@ -100,7 +100,11 @@ fn bad_specs_name_the_key() {
         ("[axes]\nbacklash_deg = [1, 1]", "`axes.backlash_deg[1]`"),
     ] {
         let e = SweepSpec::parse(&format!("trajectory = \"step\"\n{text}")).unwrap_err();
-        assert!(e.contains(key), "{text}: {e}");
+        let named = match &e {
+            SpecError::Key { key, .. } => format!("`{key}`"),
+            SpecError::Toml(_) => String::new(),
+        };
+        assert_eq!(named, key, "{text}: {e}");
     }
 }
 

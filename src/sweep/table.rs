@@ -2,6 +2,7 @@
 //! with the spec's digest, its text and the version in the file's key/value metadata, so that
 //! a resume or a merge can tell whether rows belong together.
 
+use super::error::{SweepError, TableError};
 use super::spec::{numeric_axes, SweepSpec};
 use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{DataType, Field, Schema};
@@ -120,7 +121,7 @@ impl Table {
 
     /// Writes the table to `dir/results.parquet`, through a temporary file renamed over it, so
     /// an interrupted write leaves the previous table.
-    pub fn write(&self, spec: &SweepSpec, dir: &Path) -> Result<(), String> {
+    pub fn write(&self, spec: &SweepSpec, dir: &Path) -> Result<(), SweepError> {
         let schema = Arc::new(schema(spec));
         let mut cols: Vec<ArrayRef> = vec![
             Arc::new(UInt64Array::from_iter_values(
@@ -155,7 +156,10 @@ impl Table {
         cols.push(Arc::new(StringArray::from_iter_values(
             self.rows.iter().map(|r| &r.version),
         )));
-        let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|e| e.to_string())?;
+        let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|e| SweepError::Write {
+            path: dir.join(RESULTS),
+            why: e.into(),
+        })?;
         let floats: Vec<String> = schema
             .fields()
             .iter()
@@ -172,71 +176,67 @@ impl Table {
         ]));
         let path = dir.join(RESULTS);
         let tmp = dir.join(format!(".{RESULTS}.{}.tmp", std::process::id()));
-        let write = || -> Result<(), String> {
+        let write = || -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
             // A new file: a link planted at the temporary name is not followed.
             let _ = std::fs::remove_file(&tmp);
             let file = std::fs::OpenOptions::new()
                 .write(true)
                 .create_new(true)
-                .open(&tmp)
-                .map_err(|e| e.to_string())?;
-            let mut w = ArrowWriter::try_new(file, schema.clone(), Some(props.build()))
-                .map_err(|e| e.to_string())?;
-            w.write(&batch).map_err(|e| e.to_string())?;
-            w.into_inner()
-                .map_err(|e| e.to_string())?
-                .sync_all()
-                .map_err(|e| e.to_string())?;
-            std::fs::rename(&tmp, &path).map_err(|e| e.to_string())
+                .open(&tmp)?;
+            let mut w = ArrowWriter::try_new(file, schema.clone(), Some(props.build()))?;
+            w.write(&batch)?;
+            w.into_inner()?.sync_all()?;
+            std::fs::rename(&tmp, &path)?;
+            Ok(())
         };
-        write().map_err(|e| {
+        write().map_err(|why| {
             let _ = std::fs::remove_file(&tmp);
-            format!("cannot write {}: {e}", path.display())
+            SweepError::Write { path, why }
         })
     }
 
     /// Reads `dir/results.parquet`; `Ok(None)` when there is none.
-    pub fn read(dir: &Path) -> Result<Option<Table>, String> {
+    pub fn read(dir: &Path) -> Result<Option<Table>, SweepError> {
         let path = dir.join(RESULTS);
         let file = match std::fs::File::open(&path) {
             Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+            Err(why) => return Err(SweepError::Read { path, why }),
         };
-        let bad = |e: String| format!("{} is not a sweep's results table: {e}", path.display());
-        let b = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| bad(e.to_string()))?;
+        let bad = |why: TableError| SweepError::Table {
+            path: path.clone(),
+            why,
+        };
+        let b = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| bad(e.into()))?;
         let meta = b
             .metadata()
             .file_metadata()
             .key_value_metadata()
             .cloned()
             .unwrap_or_default();
-        let get = |k: &str| {
+        let get = |k: &'static str| {
             meta.iter()
                 .find(|kv| kv.key == k)
                 .and_then(|kv| kv.value.clone())
-                .ok_or_else(|| bad(format!("no `{k}` in its metadata")))
+                .ok_or_else(|| bad(TableError::NoMetadata(k)))
         };
         let (hash, version, spec_text) = (get(META_HASH)?, get(META_VERSION)?, get(META_SPEC)?);
         let digest = get(META_ROWS)?;
-        let spec = SweepSpec::parse(&spec_text).map_err(|e| bad(format!("its spec: {e}")))?;
+        let spec = SweepSpec::parse(&spec_text).map_err(|e| bad(TableError::Spec(e)))?;
         if spec.hash != hash {
-            return Err(bad("its spec does not match its digest".into()));
+            return Err(bad(TableError::Digest));
         }
         let want = schema(&spec);
         let mut rows = Vec::new();
-        for batch in b.build().map_err(|e| bad(e.to_string()))? {
-            let batch = batch.map_err(|e| bad(e.to_string()))?;
+        for batch in b.build().map_err(|e| bad(e.into()))? {
+            let batch = batch.map_err(|e| bad(e.into()))?;
             if batch.schema().fields() != want.fields() {
-                return Err(bad("its columns are not those of its spec".into()));
+                return Err(bad(TableError::Columns));
             }
             rows.extend(batch_rows(&batch, &spec));
         }
         if rows_digest(&rows) != digest {
-            return Err(bad(
-                "its rows were changed or damaged after it was written (their digest differs)"
-                    .into(),
-            ));
+            return Err(bad(TableError::Rows));
         }
         belongs(&rows, &spec, &version).map_err(bad)?;
         Ok(Some(Table {
@@ -289,11 +289,16 @@ fn rows_digest(rows: &[Row]) -> String {
 
 /// Checks that every row is one of the spec's: a point it has, with that point's inputs, a
 /// strategy it runs, once, and the table's version.
-fn belongs(rows: &[Row], spec: &SweepSpec, version: &str) -> Result<(), String> {
+fn belongs(rows: &[Row], spec: &SweepSpec, version: &str) -> Result<(), TableError> {
     let points = spec.points();
     let mut seen = std::collections::HashSet::new();
     for (i, r) in rows.iter().enumerate() {
-        let what = |why: &str| format!("row {i} (point {}, {}) {why}", r.point, r.strategy);
+        let what = |why: &'static str| TableError::Row {
+            index: i,
+            point: r.point,
+            strategy: r.strategy.clone(),
+            why,
+        };
         let p = points
             .get(r.point as usize)
             .ok_or_else(|| what("is not a point of its spec"))?;

@@ -158,36 +158,61 @@ pub struct LoopCore {
     pub(super) x_seed: [f64; 3],
 }
 
+/// Why the control loop cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The rig I/O and the configuration are for different rigs.
+    #[error("the rig I/O is a {io}, the configuration a {config}")]
+    WrongRig {
+        /// The I/O's rig.
+        io: &'static str,
+        /// The configuration's rig.
+        config: &'static str,
+    },
+    /// The configured strategy is not one of the rig's.
+    #[error("rig {rig} has no strategy {strategy}")]
+    NoStrategy {
+        /// The rig.
+        rig: &'static str,
+        /// The strategy.
+        strategy: &'static str,
+    },
+    /// A control rate that is not a positive number.
+    #[error("the control rate must be positive, not {0}")]
+    Rate(f64),
+    /// The rig's home pose has no inverse kinematics (a broken geometry).
+    #[error("the home pose: {0}")]
+    Home(crate::KinError),
+    /// The operating system refused the thread.
+    #[error("cannot start the control thread: {0}")]
+    Thread(std::io::Error),
+}
+
 impl LoopCore {
     pub(super) fn new(
         cfg: LiveConfig,
         io: Box<dyn RigIo>,
         rings: Rings,
         shared: Arc<Shared>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, StartError> {
         if io.kind() != cfg.kind {
-            return Err(format!(
-                "the rig I/O is a {}, the configuration a {}",
-                io.kind().name(),
-                cfg.kind.name()
-            ));
+            return Err(StartError::WrongRig {
+                io: io.kind().name(),
+                config: cfg.kind.name(),
+            });
         }
         if !cfg.kind.strategies().contains(&cfg.strategy) {
-            return Err(format!(
-                "rig {} has no strategy {}",
-                cfg.kind.name(),
-                cfg.strategy.name()
-            ));
+            return Err(StartError::NoStrategy {
+                rig: cfg.kind.name(),
+                strategy: cfg.strategy.name(),
+            });
         }
         if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0) {
-            return Err(format!(
-                "the control rate must be positive, not {}",
-                cfg.rate_hz
-            ));
+            return Err(StartError::Rate(cfg.rate_hz));
         }
         let kin = Kinematics::nominal(cfg.kind);
         let home = kin.home();
-        let theta_home = kin.ik(home).map_err(|e| e.to_string())?;
+        let theta_home = kin.ik(home).map_err(StartError::Home)?;
         let ctl = Controller::new(
             cfg.kind,
             cfg.strategy,

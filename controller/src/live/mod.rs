@@ -45,7 +45,7 @@ pub mod stats;
 mod thread;
 pub mod udp;
 
-pub use self::core::{LiveConfig, LoopCore};
+pub use self::core::{LiveConfig, LoopCore, StartError};
 pub use drive::{Controlword, DriveState};
 pub use key::RigKey;
 pub use messages::{Command, Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};

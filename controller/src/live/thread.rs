@@ -3,7 +3,7 @@
 //! heartbeat). The non-real-time side serialises its many senders on its own mutex in front of
 //! the one command producer; the control thread never touches a lock.
 
-use super::core::{LiveConfig, LoopCore};
+use super::core::{LiveConfig, LoopCore, StartError};
 use super::io::RigIo;
 use super::messages::{Command, Event, LiveRun, State, Status, Telemetry};
 use super::os;
@@ -153,7 +153,10 @@ impl Endpoint {
 impl LoopCore {
     /// A loop core and its endpoint, without a thread: for tests that step it tick by tick,
     /// and for [`LiveHandle::spawn`].
-    pub fn detached(cfg: LiveConfig, io: Box<dyn RigIo>) -> Result<(LoopCore, Endpoint), String> {
+    pub fn detached(
+        cfg: LiveConfig,
+        io: Box<dyn RigIo>,
+    ) -> Result<(LoopCore, Endpoint), StartError> {
         let (cmd_tx, cmd_rx) = RingBuffer::new(COMMAND_QUEUE);
         let (tel_tx, tel_rx) = RingBuffer::new(cfg.telemetry_capacity.max(16));
         let (ev_tx, ev_rx) = RingBuffer::new(1024);
@@ -224,7 +227,7 @@ impl LiveHandle {
     /// Starts the control thread on `io` (a named, dedicated OS thread that asks for real-time
     /// scheduling and runs without it). It starts `idle` with the drive disabled: nothing moves
     /// until a run enables it.
-    pub fn spawn(cfg: LiveConfig, io: Box<dyn RigIo>) -> Result<LiveHandle, String> {
+    pub fn spawn(cfg: LiveConfig, io: Box<dyn RigIo>) -> Result<LiveHandle, StartError> {
         let kind = cfg.kind;
         let rate_hz = cfg.rate_hz;
         let plant = io.describe();
@@ -240,7 +243,7 @@ impl LiveHandle {
                 }
                 run_loop(&mut core);
             })
-            .map_err(|e| format!("cannot start the control thread: {e}"))?;
+            .map_err(StartError::Thread)?;
         Ok(LiveHandle {
             endpoint,
             thread: Mutex::new(Some(thread)),

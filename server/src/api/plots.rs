@@ -31,6 +31,8 @@ impl From<FigureError> for ApiError {
                 ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_font", e.to_string())
             }
             FigureError::Draw(m) => ApiError::internal(m),
+            // The server draws no heat map; a shape error is a bug.
+            FigureError::HeatMapShape => ApiError::internal(e.to_string()),
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use super::ApiResult;
 use crate::error::{ApiError, Path, Query};
-use crate::series::{writer_props, Series};
+use crate::series::{writer_props, Series, SeriesError};
 use crate::state::AppState;
 use crate::store::RepeatRow;
 use crate::wire::SamplesDoc;
@@ -198,17 +198,13 @@ pub async fn samples_parquet(
                     Arc::new(UInt32Array::from(vec![r.repeat; n])),
                 ];
                 cols.extend(b.columns().iter().cloned());
-                RecordBatch::try_new(schema.clone(), cols).map_err(|e| e.to_string())
+                RecordBatch::try_new(schema.clone(), cols).map_err(SeriesError::Batch)
             });
-            let written = match batch {
-                Ok(b) => w
-                    .write(&b)
-                    .and_then(|_| w.flush())
-                    .map_err(|e| e.to_string()),
-                Err(e) => Err(e),
-            };
-            if let Err(e) = written {
-                let _ = tx.blocking_send(broken(e));
+            let written = batch
+                .map_err(broken)
+                .and_then(|b| w.write(&b).and_then(|_| w.flush()).map_err(broken));
+            if let Err(chunk) = written {
+                let _ = tx.blocking_send(chunk);
                 return;
             }
         }

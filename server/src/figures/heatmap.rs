@@ -5,6 +5,7 @@
 //! the same bytes.
 
 use super::svg as backend;
+use super::FigureError;
 use plotters::prelude::*;
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -57,17 +58,18 @@ fn tick(v: f64) -> String {
 }
 
 /// The SVG text of a heat map.
-pub fn svg(h: &HeatMap<'_>) -> Result<String, String> {
+pub fn svg(h: &HeatMap<'_>) -> Result<String, FigureError> {
     let (nx, ny) = (h.x.1.len(), h.y.1.len());
     if nx == 0 || ny == 0 || h.cells.len() != ny || h.cells.iter().any(|r| r.len() != nx) {
-        return Err("a heat map needs a value (or none) per pair of axis values".into());
+        return Err(FigureError::HeatMapShape);
     }
     let values: Vec<f64> = h.cells.iter().flatten().flatten().copied().collect();
     let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let scale = |v: f64| if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
-    let err =
-        |e: DrawingAreaErrorKind<std::convert::Infallible>| format!("drawing a heat map: {e}");
+    let err = |e: DrawingAreaErrorKind<std::convert::Infallible>| {
+        FigureError::Draw(format!("drawing a heat map: {e}"))
+    };
     let doc = Rc::new(RefCell::new(backend::Doc::default()));
     let set_class = |c: &str| c.clone_into(&mut doc.borrow_mut().class);
     let (w, hgt) = (140 + 90 * nx as u32, 130 + 60 * ny as u32);
@@ -86,7 +88,7 @@ pub fn svg(h: &HeatMap<'_>) -> Result<String, String> {
             .x_label_area_size(42)
             .y_label_area_size(62)
             .build_cartesian_2d(-0.5..nx as f64 - 0.5, -0.5..ny as f64 - 0.5)
-            .map_err(|e| format!("drawing a heat map: {e}"))?;
+            .map_err(|e| FigureError::Draw(format!("drawing a heat map: {e}")))?;
         set_class("axes");
         let (xs, ys) = (h.x.1, h.y.1);
         let label = |vals: &[f64], v: f64| {
@@ -174,7 +176,7 @@ mod tests {
                 }
             })
             .map(|_| ()),
-            Err("a heat map needs a value (or none) per pair of axis values".into())
+            Err(FigureError::HeatMapShape)
         );
     }
 }

@@ -198,26 +198,23 @@ pub struct Trace<'a> {
 }
 
 /// Why a figure could not be made.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FigureError {
     /// Nothing to draw: no trace, or no sample with a value.
+    #[error("{0}")]
     NoSamples(String),
     /// No font to draw a PNG's text with.
+    #[error(
+        "this machine has no font to draw the PNG's text with: install one (Debian: \
+         fonts-dejavu-core) or ask for plot.svg"
+    )]
     NoFont,
-    /// Drawing or rendering failed (a bug).
+    /// A heat map whose cells do not match its axes.
+    #[error("a heat map needs a value (or none) per pair of axis values")]
+    HeatMapShape,
+    /// Drawing or rendering failed (a bug): the drawing library's sentence.
+    #[error("{0}")]
     Draw(String),
-}
-
-impl std::fmt::Display for FigureError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            FigureError::NoSamples(m) | FigureError::Draw(m) => f.write_str(m),
-            FigureError::NoFont => f.write_str(
-                "this machine has no font to draw the PNG's text with: install one (Debian: \
-                 fonts-dejavu-core) or ask for plot.svg",
-            ),
-        }
-    }
 }
 
 /// A line to draw, in data coordinates.
@@ -375,7 +372,6 @@ pub fn svg(fig: Figure, title: &str, traces: &[Trace<'_>]) -> Result<String, Fig
         &lines,
         is_path && fig.kind == Kind::Tracking,
     )
-    .map_err(FigureError::Draw)
 }
 
 /// The smallest and largest of some values, padded by 5 % (a flat line gets ±0.5).
@@ -402,14 +398,14 @@ fn frame<'a>(
     title: &str,
     x: (f64, f64),
     y: (f64, f64),
-) -> Result<Chart<'a>, String> {
+) -> Result<Chart<'a>, FigureError> {
     ChartBuilder::on(root)
         .caption(title, ("sans-serif", 19))
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(62)
         .build_cartesian_2d(x.0..x.1, y.0..y.1)
-        .map_err(|e| format!("drawing a figure: {e}"))
+        .map_err(|e| FigureError::Draw(format!("drawing a figure: {e}")))
 }
 
 /// Draws the lines; with `equal`, one data unit is as long on both axes (a circle stays round).
@@ -420,8 +416,10 @@ fn draw(
     ylabel: &str,
     lines: &[Line],
     equal: bool,
-) -> Result<String, String> {
-    let err = |e: DrawingAreaErrorKind<std::convert::Infallible>| format!("drawing a figure: {e}");
+) -> Result<String, FigureError> {
+    let err = |e: DrawingAreaErrorKind<std::convert::Infallible>| {
+        FigureError::Draw(format!("drawing a figure: {e}"))
+    };
     let all = || lines.iter().flat_map(|l| l.pts.iter());
     let mut x = span(all().map(|p| p.0));
     let mut y = span(all().map(|p| p.1));

@@ -147,30 +147,44 @@ fn parameter(s: &AppState, name: &str) -> Option<Parameter> {
 }
 
 /// Applies a `setParameters` request as `PUT /api/gains` would: all or nothing.
-fn set_parameters(s: &AppState, params: &[Parameter]) -> Result<(), String> {
+fn set_parameters(s: &AppState, params: &[Parameter]) -> Result<(), SetError> {
     if s.cfg.operator_token.is_some() {
-        return Err(
-            "setting gains is refused here: this console requires an operator token, \
-                    which the Foxglove protocol cannot carry; use the REST API or the dashboard"
-                .into(),
-        );
+        return Err(SetError::TokenRequired);
     }
     let mut body: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
     for p in params {
         let name: String = p.name.chars().take(60).collect();
         let Some((st, gain)) = p.name.split_once('.') else {
-            return Err(format!(
-                "`{name}` is not a parameter; they are STRATEGY.GAIN"
-            ));
+            return Err(SetError::NotParameter(name));
         };
         let Some(v) = p.value.as_f64().filter(|v| v.is_finite()) else {
-            return Err(format!("{name} must be a number"));
+            return Err(SetError::NotNumber(name));
         };
         body.entry(st.to_string())
             .or_default()
             .insert(gain.to_string(), v);
     }
-    crate::api::apply_gains(s, &body).map_err(|e| e.message)
+    crate::api::apply_gains(s, &body).map_err(SetError::Gains)
+}
+
+/// Why a `setParameters` request changed nothing.
+#[derive(Debug, thiserror::Error)]
+enum SetError {
+    /// The console has an operator token, which this protocol cannot carry.
+    #[error(
+        "setting gains is refused here: this console requires an operator token, which the \
+         Foxglove protocol cannot carry; use the REST API or the dashboard"
+    )]
+    TokenRequired,
+    /// A name that is not `STRATEGY.GAIN`.
+    #[error("`{0}` is not a parameter; they are STRATEGY.GAIN")]
+    NotParameter(String),
+    /// A value that is not a finite number.
+    #[error("{0} must be a number")]
+    NotNumber(String),
+    /// The gains were refused as `PUT /api/gains` refuses them.
+    #[error("{}", .0.message)]
+    Gains(crate::error::ApiError),
 }
 
 /// One client's session state.
@@ -201,7 +215,7 @@ impl Session {
     fn request(&mut self, s: &AppState, text: &str, out: &mut Vec<Out>) {
         let m = match ClientMsg::parse(text) {
             Ok(m) => m,
-            Err(e) => return out.push(Out::Text(status(Level::Error, &e))),
+            Err(e) => return out.push(Out::Text(status(Level::Error, &e.to_string()))),
         };
         match m {
             ClientMsg::Subscribe { subscriptions } => {
@@ -256,7 +270,7 @@ impl Session {
             }
             ClientMsg::SetParameters { parameters, id } => {
                 if let Err(e) = set_parameters(s, &parameters) {
-                    out.push(Out::Text(status(Level::Error, &e)));
+                    out.push(Out::Text(status(Level::Error, &e.to_string())));
                 }
                 if id.is_some() {
                     let params: Vec<Parameter> = parameters

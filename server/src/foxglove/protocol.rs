@@ -168,18 +168,40 @@ pub enum ClientMsg {
     },
 }
 
+/// Why a client's request is refused (sent back as an error status).
+#[derive(Debug, thiserror::Error)]
+pub enum RequestError {
+    /// A request whose operation is known by name but whose fields are wrong.
+    #[error("the request `{op}` was refused: {why}")]
+    Refused {
+        /// The operation, at most 40 characters.
+        op: String,
+        /// Why.
+        why: serde_json::Error,
+    },
+    /// Not JSON with an `op`.
+    #[error("not a Foxglove request (JSON with an `op`): {0}")]
+    NotFoxglove(serde_json::Error),
+    /// Too many names in one request.
+    #[error("a request names at most {MAX_NAMES} parameters or subscriptions, not {0}")]
+    TooMany(usize),
+}
+
 impl ClientMsg {
     /// Parses a client's text message, with a sentence on failure (for a status message).
-    pub fn parse(text: &str) -> Result<ClientMsg, String> {
-        let m: ClientMsg = serde_json::from_str(text).map_err(|e| {
-            let op = serde_json::from_str::<Value>(text).ok().and_then(|v| {
-                v["op"]
-                    .as_str()
-                    .map(|s| s.chars().take(40).collect::<String>())
-            });
-            match op {
-                Some(op) => format!("the request `{op}` was refused: {e}"),
-                None => format!("not a Foxglove request (JSON with an `op`): {e}"),
+    pub fn parse(text: &str) -> Result<ClientMsg, RequestError> {
+        let m: ClientMsg = serde_json::from_str(text).map_err(|why| {
+            /// Only the operation's name, to say which request was refused.
+            #[derive(Deserialize)]
+            struct Op {
+                op: String,
+            }
+            match serde_json::from_str::<Op>(text) {
+                Ok(Op { op }) => RequestError::Refused {
+                    op: op.chars().take(40).collect(),
+                    why,
+                },
+                Err(_) => RequestError::NotFoxglove(why),
             }
         })?;
         let n = match &m {
@@ -193,9 +215,7 @@ impl ClientMsg {
             ClientMsg::SetParameters { parameters, .. } => parameters.len(),
         };
         if n > MAX_NAMES {
-            return Err(format!(
-                "a request names at most {MAX_NAMES} parameters or subscriptions, not {n}"
-            ));
+            return Err(RequestError::TooMany(n));
         }
         Ok(m)
     }
@@ -236,14 +256,17 @@ mod tests {
             r#"{"op":"setParameters"}"#,
         ] {
             let e = ClientMsg::parse(bad).unwrap_err();
-            assert!(!e.is_empty(), "{bad}");
+            assert!(!e.to_string().is_empty(), "{bad}");
         }
         let many: Vec<String> = (0..=MAX_NAMES).map(|i| format!("\"p{i}\"")).collect();
         let text = format!(
             r#"{{"op":"getParameters","parameterNames":[{}]}}"#,
             many.join(",")
         );
-        assert!(ClientMsg::parse(&text).unwrap_err().contains("at most"));
+        assert!(matches!(
+            ClientMsg::parse(&text),
+            Err(RequestError::TooMany(n)) if n == MAX_NAMES + 1
+        ));
     }
 
     #[test]
