@@ -1,10 +1,10 @@
 //! `labconsole identify --backlash --recording SRC`: each joint's backlash from a recorded
-//! series (`server::backlash` reads it, `controller::backlash` estimates).
+//! series (`server::service::backlash` reads it, `controller::backlash` estimates).
 
 use crate::args::{usage, CliError, IdentifyArgs};
 use controller::backlash::{Config, Observer};
 use controller::rig::RigKind;
-use server::wire::BacklashReport;
+use server::doc::wire::BacklashReport;
 use std::io::Read;
 use std::path::Path;
 use std::process::ExitCode;
@@ -12,7 +12,7 @@ use std::process::ExitCode;
 /// `identify --backlash`.
 pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
     let kind = a.setup.kind()?;
-    if let Some(why) = server::backlash::unsupported(kind) {
+    if let Some(why) = server::service::backlash::unsupported(kind) {
         return Err(usage(format!("--backlash: {why}")));
     }
     if !a.fit.is_empty() {
@@ -37,7 +37,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         }
         let store = server::store::Store::open(Path::new(db))
             .map_err(|e| usage(format!("--db {db}: {e}")))?;
-        server::backlash::of_trial(&store, kind, id)
+        server::service::backlash::of_trial(&store, kind, id)
             .map_err(|e| usage(format!("--db {db}: {e}")))?
             .ok_or_else(|| usage(format!("--recording trial:{id}: no such trial in {db}")))?
     } else {
@@ -63,21 +63,21 @@ fn of_file(a: &IdentifyArgs, kind: RigKind, path: &str) -> Result<BacklashReport
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|f| {
-            f.take(server::backlash::MAX_FILE + 1)
+            f.take(server::service::backlash::MAX_FILE + 1)
                 .read_to_end(&mut bytes)
         })
         .map_err(|e| usage(format!("--recording {path}: cannot read it: {e}")))?;
-    if bytes.len() as u64 > server::backlash::MAX_FILE {
+    if bytes.len() as u64 > server::service::backlash::MAX_FILE {
         return Err(usage(format!("--recording {path}: larger than 1 GiB")));
     }
     let mut obs = Observer::new(Config::of(&params));
     let lower = path.to_ascii_lowercase();
     let read = if lower.ends_with(".mcap") {
-        server::backlash::of_mcap(&mut obs, &bytes)
+        server::service::backlash::of_mcap(&mut obs, &bytes)
     } else if lower.ends_with(".csv") {
         let text = String::from_utf8(bytes)
             .map_err(|_| usage(format!("--recording {path}: not UTF-8 text")))?;
-        server::backlash::of_csv(&mut obs, &text)
+        server::service::backlash::of_csv(&mut obs, &text)
     } else {
         return Err(usage(format!(
             "--recording {path}: give a .csv or .mcap file, or trial:ID"

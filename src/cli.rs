@@ -3,7 +3,7 @@
 use crate::args::{experiment, Cli, CliError, Command, ServeArgs};
 use clap::Parser;
 use controller::experiment::workers;
-use server::report;
+use server::doc::report;
 use std::process::ExitCode;
 
 /// Entry point after `main`.

@@ -7,7 +7,7 @@ use controller::identify::{channel, fit, Cell, Compared, FitConfig, StatKind, Ta
 use controller::params::plant_param;
 use controller::rig::{RigKind, Strategy};
 use controller::trial::{sources, Source};
-use server::wire::trials::MetricsDoc;
+use server::doc::wire::trials::MetricsDoc;
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::process::ExitCode;

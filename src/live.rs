@@ -11,7 +11,7 @@ use controller::params::PlantParams;
 use controller::rig::RigKind;
 use controller::trial::TrialResult;
 use serde_json::json;
-use server::report;
+use server::doc::report;
 use std::net::UdpSocket;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};

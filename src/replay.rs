@@ -10,7 +10,7 @@ use controller::rig::RigKind;
 use controller::strategy::GainSet;
 use serde::de::IgnoredAny;
 use serde::Deserialize;
-use server::wire::TrialRequest;
+use server::doc::wire::TrialRequest;
 use std::io::Read;
 use std::time::Duration;
 

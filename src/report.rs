@@ -1,10 +1,10 @@
 //! `compare --report DIR`: the comparison run with its first repeats recorded, the tables
-//! printed as without `--report`, and the report's files (`server::report_html`) written
+//! printed as without `--report`, and the report's files (`server::doc::report_html`) written
 //! into DIR.
 
 use crate::args::{usage, CliError};
 use controller::experiment::{workers, Experiment};
-use server::{report, report_html};
+use server::doc::{report, report_html};
 use std::path::Path;
 use std::process::ExitCode;
 

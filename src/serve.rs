@@ -60,7 +60,7 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
         }
     }
     for h in &m.allow_host {
-        if server::security::split_host(h.trim()).is_none_or(|(_, port)| port.is_some()) {
+        if server::guard::security::split_host(h.trim()).is_none_or(|(_, port)| port.is_some()) {
             return Err(usage(format!(
                 "--allow-host takes a host name without a port, like demo.example, not `{h}`"
             )));
@@ -77,11 +77,11 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
     }
     let tls = match (m.tls_cert, m.tls_key) {
         (Some(cert), Some(key)) => {
-            let t = server::state::TlsFiles {
+            let t = server::service::state::TlsFiles {
                 cert: cert.into(),
                 key: key.into(),
             };
-            server::net::tls_acceptor(&t.cert, &t.key).map_err(usage)?;
+            server::edge::net::tls_acceptor(&t.cert, &t.key).map_err(usage)?;
             Some(t)
         }
         (None, None) => None,
@@ -163,8 +163,8 @@ fn token_file(path: &str) -> Result<String, CliError> {
 }
 
 /// The limits from the options, over the defaults.
-fn limits(m: &ServeArgs) -> Result<server::limits::Limits, CliError> {
-    let mut l = server::limits::Limits::default();
+fn limits(m: &ServeArgs) -> Result<server::guard::limits::Limits, CliError> {
+    let mut l = server::guard::limits::Limits::default();
     if let Some(n) = m.max_ws_clients {
         if !(1..=100_000).contains(&n) {
             return Err(usage("--max-ws-clients must be between 1 and 100000"));

@@ -97,9 +97,9 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
     let t = tune(&cfg).map_err(failed)?;
     let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
     if a.json {
-        let doc = server::wire::tunes::TuneResult::of(&cfg, &text, &t);
+        let doc = server::doc::wire::tunes::TuneResult::of(&cfg, &text, &t);
         let doc = serde_json::to_value(doc).map_err(|e| CliError::Failed(e.to_string()))?;
-        println!("{}", server::report::pretty(&doc));
+        println!("{}", server::doc::report::pretty(&doc));
         return Ok(ExitCode::SUCCESS);
     }
     let fmt = |v: Option<f64>| v.map_or("faults".to_string(), |v| format!("{v:.4}"));

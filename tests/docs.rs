@@ -10,6 +10,25 @@ fn read(path: &str) -> String {
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
 }
 
+/// Every source file of the server outside its tests: (its path under server/src, its code).
+fn server_sources() -> Vec<(String, String)> {
+    let dir = std::path::PathBuf::from(format!("{}/server/src", env!("CARGO_MANIFEST_DIR")));
+    let mut out = Vec::new();
+    let mut todo = vec![dir.clone()];
+    while let Some(p) = todo.pop() {
+        if p.is_dir() {
+            todo.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
+        } else if p.extension().is_some_and(|e| e == "rs") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let code = text.split("#[cfg(test)]").next().unwrap_or("").to_string();
+            let name = p.strip_prefix(&dir).unwrap_or(&p).display().to_string();
+            out.push((name, code));
+        }
+    }
+    out.sort();
+    out
+}
+
 /// The string literal after each `marker` in `text` (after `skip` commas first).
 fn literals_after(text: &str, marker: &str, skip: usize) -> Vec<String> {
     let mut out = Vec::new();
@@ -31,9 +50,9 @@ fn literals_after(text: &str, marker: &str, skip: usize) -> Vec<String> {
     out
 }
 
-/// `(METHOD, PATH)` of every `.route(...)` of the router in server/src/app.rs.
+/// `(METHOD, PATH)` of every `.route(...)` of the router in server/src/edge/app.rs.
 fn routes() -> Vec<(String, String)> {
-    let app = read("server/src/app.rs");
+    let app = read("server/src/edge/app.rs");
     let mut out = Vec::new();
     for (at, _) in app.match_indices(".route(") {
         let rest = &app[at + ".route(".len()..];
@@ -75,28 +94,14 @@ fn api_md_has_every_route_frame_error_code_and_metric() {
             || doc.contains(&format!("{m} {p}`"));
         assert!(named, "docs/API.md does not describe {m} {p}");
     }
-    for t in server::wire::Frame::TYPES {
+    for t in server::doc::wire::Frame::TYPES {
         assert!(
             doc.contains(&format!("| `{t}` |")),
             "frame `{t}` missing from API.md"
         );
     }
     let mut codes = Vec::new();
-    for f in [
-        "api/mod.rs",
-        "api/gains.rs",
-        "api/run.rs",
-        "api/status.rs",
-        "api/trials.rs",
-        "api/plots.rs",
-        "catalog.rs",
-        "faults.rs",
-        "error.rs",
-        "limits.rs",
-        "security.rs",
-        "app.rs",
-    ] {
-        let src = read(&format!("server/src/{f}"));
+    for (_, src) in server_sources() {
         codes.extend(literals_after(&src, "ApiError::invalid(", 0));
         codes.extend(literals_after(&src, "ApiError::conflict(", 0));
         codes.extend(literals_after(&src, "ApiError::new(", 1));
@@ -111,7 +116,7 @@ fn api_md_has_every_route_frame_error_code_and_metric() {
         );
     }
     // Every metric is registered in `metrics.rs` under its exposed name, a string literal.
-    let src = read("server/src/metrics.rs");
+    let src = read("server/src/service/metrics.rs");
     let mut metrics: Vec<&str> = src
         .match_indices("\"labconsole_")
         .map(|(i, _)| {
@@ -223,18 +228,7 @@ fn every_error_code_has_one_status_in_the_docs_and_in_the_code() {
     ];
     let mut seen = 0;
     let mut problems = Vec::new();
-    let dir = format!("{}/server/src", env!("CARGO_MANIFEST_DIR"));
-    let mut files = vec![std::path::PathBuf::from(&dir)];
-    while let Some(p) = files.pop() {
-        if p.is_dir() {
-            files.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
-            continue;
-        }
-        if p.extension().is_none_or(|e| e != "rs") {
-            continue;
-        }
-        let src = std::fs::read_to_string(&p).unwrap();
-        let src = src.split("#[cfg(test)]").next().unwrap_or("");
+    for (name, src) in server_sources() {
         for (marker, skip, status) in fixed {
             for (at, _) in src.match_indices(marker) {
                 let call = &src[at..];
@@ -243,7 +237,6 @@ fn every_error_code_has_one_status_in_the_docs_and_in_the_code() {
                     continue;
                 };
                 let Some(status) = status else { continue };
-                let name = p.strip_prefix(&dir).unwrap_or(&p).display().to_string();
                 match status_of.get(&code) {
                     None => problems.push(format!("{name}: `{code}` is not in the table")),
                     Some(&want) if want != status => problems.push(format!(

@@ -42,7 +42,7 @@ fn files(dir: &Path) -> BTreeSet<String> {
 /// The text without its version line (the one line a rebuild may change).
 fn without_version(text: &str) -> String {
     text.lines()
-        .filter(|l| !l.starts_with(server::report_html::VERSION_LINE))
+        .filter(|l| !l.starts_with(server::doc::report_html::VERSION_LINE))
         .collect::<Vec<_>>()
         .join("\n")
 }

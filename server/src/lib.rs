@@ -7,39 +7,27 @@
 
 #![warn(missing_docs)]
 
-pub mod api;
-pub mod app;
-pub mod backlash;
-pub mod catalog;
-pub mod channels;
-pub mod clients;
+pub mod doc;
+#[cfg(feature = "console")]
+pub mod edge;
+#[cfg(feature = "console")]
 pub mod error;
-pub mod faults;
-pub mod figures;
-pub mod foxglove;
-pub mod job;
-pub mod limits;
-pub mod metrics;
-pub mod net;
-pub mod openapi;
-pub mod recording;
-pub mod report;
-pub mod report_html;
-pub mod security;
-pub mod series;
-pub mod state;
-pub mod step;
+#[cfg(feature = "console")]
+pub mod guard;
+#[cfg(feature = "console")]
+pub mod service;
+#[cfg(feature = "console")]
 pub mod store;
-pub mod subscribe;
+#[cfg(feature = "console")]
+pub mod stream;
+#[cfg(feature = "console")]
 pub mod sync;
-pub mod trials;
-pub mod tunes;
-pub mod web;
-pub mod wire;
 
-pub use app::{app, serve, ServeError};
+#[cfg(feature = "console")]
+pub use edge::app::{app, serve, ServeError};
 
 /// The console's version as stored with every trial: the crate version and the git commit it
 /// was built from (`unknown` outside a git checkout), embedded at build time by `build.rs`.
 pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+", env!("LABCONSOLE_COMMIT"));
-pub use state::Config;
+#[cfg(feature = "console")]
+pub use service::state::Config;

@@ -93,7 +93,7 @@ pub enum SweepError {
     Experiment(#[from] controller::experiment::ExperimentError),
     /// A heat map could not be drawn.
     #[error(transparent)]
-    Figure(#[from] server::figures::FigureError),
+    Figure(#[from] server::doc::figures::FigureError),
     /// A path that cannot go into a Slurm script.
     #[error(
         "{0:?}: a path with control characters or not in UTF-8 cannot go into the Slurm scripts"

@@ -6,7 +6,7 @@ use super::error::SweepError;
 use super::spec::{numeric_axes, AxisKind, Sampling, SweepSpec, Values};
 use super::summary::row_truth_rms;
 use super::table::{metric_columns, Table};
-use server::figures::heatmap::{svg, HeatMap};
+use server::doc::figures::heatmap::{svg, HeatMap};
 use std::path::{Path, PathBuf};
 
 /// The grid values of axis `k`.

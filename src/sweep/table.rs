@@ -167,7 +167,7 @@ impl Table {
             .map(|f| f.name().clone())
             .collect();
         let mut props =
-            server::series::writer_props(floats.iter().map(String::as_str)).into_builder();
+            server::doc::series::writer_props(floats.iter().map(String::as_str)).into_builder();
         props = props.set_key_value_metadata(Some(vec![
             KeyValue::new(META_HASH.into(), self.hash.clone()),
             KeyValue::new(META_VERSION.into(), self.version.clone()),

@@ -4,7 +4,7 @@
 //! that was queued or running when the server stopped is marked `failed` with that reason.
 
 use super::{now, Store, StoreError};
-use crate::wire::tunes::TuneState;
+use crate::doc::wire::tunes::TuneState;
 use rusqlite::types::{FromSql, FromSqlError, FromSqlResult, ToSql, ToSqlOutput, ValueRef};
 use rusqlite::{params, Connection, OptionalExtension};
 

@@ -1,0 +1,567 @@
+//! Trajectories as requests name them: an upload's name or a spec (text or object), resolved
+//! without ever reading a file; the built-in and uploaded catalogue and its handlers. Builds and
+//! uploads run off the async workers, through [`crate::guard::limits::Builds`].
+
+use crate::doc::wire::{self, TrajectoryDoc, TrajectoryList, TrajectorySummary};
+use crate::error::{ApiError, Path, Query};
+use crate::service::state::{AppState, Uploaded};
+use crate::sync::lock;
+use axum::body::Bytes;
+use axum::extract::State;
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use controller::rig::Plan;
+use serde::Deserialize;
+use serde_json::{json, Map, Value};
+use trajectories::{Spec, BUILTIN};
+use utoipa::ToSchema;
+
+type ApiResult<T> = Result<T, ApiError>;
+
+/// The built-in trajectories of a rig: (name, description).
+fn builtins(state: &AppState) -> Vec<(String, String)> {
+    let kind = state.kind();
+    let desc = |k: &str| {
+        BUILTIN
+            .iter()
+            .find(|(n, _)| *n == k)
+            .map_or(String::new(), |(_, d)| d.to_string())
+    };
+    let mut v = Vec::new();
+    match kind {
+        controller::rig::RigKind::Mapaman => v.push(("bicycle8".to_string(), desc("bicycle8"))),
+        controller::rig::RigKind::Rrr3 => {
+            for (r, s) in [(80, 21), (40, 21), (80, 42), (40, 42)] {
+                v.push((
+                    format!("circle:radius_mm={r},speed_mm_s={s}"),
+                    desc("circle"),
+                ));
+            }
+        }
+    }
+    v.push(("sine".to_string(), desc("sine")));
+    v.push(("step".to_string(), desc("step")));
+    v
+}
+
+/// How a request names a trajectory: an upload's name or a spec as text
+/// (`circle:radius_mm=80`), or a spec as an object (`{"kind": "circle", "radius_mm": 80}`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum TrajectoryRef {
+    /// An uploaded trajectory's name, or a spec as text.
+    Name(String),
+    /// A spec as key/values, with its `kind`.
+    Spec(Map<String, Value>),
+}
+
+impl utoipa::PartialSchema for TrajectoryRef {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, OneOfBuilder, Type};
+        OneOfBuilder::new()
+            .item(
+                ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .description(Some(
+                        "An upload's name, or a spec as text: `circle:radius_mm=80,speed_mm_s=21`",
+                    )),
+            )
+            .item(
+                ObjectBuilder::new()
+                    .schema_type(Type::Object)
+                    .description(Some(
+                        "A spec as key/values: `{\"kind\": \"circle\", \"radius_mm\": 80}`",
+                    )),
+            )
+            .into()
+    }
+}
+
+impl ToSchema for TrajectoryRef {}
+
+/// The refusal of every `file` spec: the server never reads files, and says nothing of any.
+fn file_not_allowed() -> ApiError {
+    ApiError::invalid(
+        "file_not_allowed",
+        "the server does not read files: upload the trajectory (POST /api/trajectories) and name it by its upload name",
+    )
+}
+
+/// Decodes `%XX` escapes (invalid ones stay as they are).
+fn percent_decode(text: &str) -> String {
+    let b = text.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        let hex = |c: u8| (c as char).to_digit(16);
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2])) {
+                out.push((h * 16 + l) as u8);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// Whether a trajectory text names the `file` kind in any spelling the parser, or a client
+/// decoding it once more, could take for it: spaces, case, percent-encoding (up to three
+/// times over).
+pub fn names_a_file(text: &str) -> bool {
+    let mut t = text.to_string();
+    for _ in 0..4 {
+        let kind = t.split(':').next().unwrap_or("").trim();
+        if kind.eq_ignore_ascii_case("file") {
+            return true;
+        }
+        let next = percent_decode(&t);
+        if next == t {
+            break;
+        }
+        t = next;
+    }
+    false
+}
+
+/// Parses a trajectory named by a request into a spec, refusing `file` in every form before
+/// anything is read: `Ok(None)` is an upload's name.
+fn parse_ref(state: &AppState, t: &TrajectoryRef) -> ApiResult<Option<Spec>> {
+    let spec = match t {
+        TrajectoryRef::Name(name) => {
+            if lock(&state.uploaded).contains_key(name) {
+                return Ok(None);
+            }
+            if names_a_file(name) {
+                return Err(file_not_allowed());
+            }
+            name.parse::<Spec>().map_err(|e| {
+                // A bare name that is no trajectory kind is a missing resource; a spec that
+                // does not parse is an invalid one.
+                if name.contains(':') {
+                    ApiError::invalid("invalid_trajectory", e.to_string())
+                } else {
+                    ApiError::not_found(format!("no trajectory `{name}`: {e}"))
+                }
+            })?
+        }
+        TrajectoryRef::Spec(m) => spec_from_json(m)?,
+    };
+    if matches!(spec, Spec::File { .. }) {
+        return Err(file_not_allowed());
+    }
+    Ok(Some(spec))
+}
+
+/// Resolves a trajectory named by a request: an upload, or a spec built and planned off the
+/// async workers (and cached). Returns its spec, its plan and its name for the status.
+pub async fn resolve(
+    state: &AppState,
+    t: &TrajectoryRef,
+) -> ApiResult<(Option<Spec>, std::sync::Arc<Plan>, String)> {
+    match parse_ref(state, t)? {
+        None => {
+            let TrajectoryRef::Name(name) = t else {
+                return Err(ApiError::internal("an upload named by an object"));
+            };
+            let plan = lock(&state.uploaded)
+                .get(name)
+                .map(|u| u.plan.clone())
+                .ok_or_else(|| ApiError::not_found(format!("no trajectory `{name}`")))?;
+            Ok((None, plan, name.clone()))
+        }
+        Some(spec) => {
+            let name = match t {
+                TrajectoryRef::Name(n) => n.clone(),
+                TrajectoryRef::Spec(_) => spec.to_string(),
+            };
+            let plan = state.builds.plan(state.kind(), spec.clone()).await?;
+            Ok((Some(spec), plan, name))
+        }
+    }
+}
+
+/// A trajectory document with a preview of at most 1000 points, edge units.
+fn trajectory_doc(
+    state: &AppState,
+    name: &str,
+    plan: &Plan,
+    builtin: bool,
+    source: &'static str,
+) -> TrajectoryDoc {
+    let frame = state.kind().frame();
+    let tr = &plan.traj;
+    let step = (tr.samples.len() / 1000).max(1);
+    let idx: Vec<usize> = (0..tr.samples.len()).step_by(step).collect();
+    let mut preview = std::collections::BTreeMap::new();
+    preview.insert(
+        "t_s",
+        idx.iter().map(|&k| wire::num(k as f64 * tr.dt)).collect(),
+    );
+    for (a, axis) in frame.axes.iter().enumerate() {
+        preview.insert(
+            axis.name,
+            idx.iter()
+                .map(|&k| wire::num(axis.unit.from_si(tr.samples[k][a])))
+                .collect(),
+        );
+    }
+    TrajectoryDoc {
+        name: name.to_string(),
+        builtin,
+        source,
+        duration_s: tr.duration(),
+        measure_s: [tr.measure.0, tr.measure.1],
+        preview,
+    }
+}
+
+#[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = TrajectoryList)))]
+/// Built-in and uploaded trajectories.
+pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<TrajectoryList>> {
+    let mut v = Vec::new();
+    for (name, desc) in builtins(&s) {
+        let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
+        v.push(TrajectorySummary {
+            name,
+            builtin: true,
+            duration_s: plan.traj.duration(),
+            description: Some(desc),
+            source: None,
+        });
+    }
+    for (name, u) in lock(&s.uploaded).iter() {
+        v.push(TrajectorySummary {
+            name: name.clone(),
+            builtin: false,
+            duration_s: u.plan.traj.duration(),
+            description: None,
+            source: Some(u.source),
+        });
+    }
+    Ok(axum::Json(TrajectoryList { trajectories: v }))
+}
+
+#[utoipa::path(get, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "A trajectory name or spec")),
+    responses((status = 200, description = "The trajectory with a preview", body = TrajectoryDoc),
+              (status = 404, description = "No such trajectory"),
+              (status = 422, description = "A spec that is invalid or unreachable")))]
+/// One trajectory, with a preview.
+pub async fn get_trajectory(
+    State(s): State<AppState>,
+    Path(name): Path<String>,
+) -> ApiResult<axum::Json<TrajectoryDoc>> {
+    let builtin = !lock(&s.uploaded).contains_key(&name);
+    let source = lock(&s.uploaded).get(&name).map_or("spec", |u| u.source);
+    let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
+    Ok(axum::Json(trajectory_doc(
+        &s, &name, &plan, builtin, source,
+    )))
+}
+
+/// `POST /api/trajectories` as JSON: a name and either a spec or CSV text.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PostTrajectory {
+    /// Name: letters, digits, `_` and `-`, at most 64.
+    pub name: String,
+    /// A spec as text (`sine:axis=roll_deg,amplitude=5`) or as key/values (`{"kind": "sine",
+    /// "axis": "roll_deg", "amplitude": 5}`).
+    pub spec: Option<TrajectoryRef>,
+    /// CSV text: `t_s` then the rig's task coordinates (degrees, millimetres).
+    pub csv: Option<String>,
+}
+
+/// `?name=` for a CSV upload with `Content-Type: text/csv`.
+#[derive(Deserialize)]
+pub struct NameQuery {
+    name: Option<String>,
+}
+
+fn check_name(name: &str) -> ApiResult<()> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if !ok {
+        return Err(ApiError::invalid(
+            "invalid_name",
+            "a trajectory name is 1 to 64 letters, digits, `_` or `-`",
+        ));
+    }
+    if BUILTIN.iter().any(|(k, _)| *k == name) || name == "file" {
+        return Err(ApiError::conflict(
+            "builtin",
+            format!("`{name}` is a built-in trajectory"),
+        ));
+    }
+    Ok(())
+}
+
+fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
+    let kind = m
+        .get("kind")
+        .and_then(Value::as_str)
+        .ok_or_else(|| ApiError::invalid("invalid_trajectory", "a spec needs a `kind` string"))?;
+    if names_a_file(kind) {
+        return Err(file_not_allowed());
+    }
+    let mut params = Vec::new();
+    for (k, v) in m {
+        if k == "kind" {
+            continue;
+        }
+        let text = match v {
+            Value::String(s) => s.clone(),
+            Value::Number(n) => n.to_string(),
+            _ => {
+                return Err(ApiError::invalid(
+                    "invalid_trajectory",
+                    format!("spec parameter `{k}` must be a number or a string"),
+                ))
+            }
+        };
+        params.push((k.clone(), text));
+    }
+    Spec::from_params(kind, &params)
+        .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))
+}
+
+/// The spec of an upload, in either form; never a file.
+fn upload_spec(t: &TrajectoryRef) -> ApiResult<Spec> {
+    let spec = match t {
+        TrajectoryRef::Name(text) if names_a_file(text) => return Err(file_not_allowed()),
+        TrajectoryRef::Name(text) => text
+            .parse::<Spec>()
+            .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?,
+        TrajectoryRef::Spec(m) => spec_from_json(m)?,
+    };
+    if matches!(spec, Spec::File { .. }) {
+        return Err(file_not_allowed());
+    }
+    Ok(spec)
+}
+
+/// Builds, checks and stores an upload.
+fn add_trajectory(
+    s: &AppState,
+    name: &str,
+    spec: Option<Spec>,
+    csv: Option<&str>,
+) -> ApiResult<TrajectoryDoc> {
+    check_name(name)?;
+    let kind = s.kind();
+    let frame = kind.frame();
+    let (traj, source, body) = match (spec, csv) {
+        (Some(spec), None) => {
+            if matches!(spec, Spec::File { .. }) {
+                return Err(file_not_allowed());
+            }
+            let t = spec
+                .build(&frame)
+                .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
+            (t, "spec", json!({"spec": spec.to_string()}).to_string())
+        }
+        (None, Some(text)) => {
+            let rows = text.lines().count();
+            if rows > s.cfg.max_csv_rows + 1 {
+                return Err(ApiError::invalid(
+                    "too_many_rows",
+                    format!(
+                        "the CSV has {rows} lines; the limit is {}",
+                        s.cfg.max_csv_rows
+                    ),
+                ));
+            }
+            let t = trajectories::from_csv(text, &frame, name)
+                .map_err(|e| ApiError::invalid("invalid_csv", e.to_string()))?;
+            (t, "csv", json!({"csv": text}).to_string())
+        }
+        _ => {
+            return Err(ApiError::invalid(
+                "invalid_body",
+                "give exactly one of `spec` or `csv`",
+            ))
+        }
+    };
+    let mut traj = traj;
+    traj.name = name.to_string();
+    let plan = controller::experiment::plan(kind, &traj)?;
+    let doc = trajectory_doc(s, name, &plan, false, source);
+    // Checked and stored under the catalogue's lock, so two uploads cannot both take the last
+    // place; a refused upload stores nothing.
+    let mut uploaded = lock(&s.uploaded);
+    let others = uploaded.iter().filter(|(n, _)| n.as_str() != name);
+    let (count, samples) = others.fold((0, 0), |(c, n), (_, u)| (c + 1, n + u.plan.joints.len()));
+    let lim = &s.cfg.limits;
+    if count >= lim.max_uploads {
+        return Err(ApiError::conflict(
+            "too_many_uploads",
+            format!("{count} trajectories are uploaded, the limit; delete one first"),
+        ));
+    }
+    if samples + plan.joints.len() > lim.upload_samples {
+        return Err(ApiError::conflict(
+            "uploads_full",
+            format!(
+                "this upload has {} samples and the others {samples}; together they may have {} \
+                 ({} MB in memory); delete one first",
+                plan.joints.len(),
+                lim.upload_samples,
+                lim.upload_samples * 48 / 1_000_000
+            ),
+        ));
+    }
+    s.store.save_trajectory(kind.name(), name, &body)?;
+    uploaded.insert(
+        name.to_string(),
+        Uploaded {
+            plan: std::sync::Arc::new(plan),
+            source,
+        },
+    );
+    Ok(doc)
+}
+
+/// Loads the stored uploads at start-up (skipping any that no longer check out).
+pub fn load_uploads(s: &AppState) {
+    let Ok(rows) = s.store.trajectories(s.kind().name()) else {
+        return;
+    };
+    for (name, body) in rows {
+        let Ok(v) = serde_json::from_str::<Value>(&body) else {
+            continue;
+        };
+        let r = if let Some(spec) = v["spec"].as_str() {
+            spec.parse::<Spec>()
+                .map_err(|e| e.to_string())
+                .and_then(|sp| add_trajectory(s, &name, Some(sp), None).map_err(|e| e.message))
+        } else if let Some(csv) = v["csv"].as_str() {
+            add_trajectory(s, &name, None, Some(csv)).map_err(|e| e.message)
+        } else {
+            continue;
+        };
+        if let Err(e) = r {
+            tracing::warn!("stored trajectory {name} no longer loads: {e}");
+        }
+    }
+}
+
+#[utoipa::path(post, path = "/api/trajectories", request_body(content = PostTrajectory, description = "JSON with a name and a spec or CSV text; or text/csv with ?name="),
+    responses((status = 201, description = "Stored; the trajectory with a preview", body = TrajectoryDoc),
+              (status = 409, description = "The name is a built-in (`builtin`), or the uploads are at their limit (`too_many_uploads`, `uploads_full`)"),
+              (status = 422, description = "Invalid, or unreachable: the error names the time and axis")))]
+/// Uploads a trajectory (checked against the workspace first).
+pub async fn post_trajectory(
+    State(s): State<AppState>,
+    Query(q): Query<NameQuery>,
+    headers: HeaderMap,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> ApiResult<Response> {
+    let body = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "body_too_large",
+                "the body is larger than the server's limit",
+            )
+        } else {
+            ApiError::bad_request(format!("cannot read the body: {}", e.body_text()))
+        }
+    })?;
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let doc = if ct.starts_with("text/csv") {
+        let name = q.name.ok_or_else(|| {
+            ApiError::invalid("invalid_name", "give the trajectory's name as ?name=")
+        })?;
+        let text = String::from_utf8(body.to_vec())
+            .map_err(|_| ApiError::bad_request("the CSV is not UTF-8 text"))?;
+        let st = s.clone();
+        s.builds
+            .run(move || add_trajectory(&st, &name, None, Some(&text)))
+            .await?
+    } else if ct.starts_with("application/json") {
+        let b: PostTrajectory = serde_json::from_slice(&body).map_err(|e| {
+            if e.is_syntax() || e.is_eof() {
+                ApiError::bad_request(format!("the body is not valid JSON: {e}"))
+            } else {
+                ApiError::invalid("invalid_body", format!("the body does not fit: {e}"))
+            }
+        })?;
+        let spec = b.spec.as_ref().map(upload_spec).transpose()?;
+        let st = s.clone();
+        s.builds
+            .run(move || add_trajectory(&st, &b.name, spec, b.csv.as_deref()))
+            .await?
+    } else {
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            "send application/json or text/csv",
+        ));
+    };
+    Ok((StatusCode::CREATED, axum::Json(doc)).into_response())
+}
+
+#[utoipa::path(delete, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "An uploaded trajectory's name")),
+    responses((status = 204, description = "Deleted"), (status = 404, description = "No such upload"), (status = 409, description = "A built-in (`builtin`)")))]
+/// Deletes an uploaded trajectory.
+pub async fn delete_trajectory(
+    State(s): State<AppState>,
+    Path(name): Path<String>,
+) -> ApiResult<StatusCode> {
+    if !lock(&s.uploaded).contains_key(&name) {
+        if builtins(&s).iter().any(|(n, _)| *n == name) {
+            return Err(ApiError::conflict(
+                "builtin",
+                format!("`{name}` is built in and cannot be deleted"),
+            ));
+        }
+        return Err(ApiError::not_found(format!(
+            "no uploaded trajectory `{name}`"
+        )));
+    }
+    let (rig, n) = (s.kind().name(), name.clone());
+    s.store
+        .call(move |st| st.delete_trajectory(rig, &n))
+        .await?;
+    lock(&s.uploaded).remove(&name);
+    Ok(StatusCode::NO_CONTENT)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::names_a_file;
+
+    #[test]
+    fn every_spelling_of_file_is_recognised() {
+        for t in [
+            "file:/etc/shadow",
+            "FILE:/x",
+            " file :x",
+            "File\t:x",
+            "file",
+            "%66ile:x",
+            "file%3A%2Fetc",
+            "fi%6Ce%253A",
+            "%2566ile:x",
+        ] {
+            assert!(names_a_file(t), "{t}");
+        }
+        for t in [
+            "bicycle8",
+            "sine:axis=roll_deg",
+            "profile:x",
+            "files:x",
+            "my-file",
+        ] {
+            assert!(!names_a_file(t), "{t}");
+        }
+    }
+}

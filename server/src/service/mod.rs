@@ -1,0 +1,14 @@
+//! The services the edge calls: the shared state that holds them ([`state::AppState`]),
+//! the trial queue and its worker, tunings, recordings, uploads, faults, the live backlash
+//! estimate, the step metrics and the Prometheus counters.
+
+pub mod backlash;
+pub mod catalog;
+pub mod faults;
+pub mod job;
+pub mod metrics;
+pub mod recording;
+pub mod state;
+pub mod step;
+pub mod trials;
+pub mod tunes;

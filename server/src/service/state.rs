@@ -1,0 +1,448 @@
+//! The server's shared state and the hub thread that drains the control thread's queues.
+//!
+//! The hub is a plain OS thread (not a tokio task): every 20 ms it drains telemetry, events and
+//! status from the control thread's endpoint and turns them into WebSocket frames once
+//! ([`crate::doc::wire::Frame`]). Telemetry batches fan out through a `tokio::sync::broadcast`
+//! channel, where a slow client loses whole batches (and is told, `lagged`) without slowing
+//! anyone; every other frame is an event, put on each client's own bounded queue
+//! ([`Clients`]), so a lagging client still gets every event, in order, or is closed with a
+//! reason when even that queue overflows. Neither ever blocks the hub or the control thread:
+//! the queues between them are lock-free and bounded, and the clients' queues are only ever
+//! `try_send`. Clients that subscribed to some channels at a lower rate get their
+//! subscription's frames instead ([`crate::stream::subscribe`]), decimated and serialised once per
+//! distinct subscription.
+
+use crate::doc::wire::{self, Frame, RunEvent, TelemetryBatch};
+use crate::store::Store;
+use crate::stream::clients::{Clients, EventFrame, FrameBytes, BATCH_HZ};
+use crate::sync::lock;
+use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
+use controller::rig::{Plan, RigKind, Strategy};
+use controller::strategy::GainSet;
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::broadcast;
+
+/// How `serve` runs. Every field has a command-line option and a TOML key of the same name.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Listen address.
+    pub bind: SocketAddr,
+    /// The rig.
+    pub rig: RigKind,
+    /// `sim` or `udp://HOST:PORT`.
+    pub plant: String,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Trial store path.
+    pub db: PathBuf,
+    /// Operator token: required on every mutating request when set.
+    pub operator_token: Option<String>,
+    /// Extra browser origins allowed to open WebSockets and call the API.
+    pub allow_origin: Vec<String>,
+    /// Largest request body, bytes.
+    pub body_limit: usize,
+    /// Largest number of queued trials.
+    pub max_queued_trials: usize,
+    /// Largest number of CSV rows in an uploaded trajectory.
+    pub max_csv_rows: usize,
+    /// Host names a request may name besides the bind address and the loopback names.
+    pub allow_host: Vec<String>,
+    /// TLS certificate chain and private key (PEM): serve HTTPS and WSS.
+    pub tls: Option<TlsFiles>,
+    /// Connection, client, rate and build limits.
+    pub limits: crate::guard::limits::Limits,
+    /// The Foxglove WebSocket endpoint's address (`None`: off).
+    pub foxglove: Option<SocketAddr>,
+    /// The simulated plant's parameters (`serve --preset`, `--set`); with a real rig, what the
+    /// console takes as its nominal model (the backlash estimate's drive constants).
+    pub params: controller::params::PlantParams,
+    /// The rig protocol's shared key (`--rig-key-file`), needed for a `udp://` plant.
+    pub rig_key: Option<controller::live::RigKey>,
+}
+
+impl Config {
+    /// A console simulating `rig` on loopback (an OS-chosen port), with the store at `db` and
+    /// every other setting at its default: what the benches and embedding programs start from.
+    pub fn loopback(rig: controller::rig::RigKind, db: PathBuf) -> Config {
+        Config {
+            bind: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+            rig,
+            plant: "sim".into(),
+            rate_hz: 1000.0,
+            db,
+            operator_token: None,
+            allow_origin: Vec::new(),
+            body_limit: 1 << 20,
+            max_queued_trials: 16,
+            max_csv_rows: 1_000_000,
+            allow_host: Vec::new(),
+            tls: None,
+            limits: crate::guard::limits::Limits::default(),
+            foxglove: None,
+            params: controller::params::PlantParams::for_rig(rig),
+            rig_key: None,
+        }
+    }
+}
+
+/// The PEM files of `--tls-cert` and `--tls-key`.
+#[derive(Debug, Clone)]
+pub struct TlsFiles {
+    /// Certificate chain.
+    pub cert: PathBuf,
+    /// Private key.
+    pub key: PathBuf,
+}
+
+/// An uploaded trajectory.
+#[derive(Debug, Clone)]
+pub struct Uploaded {
+    /// Its plan.
+    pub plan: Arc<Plan>,
+    /// Where it came from: `spec` or `csv`.
+    pub source: &'static str,
+}
+
+/// What a rig trial waits for from the hub (a stream of samples: by value, not boxed).
+#[allow(clippy::large_enum_variant)]
+pub enum HubMsg {
+    /// A telemetry sample of the live rig.
+    Sample(Telemetry),
+    /// A run ended.
+    Ended {
+        /// Run id.
+        id: u64,
+        /// How.
+        outcome: RunOutcome,
+        /// Metrics so far.
+        metrics: Box<controller::trial::MetricsAcc>,
+        /// The fault, as a sentence.
+        fault: Option<String>,
+    },
+}
+
+/// Counters for `/metrics`.
+#[derive(Default)]
+pub struct Counters {
+    /// WebSocket clients connected now.
+    pub ws_clients: AtomicUsize,
+    /// Frames lost by lagging clients.
+    pub ws_dropped: AtomicU64,
+    /// Telemetry batches sent by the hub.
+    pub batches: AtomicU64,
+    /// HTTP requests by (method, route, status).
+    pub http: Mutex<BTreeMap<(String, String, u16), u64>>,
+    /// Trials finished by outcome.
+    pub trials_done: AtomicU64,
+    /// Trials failed.
+    pub trials_failed: AtomicU64,
+}
+
+/// Tells a `POST /api/run` whether the control thread started its run (`None`) or why not.
+pub type RunWaiter = tokio::sync::oneshot::Sender<Option<controller::live::Rejection>>;
+
+/// The run in progress on the live rig.
+#[derive(Debug, Clone, Default)]
+pub struct RunInfo {
+    /// Its id.
+    pub id: Option<u64>,
+    /// Its trajectory's name.
+    pub trajectory: Option<String>,
+}
+
+/// Everything the handlers share.
+pub struct Inner {
+    /// The tunings of `POST /api/tunes`.
+    pub tunes: crate::service::tunes::Tunes,
+    /// Configuration.
+    pub cfg: Config,
+    /// The control thread.
+    pub live: Arc<LiveHandle>,
+    /// The trial store.
+    pub store: Arc<Store>,
+    /// Telemetry batches to WebSocket clients (shared bytes: a client's send copies nothing).
+    pub frames: broadcast::Sender<FrameBytes>,
+    /// The same batches as samples, for clients that build their own messages (Foxglove);
+    /// sent only while one listens.
+    pub samples: broadcast::Sender<Arc<Vec<Telemetry>>>,
+    /// The Foxglove endpoint's Host and Origin rules (`None`: the endpoint is off).
+    pub foxglove_access: Option<crate::guard::security::Access>,
+    /// The Foxglove endpoint's URL, as `GET /api/status` gives it (`None`: off or not bound).
+    pub foxglove_url: Option<String>,
+    /// Event frames to WebSocket clients, one bounded queue each.
+    pub clients: Clients,
+    /// The distinct `/ws` subscriptions (decimated telemetry of some channels).
+    pub subs: crate::stream::subscribe::Subscriptions,
+    /// Uploaded trajectories by name.
+    pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
+    /// Gains of every strategy, as last accepted (the control thread has the same).
+    pub gains: Mutex<GainSet>,
+    /// The live run.
+    pub run: Mutex<RunInfo>,
+    /// Next live run id.
+    pub next_run: AtomicU64,
+    /// The trial queue (places, the worker's channel, cancel flags).
+    pub trials: crate::service::job::TrialQueue,
+    /// A rig trial's listener, while one runs.
+    pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
+    /// The backlash estimate of the last live run, fed by the hub.
+    pub backlash: Mutex<crate::service::backlash::LiveBacklash>,
+    /// The live runs' recordings (the one being made, the files still being written).
+    pub recordings: crate::service::recording::live::Recordings,
+
+    /// Counters.
+    pub counters: Counters,
+    /// Set when the server stops.
+    pub stopping: AtomicBool,
+    /// The strategy the operator chose last (`PUT /api/strategy`, or a run's), which a rig trial
+    /// gives back when it ends; `None` until one is chosen (the start-up strategy then).
+    pub live_strategy: Mutex<Option<controller::rig::Strategy>>,
+    /// `POST /api/run` requests waiting for the control thread's answer, by run id, with the
+    /// trajectory's name (the hub records it when the run starts).
+    pub run_waiters: Mutex<std::collections::HashMap<u64, (RunWaiter, String)>>,
+    /// Faults injected over REST (as requested, with their rig times).
+    pub injected: Mutex<Vec<wire::InjectedFault>>,
+    /// Host, origin and token rules.
+    pub access: crate::guard::security::Access,
+    /// WebSocket slots (`--max-ws-clients`).
+    pub ws_slots: Arc<tokio::sync::Semaphore>,
+    /// The per-address limit of mutating requests.
+    pub rate: crate::guard::limits::RateLimit,
+    /// The pool and cache of heavy trajectory builds.
+    pub builds: crate::guard::limits::Builds,
+}
+
+/// Shared state: an `Arc` of [`Inner`]. Locks inside are std Mutexes held for a copy or a short
+/// update, never across an `.await`.
+#[derive(Clone)]
+pub struct AppState(pub Arc<Inner>);
+
+impl std::ops::Deref for AppState {
+    type Target = Inner;
+    fn deref(&self) -> &Inner {
+        &self.0
+    }
+}
+
+impl Inner {
+    /// A WebSocket client slot (`/ws` and the Foxglove endpoint share them), or 503.
+    pub fn ws_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, crate::error::ApiError> {
+        self.ws_slots.clone().try_acquire_owned().map_err(|_| {
+            crate::error::ApiError::new(
+                axum::http::StatusCode::SERVICE_UNAVAILABLE,
+                "too_many_clients",
+                format!(
+                    "the console has {} WebSocket clients, its limit; try again later",
+                    self.cfg.limits.max_ws_clients
+                ),
+            )
+        })
+    }
+
+    /// The rig.
+    pub fn kind(&self) -> RigKind {
+        self.cfg.rig
+    }
+
+    /// The `GET /api/status` document (`None` only before the control thread's first report,
+    /// which it makes as it starts).
+    pub fn status_doc(&self) -> Option<wire::Status> {
+        let st = self.live.status()?;
+        let trajectory = lock(&self.run).trajectory.clone();
+        let mut doc = wire::Status::of(
+            self.kind(),
+            self.live.plant(),
+            &st,
+            trajectory,
+            self.cfg.operator_token.is_some(),
+        );
+        doc.foxglove = self.foxglove_url.clone();
+        Some(doc)
+    }
+
+    /// Sends an event frame to every WebSocket client, in order, through their own queues.
+    pub fn broadcast(&self, frame: Frame) {
+        let frame = EventFrame {
+            route: frame.route(),
+            text: FrameBytes::from(frame.text()),
+        };
+        self.recordings.frame(&frame);
+        self.clients.send(&frame);
+    }
+}
+
+fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
+    match e {
+        Event::State { state, fault } => Frame::State {
+            state: (*state).into(),
+            fault: fault.map(|f| f.to_string()),
+        },
+        Event::Strategy(s) => Frame::Strategy {
+            strategy: (*s).into(),
+        },
+        Event::Gains(s, g) => {
+            let kind = match s {
+                Strategy::DoubleDual => controller::rig::RigKind::Mapaman,
+                _ => rig,
+            };
+            let gains = controller::strategy::gain_defs(kind, *s)
+                .iter()
+                .map(|d| {
+                    (
+                        d.name,
+                        wire::num(g.get(kind, *s, d.name).unwrap_or(f64::NAN)),
+                    )
+                })
+                .collect();
+            Frame::Gains {
+                strategy: (*s).into(),
+                gains,
+            }
+        }
+        Event::RunStarted { id } => Frame::Run {
+            run_id: *id,
+            event: RunEvent::Started,
+            fault: None,
+        },
+        Event::RunRefused { id, why } => Frame::Rejected {
+            run_id: Some(*id),
+            message: why.to_string(),
+        },
+        Event::RunEnded {
+            id, outcome, fault, ..
+        } => Frame::Run {
+            run_id: *id,
+            event: match outcome {
+                RunOutcome::Completed => RunEvent::Completed,
+                RunOutcome::Stopped => RunEvent::Stopped,
+                RunOutcome::Faulted => RunEvent::Fault,
+            },
+            fault: fault.map(|f| f.to_string()),
+        },
+        Event::Rejected(r) => Frame::Rejected {
+            run_id: None,
+            message: r.to_string(),
+        },
+    }
+}
+
+/// The hub thread's body: runs until `stopping`.
+pub fn hub(state: AppState) {
+    let kind = state.kind();
+    let period = Duration::from_secs_f64(1.0 / BATCH_HZ);
+    let (mut tel, mut events) = (Vec::with_capacity(4096), Vec::new());
+    let mut seq: u64 = 0;
+    let mut tick: u64 = 0;
+    while !state.stopping.load(Ordering::Relaxed) {
+        std::thread::sleep(period);
+        tick += 1;
+        tel.clear();
+        events.clear();
+        state.live.drain_telemetry(&mut tel);
+        state.live.drain_events(&mut events);
+        let listener = lock(&state.rig_trial).clone();
+        if !tel.is_empty() {
+            seq += 1;
+            if state.frames.receiver_count() > 0 {
+                let _ = state.frames.send(FrameBytes::from(
+                    Frame::Telemetry(TelemetryBatch::of(kind, seq, &tel)).text(),
+                ));
+            }
+            state.subs.feed(&tel);
+            state.counters.batches.fetch_add(1, Ordering::Relaxed);
+            state.recordings.samples(&tel);
+            {
+                let mut b = lock(&state.backlash);
+                for e in &events {
+                    if let Event::RunStarted { id } = e {
+                        b.started(*id);
+                    }
+                }
+                b.feed(&tel);
+            }
+            if state.samples.receiver_count() > 0 {
+                let _ = state.samples.send(Arc::new(tel.clone()));
+            }
+            if let Some(l) = &listener {
+                for s in &tel {
+                    let _ = l.send(HubMsg::Sample(*s));
+                }
+            }
+        }
+        for e in &events {
+            match e {
+                Event::RunStarted { id } => {
+                    let waiter = lock(&state.run_waiters).remove(id);
+                    let mut run = lock(&state.run);
+                    run.id = Some(*id);
+                    if let Some((w, name)) = waiter {
+                        run.trajectory = Some(name);
+                        let _ = w.send(None);
+                    }
+                }
+                Event::RunRefused { id, why } => {
+                    if let Some((w, _)) = lock(&state.run_waiters).remove(id) {
+                        let _ = w.send(Some(*why));
+                    }
+                }
+                Event::RunEnded {
+                    id,
+                    outcome,
+                    metrics,
+                    fault,
+                    ..
+                } => {
+                    {
+                        let mut run = lock(&state.run);
+                        if run.id == Some(*id) {
+                            run.id = None;
+                            run.trajectory = None;
+                        }
+                    }
+                    if let Some(l) = &listener {
+                        let _ = l.send(HubMsg::Ended {
+                            id: *id,
+                            outcome: *outcome,
+                            metrics: Box::new(*metrics),
+                            fault: fault.map(|f| f.to_string()),
+                        });
+                    }
+                }
+                _ => {}
+            }
+            state.broadcast(event_frame(e, kind));
+            // Entering fault or e-stop is also its own `fault` frame, with the sentence.
+            if let Event::State {
+                state: st,
+                fault: Some(f),
+            } = e
+            {
+                state.broadcast(Frame::Fault {
+                    state: (*st).into(),
+                    fault: f.to_string(),
+                    code: f.code(),
+                });
+            }
+            if let Event::RunEnded { id, .. } = e {
+                state.recordings.end(*id);
+            }
+        }
+        if tick.is_multiple_of(25) {
+            if let Some(doc) = state.status_doc() {
+                state.broadcast(Frame::Status(doc));
+            }
+            // A control thread that died ends no run: its recording ends here, with the
+            // status frames that say so.
+            if !state.live.alive() {
+                state.recordings.finish();
+            }
+        }
+    }
+    // The server stops: a recording in progress is finished and stored before it exits.
+    state.recordings.finish();
+}
