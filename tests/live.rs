@@ -348,6 +348,9 @@ fn a_stalled_console_is_communication_lost_and_the_rig_stays_stopped() {
 /// for a real rig must be stable on the calibrated twin with the rig's loop delay (`run`
 /// refuses it with exit 2 before anything moves; `PUT /api/gains` with 422), limp gains are
 /// refused, and gains change only while no run moves the rig.
+/// The set checked is stable in-process with a margin: `kp=950, kd=8, deriv_cutoff_hz=380`
+/// sat at the in-process edge, where the plant noise's draw (how many idle ticks came before
+/// the start) decided whether it chattered, and it did once in a full suite.
 #[test]
 fn gains_that_would_shake_a_real_rig_are_refused() {
     let _guard = util::timing_bound();
@@ -356,11 +359,11 @@ fn gains_that_would_shake_a_real_rig_are_refused() {
         "--strategy",
         "single",
         "--set",
-        "single.kp=950",
+        "single.kp=800",
         "--set",
-        "single.kd=8",
+        "single.kd=6",
         "--set",
-        "single.deriv_cutoff_hz=380",
+        "single.deriv_cutoff_hz=300",
         "--trajectory",
         SINE,
     ];
@@ -368,7 +371,7 @@ fn gains_that_would_shake_a_real_rig_are_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("refused for a real rig"), "{err}");
-    assert!(err.contains("kd = 8") || err.contains("kp = 950"), "{err}");
+    assert!(err.contains("kd = 6") || err.contains("kp = 800"), "{err}");
     // The same set runs on the in-process twin (no command delay), as before.
     let out = bin()
         .args(["run", "--rig", "mapaman", "--plant", "sim"])

@@ -6,8 +6,9 @@ use crate::doc::wire::{self, Frame};
 use crate::edge::api;
 use crate::error::ApiError;
 use crate::service::catalog;
-use crate::service::state::{hub, AppState, Config, Counters, Inner, RunInfo};
-use crate::stream::clients::{EventFrame, FrameBytes, CLIENT_QUEUE};
+use crate::service::state::{hub, AppState, Config, Counters, Inner};
+use crate::stream::clients::{EventFrame, FrameBytes};
+use crate::stream::streams::Client;
 use crate::sync::lock;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{MatchedPath, Request, State};
@@ -21,7 +22,7 @@ use controller::live::udp::UdpRig;
 use controller::live::{LiveConfig, LiveHandle, PlantSpec};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
@@ -168,16 +169,15 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
         )
         .into_response();
     }
-    let slot = match s.ws_slot() {
-        Ok(slot) => slot,
-        Err(e) => return e.into_response(),
+    let joined = match s.streams.join() {
+        Ok(j) => j,
+        Err(e) => return ApiError::from(e).into_response(),
     };
     // Subscribed before the upgrade: nothing sent after the hello's status is missed.
-    let rx = s.frames.subscribe();
-    let events = s.clients.join();
+    let rx = s.streams.batches();
     up.max_message_size(crate::stream::subscribe::MAX_MESSAGE)
         .max_frame_size(crate::stream::subscribe::MAX_MESSAGE)
-        .on_upgrade(move |socket| client(s, socket, rx, events, slot))
+        .on_upgrade(move |socket| client(s, socket, rx, joined))
 }
 
 /// Sends one message; false when the client is gone or its send has been blocked for the
@@ -215,16 +215,6 @@ async fn close(
     }
 }
 
-/// Forgets a client's event queue however its task ends.
-struct Leave(AppState, u64);
-
-impl Drop for Leave {
-    fn drop(&mut self) {
-        self.0.clients.leave(self.1);
-        self.0.counters.ws_clients.fetch_sub(1, Ordering::Relaxed);
-    }
-}
-
 /// One WebSocket client: the hello, then its events (in order, from its own queue, first)
 /// and the telemetry batches (lost whole when it lags, and told so), pings, until it goes,
 /// stalls for the send timeout, or overflows its event queue (closed with a reason).
@@ -232,11 +222,8 @@ async fn client(
     s: AppState,
     socket: WebSocket,
     mut rx: broadcast::Receiver<FrameBytes>,
-    (id, mut events): (u64, tokio::sync::mpsc::Receiver<EventFrame>),
-    _slot: tokio::sync::OwnedSemaphorePermit,
+    (_client, mut events): (Client, tokio::sync::mpsc::Receiver<EventFrame>),
 ) {
-    s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
-    let _leave = Leave(s.clone(), id);
     let t = s.cfg.limits.ws_send_timeout;
     let (mut tx, mut inbound) = socket.split();
     let kind = s.kind();
@@ -299,9 +286,9 @@ async fn client(
                     let reply = match crate::stream::subscribe::parse(text, kind, rate_hz) {
                         Ok(key) => {
                             rx = if key.is_full(kind) {
-                                s.frames.subscribe()
+                                s.streams.batches()
                             } else {
-                                s.subs.join(kind, &key)
+                                s.streams.subscription(kind, &key)
                             };
                             crate::stream::subscribe::confirmation(&key, kind, rate_hz)
                         }
@@ -395,8 +382,6 @@ pub async fn serve(
     // The IMU cross-check lags the FK pose as the IMU lags (the nominal model's time constant).
     live_cfg.limits.imu_lag_s = cfg.params.sensors.imu_lag;
     let live = Arc::new(LiveHandle::spawn(live_cfg, io)?);
-    let (frames, _) = broadcast::channel(CLIENT_QUEUE);
-    let (samples, _) = broadcast::channel(CLIENT_QUEUE);
     // The Foxglove endpoint: a busy or refused address is a warning, not a failed start.
     let fox = match cfg.foxglove {
         None => None,
@@ -434,24 +419,20 @@ pub async fn serve(
         cfg.limits.max_recording_bytes,
     );
     let state = AppState(Arc::new(Inner {
-        gains: Mutex::new(api::default_gains(cfg.rig)),
+        console: crate::service::console::Console::new(
+            live.clone(),
+            api::default_gains(cfg.rig),
+            last_run + 1,
+        ),
         live: live.clone(),
         store,
-        frames,
-        samples,
+        streams: crate::stream::streams::Streams::new(cfg.limits.max_ws_clients),
         foxglove_access,
         foxglove_url,
-        clients: Default::default(),
-        subs: Default::default(),
         uploaded: Mutex::new(Default::default()),
-        run: Mutex::new(RunInfo::default()),
-        run_waiters: Mutex::new(Default::default()),
-        live_strategy: Mutex::new(None),
-        next_run: AtomicU64::new(last_run + 1),
         recordings,
         backlash: Mutex::new(crate::service::backlash::LiveBacklash::new(&cfg.params)),
         trials: crate::service::job::TrialQueue::new(tx, cfg.max_queued_trials),
-        rig_trial: Mutex::new(None),
         tunes: Default::default(),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),
@@ -462,7 +443,6 @@ pub async fn serve(
             &cfg.allow_origin,
             cfg.operator_token.as_deref(),
         ),
-        ws_slots: Arc::new(tokio::sync::Semaphore::new(cfg.limits.max_ws_clients)),
         rate: crate::guard::limits::RateLimit::new(cfg.limits.mutation_rate_limit),
         builds: crate::guard::limits::Builds::new(&cfg.limits),
         cfg,

@@ -102,7 +102,7 @@ pub async fn metrics(axum::extract::State(s): axum::extract::State<AppState>) ->
         r,
         "labconsole_ws_clients",
         "WebSocket clients connected",
-        c.ws_clients.load(Ordering::Relaxed) as u64,
+        s.streams.connected() as u64,
     );
     counter(
         r,
@@ -114,7 +114,7 @@ pub async fn metrics(axum::extract::State(s): axum::extract::State<AppState>) ->
         r,
         "labconsole_ws_event_overflows_total",
         "Clients closed because their event queue overflowed",
-        s.clients.overflowed.load(Ordering::Relaxed),
+        s.streams.overflowed(),
     );
     counter(
         r,

@@ -4,6 +4,7 @@
 
 pub mod backlash;
 pub mod catalog;
+pub mod console;
 pub mod faults;
 pub mod job;
 pub mod metrics;

@@ -12,20 +12,19 @@
 //! subscription's frames instead ([`crate::stream::subscribe`]), decimated and serialised once per
 //! distinct subscription.
 
+use super::console::HubMsg;
 use crate::doc::wire::{self, Frame, RunEvent, TelemetryBatch};
 use crate::store::Store;
-use crate::stream::clients::{Clients, EventFrame, FrameBytes, BATCH_HZ};
+use crate::stream::clients::{EventFrame, FrameBytes, BATCH_HZ};
 use crate::sync::lock;
-use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
+use controller::live::{Event, LiveHandle, RunOutcome};
 use controller::rig::{Plan, RigKind, Strategy};
-use controller::strategy::GainSet;
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::broadcast;
 
 /// How `serve` runs. Every field has a command-line option and a TOML key of the same name.
 #[derive(Debug, Clone)]
@@ -108,29 +107,9 @@ pub struct Uploaded {
     pub source: &'static str,
 }
 
-/// What a rig trial waits for from the hub (a stream of samples: by value, not boxed).
-#[allow(clippy::large_enum_variant)]
-pub enum HubMsg {
-    /// A telemetry sample of the live rig.
-    Sample(Telemetry),
-    /// A run ended.
-    Ended {
-        /// Run id.
-        id: u64,
-        /// How.
-        outcome: RunOutcome,
-        /// Metrics so far.
-        metrics: Box<controller::trial::MetricsAcc>,
-        /// The fault, as a sentence.
-        fault: Option<String>,
-    },
-}
-
 /// Counters for `/metrics`.
 #[derive(Default)]
 pub struct Counters {
-    /// WebSocket clients connected now.
-    pub ws_clients: AtomicUsize,
     /// Frames lost by lagging clients.
     pub ws_dropped: AtomicU64,
     /// Telemetry batches sent by the hub.
@@ -143,18 +122,6 @@ pub struct Counters {
     pub trials_failed: AtomicU64,
 }
 
-/// Tells a `POST /api/run` whether the control thread started its run (`None`) or why not.
-pub type RunWaiter = tokio::sync::oneshot::Sender<Option<controller::live::Rejection>>;
-
-/// The run in progress on the live rig.
-#[derive(Debug, Clone, Default)]
-pub struct RunInfo {
-    /// Its id.
-    pub id: Option<u64>,
-    /// Its trajectory's name.
-    pub trajectory: Option<String>,
-}
-
 /// Everything the handlers share.
 pub struct Inner {
     /// The tunings of `POST /api/tunes`.
@@ -165,31 +132,18 @@ pub struct Inner {
     pub live: Arc<LiveHandle>,
     /// The trial store.
     pub store: Arc<Store>,
-    /// Telemetry batches to WebSocket clients (shared bytes: a client's send copies nothing).
-    pub frames: broadcast::Sender<FrameBytes>,
-    /// The same batches as samples, for clients that build their own messages (Foxglove);
-    /// sent only while one listens.
-    pub samples: broadcast::Sender<Arc<Vec<Telemetry>>>,
+    /// What the WebSocket clients read: batches, samples, event queues, subscriptions, slots.
+    pub streams: crate::stream::streams::Streams,
     /// The Foxglove endpoint's Host and Origin rules (`None`: the endpoint is off).
     pub foxglove_access: Option<crate::guard::security::Access>,
     /// The Foxglove endpoint's URL, as `GET /api/status` gives it (`None`: off or not bound).
     pub foxglove_url: Option<String>,
-    /// Event frames to WebSocket clients, one bounded queue each.
-    pub clients: Clients,
-    /// The distinct `/ws` subscriptions (decimated telemetry of some channels).
-    pub subs: crate::stream::subscribe::Subscriptions,
     /// Uploaded trajectories by name.
     pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
-    /// Gains of every strategy, as last accepted (the control thread has the same).
-    pub gains: Mutex<GainSet>,
-    /// The live run.
-    pub run: Mutex<RunInfo>,
-    /// Next live run id.
-    pub next_run: AtomicU64,
+    /// The gains, the chosen strategy, the live run and a rig trial's hold on the rig.
+    pub console: super::console::Console,
     /// The trial queue (places, the worker's channel, cancel flags).
     pub trials: crate::service::job::TrialQueue,
-    /// A rig trial's listener, while one runs.
-    pub rig_trial: Mutex<Option<std::sync::mpsc::Sender<HubMsg>>>,
     /// The backlash estimate of the last live run, fed by the hub.
     pub backlash: Mutex<crate::service::backlash::LiveBacklash>,
     /// The live runs' recordings (the one being made, the files still being written).
@@ -199,18 +153,10 @@ pub struct Inner {
     pub counters: Counters,
     /// Set when the server stops.
     pub stopping: AtomicBool,
-    /// The strategy the operator chose last (`PUT /api/strategy`, or a run's), which a rig trial
-    /// gives back when it ends; `None` until one is chosen (the start-up strategy then).
-    pub live_strategy: Mutex<Option<controller::rig::Strategy>>,
-    /// `POST /api/run` requests waiting for the control thread's answer, by run id, with the
-    /// trajectory's name (the hub records it when the run starts).
-    pub run_waiters: Mutex<std::collections::HashMap<u64, (RunWaiter, String)>>,
     /// Faults injected over REST (as requested, with their rig times).
     pub injected: Mutex<Vec<wire::InjectedFault>>,
     /// Host, origin and token rules.
     pub access: crate::guard::security::Access,
-    /// WebSocket slots (`--max-ws-clients`).
-    pub ws_slots: Arc<tokio::sync::Semaphore>,
     /// The per-address limit of mutating requests.
     pub rate: crate::guard::limits::RateLimit,
     /// The pool and cache of heavy trajectory builds.
@@ -230,20 +176,6 @@ impl std::ops::Deref for AppState {
 }
 
 impl Inner {
-    /// A WebSocket client slot (`/ws` and the Foxglove endpoint share them), or 503.
-    pub fn ws_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, crate::error::ApiError> {
-        self.ws_slots.clone().try_acquire_owned().map_err(|_| {
-            crate::error::ApiError::new(
-                axum::http::StatusCode::SERVICE_UNAVAILABLE,
-                "too_many_clients",
-                format!(
-                    "the console has {} WebSocket clients, its limit; try again later",
-                    self.cfg.limits.max_ws_clients
-                ),
-            )
-        })
-    }
-
     /// The rig.
     pub fn kind(&self) -> RigKind {
         self.cfg.rig
@@ -253,7 +185,7 @@ impl Inner {
     /// which it makes as it starts).
     pub fn status_doc(&self) -> Option<wire::Status> {
         let st = self.live.status()?;
-        let trajectory = lock(&self.run).trajectory.clone();
+        let trajectory = self.console.run_trajectory();
         let mut doc = wire::Status::of(
             self.kind(),
             self.live.plant(),
@@ -272,7 +204,7 @@ impl Inner {
             text: FrameBytes::from(frame.text()),
         };
         self.recordings.frame(&frame);
-        self.clients.send(&frame);
+        self.streams.event(&frame);
     }
 }
 
@@ -345,15 +277,12 @@ pub fn hub(state: AppState) {
         events.clear();
         state.live.drain_telemetry(&mut tel);
         state.live.drain_events(&mut events);
-        let listener = lock(&state.rig_trial).clone();
+        let listener = state.console.trial_listener();
         if !tel.is_empty() {
             seq += 1;
-            if state.frames.receiver_count() > 0 {
-                let _ = state.frames.send(FrameBytes::from(
-                    Frame::Telemetry(TelemetryBatch::of(kind, seq, &tel)).text(),
-                ));
-            }
-            state.subs.feed(&tel);
+            state.streams.batch(&tel, || {
+                Frame::Telemetry(TelemetryBatch::of(kind, seq, &tel)).text()
+            });
             state.counters.batches.fetch_add(1, Ordering::Relaxed);
             state.recordings.samples(&tel);
             {
@@ -365,9 +294,6 @@ pub fn hub(state: AppState) {
                 }
                 b.feed(&tel);
             }
-            if state.samples.receiver_count() > 0 {
-                let _ = state.samples.send(Arc::new(tel.clone()));
-            }
             if let Some(l) = &listener {
                 for s in &tel {
                     let _ = l.send(HubMsg::Sample(*s));
@@ -376,20 +302,8 @@ pub fn hub(state: AppState) {
         }
         for e in &events {
             match e {
-                Event::RunStarted { id } => {
-                    let waiter = lock(&state.run_waiters).remove(id);
-                    let mut run = lock(&state.run);
-                    run.id = Some(*id);
-                    if let Some((w, name)) = waiter {
-                        run.trajectory = Some(name);
-                        let _ = w.send(None);
-                    }
-                }
-                Event::RunRefused { id, why } => {
-                    if let Some((w, _)) = lock(&state.run_waiters).remove(id) {
-                        let _ = w.send(Some(*why));
-                    }
-                }
+                Event::RunStarted { id } => state.console.run_started(*id),
+                Event::RunRefused { id, why } => state.console.run_refused(*id, *why),
                 Event::RunEnded {
                     id,
                     outcome,
@@ -397,13 +311,7 @@ pub fn hub(state: AppState) {
                     fault,
                     ..
                 } => {
-                    {
-                        let mut run = lock(&state.run);
-                        if run.id == Some(*id) {
-                            run.id = None;
-                            run.trajectory = None;
-                        }
-                    }
+                    state.console.run_ended(*id);
                     if let Some(l) = &listener {
                         let _ = l.send(HubMsg::Ended {
                             id: *id,

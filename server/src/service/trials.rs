@@ -8,9 +8,10 @@
 use crate::doc::channels;
 use crate::doc::series::Series;
 use crate::doc::wire::{Frame, TrialOn, TrialState};
+use crate::service::console::HubMsg;
+use crate::service::console::QueueFull;
 use crate::service::job::Job;
-use crate::service::state::{AppState, HubMsg};
-use crate::sync::lock;
+use crate::service::state::AppState;
 use controller::experiment::workers;
 use controller::live::{Command, LiveRun, RunOutcome, State};
 use controller::trial::{run_trial_recorded, Metrics, TrialError, TrialResult};
@@ -212,13 +213,16 @@ fn run_rig(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
     let kind = exp.kind;
     let every = every(job);
     let (tx, rx) = std::sync::mpsc::channel();
-    *lock(&state.rig_trial) = Some(tx);
+    state.console.hold_for_trial(tx);
     // The trial takes the rig: strategy and gain changes are refused (409) until it ends, and
     // then the operator's live gains and strategy come back, whatever the outcome.
     let _clear = ClearListener {
         state: state.clone(),
-        gains: *lock(&state.gains),
-        strategy: lock(&state.live_strategy).or_else(|| state.live.status().map(|s| s.strategy)),
+        gains: state.console.gains(),
+        strategy: state
+            .console
+            .chosen_strategy()
+            .or_else(|| state.live.status().map(|s| s.strategy)),
     };
     let mut results = Vec::new();
     let t0 = Instant::now();
@@ -226,19 +230,21 @@ fn run_rig(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
         let mut runs = Vec::new();
         for r in 0..exp.repeats {
             wait_idle(state, job)?;
-            lock(&state.gains)[strategy] = gains;
-            send(state, Command::SetGains(strategy, gains))?;
+            state
+                .console
+                .set_strategy_gains(strategy, gains)
+                .map_err(full)?;
             send(state, Command::SetStrategy(strategy))?;
-            let run_id = state.next_run.fetch_add(1, Ordering::Relaxed);
-            lock(&state.run).trajectory = Some(exp.plan.traj.name.clone());
-            send(
-                state,
-                Command::Start(Box::new(LiveRun {
-                    id: run_id,
-                    plan: controller::rig::Plan::clone(&exp.plan),
-                    strategy: None,
-                })),
-            )?;
+            let run_id = state.console.next_run_id();
+            let run = LiveRun {
+                id: run_id,
+                plan: controller::rig::Plan::clone(&exp.plan),
+                strategy: None,
+            };
+            state
+                .console
+                .start_trial_run(run, exp.plan.traj.name.clone())
+                .map_err(full)?;
             let mut series = Series::new(kind);
             let mut n = 0u64;
             let limit = Duration::from_secs_f64(exp.plan.traj.duration() + 60.0);
@@ -307,34 +313,16 @@ struct ClearListener {
 
 impl Drop for ClearListener {
     fn drop(&mut self) {
-        let s = &self.state;
-        // Best effort on a full queue: retried for up to a second.
-        let mut pending = vec![Command::SetAllGains(Box::new(self.gains))];
-        if let Some(st) = self.strategy {
-            pending.push(Command::SetStrategy(st));
-        }
-        for c in pending {
-            let mut c = c;
-            for _ in 0..100 {
-                match s.live.send(c) {
-                    Ok(()) => break,
-                    Err(back) => {
-                        c = back;
-                        std::thread::sleep(Duration::from_millis(10));
-                    }
-                }
-            }
-        }
-        *lock(&s.gains) = self.gains;
-        *lock(&s.rig_trial) = None;
+        self.state.console.release(self.gains, self.strategy);
     }
 }
 
 fn send(state: &AppState, c: Command) -> Result<(), End> {
-    state
-        .live
-        .send(c)
-        .map_err(|_| End::Failed("the control thread's command queue is full".to_string()))
+    state.live.send(c).map_err(|_| full(QueueFull))
+}
+
+fn full(e: QueueFull) -> End {
+    End::Failed(e.to_string())
 }
 
 /// Waits until the live rig is idle (a live run ahead of us finishes); fails on a fault.

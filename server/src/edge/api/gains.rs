@@ -4,10 +4,9 @@ use super::{rig_free, ApiResult};
 use crate::doc::wire::{self, GainRange, GainsDoc, StrategyDoc};
 use crate::error::{ApiError, Json};
 use crate::service::state::AppState;
-use crate::sync::lock;
 use axum::extract::State;
 use controller::envelope;
-use controller::live::{Command, State as Loop};
+use controller::live::State as Loop;
 use controller::rig::Strategy;
 use controller::strategy::{gain_defs, GainSet, Gains};
 use serde::Deserialize;
@@ -16,7 +15,7 @@ use utoipa::ToSchema;
 
 fn gains_doc(s: &AppState) -> GainsDoc {
     let kind = s.kind();
-    let gains = *lock(&s.gains);
+    let gains = s.console.gains();
     let defaults = GainSet::defaults(kind);
     let (mut values, mut schema) = (BTreeMap::new(), BTreeMap::new());
     for &st in kind.strategies() {
@@ -100,7 +99,7 @@ pub(crate) fn apply_gains(
     // A real rig's gains are checked on the twin first, outside the lock (a simulation of a
     // few milliseconds per strategy), on the gains as they are now with the body applied.
     let checked = if s.live.plant() != "sim" {
-        let proposed = with_body(kind, *lock(&s.gains), body)?;
+        let proposed = with_body(kind, s.console.gains(), body)?;
         for sname in body.keys() {
             let st = kind
                 .strategy(sname)
@@ -111,22 +110,19 @@ pub(crate) fn apply_gains(
     } else {
         None
     };
-    {
-        // One lock across read, validate, send and write: concurrent PUTs cannot lose updates,
-        // and all strategies' changes reach the control thread as one command or not at all.
-        let mut current = lock(&s.gains);
-        let next = with_body(kind, *current, body)?;
+    // One lock across read, validate, send and write (the console's): concurrent PUTs cannot
+    // lose updates, and all strategies' changes reach the control thread as one command or not
+    // at all.
+    s.console.change_gains(|current| {
+        let next = with_body(kind, current, body)?;
         if checked.is_some_and(|c| c != next) {
             return Err(ApiError::conflict(
                 "gains_changed",
                 "the gains changed while these were checked on the twin; send them again",
             ));
         }
-        s.live
-            .send(Command::SetAllGains(Box::new(next)))
-            .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
-        *current = next;
-    }
+        Ok(next)
+    })?;
     Ok(())
 }
 
@@ -219,12 +215,6 @@ pub async fn put_strategy(
         .strategy(&b.strategy)
         .map_err(|e| ApiError::invalid("unknown_strategy", e))?;
     rig_free(&s)?;
-    {
-        let mut live = lock(&s.live_strategy);
-        s.live
-            .send(Command::SetStrategy(st))
-            .map_err(|_| ApiError::busy("the control thread's command queue is full; try again"))?;
-        *live = Some(st);
-    }
+    s.console.choose_strategy(st)?;
     Ok(axum::Json(strategy_doc(&s, Some(st.into()))))
 }

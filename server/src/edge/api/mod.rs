@@ -4,7 +4,6 @@
 
 use crate::error::ApiError;
 use crate::service::state::AppState;
-use crate::sync::lock;
 
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
@@ -41,7 +40,7 @@ pub(crate) fn status_now(s: &AppState) -> ApiResult<crate::doc::wire::Status> {
 
 /// 409 while a trial runs on the rig: it has taken the rig's strategy and gains.
 pub(crate) fn rig_free(s: &AppState) -> ApiResult<()> {
-    if lock(&s.rig_trial).is_some() {
+    if s.console.held_by_trial() {
         return Err(ApiError::conflict(
             "rig_busy",
             "a trial is running on the rig; its strategy and gains are the trial's until it ends",

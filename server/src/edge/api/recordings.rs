@@ -8,7 +8,6 @@ use crate::doc::wire::{RecordingDeleted, RecordingDoc, RecordingList};
 use crate::error::{ApiError, Path};
 use crate::service::recording::live::Recorder;
 use crate::service::state::AppState;
-use crate::sync::lock;
 use axum::extract::State;
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
@@ -98,7 +97,7 @@ pub(crate) fn recorder(
         ("rate_hz".to_string(), s.cfg.rate_hz.to_string()),
         ("version".to_string(), crate::VERSION.to_string()),
     ]);
-    let gains = *lock(&s.gains);
+    let gains = s.console.gains();
     let all: Vec<_> = kind
         .strategies()
         .iter()

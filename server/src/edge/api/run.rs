@@ -6,14 +6,12 @@ use crate::doc::wire::{RunStarted, Status};
 use crate::error::{ApiError, Json};
 use crate::service::catalog::{resolve, TrajectoryRef};
 use crate::service::state::AppState;
-use crate::sync::lock;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use controller::live::{Command, LiveRun, State as Loop};
 use controller::rig::Plan;
 use serde::Deserialize;
-use std::sync::atomic::Ordering;
 use utoipa::ToSchema;
 
 /// `POST /api/run`.
@@ -67,7 +65,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
         .transpose()?;
     let (_, plan, name) = resolve(&s, &b.trajectory).await?;
     require_idle(&s)?;
-    if s.trials.pending() > 0 && lock(&s.rig_trial).is_some() {
+    if s.trials.pending() > 0 && s.console.held_by_trial() {
         return Err(ApiError::conflict(
             "not_idle",
             "a trial is running on the rig",
@@ -80,29 +78,26 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     if record {
         super::recordings::room_for_one(&s).await?;
     }
-    let id = s.next_run.fetch_add(1, Ordering::Relaxed);
+    let id = s.console.next_run_id();
     if record {
         let rec = super::recordings::recorder(&s, id, &name, strategy)?;
         s.recordings.install(rec);
     }
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    lock(&s.run_waiters).insert(id, (tx, name.clone()));
     let run = LiveRun {
         id,
         plan: Plan::clone(&plan),
         strategy,
     };
-    if s.live.send(Command::Start(Box::new(run))).is_err() {
-        lock(&s.run_waiters).remove(&id);
+    let Ok(rx) = s.console.start(run, name.clone()) else {
         super::recordings::drop_recorder(&s, id);
         return Err(ApiError::busy("the control thread's command queue is full"));
-    }
+    };
     let answer = tokio::time::timeout(std::time::Duration::from_secs(2), rx).await;
-    lock(&s.run_waiters).remove(&id);
+    s.console.forget_start(id);
     match answer {
         Ok(Ok(None)) => {
             if let Some(st) = strategy {
-                *lock(&s.live_strategy) = Some(st);
+                s.console.started_with(st);
             }
             let started = RunStarted {
                 run_id: id,

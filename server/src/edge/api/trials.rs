@@ -10,7 +10,6 @@ use crate::error::{ApiError, Json, Path, Query};
 use crate::service::catalog::{resolve, TrajectoryRef};
 use crate::service::job::Job;
 use crate::service::state::AppState;
-use crate::sync::lock;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
@@ -63,7 +62,7 @@ fn trial_gains(
 ) -> ApiResult<Option<controller::strategy::GainSet>> {
     let kind = s.kind();
     match g {
-        None | Some(GainsFrom::Named(NamedGains::Live)) => Ok(Some(*lock(&s.gains))),
+        None | Some(GainsFrom::Named(NamedGains::Live)) => Ok(Some(s.console.gains())),
         Some(GainsFrom::Named(NamedGains::Defaults)) => Ok(None),
         Some(GainsFrom::Values(m)) => {
             let mut set = controller::strategy::GainSet::defaults(kind);

@@ -8,7 +8,6 @@ use crate::error::{ApiError, Json, Path};
 use crate::service::catalog::{resolve, TrajectoryRef};
 use crate::service::state::AppState;
 use crate::service::tunes::{Deleted, SubmitError};
-use crate::sync::lock;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
@@ -127,7 +126,7 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
             .unwrap_or(controller::presets::DEFAULT_PRESET),
     )
     .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "unknown_preset", e))?;
-    let start = lock(&s.gains)[strategy];
+    let start = s.console.gains()[strategy];
     let gains = resolve_gains(kind, strategy, &start, &b.gains.clone().unwrap_or_default())
         .map_err(|e| bad("invalid_tune", format!("gains: {e}")))?;
     let named = b

@@ -25,7 +25,7 @@ use crate::service::recording::layout::{frame_schema, sample_topics, Row, EVENTS
 use crate::service::recording::mcap::ns;
 use crate::service::state::AppState;
 use crate::stream::clients::EventFrame;
-use crate::sync::lock;
+use crate::stream::streams::Client;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode, Uri};
@@ -98,26 +98,15 @@ async fn upgrade(
         ))
         .into_response();
     }
-    let slot = match s.ws_slot() {
-        Ok(slot) => slot,
-        Err(e) => return e.into_response(),
+    let joined = match s.streams.join() {
+        Ok(j) => j,
+        Err(e) => return ApiError::from(e).into_response(),
     };
-    let samples = s.samples.subscribe();
-    let events = s.clients.join();
+    let samples = s.streams.samples();
     up.protocols([SUBPROTOCOL])
         .max_message_size(MAX_REQUEST)
         .max_frame_size(MAX_REQUEST)
-        .on_upgrade(move |socket| session(s, socket, samples, events, slot))
-}
-
-/// Forgets the client's event queue however its session ends.
-struct Leave(AppState, u64);
-
-impl Drop for Leave {
-    fn drop(&mut self) {
-        self.0.clients.leave(self.1);
-        self.0.counters.ws_clients.fetch_sub(1, Ordering::Relaxed);
-    }
+        .on_upgrade(move |socket| session(s, socket, samples, joined))
 }
 
 /// Every parameter name of the rig, `STRATEGY.GAIN`.
@@ -138,7 +127,7 @@ fn parameter(s: &AppState, name: &str) -> Option<Parameter> {
     let kind = s.kind();
     let (sname, gain) = name.split_once('.')?;
     let st = kind.strategy(sname).ok()?;
-    let v = lock(&s.gains)[st].get(kind, st, gain)?;
+    let v = s.console.gains()[st].get(kind, st, gain)?;
     Some(Parameter {
         name: name.to_string(),
         value: serde_json::json!(v),
@@ -372,11 +361,8 @@ async fn session(
     s: AppState,
     socket: WebSocket,
     mut samples: broadcast::Receiver<Arc<Vec<Telemetry>>>,
-    (cid, mut events): (u64, tokio::sync::mpsc::Receiver<EventFrame>),
-    _slot: tokio::sync::OwnedSemaphorePermit,
+    (client, mut events): (Client, tokio::sync::mpsc::Receiver<EventFrame>),
 ) {
-    s.counters.ws_clients.fetch_add(1, Ordering::Relaxed);
-    let _leave = Leave(s.clone(), cid);
     let timeout = s.cfg.limits.ws_send_timeout;
     let kind = s.kind();
     let (mut tx, mut inbound) = socket.split();
@@ -387,7 +373,7 @@ async fn session(
         ("rate_hz".to_string(), s.live.rate_hz().to_string()),
         ("version".to_string(), crate::VERSION.to_string()),
     ]);
-    let session_id = format!("labconsole-{}-{cid}", std::process::id());
+    let session_id = format!("labconsole-{}-{}", std::process::id(), client.id());
     let mut channels: Vec<protocol::Channel> = topics
         .iter()
         .zip(1u32..)
