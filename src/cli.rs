@@ -46,7 +46,7 @@ pub fn main() -> Result<ExitCode, CliError> {
         _ => false,
     };
     if json {
-        println!("{}", report::pretty(&report::json(&exp, &results)));
+        println!("{}", report::pretty(&report::result(&exp, &results)));
     } else {
         print!("{}", report::tables(&exp, &results, compare));
     }

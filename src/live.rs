@@ -10,7 +10,6 @@ use controller::live::{Command, Event, LiveConfig, LiveHandle, LiveRun, RigKey, 
 use controller::params::PlantParams;
 use controller::rig::RigKind;
 use controller::trial::TrialResult;
-use serde_json::json;
 use server::doc::report;
 use std::net::UdpSocket;
 use std::process::ExitCode;
@@ -117,35 +116,120 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
         .map_err(|_| CliError::Failed("the control thread did not take the run".into()))?;
     // Approach move, the trajectory, and some slack.
     let limit = Duration::from_secs_f64(exp.plan.traj.duration() + 30.0);
+    let ended = wait_end(&handle, t0, limit);
+    let wall_s = t0.elapsed().as_secs_f64();
+    let status = handle.status();
+    handle.shutdown();
+    let Some(end) = ended? else {
+        return Err(CliError::Failed("the run did not end in time".into()));
+    };
+    let result = TrialResult {
+        metrics: end.metrics.finish(),
+        runs: Vec::new(),
+        simulated_s: end.t_s,
+        wall_s,
+    };
+    let results = [(strategy, result)];
+    let outcome = match end.outcome {
+        RunOutcome::Completed => "completed",
+        RunOutcome::Stopped => "stopped",
+        RunOutcome::Faulted => "fault",
+    };
+    if a.json {
+        let doc = RunDoc {
+            result: report::result(&exp, &results),
+            plant: handle.plant(),
+            outcome,
+            fault: end.fault.map(|f| f.to_string()),
+            fault_code: end.fault.map(|f| f.code()),
+            r#loop: status.as_ref().map(server::doc::wire::LoopStats::of),
+            wall_s,
+            injected: &a.inject,
+        };
+        println!("{}", report::pretty(&doc));
+    } else {
+        print!("{}", report::tables(&exp, &results, false));
+        println!(
+            "plant {} | outcome {outcome} at t = {:.3} s",
+            handle.plant(),
+            end.t_s
+        );
+        for spec in &a.inject {
+            println!("injected: {spec}");
+        }
+        if let Some(st) = &status {
+            print!("{}", report::loop_text(st, wall_s));
+        }
+    }
+    match (end.outcome, end.fault) {
+        (RunOutcome::Completed, _) => Ok(ExitCode::SUCCESS),
+        (_, Some(f)) => {
+            eprintln!("labconsole: the run faulted at t = {:.3} s: {f}", end.t_s);
+            Ok(ExitCode::FAILURE)
+        }
+        _ => Ok(ExitCode::FAILURE),
+    }
+}
+
+/// `run --json`: the metrics document (INTERFACE.md, "Metrics") and where and how the run went.
+#[derive(serde::Serialize)]
+struct RunDoc<'a> {
+    #[serde(flatten)]
+    result: server::doc::wire::trials::TrialResult,
+    plant: &'a str,
+    outcome: &'static str,
+    fault: Option<String>,
+    fault_code: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    r#loop: Option<server::doc::wire::LoopStats>,
+    wall_s: f64,
+    injected: &'a [String],
+}
+
+/// How a live run ended.
+struct End {
+    outcome: RunOutcome,
+    t_s: f64,
+    metrics: controller::trial::MetricsAcc,
+    fault: Option<controller::live::Fault>,
+}
+
+/// Waits for the run's end (`None` past `limit`), draining the control thread's queues; a
+/// refused run or a control thread that stopped is an error.
+fn wait_end(handle: &LiveHandle, t0: Instant, limit: Duration) -> Result<Option<End>, CliError> {
     let (mut events, mut tel) = (Vec::new(), Vec::new());
-    let ended = loop {
+    loop {
         std::thread::sleep(Duration::from_millis(10));
         handle.drain_telemetry(&mut tel);
         tel.clear();
         handle.drain_events(&mut events);
         // Keeps the status ring drained, so the final status is current (the ring holds 5 s).
         let _ = handle.status();
-        if let Some(why) = events.iter().find_map(|e| match e {
-            Event::RunRefused { why, .. } => Some(*why),
-            _ => None,
-        }) {
-            let why = handle
-                .status()
-                .and_then(|s| s.fault)
-                .map_or_else(|| why.to_string(), |f| format!("{why}: {f}"));
-            return Err(CliError::Failed(format!("the run was refused: {why}")));
-        }
-        if let Some(e) = events.iter().find_map(|e| match e {
-            Event::RunEnded {
-                outcome,
-                t_s,
-                metrics,
-                fault,
-                ..
-            } => Some((*outcome, *t_s, *metrics, *fault)),
-            _ => None,
-        }) {
-            break Some(e);
+        for e in &events {
+            match e {
+                Event::RunRefused { why, .. } => {
+                    let why = handle
+                        .status()
+                        .and_then(|s| s.fault)
+                        .map_or_else(|| why.to_string(), |f| format!("{why}: {f}"));
+                    return Err(CliError::Failed(format!("the run was refused: {why}")));
+                }
+                Event::RunEnded {
+                    outcome,
+                    t_s,
+                    metrics,
+                    fault,
+                    ..
+                } => {
+                    return Ok(Some(End {
+                        outcome: *outcome,
+                        t_s: *t_s,
+                        metrics: *metrics,
+                        fault: *fault,
+                    }))
+                }
+                _ => {}
+            }
         }
         events.clear();
         if !handle.alive() {
@@ -156,59 +240,8 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
             return Err(CliError::Failed(why));
         }
         if t0.elapsed() > limit {
-            break None;
+            return Ok(None);
         }
-    };
-    let wall_s = t0.elapsed().as_secs_f64();
-    let status = handle.status();
-    handle.shutdown();
-    let Some((outcome, t_s, metrics, fault)) = ended else {
-        return Err(CliError::Failed("the run did not end in time".into()));
-    };
-    let result = TrialResult {
-        metrics: metrics.finish(),
-        runs: Vec::new(),
-        simulated_s: t_s,
-        wall_s,
-    };
-    let results = [(strategy, result)];
-    let outcome_name = match outcome {
-        RunOutcome::Completed => "completed",
-        RunOutcome::Stopped => "stopped",
-        RunOutcome::Faulted => "fault",
-    };
-    if a.json {
-        let mut doc = report::json(&exp, &results);
-        doc["plant"] = json!(handle.plant());
-        doc["outcome"] = json!(outcome_name);
-        doc["fault"] = json!(fault.map(|f| f.to_string()));
-        doc["fault_code"] = json!(fault.map(|f| f.code()));
-        if let Some(st) = &status {
-            doc["loop"] = report::loop_json(st);
-        }
-        doc["wall_s"] = json!(wall_s);
-        doc["injected"] = json!(a.inject);
-        println!("{}", report::pretty(&doc));
-    } else {
-        print!("{}", report::tables(&exp, &results, false));
-        println!(
-            "plant {} | outcome {outcome_name} at t = {t_s:.3} s",
-            handle.plant()
-        );
-        for spec in &a.inject {
-            println!("injected: {spec}");
-        }
-        if let Some(st) = &status {
-            print!("{}", report::loop_text(st, wall_s));
-        }
-    }
-    match (outcome, fault) {
-        (RunOutcome::Completed, _) => Ok(ExitCode::SUCCESS),
-        (_, Some(f)) => {
-            eprintln!("labconsole: the run faulted at t = {t_s:.3} s: {f}");
-            Ok(ExitCode::FAILURE)
-        }
-        _ => Ok(ExitCode::FAILURE),
     }
 }
 

@@ -20,7 +20,7 @@ pub fn compare(exp: &Experiment, json: bool, dir: &Path) -> Result<ExitCode, Cli
     let rec =
         report_html::run_recorded(exp, workers()).map_err(|e| CliError::Failed(e.to_string()))?;
     if json {
-        println!("{}", report::pretty(&report::json(exp, &rec.results)));
+        println!("{}", report::pretty(&report::result(exp, &rec.results)));
     } else {
         print!("{}", report::tables(exp, &rec.results, true));
     }

@@ -98,7 +98,6 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
     let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
     if a.json {
         let doc = server::doc::wire::tunes::TuneResult::of(&cfg, &text, &t);
-        let doc = serde_json::to_value(doc).map_err(|e| CliError::Failed(e.to_string()))?;
         println!("{}", server::doc::report::pretty(&doc));
         return Ok(ExitCode::SUCCESS);
     }

@@ -417,6 +417,9 @@ async fn slow_reader() -> (Server, tempfile::TempDir, Ws) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_that_stops_reading_is_told_it_lagged() {
+    // It bounds the loop's overruns: never beside a CPU-hungry test (it ran beside one once
+    // and saw 157 overruns in 7828 ticks, one over its 2 %).
+    let _guard = util::timing_bound();
     let (s, _dir, mut ws) = slow_reader().await;
     // Read nothing for a while: the server's queue for this client overflows.
     tokio::time::sleep(Duration::from_secs(8)).await;

@@ -12,7 +12,7 @@ pub mod table;
 
 use crate::args::{failed, usage, CliError, SweepArgs, SweepCommand, SweepMergeArgs};
 use error::SweepError;
-use spec::SweepSpec;
+use spec::{Point, SweepSpec};
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -82,47 +82,68 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         None => controller::experiment::workers(),
     };
     if a.slurm {
-        no_control_chars(out)?;
-        if a.shards == 0 || u64::from(a.shards) > spec.points_total() {
-            return Err(usage(format!(
-                "--shards must be between 1 and the sweep's {} points, not {}",
-                spec.points_total(),
-                a.shards
-            )));
-        }
-        // The same refusals as a local run: a directory of another sweep is not rewritten
-        // (checked before anything is created, and again under the lock).
-        let ours = |dir: &Path| -> Result<(), CliError> {
-            if let Some(t) = Table::read(dir).map_err(usage)? {
-                same_sweep(&t, &spec.hash, &dir.display().to_string())?;
-            }
-            let copy = dir.join("spec.toml");
-            if copy.exists() {
-                let theirs = read_spec(&copy)?;
-                if SweepSpec::parse(&theirs).map(|s| s.hash) != Ok(spec.hash.clone()) {
-                    return Err(usage(format!(
-                        "{} holds the scripts of another sweep spec; use another --out",
-                        dir.display()
-                    )));
-                }
-            }
-            Ok(())
-        };
-        ours(out)?;
-        let dir = prepare_dir(out)?;
-        let _lock = lock_dir(&dir)?;
-        ours(&dir)?;
-        let script = slurm::write(&dir, &text, &spec, a.shards).map_err(failed)?;
-        println!(
-            "sweep {}: wrote {} ({} shards, {} points); submit with: sh {}",
-            spec.hash,
-            script.display(),
-            a.shards,
-            spec.points_total(),
-            script.display()
-        );
-        return Ok(ExitCode::SUCCESS);
+        return write_slurm(a.shards, out, &text, &spec);
     }
+    run_local(out, &text, &spec, shard, jobs)
+}
+
+/// `sweep --slurm`: the scripts of a sweep in `shards` jobs, written into `out`.
+fn write_slurm(
+    shards: u32,
+    out: &Path,
+    text: &str,
+    spec: &SweepSpec,
+) -> Result<ExitCode, CliError> {
+    no_control_chars(out)?;
+    if shards == 0 || u64::from(shards) > spec.points_total() {
+        return Err(usage(format!(
+            "--shards must be between 1 and the sweep's {} points, not {}",
+            spec.points_total(),
+            shards
+        )));
+    }
+    // The same refusals as a local run: a directory of another sweep is not rewritten
+    // (checked before anything is created, and again under the lock).
+    let ours = |dir: &Path| -> Result<(), CliError> {
+        if let Some(t) = Table::read(dir).map_err(usage)? {
+            same_sweep(&t, &spec.hash, &dir.display().to_string())?;
+        }
+        let copy = dir.join("spec.toml");
+        if copy.exists() {
+            let theirs = read_spec(&copy)?;
+            if SweepSpec::parse(&theirs).map(|s| s.hash) != Ok(spec.hash.clone()) {
+                return Err(usage(format!(
+                    "{} holds the scripts of another sweep spec; use another --out",
+                    dir.display()
+                )));
+            }
+        }
+        Ok(())
+    };
+    ours(out)?;
+    let dir = prepare_dir(out)?;
+    let _lock = lock_dir(&dir)?;
+    ours(&dir)?;
+    let script = slurm::write(&dir, text, spec, shards).map_err(failed)?;
+    println!(
+        "sweep {}: wrote {} ({} shards, {} points); submit with: sh {}",
+        spec.hash,
+        script.display(),
+        shards,
+        spec.points_total(),
+        script.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A local sweep (or one shard of it) into `out`, resumed from the rows already there.
+fn run_local(
+    out: &Path,
+    text: &str,
+    spec: &SweepSpec,
+    shard: Shard,
+    jobs: usize,
+) -> Result<ExitCode, CliError> {
     if let Some(t) = Table::read(out).map_err(usage)? {
         same_sweep(&t, &spec.hash, &out.display().to_string())?;
     }
@@ -135,11 +156,53 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         same_sweep(t, &spec.hash, &out.display().to_string())?;
     }
     let mut table = existing.unwrap_or_else(|| Table {
-        spec_text: text.clone(),
+        spec_text: text.to_string(),
         hash: spec.hash.clone(),
         version: VERSION.to_string(),
         rows: Vec::new(),
     });
+    let (points, todo, skipped) = todo_rows(spec, &table, shard);
+    let t0 = std::time::Instant::now();
+    let mut last_write = std::time::Instant::now();
+    let mut write_cost = std::time::Duration::ZERO;
+    let computed = todo.len();
+    let stats = exec::compute(spec, &points, &todo, jobs, |row| {
+        table.rows.push(row);
+        // A checkpoint now and then, so an interrupted sweep resumes from it; never more than
+        // a tenth of the time on writing.
+        if last_write.elapsed() > (write_cost * 10).max(std::time::Duration::from_secs(5)) {
+            let w = std::time::Instant::now();
+            table.sort(spec);
+            table.write(spec, &dir)?;
+            write_cost = w.elapsed();
+            last_write = std::time::Instant::now();
+        }
+        Ok(())
+    })
+    .map_err(failed)?;
+    table.sort(spec);
+    table.write(spec, &dir).map_err(failed)?;
+    figure::write(spec, &table, &dir).map_err(failed)?;
+    let report = summary::text(spec, &table, Some(shard));
+    write_file(&dir, "summary.txt", report.as_bytes()).map_err(failed)?;
+    print!("{report}");
+    eprintln!(
+        "sweep {}: {computed} rows computed ({} trials, {skipped} rows already there) in {:.1} s on {} workers",
+        spec.hash,
+        stats.trials,
+        t0.elapsed().as_secs_f64(),
+        stats.workers
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The spec's points, the rows of `shard` still to compute (point, strategy index), and how
+/// many of its rows `table` already has.
+fn todo_rows(
+    spec: &SweepSpec,
+    table: &Table,
+    shard: Shard,
+) -> (Vec<Point>, Vec<(u64, usize)>, usize) {
     let done: HashSet<(u64, String)> = table
         .rows
         .iter()
@@ -165,38 +228,7 @@ pub fn run(a: &SweepArgs) -> Result<ExitCode, CliError> {
         .count()
         * spec.strategies.len()
         - todo.len();
-    let t0 = std::time::Instant::now();
-    let mut last_write = std::time::Instant::now();
-    let mut write_cost = std::time::Duration::ZERO;
-    let computed = todo.len();
-    let stats = exec::compute(&spec, &points, &todo, jobs, |row| {
-        table.rows.push(row);
-        // A checkpoint now and then, so an interrupted sweep resumes from it; never more than
-        // a tenth of the time on writing.
-        if last_write.elapsed() > (write_cost * 10).max(std::time::Duration::from_secs(5)) {
-            let w = std::time::Instant::now();
-            table.sort(&spec);
-            table.write(&spec, &dir)?;
-            write_cost = w.elapsed();
-            last_write = std::time::Instant::now();
-        }
-        Ok(())
-    })
-    .map_err(failed)?;
-    table.sort(&spec);
-    table.write(&spec, &dir).map_err(failed)?;
-    figure::write(&spec, &table, &dir).map_err(failed)?;
-    let report = summary::text(&spec, &table, Some(shard));
-    write_file(&dir, "summary.txt", report.as_bytes()).map_err(failed)?;
-    print!("{report}");
-    eprintln!(
-        "sweep {}: {computed} rows computed ({} trials, {skipped} rows already there) in {:.1} s on {} workers",
-        spec.hash,
-        stats.trials,
-        t0.elapsed().as_secs_f64(),
-        stats.workers
-    );
-    Ok(ExitCode::SUCCESS)
+    (points, todo, skipped)
 }
 
 /// The most a spec file may hold.

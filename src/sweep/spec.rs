@@ -200,6 +200,102 @@ fn only_keys(prefix: &str, t: &toml::Table, known: &[&str]) -> Result<(), SpecEr
     }
 }
 
+/// `strategies`: names of the rig's strategies, each once (all of them when absent).
+fn strategies(doc: &toml::Table, rig: RigKind) -> Result<Vec<String>, SpecError> {
+    Ok(match doc.get("strategies") {
+        None => rig
+            .strategies()
+            .iter()
+            .map(|s| s.name().to_string())
+            .collect(),
+        Some(Toml::Array(a)) if !a.is_empty() => {
+            let mut out: Vec<String> = Vec::new();
+            for (i, v) in a.iter().enumerate() {
+                let key = format!("strategies[{i}]");
+                let s = rig.strategy(text(&key, v)?).map_err(|e| bad(&key, e))?;
+                if out.iter().any(|o| o == s.name()) {
+                    return Err(bad(&key, format!("{} is listed twice", s.name())));
+                }
+                out.push(s.name().to_string());
+            }
+            out
+        }
+        Some(_) => {
+            return Err(bad(
+                "strategies",
+                "expected a non-empty list of strategy names",
+            ))
+        }
+    })
+}
+
+/// `[axes]`: each axis checked, none also given in `[set]`.
+fn axes(
+    doc: &toml::Table,
+    strategies: &[String],
+    set: &[(String, f64)],
+) -> Result<Vec<Axis>, SpecError> {
+    let mut axes = Vec::new();
+    if let Some(v) = doc.get("axes") {
+        // Keys as the overrides read them: trimmed, a bare gain name being the one
+        // strategy's.
+        let canonical = |k: &str| {
+            let k = k.trim();
+            match (strategies, k.contains('.')) {
+                ([one], false) if controller::params::plant_param(k).is_none() => {
+                    format!("{one}.{k}")
+                }
+                _ => k.to_string(),
+            }
+        };
+        for (k, v) in table("axes", v)? {
+            if let Some((s, _)) = set.iter().find(|(s, _)| canonical(s) == canonical(k)) {
+                return Err(bad(
+                    &format!("set.{}", s.trim()),
+                    format!("is also the axis `{}`; give it in one place", k.trim()),
+                ));
+            }
+            axes.push(axis(k, v)?);
+        }
+    }
+    Ok(axes)
+}
+
+/// On a grid, whole-number axes step by whole numbers, and every range says its steps.
+fn check_grid(axes: &[Axis]) -> Result<(), SpecError> {
+    // Whole numbers on a grid: every step whole, or the rounded values repeat.
+    for a in axes {
+        if let Values::Range {
+            from,
+            to,
+            steps: Some(n),
+        } = a.values
+        {
+            if a.integer && n > 1 && ((to - from) / f64::from(n - 1)).fract() != 0.0 {
+                return Err(bad(
+                    &format!("axes.{}.steps", a.key),
+                    format!(
+                        "{n} steps from {from} to {to} are not whole numbers apart; \
+                         use steps = {} (every whole number), or n with n - 1 dividing {}",
+                        to - from + 1.0,
+                        to - from
+                    ),
+                ));
+            }
+        }
+    }
+    if let Some(a) = axes
+        .iter()
+        .find(|a| matches!(a.values, Values::Range { steps: None, .. }))
+    {
+        return Err(bad(
+            &format!("axes.{}.steps", a.key),
+            "is missing (how many grid values from..to)",
+        ));
+    }
+    Ok(())
+}
+
 impl SweepSpec {
     /// Parses and validates a spec: every axis value is checked on the rig (gains, plant
     /// parameters, trajectories) before anything runs. The error names the key.
@@ -237,31 +333,7 @@ impl SweepSpec {
             Some(v) => text("trajectory", v)?.to_string(),
             None => controller::experiment::default_trajectory(rig).to_string(),
         };
-        let strategies = match doc.get("strategies") {
-            None => rig
-                .strategies()
-                .iter()
-                .map(|s| s.name().to_string())
-                .collect(),
-            Some(Toml::Array(a)) if !a.is_empty() => {
-                let mut out: Vec<String> = Vec::new();
-                for (i, v) in a.iter().enumerate() {
-                    let key = format!("strategies[{i}]");
-                    let s = rig.strategy(text(&key, v)?).map_err(|e| bad(&key, e))?;
-                    if out.iter().any(|o| o == s.name()) {
-                        return Err(bad(&key, format!("{} is listed twice", s.name())));
-                    }
-                    out.push(s.name().to_string());
-                }
-                out
-            }
-            Some(_) => {
-                return Err(bad(
-                    "strategies",
-                    "expected a non-empty list of strategy names",
-                ))
-            }
-        };
+        let strategies = strategies(&doc, rig)?;
         let repeats = match doc.get("repeats") {
             Some(v) => whole("repeats", v, 1, i64::from(MAX_REPEATS))? as u32,
             None => 1,
@@ -294,64 +366,13 @@ impl SweepSpec {
                 set.push((k.clone(), number(&format!("set.{k}"), v)?));
             }
         }
-        let mut axes = Vec::new();
-        if let Some(v) = doc.get("axes") {
-            // Keys as the overrides read them: trimmed, a bare gain name being the one
-            // strategy's.
-            let canonical = |k: &str| {
-                let k = k.trim();
-                match (&strategies[..], k.contains('.')) {
-                    ([one], false) if controller::params::plant_param(k).is_none() => {
-                        format!("{one}.{k}")
-                    }
-                    _ => k.to_string(),
-                }
-            };
-            for (k, v) in table("axes", v)? {
-                if let Some((s, _)) = set.iter().find(|(s, _)| canonical(s) == canonical(k)) {
-                    return Err(bad(
-                        &format!("set.{}", s.trim()),
-                        format!("is also the axis `{}`; give it in one place", k.trim()),
-                    ));
-                }
-                axes.push(axis(k, v)?);
-            }
-        }
+        let axes = axes(&doc, &strategies, &set)?;
         let sampling = match doc.get("sampling") {
             Some(v) => sampling(table("sampling", v)?)?,
             None => Sampling::Grid,
         };
         if sampling == Sampling::Grid {
-            // Whole numbers on a grid: every step whole, or the rounded values repeat.
-            for a in &axes {
-                if let Values::Range {
-                    from,
-                    to,
-                    steps: Some(n),
-                } = a.values
-                {
-                    if a.integer && n > 1 && ((to - from) / f64::from(n - 1)).fract() != 0.0 {
-                        return Err(bad(
-                            &format!("axes.{}.steps", a.key),
-                            format!(
-                                "{n} steps from {from} to {to} are not whole numbers apart; \
-                                 use steps = {} (every whole number), or n with n - 1 dividing {}",
-                                to - from + 1.0,
-                                to - from
-                            ),
-                        ));
-                    }
-                }
-            }
-            if let Some(a) = axes
-                .iter()
-                .find(|a| matches!(a.values, Values::Range { steps: None, .. }))
-            {
-                return Err(bad(
-                    &format!("axes.{}.steps", a.key),
-                    "is missing (how many grid values from..to)",
-                ));
-            }
+            check_grid(&axes)?;
         }
         let mut spec = SweepSpec {
             rig,

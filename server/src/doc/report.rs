@@ -6,7 +6,6 @@ use crate::doc::wire::trials::{MetricsDoc, Stat, StrategyResult, TrialResult as 
 use controller::experiment::Experiment;
 use controller::rig::Strategy;
 use controller::trial::{sources, Channel, Metrics, Source, Stat as Stats, TrialResult};
-use serde_json::Value;
 use std::fmt::Write as _;
 
 /// A paper's value for (strategy, source, channel): (max, rms), edge units.
@@ -94,21 +93,9 @@ pub fn result(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> TrialRes
     }
 }
 
-/// The `--json` document (INTERFACE.md, "Metrics") as JSON, for the CLI's documents that add
-/// fields of their own (a live run's outcome and loop statistics).
-pub fn json(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> Value {
-    serde_json::to_value(result(exp, results)).unwrap_or(Value::Null)
-}
-
-/// Pretty JSON text of a document.
-pub fn pretty(doc: &Value) -> String {
+/// Pretty JSON text of a document (the CLI's `--json` output).
+pub fn pretty(doc: &impl serde::Serialize) -> String {
     serde_json::to_string_pretty(doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
-}
-
-/// The `loop` object of the status ([`crate::doc::wire::LoopStats`]): rate, ticks, overruns,
-/// period and execution time percentiles (µs), and what the real-time setup obtained.
-pub fn loop_json(st: &controller::live::Status) -> Value {
-    serde_json::to_value(crate::doc::wire::LoopStats::of(st)).unwrap_or(Value::Null)
 }
 
 /// The loop statistics as lines of text.
@@ -348,7 +335,7 @@ mod tests {
         let dual = &back.strategies["dual"];
         assert!(dual.improvement_pct.is_some() && !dual.metrics.is_empty());
         // The CLI's document is the same without `on`.
-        let cli = json(&exp, &results);
+        let cli = serde_json::to_value(result(&exp, &results)).unwrap();
         assert!(cli.get("on").is_none(), "{cli}");
         assert_eq!(
             cli["strategies"]["dual"]["metrics"],

@@ -124,9 +124,32 @@ pub fn files(
     rec: &Recorded,
     version: &str,
 ) -> Result<Vec<(String, String)>, ReportError> {
+    let (svgs, figs_html) = figure_files(exp, rec)?;
+    let mut h = String::new();
+    head(&mut h, exp, version);
+    metrics(&mut h, exp, rec);
+    let _ = writeln!(
+        h,
+        "<h2>Figures</h2>\n<p>The first repeat of each strategy, sampled at {SAMPLE_HZ} Hz; \
+         traces over time are decimated to at most {} points (the minimum and maximum of each \
+         bucket). Errors are measured − desired at the same run time.</p>",
+        figures::MAX_POINTS
+    );
+    h.push_str(&figs_html);
+    gains(&mut h, exp);
+    plant(&mut h, exp);
+    let mut out = vec![("index.html".to_string(), h)];
+    out.extend(svgs);
+    Ok(out)
+}
+
+/// Each figure's SVG file, and the HTML that shows them.
+fn figure_files(
+    exp: &Experiment,
+    rec: &Recorded,
+) -> Result<(Vec<(String, String)>, String), ReportError> {
     let kind = exp.kind;
     let traj = &exp.plan.traj.name;
-    let names: Vec<&str> = exp.strategies.iter().map(|(s, _)| s.name()).collect();
     let mut svgs = Vec::new();
     let mut figs_html = String::new();
     let traces: Vec<Trace<'_>> = rec
@@ -150,8 +173,14 @@ pub fn files(
         );
         svgs.push((file, svg));
     }
+    Ok((svgs, figs_html))
+}
 
-    let mut h = String::new();
+/// The document's head, title and the experiment's description.
+fn head(h: &mut String, exp: &Experiment, version: &str) {
+    let kind = exp.kind;
+    let traj = &exp.plan.traj.name;
+    let names: Vec<&str> = exp.strategies.iter().map(|(s, _)| s.name()).collect();
     let _ = writeln!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\"/>"
@@ -181,7 +210,10 @@ pub fn files(
         }
     );
     let _ = writeln!(h, "{VERSION_LINE}version {}</p>", esc(version));
+}
 
+/// The metrics, one table per error source.
+fn metrics(h: &mut String, exp: &Experiment, rec: &Recorded) {
     let _ = writeln!(h, "<h2>Metrics</h2>\n<p>{}</p>", esc(report::PAPER_NOTE));
     for t in source_tables(exp, &rec.results, true) {
         let n = t.channels.len();
@@ -203,16 +235,12 @@ pub fn files(
         }
         let _ = writeln!(h, "</tbody>\n</table>");
     }
+}
 
-    let _ = writeln!(
-        h,
-        "<h2>Figures</h2>\n<p>The first repeat of each strategy, sampled at {SAMPLE_HZ} Hz; \
-         traces over time are decimated to at most {} points (the minimum and maximum of each \
-         bucket). Errors are measured − desired at the same run time.</p>",
-        figures::MAX_POINTS
-    );
-    h.push_str(&figs_html);
-
+/// Every strategy's gains.
+fn gains(h: &mut String, exp: &Experiment) {
+    let kind = exp.kind;
+    let names: Vec<&str> = exp.strategies.iter().map(|(s, _)| s.name()).collect();
     let _ = writeln!(
         h,
         "<h2>Gains</h2>\n<table>\n<thead><tr><th>gain</th><th>unit</th>"
@@ -240,7 +268,10 @@ pub fn files(
         let _ = writeln!(h, "</tr>");
     }
     let _ = writeln!(h, "</tbody>\n</table>");
+}
 
+/// The plant's parameters.
+fn plant(h: &mut String, exp: &Experiment) {
     let _ = writeln!(
         h,
         "<h2>Plant parameters</h2>\n<table>\n<thead><tr><th>parameter</th><th>value</th><th>unit</th><th>what</th></tr></thead>\n<tbody>"
@@ -256,8 +287,4 @@ pub fn files(
         );
     }
     let _ = writeln!(h, "</tbody>\n</table>\n</body>\n</html>");
-
-    let mut out = vec![("index.html".to_string(), h)];
-    out.extend(svgs);
-    Ok(out)
 }

@@ -366,102 +366,25 @@ pub async fn serve(
         None => None,
     };
     let local = listener.local_addr().map_err(ServeError::Listener)?;
-    let store = crate::store::Store::open(&cfg.db)?;
-    if store.aborted_on_open > 0 {
-        tracing::warn!(
-            "{} trials were unfinished when the server last stopped; marked aborted",
-            store.aborted_on_open
-        );
-    }
-    // Run ids continue after the last recorded run, so a recording is never overwritten.
-    let last_run = store.last_recorded_run()?;
-    let io = open_rig(&cfg, cfg.params, 1)?;
-    let mut live_cfg = LiveConfig::for_rig(cfg.rig);
-    live_cfg.rate_hz = cfg.rate_hz;
-    live_cfg.gains = api::default_gains(cfg.rig);
-    // The IMU cross-check lags the FK pose as the IMU lags (the nominal model's time constant).
-    live_cfg.limits.imu_lag_s = cfg.params.sensors.imu_lag;
-    let live = Arc::new(LiveHandle::spawn(live_cfg, io)?);
-    // The Foxglove endpoint: a busy or refused address is a warning, not a failed start.
-    let fox = match cfg.foxglove {
-        None => None,
-        Some(addr) => match tokio::net::TcpListener::bind(addr).await {
-            Ok(l) => match l.local_addr() {
-                Ok(a) => Some((l, a)),
-                Err(e) => {
-                    tracing::warn!("the Foxglove endpoint is off: {e}");
-                    None
-                }
-            },
-            Err(e) => {
-                tracing::warn!("the Foxglove endpoint is off: {addr}: {e}");
-                eprintln!("labconsole: warning: the Foxglove endpoint is off ({addr}: {e})");
-                None
-            }
-        },
-    };
-    let foxglove_access = fox.as_ref().map(|(_, a)| {
-        crate::guard::security::Access::new(
-            *a,
-            &cfg.allow_host,
-            &cfg.allow_origin,
-            cfg.operator_token.as_deref(),
-        )
-    });
-    let foxglove_url = fox
-        .as_ref()
-        .map(|(_, a)| format!("{}://{a}", if tls.is_some() { "wss" } else { "ws" }));
+    let (store, last_run) = open_store(&cfg)?;
+    let live = start_live(&cfg)?;
+    let fox = bind_foxglove(cfg.foxglove).await;
     let (tx, rx) = std::sync::mpsc::channel();
-    let store = Arc::new(store);
-    let recordings = crate::service::recording::live::Recordings::new(
-        cfg.rig,
-        store.clone(),
-        cfg.limits.max_recording_bytes,
-    );
-    let state = AppState(Arc::new(Inner {
-        console: crate::service::console::Console::new(
-            live.clone(),
-            api::default_gains(cfg.rig),
-            last_run + 1,
-        ),
+    let parts = Parts {
         live: live.clone(),
-        store,
-        streams: crate::stream::streams::Streams::new(cfg.limits.max_ws_clients),
-        foxglove_access,
-        foxglove_url,
-        uploaded: Mutex::new(Default::default()),
-        recordings,
-        backlash: Mutex::new(crate::service::backlash::LiveBacklash::new(&cfg.params)),
-        trials: crate::service::job::TrialQueue::new(tx, cfg.max_queued_trials),
-        tunes: Default::default(),
-        counters: Counters::default(),
-        stopping: AtomicBool::new(false),
-        injected: Mutex::new(Vec::new()),
-        access: crate::guard::security::Access::new(
-            local,
-            &cfg.allow_host,
-            &cfg.allow_origin,
-            cfg.operator_token.as_deref(),
-        ),
-        rate: crate::guard::limits::RateLimit::new(cfg.limits.mutation_rate_limit),
-        builds: crate::guard::limits::Builds::new(&cfg.limits),
-        cfg,
-    }));
+        store: Arc::new(store),
+        first_run: last_run + 1,
+        local,
+        foxglove: fox.as_ref().map(|(_, a)| *a),
+        tls: tls.is_some(),
+        trials: tx,
+    };
+    let state = shared_state(cfg, parts);
     catalog::load_uploads(&state);
-    let hub_thread = {
-        let s = state.clone();
-        std::thread::Builder::new()
-            .name("hub".into())
-            .spawn(move || hub(s))
-            .map_err(|e| ServeError::Thread("hub", e))?
-    };
-    let worker = {
-        let s = state.clone();
-        std::thread::Builder::new()
-            .name("trials".into())
-            .spawn(move || crate::service::trials::worker(s, rx))
-            .map_err(|e| ServeError::Thread("trials", e))?
-    };
+    let s = state.clone();
+    let hub_thread = spawn_named("hub", move || hub(s))?;
+    let s = state.clone();
+    let worker = spawn_named("trials", move || crate::service::trials::worker(s, rx))?;
     let limits = state.cfg.limits.clone();
     let (fox_stop, fox_stopped) = tokio::sync::watch::channel(false);
     let fox_task = fox.map(|(l, _)| {
@@ -490,4 +413,114 @@ pub async fn serve(
     let _ = worker.join();
     live.shutdown();
     Ok(())
+}
+
+/// The store, and the last recorded run's id: run ids continue after it, so a recording is
+/// never overwritten.
+fn open_store(cfg: &Config) -> Result<(crate::store::Store, u64), ServeError> {
+    let store = crate::store::Store::open(&cfg.db)?;
+    if store.aborted_on_open > 0 {
+        tracing::warn!(
+            "{} trials were unfinished when the server last stopped; marked aborted",
+            store.aborted_on_open
+        );
+    }
+    let last_run = store.last_recorded_run()?;
+    Ok((store, last_run))
+}
+
+/// The control thread on the configured rig, idle and disabled.
+fn start_live(cfg: &Config) -> Result<Arc<LiveHandle>, ServeError> {
+    let io = open_rig(cfg, cfg.params, 1)?;
+    let mut live_cfg = LiveConfig::for_rig(cfg.rig);
+    live_cfg.rate_hz = cfg.rate_hz;
+    live_cfg.gains = api::default_gains(cfg.rig);
+    // The IMU cross-check lags the FK pose as the IMU lags (the nominal model's time constant).
+    live_cfg.limits.imu_lag_s = cfg.params.sensors.imu_lag;
+    Ok(Arc::new(LiveHandle::spawn(live_cfg, io)?))
+}
+
+/// The Foxglove endpoint's listener: a busy or refused address is a warning, not a failed
+/// start.
+async fn bind_foxglove(
+    addr: Option<std::net::SocketAddr>,
+) -> Option<(tokio::net::TcpListener, std::net::SocketAddr)> {
+    let addr = addr?;
+    match tokio::net::TcpListener::bind(addr).await {
+        Ok(l) => match l.local_addr() {
+            Ok(a) => Some((l, a)),
+            Err(e) => {
+                tracing::warn!("the Foxglove endpoint is off: {e}");
+                None
+            }
+        },
+        Err(e) => {
+            tracing::warn!("the Foxglove endpoint is off: {addr}: {e}");
+            eprintln!("labconsole: warning: the Foxglove endpoint is off ({addr}: {e})");
+            None
+        }
+    }
+}
+
+/// What the shared state is made of besides the configuration.
+struct Parts {
+    live: Arc<LiveHandle>,
+    store: Arc<crate::store::Store>,
+    first_run: u64,
+    local: std::net::SocketAddr,
+    foxglove: Option<std::net::SocketAddr>,
+    tls: bool,
+    trials: std::sync::mpsc::Sender<crate::service::job::Job>,
+}
+
+/// The shared state: every service, made once.
+fn shared_state(cfg: Config, p: Parts) -> AppState {
+    let access = |addr| {
+        crate::guard::security::Access::new(
+            addr,
+            &cfg.allow_host,
+            &cfg.allow_origin,
+            cfg.operator_token.as_deref(),
+        )
+    };
+    let scheme = if p.tls { "wss" } else { "ws" };
+    AppState(Arc::new(Inner {
+        console: crate::service::console::Console::new(
+            p.live.clone(),
+            api::default_gains(cfg.rig),
+            p.first_run,
+        ),
+        live: p.live,
+        recordings: crate::service::recording::live::Recordings::new(
+            cfg.rig,
+            p.store.clone(),
+            cfg.limits.max_recording_bytes,
+        ),
+        store: p.store,
+        streams: crate::stream::streams::Streams::new(cfg.limits.max_ws_clients),
+        foxglove_access: p.foxglove.map(access),
+        foxglove_url: p.foxglove.map(|a| format!("{scheme}://{a}")),
+        uploaded: Mutex::new(Default::default()),
+        backlash: Mutex::new(crate::service::backlash::LiveBacklash::new(&cfg.params)),
+        trials: crate::service::job::TrialQueue::new(p.trials, cfg.max_queued_trials),
+        tunes: Default::default(),
+        counters: Counters::default(),
+        stopping: AtomicBool::new(false),
+        injected: Mutex::new(Vec::new()),
+        access: access(p.local),
+        rate: crate::guard::limits::RateLimit::new(cfg.limits.mutation_rate_limit),
+        builds: crate::guard::limits::Builds::new(&cfg.limits),
+        cfg,
+    }))
+}
+
+/// A named thread of the console.
+fn spawn_named(
+    name: &'static str,
+    f: impl FnOnce() + Send + 'static,
+) -> Result<std::thread::JoinHandle<()>, ServeError> {
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(f)
+        .map_err(|e| ServeError::Thread(name, e))
 }

@@ -17,7 +17,7 @@ use crate::doc::wire::{self, Frame, RunEvent, TelemetryBatch};
 use crate::store::Store;
 use crate::stream::clients::{EventFrame, FrameBytes, BATCH_HZ};
 use crate::sync::lock;
-use controller::live::{Event, LiveHandle, RunOutcome};
+use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
 use controller::rig::{Plan, RigKind, Strategy};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -265,7 +265,6 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
 
 /// The hub thread's body: runs until `stopping`.
 pub fn hub(state: AppState) {
-    let kind = state.kind();
     let period = Duration::from_secs_f64(1.0 / BATCH_HZ);
     let (mut tel, mut events) = (Vec::with_capacity(4096), Vec::new());
     let mut seq: u64 = 0;
@@ -280,65 +279,10 @@ pub fn hub(state: AppState) {
         let listener = state.console.trial_listener();
         if !tel.is_empty() {
             seq += 1;
-            state.streams.batch(&tel, || {
-                Frame::Telemetry(TelemetryBatch::of(kind, seq, &tel)).text()
-            });
-            state.counters.batches.fetch_add(1, Ordering::Relaxed);
-            state.recordings.samples(&tel);
-            {
-                let mut b = lock(&state.backlash);
-                for e in &events {
-                    if let Event::RunStarted { id } = e {
-                        b.started(*id);
-                    }
-                }
-                b.feed(&tel);
-            }
-            if let Some(l) = &listener {
-                for s in &tel {
-                    let _ = l.send(HubMsg::Sample(*s));
-                }
-            }
+            batch(&state, seq, &tel, &events, listener.as_ref());
         }
         for e in &events {
-            match e {
-                Event::RunStarted { id } => state.console.run_started(*id),
-                Event::RunRefused { id, why } => state.console.run_refused(*id, *why),
-                Event::RunEnded {
-                    id,
-                    outcome,
-                    metrics,
-                    fault,
-                    ..
-                } => {
-                    state.console.run_ended(*id);
-                    if let Some(l) = &listener {
-                        let _ = l.send(HubMsg::Ended {
-                            id: *id,
-                            outcome: *outcome,
-                            metrics: Box::new(*metrics),
-                            fault: fault.map(|f| f.to_string()),
-                        });
-                    }
-                }
-                _ => {}
-            }
-            state.broadcast(event_frame(e, kind));
-            // Entering fault or e-stop is also its own `fault` frame, with the sentence.
-            if let Event::State {
-                state: st,
-                fault: Some(f),
-            } = e
-            {
-                state.broadcast(Frame::Fault {
-                    state: (*st).into(),
-                    fault: f.to_string(),
-                    code: f.code(),
-                });
-            }
-            if let Event::RunEnded { id, .. } = e {
-                state.recordings.end(*id);
-            }
+            event(&state, e, listener.as_ref());
         }
         if tick.is_multiple_of(25) {
             if let Some(doc) = state.status_doc() {
@@ -353,4 +297,77 @@ pub fn hub(state: AppState) {
     }
     // The server stops: a recording in progress is finished and stored before it exits.
     state.recordings.finish();
+}
+
+/// The hub hands a batch of telemetry to the streams, the recorder, the live backlash
+/// estimate (told of the runs that start in it) and a rig trial's listener.
+fn batch(
+    state: &AppState,
+    seq: u64,
+    tel: &[Telemetry],
+    events: &[Event],
+    listener: Option<&std::sync::mpsc::Sender<HubMsg>>,
+) {
+    let kind = state.kind();
+    state.streams.batch(tel, || {
+        Frame::Telemetry(TelemetryBatch::of(kind, seq, tel)).text()
+    });
+    state.counters.batches.fetch_add(1, Ordering::Relaxed);
+    state.recordings.samples(tel);
+    {
+        let mut b = lock(&state.backlash);
+        for e in events {
+            if let Event::RunStarted { id } = e {
+                b.started(*id);
+            }
+        }
+        b.feed(tel);
+    }
+    if let Some(l) = listener {
+        for s in tel {
+            let _ = l.send(HubMsg::Sample(*s));
+        }
+    }
+}
+
+/// The hub hands an event of the control thread to the console, a rig trial's listener, every
+/// client (with a `fault` frame of its own on entering fault or e-stop) and the recorder.
+fn event(state: &AppState, e: &Event, listener: Option<&std::sync::mpsc::Sender<HubMsg>>) {
+    match e {
+        Event::RunStarted { id } => state.console.run_started(*id),
+        Event::RunRefused { id, why } => state.console.run_refused(*id, *why),
+        Event::RunEnded {
+            id,
+            outcome,
+            metrics,
+            fault,
+            ..
+        } => {
+            state.console.run_ended(*id);
+            if let Some(l) = listener {
+                let _ = l.send(HubMsg::Ended {
+                    id: *id,
+                    outcome: *outcome,
+                    metrics: Box::new(*metrics),
+                    fault: fault.map(|f| f.to_string()),
+                });
+            }
+        }
+        _ => {}
+    }
+    state.broadcast(event_frame(e, state.kind()));
+    if let Event::State {
+        state: st,
+        fault: Some(f),
+    } = e
+    {
+        state.broadcast(Frame::Fault {
+            state: (*st).into(),
+            fault: f.to_string(),
+            code: f.code(),
+        });
+    }
+    if let Event::RunEnded { id, .. } = e {
+        state.recordings.end(*id);
+    }
 }

@@ -117,6 +117,82 @@ pub async fn post_trial(
     Json(b): Json<PostTrial>,
 ) -> ApiResult<Response> {
     let kind = s.kind();
+    let rate = s.live.rate_hz();
+    let c = checked(&b, rate)?;
+    let named = b
+        .trajectory
+        .clone()
+        .unwrap_or_else(|| TrajectoryRef::Name(default_trajectory(kind).to_string()));
+    let (spec, plan, name) = resolve(&s, &named).await?;
+    let strategies = b.strategies.clone().unwrap_or_default();
+    let strategy = b.strategy.clone();
+    let base_gains = trial_gains(&s, b.gains.as_ref())?;
+    let paired = b.paired.unwrap_or(true);
+    let overrides = c.overrides.clone();
+    let (repeats, seed, preset) = (c.repeats, c.seed, c.preset.name);
+    // Experiment::new plans the trajectory again: off the async workers as well.
+    let exp = s
+        .builds
+        .run(move || {
+            Experiment::new(ExperimentInput {
+                kind,
+                traj: plan.traj.clone(),
+                spec,
+                strategy: strategy.as_deref(),
+                strategies: &strategies,
+                repeats,
+                seed,
+                rate_hz: rate,
+                overrides: &overrides,
+                base_gains,
+                paired,
+                preset: Some(preset),
+            })
+            .map_err(ApiError::from)
+        })
+        .await?;
+    if c.on == TrialOn::Rig && s.live.plant() != "sim" {
+        // A trial on a real rig runs its gains there: the same check as PUT /api/gains.
+        for &(st, g) in &exp.strategies {
+            super::gains::twin_check(&s, st, &g)?;
+        }
+    }
+    let request = request_doc(&b, &c, kind, rate, name, &exp);
+    let text = serde_json::to_string(&request).map_err(|e| ApiError::internal(e.to_string()))?;
+    let job = Job {
+        id: 0,
+        exp,
+        on: c.on,
+        sample_hz: c.sample_hz,
+        cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+    };
+    let st = s.clone();
+    let id = tokio::task::spawn_blocking(move || enqueue(&st, &text, job))
+        .await
+        .map_err(|e| ApiError::internal(format!("the trial could not be queued: {e}")))??;
+    Ok((
+        StatusCode::ACCEPTED,
+        axum::Json(TrialQueued {
+            id,
+            state: TrialState::Queued,
+            request,
+        }),
+    )
+        .into_response())
+}
+
+/// A trial request's own fields, checked before anything is resolved or planned.
+struct Checked {
+    on: TrialOn,
+    repeats: u32,
+    overrides: Vec<(String, f64)>,
+    preset: &'static controller::presets::Preset,
+    sample_hz: f64,
+    seed: u64,
+}
+
+/// Checks what a trial request says by itself, on a loop at `rate` Hz.
+fn checked(b: &PostTrial, rate: f64) -> ApiResult<Checked> {
     let on = b.on.unwrap_or(TrialOn::Sim);
     let repeats = b.repeats.unwrap_or(5);
     if repeats == 0 || repeats > MAX_REPEATS {
@@ -154,7 +230,6 @@ pub async fn post_trial(
         None => controller::presets::preset(controller::presets::DEFAULT_PRESET)
             .map_err(ApiError::internal)?,
     };
-    let rate = s.live.rate_hz();
     let sample_hz = b.sample_hz.unwrap_or(100.0);
     if !(sample_hz.is_finite() && sample_hz > 0.0 && sample_hz <= rate) {
         return Err(ApiError::invalid(
@@ -162,13 +237,6 @@ pub async fn post_trial(
             format!("sample_hz must be in (0, {rate}]"),
         ));
     }
-    let named = b
-        .trajectory
-        .clone()
-        .unwrap_or_else(|| TrajectoryRef::Name(default_trajectory(kind).to_string()));
-    let (spec, plan, name) = resolve(&s, &named).await?;
-    let strategies = b.strategies.clone().unwrap_or_default();
-    let strategy = b.strategy.clone();
     let seed = b.seed.unwrap_or(1);
     if seed > i64::MAX as u64 {
         return Err(ApiError::invalid(
@@ -176,47 +244,37 @@ pub async fn post_trial(
             format!("seed must be between 0 and {}", i64::MAX),
         ));
     }
-    let base_gains = trial_gains(&s, b.gains.as_ref())?;
-    let paired = b.paired.unwrap_or(true);
-    // Experiment::new plans the trajectory again: off the async workers as well.
-    let exp = s
-        .builds
-        .run(move || {
-            Experiment::new(ExperimentInput {
-                kind,
-                traj: plan.traj.clone(),
-                spec,
-                strategy: strategy.as_deref(),
-                strategies: &strategies,
-                repeats,
-                seed,
-                rate_hz: rate,
-                overrides: &overrides,
-                base_gains,
-                paired,
-                preset: Some(preset.name),
-            })
-            .map_err(ApiError::from)
-        })
-        .await?;
-    if on == TrialOn::Rig && s.live.plant() != "sim" {
-        // A trial on a real rig runs its gains there: the same check as PUT /api/gains.
-        for &(st, g) in &exp.strategies {
-            super::gains::twin_check(&s, st, &g)?;
-        }
-    }
-    let request = TrialRequest {
+    Ok(Checked {
+        on,
+        repeats,
+        overrides,
+        preset,
+        sample_hz,
+        seed,
+    })
+}
+
+/// The stored request of a planned trial: what was asked and what it resolved to.
+fn request_doc(
+    b: &PostTrial,
+    c: &Checked,
+    kind: controller::rig::RigKind,
+    rate: f64,
+    trajectory: String,
+    exp: &Experiment,
+) -> TrialRequest {
+    TrialRequest {
         rig: Some(kind.name().to_string()),
         rate_hz: Some(rate),
-        trajectory: name,
+        trajectory,
         strategies: exp.strategies.iter().map(|(st, _)| (*st).into()).collect(),
-        repeats,
+        repeats: c.repeats,
         seed: exp.seed,
         paired: Some(exp.paired),
         preset: Some(exp.preset.to_string()),
         overrides: b.overrides.clone().unwrap_or_default(),
-        on,
-        sample_hz,
+        on: c.on,
+        sample_hz: c.sample_hz,
         gains_from: Some(
             b.gains
                 .clone()
@@ -225,28 +283,7 @@ pub async fn post_trial(
         gains: Some(gains_map(kind, &exp.strategies)),
         plant: Some(plant_map(&exp.params)),
         version: Some(crate::VERSION.to_string()),
-    };
-    let text = serde_json::to_string(&request).map_err(|e| ApiError::internal(e.to_string()))?;
-    let job = Job {
-        id: 0,
-        exp,
-        on,
-        sample_hz,
-        cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
-    };
-    let st = s.clone();
-    let id = tokio::task::spawn_blocking(move || enqueue(&st, &text, job))
-        .await
-        .map_err(|e| ApiError::internal(format!("the trial could not be queued: {e}")))??;
-    Ok((
-        StatusCode::ACCEPTED,
-        axum::Json(TrialQueued {
-            id,
-            state: TrialState::Queued,
-            request,
-        }),
-    )
-        .into_response())
+    }
 }
 
 /// Takes a place in the trial queue, stores the trial, registers its cancel flag, tells the

@@ -21,7 +21,9 @@ pub mod protocol;
 
 use crate::doc::wire::frames::Route;
 use crate::error::ApiError;
-use crate::service::recording::layout::{frame_schema, sample_topics, Row, EVENTS, STATUS};
+use crate::service::recording::layout::{
+    frame_schema, sample_topics, Row, SampleTopic, EVENTS, STATUS,
+};
 use crate::service::recording::mcap::ns;
 use crate::service::state::AppState;
 use crate::stream::clients::EventFrame;
@@ -200,6 +202,38 @@ impl Session {
         self.subs.get(&channel).map_or(&[], Vec::as_slice)
     }
 
+    /// One sample as a message on every subscription of each topic (the row filled once, only
+    /// when some topic is subscribed).
+    fn sample(
+        &self,
+        kind: controller::rig::RigKind,
+        topics: &[SampleTopic],
+        t: &Telemetry,
+        (row, buf): (&mut Row, &mut String),
+        out: &mut Vec<Out>,
+    ) {
+        let at = ns(t.t_s);
+        let mut filled = false;
+        for (topic, id) in topics.iter().zip(1u32..) {
+            let subs = self.subscribed(id);
+            if subs.is_empty() {
+                continue;
+            }
+            if !filled {
+                row.fill(kind, t);
+                filled = true;
+            }
+            topic.message(row, buf);
+            for sub in subs {
+                out.push(Out::Binary(protocol::message_data(
+                    *sub,
+                    at,
+                    buf.as_bytes(),
+                )));
+            }
+        }
+    }
+
     /// Handles a request; what to send back.
     fn request(&mut self, s: &AppState, text: &str, out: &mut Vec<Out>) {
         let m = match ClientMsg::parse(text) {
@@ -356,24 +390,8 @@ async fn flush(
 }
 
 /// One client: server info and the channels, then its subscriptions' messages, parameter
-/// answers and updates, until it goes, stalls, floods, or falls an event queue behind.
-async fn session(
-    s: AppState,
-    socket: WebSocket,
-    mut samples: broadcast::Receiver<Arc<Vec<Telemetry>>>,
-    (client, mut events): (Client, tokio::sync::mpsc::Receiver<EventFrame>),
-) {
-    let timeout = s.cfg.limits.ws_send_timeout;
-    let kind = s.kind();
-    let (mut tx, mut inbound) = socket.split();
-    let topics = sample_topics(kind);
-    let metadata = BTreeMap::from([
-        ("rig".to_string(), kind.name().to_string()),
-        ("plant".to_string(), s.live.plant().to_string()),
-        ("rate_hz".to_string(), s.live.rate_hz().to_string()),
-        ("version".to_string(), crate::VERSION.to_string()),
-    ]);
-    let session_id = format!("labconsole-{}-{}", std::process::id(), client.id());
+/// The channels advertised: every sample topic, then the status and the events.
+fn channels(topics: &[SampleTopic]) -> Vec<protocol::Channel> {
     let mut channels: Vec<protocol::Channel> = topics
         .iter()
         .zip(1u32..)
@@ -399,7 +417,20 @@ async fn session(
             schema_encoding: "jsonschema",
         });
     }
-    let mut out = vec![
+    channels
+}
+
+/// A session's first messages: the server's info and its channels.
+fn hello(s: &AppState, client: u64, topics: &[SampleTopic]) -> Vec<Out> {
+    let kind = s.kind();
+    let metadata = BTreeMap::from([
+        ("rig".to_string(), kind.name().to_string()),
+        ("plant".to_string(), s.live.plant().to_string()),
+        ("rate_hz".to_string(), s.live.rate_hz().to_string()),
+        ("version".to_string(), crate::VERSION.to_string()),
+    ]);
+    let session_id = format!("labconsole-{}-{client}", std::process::id());
+    vec![
         Out::Text(
             ServerMsg::ServerInfo {
                 name: "labconsole",
@@ -412,11 +443,25 @@ async fn session(
         ),
         Out::Text(
             ServerMsg::Advertise {
-                channels: &channels,
+                channels: &channels(topics),
             }
             .text(),
         ),
-    ];
+    ]
+}
+
+/// answers and updates, until it goes, stalls, floods, or falls an event queue behind.
+async fn session(
+    s: AppState,
+    socket: WebSocket,
+    mut samples: broadcast::Receiver<Arc<Vec<Telemetry>>>,
+    (client, mut events): (Client, tokio::sync::mpsc::Receiver<EventFrame>),
+) {
+    let timeout = s.cfg.limits.ws_send_timeout;
+    let kind = s.kind();
+    let (mut tx, mut inbound) = socket.split();
+    let topics = sample_topics(kind);
+    let mut out = hello(&s, client.id(), &topics);
     let mut sess = Session {
         subs: HashMap::new(),
         by_id: HashMap::new(),
@@ -443,21 +488,7 @@ async fn session(
                 Ok(batch) => {
                     for t in batch.iter() {
                         last_ns = ns(t.t_s);
-                        let mut filled = false;
-                        for (topic, id) in topics.iter().zip(1u32..) {
-                            let subs = sess.subscribed(id);
-                            if subs.is_empty() {
-                                continue;
-                            }
-                            if !filled {
-                                row.fill(kind, t);
-                                filled = true;
-                            }
-                            topic.message(&row, &mut buf);
-                            for sub in subs {
-                                out.push(Out::Binary(protocol::message_data(*sub, last_ns, buf.as_bytes())));
-                            }
-                        }
+                        sess.sample(kind, &topics, t, (&mut row, &mut buf), &mut out);
                     }
                 }
                 Err(broadcast::error::RecvError::Lagged(n)) => {
