@@ -23,7 +23,7 @@ use controller::live::{LiveConfig, LiveHandle, PlantSpec};
 use controller::params::PlantParams;
 use futures_util::{SinkExt, StreamExt};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::broadcast;
 
@@ -41,11 +41,11 @@ pub fn app(state: AppState) -> Router {
         )
         .route(
             "/api/trajectories",
-            get(catalog::list_trajectories).post(catalog::post_trajectory),
+            get(api::trajectories::list_trajectories).post(api::trajectories::post_trajectory),
         )
         .route(
             "/api/trajectories/{name}",
-            get(catalog::get_trajectory).delete(catalog::delete_trajectory),
+            get(api::trajectories::get_trajectory).delete(api::trajectories::delete_trajectory),
         )
         .route("/api/run", post(api::post_run))
         .route("/api/run/stop", post(api::run_stop))
@@ -53,9 +53,9 @@ pub fn app(state: AppState) -> Router {
         .route("/api/run/resume", post(api::run_resume))
         .route(
             "/api/faults",
-            get(crate::service::faults::list_faults)
-                .post(crate::service::faults::post_fault)
-                .delete(crate::service::faults::clear_faults),
+            get(crate::edge::api::faults::list_faults)
+                .post(crate::edge::api::faults::post_fault)
+                .delete(crate::edge::api::faults::clear_faults),
         )
         .route("/api/estop", post(api::estop))
         .route("/api/reset", post(api::reset))
@@ -97,7 +97,7 @@ pub fn app(state: AppState) -> Router {
         // access rules (421/403/401/429) have passed.
         .layer(middleware::from_fn_with_state(
             state.clone(),
-            crate::service::faults::control_alive,
+            crate::edge::api::faults::control_alive,
         ))
         .layer(middleware::from_fn_with_state(
             state.clone(),
@@ -500,13 +500,13 @@ fn shared_state(cfg: Config, p: Parts) -> AppState {
         streams: crate::stream::streams::Streams::new(cfg.limits.max_ws_clients),
         foxglove_access: p.foxglove.map(access),
         foxglove_url: p.foxglove.map(|a| format!("{scheme}://{a}")),
-        uploaded: Mutex::new(Default::default()),
-        backlash: Mutex::new(crate::service::backlash::LiveBacklash::new(&cfg.params)),
+        uploads: Default::default(),
+        backlash: crate::service::backlash::LiveEstimate::new(&cfg.params),
         trials: crate::service::job::TrialQueue::new(p.trials, cfg.max_queued_trials),
         tunes: Default::default(),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),
-        injected: Mutex::new(Vec::new()),
+        injected: Default::default(),
         access: access(p.local),
         rate: crate::guard::limits::RateLimit::new(cfg.limits.mutation_rate_limit),
         builds: crate::guard::limits::Builds::new(&cfg.limits),

@@ -3,7 +3,6 @@
 //! scheme on every mutation that needs the token, and the strategy enum of this server's rig.
 
 use crate::edge::api;
-use crate::service::catalog;
 use utoipa::openapi::path::Operation;
 use utoipa::OpenApi;
 
@@ -23,19 +22,19 @@ use utoipa::OpenApi;
         api::put_gains,
         api::get_strategy,
         api::put_strategy,
-        catalog::list_trajectories,
-        catalog::get_trajectory,
-        catalog::post_trajectory,
-        catalog::delete_trajectory,
+        api::trajectories::list_trajectories,
+        api::trajectories::get_trajectory,
+        api::trajectories::post_trajectory,
+        api::trajectories::delete_trajectory,
         api::post_run,
         api::run_stop,
         api::run_pause,
         api::run_resume,
         api::estop,
         api::reset,
-        crate::service::faults::list_faults,
-        crate::service::faults::post_fault,
-        crate::service::faults::clear_faults,
+        crate::edge::api::faults::list_faults,
+        crate::edge::api::faults::post_fault,
+        crate::edge::api::faults::clear_faults,
         api::post_trial,
         api::list_trials,
         api::get_trial,
@@ -60,11 +59,11 @@ use utoipa::OpenApi;
     components(schemas(
         api::PutGains,
         api::PutStrategy,
-        catalog::PostTrajectory,
+        api::trajectories::PostTrajectory,
         api::PostRun,
         api::PostTrial,
         api::PostTune,
-        crate::service::faults::PostFault,
+        crate::edge::api::faults::PostFault,
         crate::error::ErrorBody,
         crate::error::ErrorDetail,
         crate::doc::wire::Frame,

@@ -409,6 +409,31 @@ impl LiveBacklash {
     }
 }
 
+/// The live run's estimate as a service: the hub feeds it, the handlers read it.
+#[derive(Debug)]
+pub struct LiveEstimate(std::sync::Mutex<LiveBacklash>);
+
+impl LiveEstimate {
+    /// Nothing seen yet.
+    pub fn new(params: &PlantParams) -> LiveEstimate {
+        LiveEstimate(std::sync::Mutex::new(LiveBacklash::new(params)))
+    }
+
+    /// A batch of telemetry, after the runs that started in it.
+    pub fn feed(&self, started: impl IntoIterator<Item = u64>, tel: &[Telemetry]) {
+        let mut b = crate::sync::lock(&self.0);
+        for id in started {
+            b.started(id);
+        }
+        b.feed(tel);
+    }
+
+    /// The estimate of the last (or current) run, if there was one.
+    pub fn report(&self) -> Option<BacklashReport> {
+        crate::sync::lock(&self.0).report()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,25 +1,22 @@
 //! Trajectories as requests name them: an upload's name or a spec (text or object), resolved
-//! without ever reading a file; the built-in and uploaded catalogue and its handlers. Builds and
+//! without ever reading a file; the built-in and uploaded catalogue (its handlers are
+//! `edge::api::trajectories`). Builds and
 //! uploads run off the async workers, through [`crate::guard::limits::Builds`].
 
-use crate::doc::wire::{self, TrajectoryDoc, TrajectoryList, TrajectorySummary};
-use crate::error::{ApiError, Path, Query};
-use crate::service::state::{AppState, Uploaded};
-use crate::sync::lock;
-use axum::body::Bytes;
-use axum::extract::State;
-use axum::http::{header, HeaderMap, StatusCode};
-use axum::response::{IntoResponse, Response};
+use crate::doc::wire::{self, TrajectoryDoc};
+use crate::error::ApiError;
+use crate::service::state::AppState;
+use crate::service::uploads::{Refused, Uploaded};
 use controller::rig::Plan;
 use serde::Deserialize;
-use serde_json::{json, Map, Value};
+use serde_json::{Map, Value};
 use trajectories::{Spec, BUILTIN};
 use utoipa::ToSchema;
 
 type ApiResult<T> = Result<T, ApiError>;
 
 /// The built-in trajectories of a rig: (name, description).
-fn builtins(state: &AppState) -> Vec<(String, String)> {
+pub fn builtins(state: &AppState) -> Vec<(String, String)> {
     let kind = state.kind();
     let desc = |k: &str| {
         BUILTIN
@@ -131,7 +128,7 @@ pub fn names_a_file(text: &str) -> bool {
 fn parse_ref(state: &AppState, t: &TrajectoryRef) -> ApiResult<Option<Spec>> {
     let spec = match t {
         TrajectoryRef::Name(name) => {
-            if lock(&state.uploaded).contains_key(name) {
+            if state.uploads.contains(name) {
                 return Ok(None);
             }
             if names_a_file(name) {
@@ -166,9 +163,10 @@ pub async fn resolve(
             let TrajectoryRef::Name(name) = t else {
                 return Err(ApiError::internal("an upload named by an object"));
             };
-            let plan = lock(&state.uploaded)
+            let plan = state
+                .uploads
                 .get(name)
-                .map(|u| u.plan.clone())
+                .map(|u| u.plan)
                 .ok_or_else(|| ApiError::not_found(format!("no trajectory `{name}`")))?;
             Ok((None, plan, name.clone()))
         }
@@ -184,7 +182,7 @@ pub async fn resolve(
 }
 
 /// A trajectory document with a preview of at most 1000 points, edge units.
-fn trajectory_doc(
+pub fn trajectory_doc(
     state: &AppState,
     name: &str,
     plan: &Plan,
@@ -216,68 +214,6 @@ fn trajectory_doc(
         measure_s: [tr.measure.0, tr.measure.1],
         preview,
     }
-}
-
-#[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = TrajectoryList)))]
-/// Built-in and uploaded trajectories.
-pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<TrajectoryList>> {
-    let mut v = Vec::new();
-    for (name, desc) in builtins(&s) {
-        let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
-        v.push(TrajectorySummary {
-            name,
-            builtin: true,
-            duration_s: plan.traj.duration(),
-            description: Some(desc),
-            source: None,
-        });
-    }
-    for (name, u) in lock(&s.uploaded).iter() {
-        v.push(TrajectorySummary {
-            name: name.clone(),
-            builtin: false,
-            duration_s: u.plan.traj.duration(),
-            description: None,
-            source: Some(u.source),
-        });
-    }
-    Ok(axum::Json(TrajectoryList { trajectories: v }))
-}
-
-#[utoipa::path(get, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "A trajectory name or spec")),
-    responses((status = 200, description = "The trajectory with a preview", body = TrajectoryDoc),
-              (status = 404, description = "No such trajectory"),
-              (status = 422, description = "A spec that is invalid or unreachable")))]
-/// One trajectory, with a preview.
-pub async fn get_trajectory(
-    State(s): State<AppState>,
-    Path(name): Path<String>,
-) -> ApiResult<axum::Json<TrajectoryDoc>> {
-    let builtin = !lock(&s.uploaded).contains_key(&name);
-    let source = lock(&s.uploaded).get(&name).map_or("spec", |u| u.source);
-    let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
-    Ok(axum::Json(trajectory_doc(
-        &s, &name, &plan, builtin, source,
-    )))
-}
-
-/// `POST /api/trajectories` as JSON: a name and either a spec or CSV text.
-#[derive(Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct PostTrajectory {
-    /// Name: letters, digits, `_` and `-`, at most 64.
-    pub name: String,
-    /// A spec as text (`sine:axis=roll_deg,amplitude=5`) or as key/values (`{"kind": "sine",
-    /// "axis": "roll_deg", "amplitude": 5}`).
-    pub spec: Option<TrajectoryRef>,
-    /// CSV text: `t_s` then the rig's task coordinates (degrees, millimetres).
-    pub csv: Option<String>,
-}
-
-/// `?name=` for a CSV upload with `Content-Type: text/csv`.
-#[derive(Deserialize)]
-pub struct NameQuery {
-    name: Option<String>,
 }
 
 fn check_name(name: &str) -> ApiResult<()> {
@@ -331,7 +267,7 @@ fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
 }
 
 /// The spec of an upload, in either form; never a file.
-fn upload_spec(t: &TrajectoryRef) -> ApiResult<Spec> {
+pub fn upload_spec(t: &TrajectoryRef) -> ApiResult<Spec> {
     let spec = match t {
         TrajectoryRef::Name(text) if names_a_file(text) => return Err(file_not_allowed()),
         TrajectoryRef::Name(text) => text
@@ -346,7 +282,7 @@ fn upload_spec(t: &TrajectoryRef) -> ApiResult<Spec> {
 }
 
 /// Builds, checks and stores an upload.
-fn add_trajectory(
+pub fn add_trajectory(
     s: &AppState,
     name: &str,
     spec: Option<Spec>,
@@ -363,7 +299,7 @@ fn add_trajectory(
             let t = spec
                 .build(&frame)
                 .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
-            (t, "spec", json!({"spec": spec.to_string()}).to_string())
+            (t, "spec", StoredUpload::Spec(spec.to_string()))
         }
         (None, Some(text)) => {
             let rows = text.lines().count();
@@ -378,7 +314,7 @@ fn add_trajectory(
             }
             let t = trajectories::from_csv(text, &frame, name)
                 .map_err(|e| ApiError::invalid("invalid_csv", e.to_string()))?;
-            (t, "csv", json!({"csv": text}).to_string())
+            (t, "csv", StoredUpload::Csv(text.to_string()))
         }
         _ => {
             return Err(ApiError::invalid(
@@ -391,39 +327,50 @@ fn add_trajectory(
     traj.name = name.to_string();
     let plan = controller::experiment::plan(kind, &traj)?;
     let doc = trajectory_doc(s, name, &plan, false, source);
-    // Checked and stored under the catalogue's lock, so two uploads cannot both take the last
+    // Checked and stored under the uploads' lock, so two uploads cannot both take the last
     // place; a refused upload stores nothing.
-    let mut uploaded = lock(&s.uploaded);
-    let others = uploaded.iter().filter(|(n, _)| n.as_str() != name);
-    let (count, samples) = others.fold((0, 0), |(c, n), (_, u)| (c + 1, n + u.plan.joints.len()));
     let lim = &s.cfg.limits;
-    if count >= lim.max_uploads {
-        return Err(ApiError::conflict(
-            "too_many_uploads",
-            format!("{count} trajectories are uploaded, the limit; delete one first"),
-        ));
-    }
-    if samples + plan.joints.len() > lim.upload_samples {
-        return Err(ApiError::conflict(
-            "uploads_full",
-            format!(
-                "this upload has {} samples and the others {samples}; together they may have {} \
-                 ({} MB in memory); delete one first",
-                plan.joints.len(),
-                lim.upload_samples,
-                lim.upload_samples * 48 / 1_000_000
+    let up = Uploaded {
+        plan: std::sync::Arc::new(plan),
+        source,
+    };
+    s.uploads
+        .add(name, up, (lim.max_uploads, lim.upload_samples), || {
+            s.store.save_trajectory(kind.name(), name, &body.text())
+        })
+        .map_err(|r| match r {
+            Refused::Count(count) => ApiError::conflict(
+                "too_many_uploads",
+                format!("{count} trajectories are uploaded, the limit; delete one first"),
             ),
-        ));
-    }
-    s.store.save_trajectory(kind.name(), name, &body)?;
-    uploaded.insert(
-        name.to_string(),
-        Uploaded {
-            plan: std::sync::Arc::new(plan),
-            source,
-        },
-    );
+            Refused::Samples { this, others } => ApiError::conflict(
+                "uploads_full",
+                format!(
+                    "this upload has {this} samples and the others {others}; together they may \
+                     have {} ({} MB in memory); delete one first",
+                    lim.upload_samples,
+                    lim.upload_samples * 48 / 1_000_000
+                ),
+            ),
+            Refused::Store(e) => ApiError::from(e),
+        })?;
     Ok(doc)
+}
+
+/// An upload as the store keeps it: `{"spec": TEXT}` or `{"csv": TEXT}`.
+#[derive(serde::Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum StoredUpload {
+    /// A spec's text.
+    Spec(String),
+    /// CSV text.
+    Csv(String),
+}
+
+impl StoredUpload {
+    fn text(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
 }
 
 /// Loads the stored uploads at start-up (skipping any that no longer check out).
@@ -432,107 +379,22 @@ pub fn load_uploads(s: &AppState) {
         return;
     };
     for (name, body) in rows {
-        let Ok(v) = serde_json::from_str::<Value>(&body) else {
+        let Ok(stored) = serde_json::from_str::<StoredUpload>(&body) else {
             continue;
         };
-        let r = if let Some(spec) = v["spec"].as_str() {
-            spec.parse::<Spec>()
+        let r = match stored {
+            StoredUpload::Spec(spec) => spec
+                .parse::<Spec>()
                 .map_err(|e| e.to_string())
-                .and_then(|sp| add_trajectory(s, &name, Some(sp), None).map_err(|e| e.message))
-        } else if let Some(csv) = v["csv"].as_str() {
-            add_trajectory(s, &name, None, Some(csv)).map_err(|e| e.message)
-        } else {
-            continue;
+                .and_then(|sp| add_trajectory(s, &name, Some(sp), None).map_err(|e| e.message)),
+            StoredUpload::Csv(csv) => {
+                add_trajectory(s, &name, None, Some(&csv)).map_err(|e| e.message)
+            }
         };
         if let Err(e) = r {
             tracing::warn!("stored trajectory {name} no longer loads: {e}");
         }
     }
-}
-
-#[utoipa::path(post, path = "/api/trajectories", request_body(content = PostTrajectory, description = "JSON with a name and a spec or CSV text; or text/csv with ?name="),
-    responses((status = 201, description = "Stored; the trajectory with a preview", body = TrajectoryDoc),
-              (status = 409, description = "The name is a built-in (`builtin`), or the uploads are at their limit (`too_many_uploads`, `uploads_full`)"),
-              (status = 422, description = "Invalid, or unreachable: the error names the time and axis")))]
-/// Uploads a trajectory (checked against the workspace first).
-pub async fn post_trajectory(
-    State(s): State<AppState>,
-    Query(q): Query<NameQuery>,
-    headers: HeaderMap,
-    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
-) -> ApiResult<Response> {
-    let body = body.map_err(|e| {
-        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::new(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                "body_too_large",
-                "the body is larger than the server's limit",
-            )
-        } else {
-            ApiError::bad_request(format!("cannot read the body: {}", e.body_text()))
-        }
-    })?;
-    let ct = headers
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("");
-    let doc = if ct.starts_with("text/csv") {
-        let name = q.name.ok_or_else(|| {
-            ApiError::invalid("invalid_name", "give the trajectory's name as ?name=")
-        })?;
-        let text = String::from_utf8(body.to_vec())
-            .map_err(|_| ApiError::bad_request("the CSV is not UTF-8 text"))?;
-        let st = s.clone();
-        s.builds
-            .run(move || add_trajectory(&st, &name, None, Some(&text)))
-            .await?
-    } else if ct.starts_with("application/json") {
-        let b: PostTrajectory = serde_json::from_slice(&body).map_err(|e| {
-            if e.is_syntax() || e.is_eof() {
-                ApiError::bad_request(format!("the body is not valid JSON: {e}"))
-            } else {
-                ApiError::invalid("invalid_body", format!("the body does not fit: {e}"))
-            }
-        })?;
-        let spec = b.spec.as_ref().map(upload_spec).transpose()?;
-        let st = s.clone();
-        s.builds
-            .run(move || add_trajectory(&st, &b.name, spec, b.csv.as_deref()))
-            .await?
-    } else {
-        return Err(ApiError::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported_media_type",
-            "send application/json or text/csv",
-        ));
-    };
-    Ok((StatusCode::CREATED, axum::Json(doc)).into_response())
-}
-
-#[utoipa::path(delete, path = "/api/trajectories/{name}", params(("name" = String, Path, description = "An uploaded trajectory's name")),
-    responses((status = 204, description = "Deleted"), (status = 404, description = "No such upload"), (status = 409, description = "A built-in (`builtin`)")))]
-/// Deletes an uploaded trajectory.
-pub async fn delete_trajectory(
-    State(s): State<AppState>,
-    Path(name): Path<String>,
-) -> ApiResult<StatusCode> {
-    if !lock(&s.uploaded).contains_key(&name) {
-        if builtins(&s).iter().any(|(n, _)| *n == name) {
-            return Err(ApiError::conflict(
-                "builtin",
-                format!("`{name}` is built in and cannot be deleted"),
-            ));
-        }
-        return Err(ApiError::not_found(format!(
-            "no uploaded trajectory `{name}`"
-        )));
-    }
-    let (rig, n) = (s.kind().name(), name.clone());
-    s.store
-        .call(move |st| st.delete_trajectory(rig, &n))
-        .await?;
-    lock(&s.uploaded).remove(&name);
-    Ok(StatusCode::NO_CONTENT)
 }
 
 #[cfg(test)]

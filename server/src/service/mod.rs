@@ -13,3 +13,4 @@ pub mod state;
 pub mod step;
 pub mod trials;
 pub mod tunes;
+pub mod uploads;

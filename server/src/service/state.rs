@@ -16,9 +16,8 @@ use super::console::HubMsg;
 use crate::doc::wire::{self, Frame, RunEvent, TelemetryBatch};
 use crate::store::Store;
 use crate::stream::clients::{EventFrame, FrameBytes, BATCH_HZ};
-use crate::sync::lock;
 use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
-use controller::rig::{Plan, RigKind, Strategy};
+use controller::rig::{RigKind, Strategy};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -98,15 +97,6 @@ pub struct TlsFiles {
     pub key: PathBuf,
 }
 
-/// An uploaded trajectory.
-#[derive(Debug, Clone)]
-pub struct Uploaded {
-    /// Its plan.
-    pub plan: Arc<Plan>,
-    /// Where it came from: `spec` or `csv`.
-    pub source: &'static str,
-}
-
 /// Counters for `/metrics`.
 #[derive(Default)]
 pub struct Counters {
@@ -139,13 +129,13 @@ pub struct Inner {
     /// The Foxglove endpoint's URL, as `GET /api/status` gives it (`None`: off or not bound).
     pub foxglove_url: Option<String>,
     /// Uploaded trajectories by name.
-    pub uploaded: Mutex<BTreeMap<String, Uploaded>>,
+    pub uploads: super::uploads::Uploads,
     /// The gains, the chosen strategy, the live run and a rig trial's hold on the rig.
     pub console: super::console::Console,
     /// The trial queue (places, the worker's channel, cancel flags).
     pub trials: crate::service::job::TrialQueue,
     /// The backlash estimate of the last live run, fed by the hub.
-    pub backlash: Mutex<crate::service::backlash::LiveBacklash>,
+    pub backlash: crate::service::backlash::LiveEstimate,
     /// The live runs' recordings (the one being made, the files still being written).
     pub recordings: crate::service::recording::live::Recordings,
 
@@ -154,7 +144,7 @@ pub struct Inner {
     /// Set when the server stops.
     pub stopping: AtomicBool,
     /// Faults injected over REST (as requested, with their rig times).
-    pub injected: Mutex<Vec<wire::InjectedFault>>,
+    pub injected: super::faults::Injected,
     /// Host, origin and token rules.
     pub access: crate::guard::security::Access,
     /// The per-address limit of mutating requests.
@@ -314,15 +304,11 @@ fn batch(
     });
     state.counters.batches.fetch_add(1, Ordering::Relaxed);
     state.recordings.samples(tel);
-    {
-        let mut b = lock(&state.backlash);
-        for e in events {
-            if let Event::RunStarted { id } = e {
-                b.started(*id);
-            }
-        }
-        b.feed(tel);
-    }
+    let started = events.iter().filter_map(|e| match e {
+        Event::RunStarted { id } => Some(*id),
+        _ => None,
+    });
+    state.backlash.feed(started, tel);
     if let Some(l) = listener {
         for s in tel {
             let _ = l.send(HubMsg::Sample(*s));

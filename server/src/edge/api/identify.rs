@@ -5,7 +5,6 @@ use super::ApiResult;
 use crate::doc::wire::BacklashReport;
 use crate::error::{ApiError, Query};
 use crate::service::state::AppState;
-use crate::sync::lock;
 use axum::extract::State;
 use axum::Json;
 use serde::Deserialize;
@@ -33,7 +32,7 @@ pub async fn identify_backlash(
         return Err(ApiError::conflict("no_link_encoders", why));
     }
     match q.trial {
-        None => lock(&s.backlash).report().map(Json).ok_or_else(|| {
+        None => s.backlash.report().map(Json).ok_or_else(|| {
             ApiError::not_found(
                 "no live run since the server started: start one (POST /api/run), then ask again",
             )

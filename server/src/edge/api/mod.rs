@@ -7,6 +7,7 @@ use crate::service::state::AppState;
 
 pub(crate) type ApiResult<T> = Result<T, ApiError>;
 
+pub mod faults;
 pub mod gains;
 pub mod guard;
 pub mod identify;
@@ -15,6 +16,7 @@ pub mod recordings;
 pub mod run;
 pub mod samples;
 pub mod status;
+pub mod trajectories;
 pub mod trials;
 pub mod tunes;
 pub use gains::*;
