@@ -9,7 +9,6 @@ use crate::service::catalog;
 use crate::service::state::{hub, AppState, Config, Counters, Inner};
 use crate::stream::clients::{EventFrame, FrameBytes};
 use crate::stream::streams::Client;
-use crate::sync::lock;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::{HeaderMap, Method, StatusCode};
@@ -154,8 +153,7 @@ async fn count(State(s): State<AppState>, req: Request, next: Next) -> Response 
         .get::<MatchedPath>()
         .map_or_else(|| "unmatched".to_string(), |m| m.as_str().to_string());
     let r = next.run(req).await;
-    let key = (method, route, r.status().as_u16());
-    *lock(&s.counters.http).entry(key).or_insert(0) += 1;
+    s.counters.request(method, route, r.status().as_u16());
     r
 }
 

@@ -2,7 +2,6 @@
 //! `prometheus-client` from a registry built per scrape from the current values.
 
 use crate::service::state::AppState;
-use crate::sync::lock;
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use prometheus_client::encoding::text::encode;
@@ -138,16 +137,13 @@ pub async fn metrics(axum::extract::State(s): axum::extract::State<AppState>) ->
             (outcome("failed"), c.trials_failed.load(Ordering::Relaxed)),
         ],
     );
-    let http: Vec<(Labels, u64)> = lock(&c.http)
-        .iter()
+    let http: Vec<(Labels, u64)> = c
+        .requests()
+        .into_iter()
         .map(|((m, route, st), n)| {
             (
-                vec![
-                    ("method", m.clone()),
-                    ("route", route.clone()),
-                    ("status", st.to_string()),
-                ],
-                *n,
+                vec![("method", m), ("route", route), ("status", st.to_string())],
+                n,
             )
         })
         .collect();

@@ -16,6 +16,7 @@ use super::console::HubMsg;
 use crate::doc::wire::{self, Frame, RunEvent, TelemetryBatch};
 use crate::store::Store;
 use crate::stream::clients::{EventFrame, FrameBytes, BATCH_HZ};
+use crate::sync::lock;
 use controller::live::{Event, LiveHandle, RunOutcome, Telemetry};
 use controller::rig::{RigKind, Strategy};
 use std::collections::BTreeMap;
@@ -105,11 +106,26 @@ pub struct Counters {
     /// Telemetry batches sent by the hub.
     pub batches: AtomicU64,
     /// HTTP requests by (method, route, status).
-    pub http: Mutex<BTreeMap<(String, String, u16), u64>>,
+    http: Mutex<BTreeMap<(String, String, u16), u64>>,
     /// Trials finished by outcome.
     pub trials_done: AtomicU64,
     /// Trials failed.
     pub trials_failed: AtomicU64,
+}
+
+impl Counters {
+    /// One more request of `method` on `route` answered with `status`.
+    pub fn request(&self, method: String, route: String, status: u16) {
+        *lock(&self.http).entry((method, route, status)).or_insert(0) += 1;
+    }
+
+    /// Requests so far by (method, route, status).
+    pub fn requests(&self) -> Vec<((String, String, u16), u64)> {
+        lock(&self.http)
+            .iter()
+            .map(|(k, n)| (k.clone(), *n))
+            .collect()
+    }
 }
 
 /// Everything the handlers share.
