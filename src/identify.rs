@@ -3,7 +3,7 @@
 
 use crate::args::{failed, usage, CliError, IdentifyArgs};
 use controller::experiment::{build_spec, plan, workers, MAX_REPEATS};
-use controller::identify::{channel, fit, Cell, Compared, FitConfig, StatKind, Target};
+use controller::identify::{channel, fit, Cell, Compared, Fit, FitConfig, StatKind, Target};
 use controller::params::plant_param;
 use controller::rig::{RigKind, Strategy};
 use controller::trial::{sources, Source};
@@ -33,40 +33,7 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
     crate::args::in_range("iterations", a.iterations, 1, MAX_ITERATIONS)?;
     let preset = a.setup.preset.as_deref().unwrap_or("ideal");
     let base = a.setup.plant(kind, preset)?;
-    let names: Vec<&str> = if a.fit.is_empty() {
-        controller::presets::PAPER_FITS
-            .iter()
-            .find(|(k, _)| *k == kind)
-            .map(|(_, n)| n.to_vec())
-            .unwrap_or_default()
-    } else {
-        a.fit.iter().map(|s| s.trim()).collect()
-    };
-    let mut defs = Vec::new();
-    for n in &names {
-        let d = plant_param(n).ok_or_else(|| {
-            usage(format!(
-                "--fit: `{}` is not a plant parameter (see docs/CLI.md)",
-                trajectories::quote(n)
-            ))
-        })?;
-        if d.only.is_some_and(|r| r != kind) {
-            return Err(usage(format!(
-                "--fit: `{n}` is not a parameter of the {} rig",
-                kind.name()
-            )));
-        }
-        if d.name == "mech_seed" || d.name == "physics_hz" || d.name == "motor_encoder_on_output" {
-            return Err(usage(format!("--fit: `{n}` is not a continuous parameter")));
-        }
-        if defs
-            .iter()
-            .any(|x: &&controller::params::ParamDef| x.name == d.name)
-        {
-            return Err(usage(format!("--fit: `{n}` is named twice")));
-        }
-        defs.push(d);
-    }
+    let defs = fitted_params(a, kind)?;
     let mut strategies = Vec::new();
     for s in &a.strategies {
         let s = kind
@@ -103,6 +70,56 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         workers: workers(),
     };
     let r = fit(&target, &cfg).map_err(failed)?;
+    print(a, preset, &target, &cfg, &r);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The plant parameters `--fit` names (the rig's paper fit when none), each once, continuous
+/// and of this rig.
+fn fitted_params(
+    a: &IdentifyArgs,
+    kind: RigKind,
+) -> Result<Vec<&'static controller::params::ParamDef>, CliError> {
+    let names: Vec<&str> = if a.fit.is_empty() {
+        controller::presets::PAPER_FITS
+            .iter()
+            .find(|(k, _)| *k == kind)
+            .map(|(_, n)| n.to_vec())
+            .unwrap_or_default()
+    } else {
+        a.fit.iter().map(|s| s.trim()).collect()
+    };
+    let mut defs = Vec::new();
+    for n in &names {
+        let d = plant_param(n).ok_or_else(|| {
+            usage(format!(
+                "--fit: `{}` is not a plant parameter (see docs/CLI.md)",
+                trajectories::quote(n)
+            ))
+        })?;
+        if d.only.is_some_and(|r| r != kind) {
+            return Err(usage(format!(
+                "--fit: `{n}` is not a parameter of the {} rig",
+                kind.name()
+            )));
+        }
+        if d.name == "mech_seed" || d.name == "physics_hz" || d.name == "motor_encoder_on_output" {
+            return Err(usage(format!("--fit: `{n}` is not a continuous parameter")));
+        }
+        if defs
+            .iter()
+            .any(|x: &&controller::params::ParamDef| x.name == d.name)
+        {
+            return Err(usage(format!("--fit: `{n}` is named twice")));
+        }
+        defs.push(d);
+    }
+    Ok(defs)
+}
+
+/// The fit's tables: the values, the residuals, the fitted and the predicted cells.
+fn print(a: &IdentifyArgs, preset: &str, target: &Target, cfg: &FitConfig, r: &Fit) {
+    let kind = target.kind;
     let fitted_names: Vec<&str> = cfg.strategies.iter().map(|s| s.name()).collect();
     println!(
         "identify: rig {}, base preset {preset}, target {}, fitted on {} ({} values), {} runs per \
@@ -129,9 +146,9 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         r.start_residual,
         r.start_residual.exp()
     );
-    print!("{}", table("fitted", &target, &r.fitted));
+    print!("{}", table("fitted", target, &r.fitted));
     if !r.predicted.is_empty() {
-        print!("{}", table("predicted (not fitted)", &target, &r.predicted));
+        print!("{}", table("predicted (not fitted)", target, &r.predicted));
         let p = controller::identify::residual(&r.predicted);
         println!(
             "prediction residual over the {} predicted values: {p:.4} (x{:.3})",
@@ -139,7 +156,6 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
             p.exp()
         );
     }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// The cells as lines: trajectory, strategy, source.channel.stat, target, simulated, ratio.

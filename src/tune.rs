@@ -5,9 +5,12 @@
 
 use crate::args::{failed, in_range, parse_set, usage, CliError, TuneArgs};
 use controller::experiment::{build_spec, default_trajectory, plan, workers, MAX_REPEATS};
-use controller::params::plant_param;
+use controller::params::{plant_param, PlantParams};
+use controller::rig::{RigKind, Strategy};
 use controller::strategy::Gains;
-use controller::tune::{parse_robust, resolve_gains, truth_rms_name, tune, Aggregate, TuneConfig};
+use controller::tune::{
+    parse_robust, resolve_gains, truth_rms_name, tune, Aggregate, TuneConfig, Tuned,
+};
 use std::process::ExitCode;
 
 /// Most Nelder–Mead iterations.
@@ -20,6 +23,20 @@ const MAX_VARIANTS: u64 = 4096;
 
 /// `labconsole tune`.
 pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
+    let (cfg, text) = config(a)?;
+    let t = tune(&cfg).map_err(failed)?;
+    if a.json {
+        let doc = server::doc::wire::tunes::TuneResult::of(&cfg, &text, &t);
+        println!("{}", server::doc::report::pretty(&doc));
+        return Ok(ExitCode::SUCCESS);
+    }
+    print(a, &cfg, &text, &t);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The tuning the command line asks for, checked (every variant makes a plant that runs), and
+/// its trajectory's text.
+fn config(a: &TuneArgs) -> Result<(TuneConfig, String), CliError> {
     let kind = a.setup.kind()?;
     let strategy = kind
         .strategy(&a.strategy)
@@ -44,28 +61,7 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
         .unwrap_or_else(|| default_trajectory(kind).to_string());
     let (_, traj) = build_spec(kind, &text).map_err(|e| usage(format!("--trajectory: {e}")))?;
     let plan = plan(kind, &traj).map_err(|e| usage(format!("--trajectory: {e}")))?;
-    let mut base = controller::presets::preset(
-        a.setup
-            .preset
-            .as_deref()
-            .unwrap_or(controller::presets::DEFAULT_PRESET),
-    )
-    .map_err(|e| usage(format!("--preset: {e}")))?
-    .params(kind);
-    let mut start = Gains::default_for(kind, strategy);
-    for kv in &a.setup.set {
-        let (k, v) = parse_set(kv)?;
-        let gain = k
-            .strip_prefix(&format!("{}.", strategy.name()))
-            .unwrap_or(k);
-        if plant_param(k).is_some() {
-            base.set(k, v).map_err(|e| usage(format!("--set: {e}")))?;
-        } else {
-            start
-                .set(kind, strategy, gain, v)
-                .map_err(|e| usage(format!("--set {k}: not a plant parameter, and {e}")))?;
-        }
-    }
+    let (base, start) = base_and_start(a, kind, strategy)?;
     let gains = resolve_gains(kind, strategy, &start, &a.gains)
         .map_err(|e| usage(format!("--gains: {e}")))?;
     let cfg = TuneConfig {
@@ -94,13 +90,45 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
     }
     cfg.check_variants()
         .map_err(|e| usage(format!("--robust: {e}")))?;
-    let t = tune(&cfg).map_err(failed)?;
-    let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
-    if a.json {
-        let doc = server::doc::wire::tunes::TuneResult::of(&cfg, &text, &t);
-        println!("{}", server::doc::report::pretty(&doc));
-        return Ok(ExitCode::SUCCESS);
+    Ok((cfg, text))
+}
+
+/// The plant (the preset with `--set`'s plant parameters) and the start gains (the strategy's
+/// defaults with `--set`'s gains).
+fn base_and_start(
+    a: &TuneArgs,
+    kind: RigKind,
+    strategy: Strategy,
+) -> Result<(PlantParams, Gains), CliError> {
+    let mut base = controller::presets::preset(
+        a.setup
+            .preset
+            .as_deref()
+            .unwrap_or(controller::presets::DEFAULT_PRESET),
+    )
+    .map_err(|e| usage(format!("--preset: {e}")))?
+    .params(kind);
+    let mut start = Gains::default_for(kind, strategy);
+    for kv in &a.setup.set {
+        let (k, v) = parse_set(kv)?;
+        let gain = k
+            .strip_prefix(&format!("{}.", strategy.name()))
+            .unwrap_or(k);
+        if plant_param(k).is_some() {
+            base.set(k, v).map_err(|e| usage(format!("--set: {e}")))?;
+        } else {
+            start
+                .set(kind, strategy, gain, v)
+                .map_err(|e| usage(format!("--set {k}: not a plant parameter, and {e}")))?;
+        }
     }
+    Ok((base, start))
+}
+
+/// The tuning's tables: the tuned gains, the objective before and after, held out, the trace.
+fn print(a: &TuneArgs, cfg: &TuneConfig, text: &str, t: &Tuned) {
+    let (kind, strategy, aggregate) = (cfg.kind, cfg.strategy, cfg.aggregate);
+    let names: Vec<&str> = cfg.gains.iter().map(|d| d.name).collect();
     let fmt = |v: Option<f64>| v.map_or("faults".to_string(), |v| format!("{v:.4}"));
     println!(
         "tune: rig {}, strategy {}, trajectory {text}, {} of {} over {} variants ({}), {} \
@@ -144,5 +172,4 @@ pub fn run(a: &TuneArgs) -> Result<ExitCode, CliError> {
             _ => {}
         }
     }
-    Ok(ExitCode::SUCCESS)
 }

@@ -237,6 +237,31 @@ fn check_name(name: &str) -> ApiResult<()> {
     Ok(())
 }
 
+/// A parameter of a request's object that is neither a number nor a string: its key.
+#[derive(Debug)]
+pub struct NotText(pub String);
+
+/// The parameters of a request's object as text (numbers as written), all but `skip`: what a
+/// spec or a fault takes as `key=value`.
+pub fn params_as_text(
+    m: &Map<String, Value>,
+    skip: &str,
+) -> Result<Vec<(String, String)>, NotText> {
+    let mut out = Vec::new();
+    for (k, v) in m {
+        if k == skip {
+            continue;
+        }
+        let text = match v {
+            Value::String(s) => s.clone(),
+            Value::Number(n) => n.to_string(),
+            _ => return Err(NotText(k.clone())),
+        };
+        out.push((k.clone(), text));
+    }
+    Ok(out)
+}
+
 fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
     let kind = m
         .get("kind")
@@ -245,23 +270,12 @@ fn spec_from_json(m: &Map<String, Value>) -> ApiResult<Spec> {
     if names_a_file(kind) {
         return Err(file_not_allowed());
     }
-    let mut params = Vec::new();
-    for (k, v) in m {
-        if k == "kind" {
-            continue;
-        }
-        let text = match v {
-            Value::String(s) => s.clone(),
-            Value::Number(n) => n.to_string(),
-            _ => {
-                return Err(ApiError::invalid(
-                    "invalid_trajectory",
-                    format!("spec parameter `{k}` must be a number or a string"),
-                ))
-            }
-        };
-        params.push((k.clone(), text));
-    }
+    let params = params_as_text(m, "kind").map_err(|NotText(k)| {
+        ApiError::invalid(
+            "invalid_trajectory",
+            format!("spec parameter `{k}` must be a number or a string"),
+        )
+    })?;
     Spec::from_params(kind, &params)
         .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))
 }

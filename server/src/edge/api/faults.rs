@@ -5,6 +5,7 @@ use crate::error::{ApiError, Json};
 
 type ApiResult<T> = Result<T, ApiError>;
 use crate::doc::wire::{FaultListing, InjectedFault};
+use crate::service::catalog::{params_as_text, NotText};
 use crate::service::faults::NotAdded;
 use crate::service::state::AppState;
 use axum::extract::{Request, State};
@@ -71,23 +72,9 @@ pub async fn post_fault(
         .and_then(Value::as_str)
         .ok_or_else(|| ApiError::invalid("invalid_fault", "\"fault\" must name the kind"))?
         .to_string();
-    let mut pairs: Vec<(String, String)> = Vec::new();
-    for (k, v) in &body {
-        if k == "fault" {
-            continue;
-        }
-        let text = match v {
-            Value::Number(n) => n.to_string(),
-            Value::String(t) => t.clone(),
-            _ => {
-                return Err(ApiError::invalid(
-                    "invalid_fault",
-                    format!("{k} must be a number or a string"),
-                ))
-            }
-        };
-        pairs.push((k.clone(), text));
-    }
+    let pairs = params_as_text(&body, "fault").map_err(|NotText(k)| {
+        ApiError::invalid("invalid_fault", format!("{k} must be a number or a string"))
+    })?;
     let refs: Vec<(&str, &str)> = pairs
         .iter()
         .map(|(k, v)| (k.as_str(), v.as_str()))
