@@ -160,3 +160,110 @@ fn bad_arguments_are_refused_with_a_sentence() {
         assert!(out.stdout.is_empty(), "{args:?}");
     }
 }
+
+/// A `--target` document that is broken or hostile is refused with exit code 2 and a sentence
+/// naming what is wrong, before any simulation runs; `null` values are left out, not refused.
+#[test]
+fn broken_target_documents_are_refused_with_a_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    let good_cell = r#"{"computed": {"roll_deg": {"max": 1.5, "rms": 0.5}}}"#;
+    let doc = |rig: &str, traj: &str, strategies: &str| {
+        format!(r#"{{"rig": "{rig}", "trajectory": "{traj}", "strategies": {strategies}}}"#)
+    };
+    let cases: Vec<(String, &str)> = vec![
+        ("{not json".into(), "not a compare --json document"),
+        ("[1, 2]".into(), "not a compare --json document"),
+        (
+            r#"{"rig": "mapaman"}"#.into(),
+            "not a compare --json document",
+        ),
+        (
+            doc(
+                "rrr3",
+                "bicycle8",
+                &format!(r#"{{"single": {{"metrics": {good_cell}}}}}"#),
+            ),
+            "its rig is `rrr3`",
+        ),
+        (
+            doc(
+                "mapaman",
+                "warp:speed=9",
+                &format!(r#"{{"single": {{"metrics": {good_cell}}}}}"#),
+            ),
+            "warp",
+        ),
+        (
+            doc(
+                "mapaman",
+                "bicycle8",
+                &format!(r#"{{"triple": {{"metrics": {good_cell}}}}}"#),
+            ),
+            "triple",
+        ),
+        (
+            doc(
+                "mapaman",
+                "bicycle8",
+                r#"{"single": {"metrics": {"sonar": {"roll_deg": {"max": 1, "rms": 1}}}}}"#,
+            ),
+            "`sonar` is not an error source",
+        ),
+        (
+            doc(
+                "mapaman",
+                "bicycle8",
+                r#"{"single": {"metrics": {"computed": {"yaw_deg": {"max": 1, "rms": 1}}}}}"#,
+            ),
+            "`yaw_deg` is not a channel of computed",
+        ),
+        (
+            doc(
+                "mapaman",
+                "bicycle8",
+                r#"{"single": {"metrics": {"computed": {"roll_deg": {"max": -1, "rms": 1}}}}}"#,
+            ),
+            "single.computed.roll_deg.max = -1 is not a positive error",
+        ),
+        (
+            doc(
+                "mapaman",
+                "bicycle8",
+                r#"{"single": {"metrics": {"computed": {"roll_deg": {"max": 1e9, "rms": 1}}}}}"#,
+            ),
+            "is not a positive error",
+        ),
+        (
+            doc(
+                "mapaman",
+                "bicycle8",
+                r#"{"single": {"metrics": {"computed": {"roll_deg": {"max": "big", "rms": 1}}}}}"#,
+            ),
+            "not a compare --json document",
+        ),
+        (
+            // Only nulls: nothing to fit on the strategies asked for.
+            doc(
+                "mapaman",
+                "bicycle8",
+                r#"{"single": {"metrics": {"computed": {"roll_deg": {"max": null, "rms": null}}}}}"#,
+            ),
+            "it has no values for --strategies",
+        ),
+    ];
+    for (i, (text, needle)) in cases.iter().enumerate() {
+        let path = dir.path().join(format!("t{i}.json"));
+        std::fs::write(&path, text).unwrap();
+        let out = labconsole(&[
+            "identify",
+            "--target",
+            path.to_str().unwrap(),
+            "--strategies",
+            "single",
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{text}: {err}");
+        assert!(err.contains(needle), "{text}: {err}");
+        assert!(out.stdout.is_empty(), "{text}");
+    }
+}

@@ -200,10 +200,15 @@ impl Console {
 
     /// Starts a rig trial's run (named after its trajectory).
     pub fn start_trial_run(&self, run: LiveRun, name: String) -> Result<(), QueueFull> {
-        lock(&self.run).trajectory = Some(name);
-        self.live
-            .send(Command::Start(Box::new(run)))
-            .map_err(|_| QueueFull)
+        // Named before the start, so the status names it from its first tick; a start the
+        // queue refused names nothing.
+        let mut info = lock(&self.run);
+        let before = info.trajectory.replace(name);
+        if self.live.send(Command::Start(Box::new(run))).is_err() {
+            info.trajectory = before;
+            return Err(QueueFull);
+        }
+        Ok(())
     }
 
     /// Whether a rig trial holds the rig.
