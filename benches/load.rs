@@ -10,6 +10,11 @@
 //! sync-flushed per message) and as a binary frame (f64 times, f32 values).
 //!
 //! `cargo bench --bench load` (env `LOAD_CLIENTS` = 100, `LOAD_SECONDS` = 10, `LOAD_RPS` = 200).
+//!
+//! The lecture hall: `LOAD_HALL=1 LOAD_CLIENTS=1000 cargo bench --bench load` — every viewer
+//! subscribes as the dashboard does, and the REST probe is `GET /api/health` (every tenth
+//! request a gains change, as an operator tuning in front of the hall). 1000 viewers need some
+//! 2100 descriptors in this one process: the bench raises its soft limit to the hard one.
 
 mod common;
 
@@ -101,12 +106,14 @@ fn pct(sorted: &[f64], q: f64) -> f64 {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
     let clients = env("LOAD_CLIENTS", 100) as usize;
+    let hall = env("LOAD_HALL", 0) != 0;
+    controller::live::os::raise_fd_limit();
     let seconds = env("LOAD_SECONDS", 10);
     let rps = env("LOAD_RPS", 200);
     let dir = std::env::temp_dir().join(format!("labconsole-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let cfg = server::Config {
-        operator_token: Some("load".into()),
+        operator_token: Some(server::guard::security::Secret::new("load")),
         ..server::Config::loopback(controller::rig::RigKind::Mapaman, dir.join("load.sqlite"))
     };
     let served = common::serve(cfg).await;
@@ -137,7 +144,7 @@ async fn main() {
         tasks.push(tokio::spawn(async move {
             use futures_util::SinkExt;
             let (mut ws, _) = tokio_tungstenite::connect_async(url).await.expect("ws");
-            let dashboard = i % 2 == 1;
+            let dashboard = hall || i % 2 == 1;
             if dashboard {
                 ws.send(tokio_tungstenite::tungstenite::Message::Text(
                     DASHBOARD.into(),
@@ -197,6 +204,8 @@ async fn main() {
         let t0 = Instant::now();
         let (st, _) = if k.is_multiple_of(10) {
             http(&addr, "PUT", "/api/gains", r#"{"dual":{"kpo":0.5}}"#).await
+        } else if hall {
+            http(&addr, "GET", "/api/health", "").await
         } else {
             http(&addr, "GET", "/api/status", "").await
         };
@@ -229,9 +238,14 @@ async fn main() {
         - before["loop"]["overruns"].as_u64().unwrap_or(0);
     let missed = after["loop"]["missed"].as_u64().unwrap_or(0)
         - before["loop"]["missed"].as_u64().unwrap_or(0);
-    println!("load: {clients} WebSocket clients, {rps} REST requests/s for {load_s:.1} s, during a live bicycle8 run");
+    let probe = if hall {
+        "GET /api/health"
+    } else {
+        "GET /api/status"
+    };
+    println!("load: {clients} WebSocket clients{}, {rps} REST requests/s for {load_s:.1} s, during a live bicycle8 run", if hall { " (a lecture hall: every one the dashboard's subscription)" } else { "" });
     println!(
-        "REST latency ms: p50 {:.2}  p99 {:.2}  max {:.2}  ({} requests, {errors} not 200)",
+        "REST latency ms ({probe}, every tenth a PUT /api/gains): p50 {:.2}  p99 {:.2}  max {:.2}  ({} requests, {errors} not 200)",
         pct(&lat, 0.5),
         pct(&lat, 0.99),
         pct(&lat, 1.0),
@@ -247,7 +261,7 @@ async fn main() {
     let measured = (seconds as f64 - 1.0).max(1e-9);
     for (dashboard, what) in [(false, "full stream"), (true, "dashboard's subscription")] {
         let mut b: Vec<f64> = (0..clients)
-            .filter(|i| (i % 2 == 1) == dashboard)
+            .filter(|i| (hall || i % 2 == 1) == dashboard)
             .map(|i| bytes[i].load(Ordering::Relaxed) as f64 / measured / 1024.0)
             .collect();
         b.sort_by(f64::total_cmp);

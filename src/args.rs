@@ -62,6 +62,56 @@ pub enum Command {
     /// Tune a strategy's gains for the worst (or mean) truth RMS over a robustness set of
     /// plant variants, never proposing gains that trip the live rig's safety checks.
     Tune(TuneArgs),
+    /// The people of a console and their roles: add (prints a one-time token and sign-in
+    /// link), list, remove, rotate.
+    Users(UsersArgs),
+}
+
+/// `labconsole users`.
+#[derive(Args, Debug)]
+pub struct UsersArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub action: UsersAction,
+    /// The console's store (as `serve --db`) [default: labconsole.sqlite].
+    #[arg(long, global = true)]
+    pub db: Option<String>,
+    /// Print JSON.
+    #[arg(long, global = true)]
+    pub json: bool,
+}
+
+/// A `users` action.
+#[derive(Subcommand, Debug)]
+pub enum UsersAction {
+    /// Add a person; prints their token (once: the store keeps only its SHA-256) and a
+    /// sign-in link.
+    Add {
+        /// Their name (letters, digits, `.`, `_`, `-`; at most 64).
+        name: String,
+        /// `admin`, `operator` or `viewer`.
+        #[arg(long)]
+        role: String,
+        /// The console's address, for the sign-in link [default: http://127.0.0.1:8080].
+        #[arg(long = "url")]
+        url: Option<String>,
+    },
+    /// List the people and their roles.
+    List,
+    /// Remove a person: their token and sessions stop working (a running console notices
+    /// within two seconds), and a lease they hold passes on.
+    Remove {
+        /// Their name.
+        name: String,
+    },
+    /// Give a person a new token: the old one and its sessions stop working.
+    Rotate {
+        /// Their name.
+        name: String,
+        /// The console's address, for the sign-in link [default: http://127.0.0.1:8080].
+        #[arg(long = "url")]
+        url: Option<String>,
+    },
 }
 
 #[derive(Args, Debug)]
@@ -214,13 +264,15 @@ pub struct ServeArgs {
     /// Trial store (SQLite, created if missing) [default: labconsole.sqlite].
     #[arg(long)]
     pub db: Option<String>,
-    /// Required on every mutating request when set.
+    /// The single-person mode's token, required on every mutating request when set (at
+    /// least 16 characters on a non-loopback bind, no spaces; people get their own tokens
+    /// with `labconsole users`).
     #[arg(
         long = "operator-token",
         env = "LABCONSOLE_OPERATOR_TOKEN",
         hide_env_values = true
     )]
-    pub operator_token: Option<String>,
+    pub operator_token: Option<TokenArg>,
     /// The operator token read from a file (its first line, trimmed): not visible in `ps`.
     #[arg(long = "operator-token-file", value_name = "PATH")]
     pub operator_token_file: Option<String>,
@@ -265,11 +317,56 @@ pub struct ServeArgs {
     /// (for tests).
     #[arg(long = "ws-send-timeout-s", hide = true)]
     pub ws_send_timeout_s: Option<f64>,
+    /// Seconds a client may read nothing of an answer before its connection is closed
+    /// [default: 10] (for tests).
+    #[arg(long = "write-stall-timeout-s", hide = true)]
+    pub write_stall_timeout_s: Option<f64>,
+    /// Most open HTTP connections from one client address (IPv6: its /64); more are refused,
+    /// and the e-stop keeps connections of its own [default: 64, at most --max-connections].
+    #[arg(long = "max-connections-per-address", value_name = "N")]
+    pub max_connections_per_address: Option<usize>,
+    /// A control lease's length, seconds [default: 900].
+    #[arg(long = "lease-s", value_name = "N")]
+    pub lease_s: Option<f64>,
+    /// The lease is released after this long without a sign of life from its holder (any
+    /// request of theirs; the dashboard sends one every few seconds), seconds [default: 60].
+    #[arg(long = "lease-idle-s", value_name = "N")]
+    pub lease_idle_s: Option<f64>,
+    /// What the gains become when the lease changes hands and the next holder did not say:
+    /// `keep` or `defaults` [default: keep].
+    #[arg(long = "lease-gains", value_name = "keep|defaults")]
+    pub lease_gains: Option<String>,
+    /// Whether people who are not signed in may watch (status, telemetry, trials) and latch
+    /// the e-stop: `on` or `off` [default: on].
+    #[arg(long = "anonymous-viewers", value_name = "on|off")]
+    pub anonymous_viewers: Option<String>,
+    /// Days the audit trail keeps a row [default: 365].
+    #[arg(long = "audit-keep-days", value_name = "N")]
+    pub audit_keep_days: Option<u32>,
     /// Read these options from a TOML file (keys as the options, e.g. `rate-hz = 500`);
     /// options on the command line win.
     #[arg(long)]
     #[serde(skip)]
     pub config: Option<String>,
+}
+
+/// A token given on the command line, in the environment or in the config file: `Debug`
+/// shows `[redacted]`, so no debug print of the options shows it.
+#[derive(Clone, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(transparent)]
+pub struct TokenArg(pub String);
+
+impl std::str::FromStr for TokenArg {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(TokenArg(s.to_string()))
+    }
+}
+
+impl std::fmt::Debug for TokenArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("[redacted]")
+    }
 }
 
 #[derive(Args, Debug)]

@@ -38,6 +38,7 @@ pub fn main() -> Result<ExitCode, CliError> {
         Some(Command::Identify(a)) => return crate::identify::run(a),
         Some(Command::Sweep(a)) => return crate::sweep::run(a),
         Some(Command::Tune(a)) => return crate::tune::run(a),
+        Some(Command::Users(a)) => return crate::users::run(a),
     };
     let results = exp.run(workers(), |_, _| {})?;
     let json = match &cli.command {

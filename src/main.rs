@@ -11,6 +11,7 @@ mod report;
 mod serve;
 mod sweep;
 mod tune;
+mod users;
 
 use std::process::ExitCode;
 

@@ -15,14 +15,64 @@ fn merged(a: &ServeArgs) -> Result<ServeArgs, CliError> {
     let Some(path) = &a.config else {
         return Ok(a.clone());
     };
-    let bad = |e: &dyn std::fmt::Display| usage(format!("config file {path}: {e}"));
     let text = std::fs::read_to_string(path)
         .map_err(|e| usage(format!("cannot read the config file {path}: {e}")))?;
-    toml::from_str::<ServeArgs>(&text).map_err(|e| bad(&e))?;
-    let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(&e))?;
-    table.extend(toml::Table::try_from(a).map_err(|e| bad(&e))?);
-    table.try_into().map_err(|e| bad(&e))
+    let bad = |e: toml::de::Error| usage(format!("config file {path}: {}", toml_error(&text, &e)));
+    toml::from_str::<ServeArgs>(&text).map_err(bad)?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(bad)?;
+    let ours = toml::Table::try_from(a).map_err(|e| usage(format!("config file {path}: {e}")))?;
+    table.extend(ours);
+    table.try_into().map_err(bad)
 }
+
+/// A config file's error without the file's text: toml's own message quotes the offending
+/// line, which may hold the operator token. The line number and the message stay; a message
+/// about a line that names a token is replaced by one that quotes nothing.
+fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let line = e
+        .span()
+        .map(|sp| text[..sp.start.min(text.len())].matches('\n').count() + 1);
+    let on_token_line = line
+        .and_then(|n| text.lines().nth(n - 1))
+        .is_some_and(|l| l.to_ascii_lowercase().contains("token"));
+    let message = if on_token_line {
+        "this line is not a valid setting (its value is not shown: it may be a secret)".to_string()
+    } else {
+        e.message().trim().to_string()
+    };
+    match line {
+        Some(n) => format!("line {n}: {message}"),
+        None => message,
+    }
+}
+
+/// Checks a token: not empty (an unset variable in a unit or compose file makes
+/// `LABCONSOLE_OPERATOR_TOKEN=`), no white space (the header's token is trimmed, so it could
+/// never match), and at least 16 characters when the console is reachable beyond loopback.
+fn check_token(token: &str, public: bool) -> Result<(), CliError> {
+    if token.is_empty() {
+        return Err(usage(
+            "the operator token is empty (LABCONSOLE_OPERATOR_TOKEN set to nothing?): give a \
+             token, or leave the option and the variable out",
+        ));
+    }
+    if token.chars().any(char::is_whitespace) {
+        return Err(usage(
+            "the operator token has white space in it, which no Authorization header can carry; \
+             use letters, digits and punctuation",
+        ));
+    }
+    if public && token.chars().count() < MIN_PUBLIC_TOKEN {
+        return Err(usage(format!(
+            "the operator token is shorter than {MIN_PUBLIC_TOKEN} characters, too short for a \
+             console reachable beyond this machine; leave it out and one is generated"
+        )));
+    }
+    Ok(())
+}
+
+/// The shortest operator token a console reachable beyond loopback takes.
+const MIN_PUBLIC_TOKEN: usize = 16;
 
 /// Validates the merged options; returns the config and whether a token was generated.
 pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
@@ -66,7 +116,7 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             )));
         }
     }
-    let mut token = m.operator_token.filter(|t| !t.is_empty());
+    let mut token = m.operator_token.clone().map(|t| t.0);
     if let Some(path) = &m.operator_token_file {
         if token.is_some() {
             return Err(usage(
@@ -96,8 +146,13 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             ))
         })?),
     };
+    // Reachable beyond this machine: by the HTTP bind or by the Foxglove endpoint's.
+    let public = !bind.ip().is_loopback() || foxglove.is_some_and(|a| !a.ip().is_loopback());
+    if let Some(t) = &token {
+        check_token(t, public)?;
+    }
     let mut generated = false;
-    if token.is_none() && !bind.ip().is_loopback() {
+    if token.is_none() && public {
         let mut rng = rand::rng();
         token = Some(
             (0..32)
@@ -113,7 +168,25 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             plant,
             rate_hz,
             db: m.db.unwrap_or_else(|| "labconsole.sqlite".into()).into(),
-            operator_token: token,
+            operator_token: token.map(server::guard::security::Secret::new),
+            anonymous_viewers: on_off(m.anonymous_viewers.as_deref(), "--anonymous-viewers", true)?,
+            lease: secs_in(m.lease_s, "--lease-s", 10.0..=86_400.0, 900.0)?,
+            lease_idle: secs_in(m.lease_idle_s, "--lease-idle-s", 5.0..=86_400.0, 60.0)?,
+            lease_gains: match m.lease_gains.as_deref() {
+                None | Some("keep") => server::doc::wire::people::LeaseGains::Keep,
+                Some("defaults") => server::doc::wire::people::LeaseGains::Defaults,
+                Some(other) => {
+                    return Err(usage(format!(
+                        "--lease-gains takes keep or defaults, not `{}`",
+                        trajectories::quote(other)
+                    )))
+                }
+            },
+            audit_keep_days: match m.audit_keep_days {
+                None => 365,
+                Some(n) if (1..=36_500).contains(&n) => n,
+                Some(_) => return Err(usage("--audit-keep-days must be between 1 and 36500")),
+            },
             allow_origin: m.allow_origin,
             body_limit: 1 << 20,
             max_queued_trials: 16,
@@ -162,6 +235,37 @@ fn token_file(path: &str) -> Result<String, CliError> {
     Ok(token.to_string())
 }
 
+/// `on` or `off`.
+fn on_off(v: Option<&str>, name: &str, default: bool) -> Result<bool, CliError> {
+    match v {
+        None => Ok(default),
+        Some("on") => Ok(true),
+        Some("off") => Ok(false),
+        Some(other) => Err(usage(format!(
+            "{name} takes on or off, not `{}`",
+            trajectories::quote(other)
+        ))),
+    }
+}
+
+/// A duration option in seconds within `range`.
+fn secs_in(
+    v: Option<f64>,
+    name: &str,
+    range: std::ops::RangeInclusive<f64>,
+    default: f64,
+) -> Result<std::time::Duration, CliError> {
+    match v {
+        None => Ok(std::time::Duration::from_secs_f64(default)),
+        Some(s) if s.is_finite() && range.contains(&s) => Ok(std::time::Duration::from_secs_f64(s)),
+        Some(_) => Err(usage(format!(
+            "{name} must be between {} and {} seconds",
+            range.start(),
+            range.end()
+        ))),
+    }
+}
+
 /// The limits from the options, over the defaults.
 fn limits(m: &ServeArgs) -> Result<server::guard::limits::Limits, CliError> {
     let mut l = server::guard::limits::Limits::default();
@@ -176,6 +280,17 @@ fn limits(m: &ServeArgs) -> Result<server::guard::limits::Limits, CliError> {
             return Err(usage("--max-connections must be between 1 and 1000000"));
         }
         l.max_connections = n;
+    }
+    if let Some(n) = m.max_connections_per_address {
+        if !(1..=l.max_connections).contains(&n) {
+            return Err(usage(format!(
+                "--max-connections-per-address must be between 1 and --max-connections ({})",
+                l.max_connections
+            )));
+        }
+        l.max_connections_per_address = n;
+    } else {
+        l.max_connections_per_address = l.max_connections_per_address.min(l.max_connections);
     }
     if let Some(n) = m.max_recordings {
         if n > 100_000 {
@@ -205,12 +320,33 @@ fn limits(m: &ServeArgs) -> Result<server::guard::limits::Limits, CliError> {
         "--ws-send-timeout-s",
         l.ws_send_timeout,
     )?;
+    l.write_stall_timeout = secs(
+        m.write_stall_timeout_s,
+        "--write-stall-timeout-s",
+        l.write_stall_timeout,
+    )?;
     Ok(l)
+}
+
+/// Whether the store at `db` has people (`labconsole users`); a store that cannot be read
+/// has none here (the server reports why when it opens it).
+fn has_people(db: &std::path::Path) -> bool {
+    server::store::Store::open(db)
+        .and_then(|s| s.users())
+        .is_ok_and(|u| !u.is_empty())
 }
 
 /// Runs the console until Ctrl-C or SIGTERM.
 pub fn serve(a: &ServeArgs) -> Result<ExitCode, CliError> {
-    let (cfg, generated) = config(a)?;
+    let (mut cfg, mut generated) = config(a)?;
+    // A lecture hall of viewers (--max-ws-clients, 2048) and the connections beside them need
+    // more descriptors than the usual soft limit of 1024.
+    controller::live::os::raise_fd_limit();
+    // A console with people needs no generated operator token: its people sign in.
+    if generated && has_people(&cfg.db) {
+        cfg.operator_token = None;
+        generated = false;
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -228,6 +364,13 @@ pub fn serve(a: &ServeArgs) -> Result<ExitCode, CliError> {
         let addr = listener
             .local_addr()
             .map_err(|e| CliError::Failed(e.to_string()))?;
+        if cfg.tls.is_none() && cfg.foxglove.is_some_and(|f| !f.ip().is_loopback()) {
+            eprintln!(
+                "labconsole: WARNING: the Foxglove endpoint listens on {}, beyond this machine, \
+                 without TLS: tokens and telemetry cross the network in clear text (docs/SECURITY.md).",
+                cfg.foxglove.map(|f| f.to_string()).unwrap_or_default()
+            );
+        }
         if cfg.tls.is_none() && !addr.ip().is_loopback() {
             eprintln!(
                 "labconsole: WARNING: listening on {addr}, beyond this machine, without TLS: \
@@ -245,7 +388,10 @@ pub fn serve(a: &ServeArgs) -> Result<ExitCode, CliError> {
         if generated {
             // Printed once, here, and never logged.
             if let Some(t) = &cfg.operator_token {
-                println!("labconsole: operator token (needed to control the rig): {t}");
+                println!(
+                    "labconsole: operator token (needed to control the rig): {}",
+                    t.expose()
+                );
             }
         }
         use std::io::Write as _;

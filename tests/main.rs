@@ -8,6 +8,7 @@
 mod sweep_util;
 mod util;
 
+mod access;
 mod auth;
 mod backlash;
 mod cli;
@@ -16,6 +17,7 @@ mod foxglove;
 mod identify;
 mod live;
 mod modules;
+mod people;
 mod plots;
 mod recordings;
 mod report;

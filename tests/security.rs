@@ -417,7 +417,12 @@ async fn a_stalled_websocket_reader_is_closed_and_others_keep_receiving() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_clients_are_capped_and_health_stays_fast() {
     let _guard = util::timing_bound();
-    let s = Server::start("mapaman");
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start_with(
+        "mapaman",
+        &dir.path().join("db.sqlite"),
+        &["--max-ws-clients", "256"],
+    );
     let stop = Arc::new(AtomicBool::new(false));
     let probes = Arc::new(AtomicUsize::new(0));
     let probe = probe_health(s.addr.clone(), stop.clone(), probes.clone());

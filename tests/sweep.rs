@@ -208,9 +208,12 @@ fn slurm_scripts_submit_the_array_and_a_dependent_merge() {
     let _guard = crate::util::cpu_hungry();
     let tmp = tempfile::tempdir().unwrap();
     let spec = spec_file(tmp.path(), SPEC);
-    let dir = tmp.path().join("cluster");
+    // A directory whose name the shell would split: the line to copy quotes it.
+    let dir = tmp.path().join("the cluster; x");
     let out = slurm_scripts(&spec, &dir, 3);
-    assert!(String::from_utf8_lossy(&out.stdout).contains("submit.sh"));
+    let said = String::from_utf8_lossy(&out.stdout);
+    let quoted = format!("submit with: sh '{}'", dir.join("submit.sh").display());
+    assert!(said.contains(&quoted), "{said}");
     let submit = std::fs::read_to_string(dir.join("submit.sh")).unwrap();
     assert!(submit.contains("--dependency=afterok:"), "{submit}");
     let shard = std::fs::read_to_string(dir.join("shard.sbatch")).unwrap();

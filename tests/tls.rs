@@ -9,7 +9,7 @@ use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::sync::Arc;
 use std::time::Duration;
-use util::{parse_response, Server, TOKEN};
+use util::{parse_response, Server};
 
 fn header<'a>(h: &'a [(String, String)], name: &str) -> Option<&'a str> {
     h.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
@@ -94,7 +94,14 @@ async fn tls_serves_https_and_wss() {
 fn a_non_loopback_bind_without_tls_warns() {
     let dir = tempfile::tempdir().unwrap();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
-        .args(["serve", "--bind", "0.0.0.0:0", "--operator-token", TOKEN])
+        // At least 16 characters: a console beyond loopback refuses a shorter token.
+        .args([
+            "serve",
+            "--bind",
+            "0.0.0.0:0",
+            "--operator-token",
+            "a-token-long-enough",
+        ])
         .arg("--db")
         .arg(dir.path().join("db.sqlite"))
         .env("RUST_LOG", "warn")

@@ -121,7 +121,7 @@ export function trajectoryPath(spec) {
  * in app.js has a case for each). Frames of any other type are not ours and are ignored. Which
  * fields of each the dashboard reads is web/frames.js's table (one row per type here).
  */
-export const FRAME_TYPES = ['hello', 'telemetry', 'lagged', 'status', 'state', 'fault', 'strategy', 'gains', 'run', 'rejected', 'trial', 'subscribed', 'error'];
+export const FRAME_TYPES = ['hello', 'telemetry', 'lagged', 'status', 'state', 'fault', 'strategy', 'gains', 'run', 'rejected', 'trial', 'subscribed', 'lease', 'lease_warning', 'error'];
 
 /**
  * The telemetry WebSocket with automatic reconnect (exponential backoff with jitter,

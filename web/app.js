@@ -1,8 +1,8 @@
 // The labconsole dashboard: controls, live scopes, the tuning dock and trials, built from what
 // the server says (GET /api/rig, the WebSocket hello) rather than from per-rig code.
 //
-// This file starts each panel (panels/*.js: auth, status, gains, trajectories, run, scopes,
-// tuning, tune, trials, backlash), owns the telemetry WebSocket and its `connection` badge,
+// This file starts each panel (panels/*.js: auth, lease, status, gains, trajectories, run,
+// scopes, tuning, tune, trials, backlash), owns the telemetry WebSocket and its `connection` badge,
 // dispatches its frames (cut to their declared fields by frames.js) into the store and the
 // event bus (store.js), and boots. Panels share nothing but the store and its events.
 
@@ -21,6 +21,7 @@ import * as tuningPanel from './panels/tuning.js';
 import * as tunePanel from './panels/tune.js';
 import * as trialsPanel from './panels/trials.js';
 import * as backlashPanel from './panels/backlash.js';
+import * as leasePanel from './panels/lease.js';
 
 const marker = (kind, label) => events.emit('marker', { kind, label });
 
@@ -78,6 +79,12 @@ function onFrame(frame) {
     case 'subscribed':
       events.emit('subscribed', m);
       break;
+    case 'lease':
+      events.emit('lease', m);
+      break;
+    case 'lease_warning':
+      events.emit('lease-warning', m);
+      break;
     case 'error':
       // A refused `subscribe`: the server keeps sending what it sent before.
       banner(`The server refused the plots' subscription: ${m.message}`, 'error');
@@ -108,6 +115,7 @@ store.subscribe('subscription', (sub) => {
 });
 
 authPanel.init();
+leasePanel.init();
 statusPanel.init();
 gainsPanel.init();
 trajectoriesPanel.init();

@@ -30,6 +30,15 @@ const STATUS = {
   loop: { rate_hz: true, ticks: true, overruns: true, period_us: PERCENTILES, exec_us: PERCENTILES },
 };
 
+/** The lease as the lease panel reads it (GET /api/lease and the `lease` frame). */
+export const LEASE = {
+  holder: { name: true, role: true, since: true, expires_in_s: true, idle_in_s: true },
+  queue: [{ name: true, since: true }],
+  length_s: true,
+  idle_s: true,
+  required: true,
+};
+
 /** Frame type → the fields the dashboard reads (its `type` aside). */
 export const FRAME_FIELDS = {
   hello: { rig: true, rate_hz: true, channels: [{ name: true, unit: true }], axes: [{ name: true, unit: true }], status: STATUS },
@@ -44,6 +53,8 @@ export const FRAME_FIELDS = {
   rejected: { run_id: true, message: true },
   trial: { id: true, state: true, progress: true },
   subscribed: { rate_hz: true },
+  lease: LEASE,
+  lease_warning: { name: true, left_s: true },
   error: { message: true },
 };
 

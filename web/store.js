@@ -45,6 +45,11 @@ const STATE = {
   chosenTrajectory: null,
   /** GET /api/trials: the stored trials, newest first (panels/trials.js). */
   trials: [],
+  /** GET /api/session: who this page is ({name, role, via, lease_required}; panels/lease.js). */
+  session: null,
+  /** The control lease (GET /api/lease, `lease` frames): holder, queue, length, whether it is
+   *  required; `at` is performance.now() when it was read, for the countdown (panels/lease.js). */
+  lease: null,
   /** The page holds an operator token (kept in sessionStorage by api.js) (panels/auth.js). */
   hasToken: false,
   /** Mutations need the token: true until the server says otherwise (rig or status). */
@@ -78,6 +83,10 @@ const EVENTS = {
   'trial-queued': '{id, open}',
   /** This page uploaded a trajectory: its name; both trajectory selects choose it. */
   'trajectory-uploaded': 'name',
+  /** A `lease` frame: the lease changed hands or its queue changed. */
+  lease: 'frame',
+  /** A `lease_warning` frame: {name, left_s}, the holder's lease ends soon. */
+  'lease-warning': 'frame',
 };
 
 /** Equal for a subscription: the same value, or arrays of the same values. */
@@ -182,8 +191,13 @@ export const events = createEvents(EVENTS);
 
 // --- Selectors ---------------------------------------------------------------------------
 
-/** The page may change things: it holds a token, or the server needs none. */
-export const canMutate = (s) => s.hasToken || !s.authRequired;
+/** This page is signed in as an operator or admin (a session cookie). */
+export const signedInOperator = (s) => !!s.session && (s.session.role === 'operator' || s.session.role === 'admin');
+/** The page may command the rig where a lease is required: it holds the lease. */
+export const holdsLease = (s) => !s.lease || !s.lease.required || (!!s.session && !!s.lease.holder && s.lease.holder.name === s.session.name);
+/** The page may change things: it holds a token or an operator's session, or the server needs
+ *  none; and the lease where the console requires one. */
+export const canMutate = (s) => (s.hasToken || signedInOperator(s) || !s.authRequired) && holdsLease(s);
 /** ...and the console can be reached: what a panel's mutating controls follow. */
 export const operable = (s) => s.serverUp && canMutate(s);
 /** The loop's state (`idle`, `running`, ...), null before the first status. */

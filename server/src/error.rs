@@ -86,15 +86,36 @@ impl From<crate::store::StoreError> for ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
+        let refusal = Refusal {
+            code: self.code,
+            message: self.message.clone(),
+        };
         let body = ErrorBody {
             error: ErrorDetail {
                 code: self.code.to_string(),
                 message: self.message,
             },
         };
-        (self.status, axum::Json(body)).into_response()
+        let mut r = (self.status, axum::Json(body)).into_response();
+        r.extensions_mut().insert(refusal);
+        r
     }
 }
+
+/// An error answer's code and sentence, kept in the response's extensions for the audit trail
+/// (the body is already bytes by then).
+#[derive(Debug, Clone)]
+pub struct Refusal {
+    /// The code.
+    pub code: &'static str,
+    /// The sentence.
+    pub message: String,
+}
+
+/// What a handler tells the audit trail of what it did (a gains diff, a run's trajectory), in
+/// the response's extensions.
+#[derive(Debug, Clone)]
+pub struct AuditNote(pub String);
 
 /// The error body of every 4xx and 5xx: `{"error": {"code", "message"}}`.
 #[derive(Debug, Clone, serde::Serialize, utoipa::ToSchema)]

@@ -131,7 +131,7 @@ fn write_slurm(
         script.display(),
         shards,
         spec.points_total(),
-        script.display()
+        slurm::quote(&script.display().to_string())
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -9,8 +9,8 @@ use super::error::SweepError;
 use super::spec::SweepSpec;
 use std::path::{Path, PathBuf};
 
-/// A word for the shell, single-quoted.
-fn quote(s: &str) -> String {
+/// A word for the shell, single-quoted (also the `sh PATH` the sweep prints to copy).
+pub fn quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 

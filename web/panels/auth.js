@@ -2,7 +2,7 @@
 // and `tokenRefused` to the store; each panel enables its own controls from them (the
 // `operable` selector), so this one knows no other panel's buttons.
 
-import { auth, checkToken, onAuthorized, onUnauthorized } from '../api.js';
+import { api, auth, checkToken, onAuthorized, onUnauthorized } from '../api.js';
 import { store, canMutate } from '../store.js';
 import { $, setMsg, banner, errorText, clearNotAuthorised } from '../dom.js';
 
@@ -61,6 +61,9 @@ export function init() {
     }
     useToken(token);
     input.value = '';
+    // A session cookie for the same person, so that a console without anonymous viewers lets
+    // this page read too (best effort: the token alone still commands).
+    api('POST', '/api/session', { token }).catch(() => {});
     setMsg('token-msg', 'Token accepted by the server; kept for this tab only (sessionStorage).', 'ok');
     clearAuthMessages();
   });

@@ -15,6 +15,32 @@ pub struct RtSetup {
     pub core: Option<usize>,
 }
 
+/// Raises this process's soft limit of open descriptors to its hard limit (a server with a
+/// lecture hall of WebSocket viewers needs more than the usual 1024); returns the soft limit
+/// now, or `None` when it cannot be read.
+pub fn raise_fd_limit() -> Option<u64> {
+    let mut l = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the one valid, writable rlimit given; setrlimit reads it.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut l) != 0 {
+            return None;
+        }
+        if l.rlim_cur < l.rlim_max {
+            let raised = libc::rlimit {
+                rlim_cur: l.rlim_max,
+                rlim_max: l.rlim_max,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &raised) == 0 {
+                l = raised;
+            }
+        }
+    }
+    Some(l.rlim_cur)
+}
+
 /// Monotonic clock, ns since an arbitrary origin (CLOCK_MONOTONIC).
 #[inline]
 pub fn now_ns() -> u64 {

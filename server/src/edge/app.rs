@@ -31,6 +31,23 @@ pub fn app(state: AppState) -> Router {
     let api = Router::new()
         .route("/api/health", get(api::health))
         .route("/api/auth", get(api::auth))
+        .route(
+            "/api/session",
+            get(api::people::get_session)
+                .post(api::people::sign_in)
+                .delete(api::people::sign_out),
+        )
+        .route(
+            "/api/lease",
+            get(api::people::get_lease)
+                .post(api::people::ask_lease)
+                .delete(api::people::leave_lease),
+        )
+        .route("/api/lease/handoff", post(api::people::hand_off))
+        .route("/api/lease/force", post(api::people::force_lease))
+        .route("/api/audit", get(api::people::audit))
+        .route("/api/audit.csv", get(api::people::audit_csv))
+        .route("/api/audit.jsonl", get(api::people::audit_jsonl))
         .route("/api/status", get(api::status))
         .route("/api/rig", get(api::rig))
         .route("/api/gains", get(api::get_gains).put(api::put_gains))
@@ -173,9 +190,13 @@ async fn ws(State(s): State<AppState>, headers: HeaderMap, up: WebSocketUpgrade)
     };
     // Subscribed before the upgrade: nothing sent after the hello's status is missed.
     let rx = s.streams.batches();
+    let host = headers
+        .get(axum::http::header::HOST)
+        .and_then(|h| h.to_str().ok())
+        .map(str::to_string);
     up.max_message_size(crate::stream::subscribe::MAX_MESSAGE)
         .max_frame_size(crate::stream::subscribe::MAX_MESSAGE)
-        .on_upgrade(move |socket| client(s, socket, rx, joined))
+        .on_upgrade(move |socket| client(s, socket, rx, joined, host))
 }
 
 /// Sends one message; false when the client is gone or its send has been blocked for the
@@ -221,6 +242,7 @@ async fn client(
     socket: WebSocket,
     mut rx: broadcast::Receiver<FrameBytes>,
     (_client, mut events): (Client, tokio::sync::mpsc::Receiver<EventFrame>),
+    host: Option<String>,
 ) {
     let t = s.cfg.limits.ws_send_timeout;
     let (mut tx, mut inbound) = socket.split();
@@ -233,7 +255,7 @@ async fn client(
         channels: wire::ChannelInfo::of(kind),
         strategies: wire::names::strategies(kind),
         axes: wire::Axis::of(kind),
-        status: s.status_doc(),
+        status: s.status_for(host.as_deref()),
     });
     let mut budget = crate::stream::subscribe::Budget::new();
     let mut ok = send(&mut tx, Message::Text(hello.text().into()), t).await;
@@ -379,6 +401,9 @@ pub async fn serve(
     };
     let state = shared_state(cfg, parts);
     catalog::load_uploads(&state);
+    // People are read before the first request: a console with people is never open.
+    crate::service::control::reload_people(&state).await;
+    let clock = tokio::spawn(crate::service::control::clock(state.clone()));
     let s = state.clone();
     let hub_thread = spawn_named("hub", move || hub(s))?;
     let s = state.clone();
@@ -405,6 +430,7 @@ pub async fn serve(
         let _ = t.await;
     }
     state.stopping.store(true, Ordering::SeqCst);
+    clock.abort();
     // Close the trial queue so the worker ends after its current trial step.
     state.trials.close();
     let _ = hub_thread.join();
@@ -473,14 +499,12 @@ struct Parts {
 
 /// The shared state: every service, made once.
 fn shared_state(cfg: Config, p: Parts) -> AppState {
-    let access = |addr| {
-        crate::guard::security::Access::new(
-            addr,
-            &cfg.allow_host,
-            &cfg.allow_origin,
-            cfg.operator_token.as_deref(),
-        )
-    };
+    let access =
+        |addr| crate::guard::security::Access::new(addr, &cfg.allow_host, &cfg.allow_origin);
+    // Open (everyone is the operator) only on loopback without a token; people close it.
+    let open = p.local.ip().is_loopback()
+        && p.foxglove.is_none_or(|a| a.ip().is_loopback())
+        && cfg.operator_token.is_none();
     let scheme = if p.tls { "wss" } else { "ws" };
     AppState(Arc::new(Inner {
         console: crate::service::console::Console::new(
@@ -497,7 +521,7 @@ fn shared_state(cfg: Config, p: Parts) -> AppState {
         store: p.store,
         streams: crate::stream::streams::Streams::new(cfg.limits.max_ws_clients),
         foxglove_access: p.foxglove.map(access),
-        foxglove_url: p.foxglove.map(|a| format!("{scheme}://{a}")),
+        foxglove_url: p.foxglove.map(|a| (scheme, a)),
         uploads: Default::default(),
         backlash: crate::service::backlash::LiveEstimate::new(&cfg.params),
         trials: crate::service::job::TrialQueue::new(p.trials, cfg.max_queued_trials),
@@ -506,6 +530,12 @@ fn shared_state(cfg: Config, p: Parts) -> AppState {
         stopping: AtomicBool::new(false),
         injected: Default::default(),
         access: access(p.local),
+        people: crate::service::people::People::new(
+            cfg.operator_token.as_ref().map(|t| t.expose()),
+            cfg.anonymous_viewers,
+            open,
+        ),
+        lease: crate::service::lease::Lease::new(cfg.lease, cfg.lease_idle),
         rate: crate::guard::limits::RateLimit::new(cfg.limits.mutation_rate_limit),
         builds: crate::guard::limits::Builds::new(&cfg.limits),
         cfg,

@@ -7,4 +7,5 @@ pub mod app;
 pub mod foxglove;
 pub mod net;
 pub mod openapi;
+pub mod stall;
 pub mod web;

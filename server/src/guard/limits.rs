@@ -21,10 +21,19 @@ use trajectories::Spec;
 pub struct Limits {
     /// `--max-connections`: open HTTP connections (WebSockets are counted apart).
     pub max_connections: usize,
+    /// `--max-connections-per-address`: open HTTP connections from one client address (IPv6:
+    /// its /64).
+    pub max_connections_per_address: usize,
     /// `--max-ws-clients`: open WebSockets; further upgrades get a 503.
     pub max_ws_clients: usize,
     /// A WebSocket client whose send has been blocked this long is closed.
     pub ws_send_timeout: Duration,
+    /// A connection whose client has read nothing of an answer for this long is closed (a
+    /// download nobody reads holds no thread, buffer or connection slot beyond it).
+    pub write_stall_timeout: Duration,
+    /// Connections kept for the e-stop when every other slot is taken (by all clients, or by
+    /// the client's address): they serve `POST /api/estop` only, one request each.
+    pub estop_connections: usize,
     /// `--header-read-timeout-s` (hidden): a request head must arrive within this time, and
     /// an idle keep-alive connection is closed after it.
     pub header_read_timeout: Duration,
@@ -55,8 +64,11 @@ impl Default for Limits {
     fn default() -> Self {
         Limits {
             max_connections: 1024,
-            max_ws_clients: 256,
+            max_connections_per_address: 64,
+            max_ws_clients: 2048,
             ws_send_timeout: Duration::from_secs(5),
+            write_stall_timeout: Duration::from_secs(10),
+            estop_connections: 16,
             header_read_timeout: Duration::from_secs(10),
             mutation_rate_limit: 100,
             build_workers: std::thread::available_parallelism()
@@ -69,6 +81,70 @@ impl Default for Limits {
             upload_samples: 4_000_000,
             max_recordings: 32,
             max_recording_bytes: 256 << 20,
+        }
+    }
+}
+
+/// The address a client's limits are counted by: an IPv4 address (IPv4-mapped IPv6 as
+/// IPv4), or an IPv6 address's /64, which one host usually has to itself.
+pub fn client_key(ip: IpAddr) -> IpAddr {
+    match ip {
+        IpAddr::V6(v6) => match v6.to_ipv4_mapped() {
+            Some(v4) => IpAddr::V4(v4),
+            None => {
+                let s = v6.segments();
+                IpAddr::V6(std::net::Ipv6Addr::new(s[0], s[1], s[2], s[3], 0, 0, 0, 0))
+            }
+        },
+        v4 => v4,
+    }
+}
+
+/// Open connections by client address, capped; a slot is given back when dropped.
+pub struct PerAddress {
+    counts: Mutex<std::collections::HashMap<IpAddr, usize>>,
+    cap: usize,
+}
+
+/// One connection's place in [`PerAddress`].
+pub struct AddressSlot {
+    of: Arc<PerAddress>,
+    key: IpAddr,
+}
+
+impl PerAddress {
+    /// At most `cap` connections per address.
+    pub fn new(cap: usize) -> Arc<PerAddress> {
+        Arc::new(PerAddress {
+            counts: Mutex::new(std::collections::HashMap::new()),
+            cap: cap.max(1),
+        })
+    }
+
+    /// A slot for `ip`, or `None` when it has as many connections as it may.
+    pub fn take(self: &Arc<Self>, ip: IpAddr) -> Option<AddressSlot> {
+        let key = client_key(ip);
+        let mut c = crate::sync::lock(&self.counts);
+        let n = c.entry(key).or_insert(0);
+        if *n >= self.cap {
+            return None;
+        }
+        *n += 1;
+        Some(AddressSlot {
+            of: self.clone(),
+            key,
+        })
+    }
+}
+
+impl Drop for AddressSlot {
+    fn drop(&mut self) {
+        let mut c = crate::sync::lock(&self.of.counts);
+        if let Some(n) = c.get_mut(&self.key) {
+            *n -= 1;
+            if *n == 0 {
+                c.remove(&self.key);
+            }
         }
     }
 }
@@ -89,22 +165,20 @@ impl RateLimit {
         }
     }
 
+    /// Takes one request of `ip`'s budget; false when it has none left.
+    pub fn allow(&self, ip: IpAddr) -> bool {
+        self.limiter
+            .as_ref()
+            .is_none_or(|l| l.check_key(&client_key(ip)).is_ok())
+    }
+
     /// Takes one request of `ip`'s budget, or answers 429 with `Retry-After`. IPv6 clients
     /// share the budget of their /64, which one host usually has to itself.
     pub fn check(&self, ip: IpAddr) -> Result<(), Response> {
         let Some(l) = &self.limiter else {
             return Ok(());
         };
-        let key = match ip {
-            IpAddr::V6(v6) => match v6.to_ipv4_mapped() {
-                Some(v4) => IpAddr::V4(v4),
-                None => {
-                    let s = v6.segments();
-                    IpAddr::V6(std::net::Ipv6Addr::new(s[0], s[1], s[2], s[3], 0, 0, 0, 0))
-                }
-            },
-            v4 => v4,
-        };
+        let key = client_key(ip);
         // Forget addresses that are back to a full budget now and then: the map stays bounded
         // by the addresses active in the last second.
         if self.checks.fetch_add(1, Ordering::Relaxed) % 4096 == 4095 {
@@ -130,9 +204,26 @@ impl RateLimit {
 /// A cached build: a plan, or the error it gave (a refused heavy spec stays cheap too).
 type Built = Result<Arc<Plan>, ApiError>;
 
+/// Watchers' uncached trajectory builds a second, per address.
+pub const WATCH_BUILDS_PER_S: u32 = 2;
+
+/// Who asks for a build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Asker {
+    /// An operator or admin: the main queue.
+    Operator,
+    /// A viewer or anonymous (from this address): the watchers' queue and rate.
+    Watcher(Option<IpAddr>),
+}
+
 /// The pool and cache of heavy trajectory builds (`Spec::build` + planning, and experiments).
 pub struct Builds {
     queue: Arc<Semaphore>,
+    /// The queue of builds that watchers (viewers, anonymous) ask for: apart from the
+    /// operators', so previews cannot fill the pool a run needs.
+    watch_queue: Arc<Semaphore>,
+    /// Watchers' uncached builds per second per address.
+    watch_rate: RateLimit,
     workers: Arc<Semaphore>,
     cache: Mutex<VecDeque<(String, Built)>>,
     cache_entries: usize,
@@ -148,6 +239,8 @@ impl Builds {
     pub fn new(limits: &Limits) -> Builds {
         Builds {
             queue: Arc::new(Semaphore::new(limits.build_queue.max(1))),
+            watch_queue: Arc::new(Semaphore::new((limits.build_queue / 4).max(1))),
+            watch_rate: RateLimit::new(WATCH_BUILDS_PER_S),
             workers: Arc::new(Semaphore::new(limits.build_workers.max(1))),
             cache: Mutex::new(VecDeque::new()),
             cache_entries: limits.cache_entries,
@@ -161,7 +254,32 @@ impl Builds {
         &self,
         f: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
     ) -> Result<T, ApiError> {
-        let slot = self.queue.clone().try_acquire_owned().map_err(|_| busy())?;
+        self.run_for(Asker::Operator, f).await
+    }
+
+    /// As [`Builds::run`], for `asker`: a watcher's build takes a slot of the watchers' own
+    /// queue, and at most [`WATCH_BUILDS_PER_S`] a second from one address.
+    pub async fn run_for<T: Send + 'static>(
+        &self,
+        asker: Asker,
+        f: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
+    ) -> Result<T, ApiError> {
+        let queue = match asker {
+            Asker::Operator => &self.queue,
+            Asker::Watcher(ip) => {
+                if let Some(ip) = ip {
+                    if !self.watch_rate.allow(ip) {
+                        return Err(ApiError::new(
+                            StatusCode::TOO_MANY_REQUESTS,
+                            "rate_limited",
+                            format!("at most {WATCH_BUILDS_PER_S} new trajectory previews a second from one address; sign in as an operator for more"),
+                        ));
+                    }
+                }
+                &self.watch_queue
+            }
+        };
+        let slot = queue.clone().try_acquire_owned().map_err(|_| busy())?;
         let worker = self
             .workers
             .clone()
@@ -205,13 +323,13 @@ impl Builds {
 
     /// The plan of a spec (never `file`: the caller refuses it) for a rig: from the cache,
     /// or built and planned off the async workers.
-    pub async fn plan(&self, kind: RigKind, spec: Spec) -> Built {
+    pub async fn plan(&self, kind: RigKind, spec: Spec, asker: Asker) -> Built {
         let key = format!("{}/{spec}", kind.name());
         if let Some(b) = self.cached(&key) {
             return b;
         }
         let built = self
-            .run(move || {
+            .run_for(asker, move || {
                 let traj = spec
                     .build(&kind.frame())
                     .map_err(|e| ApiError::invalid("invalid_trajectory", e.to_string()))?;
@@ -220,8 +338,9 @@ impl Builds {
             })
             .await;
         match &built {
-            // A full queue or a failed thread says nothing about the spec: not kept.
-            Err(e) if e.status.is_server_error() => {}
+            // A full queue, a rate limit or a failed thread says nothing about the spec: not
+            // kept (a refusal cached would refuse everyone after).
+            Err(e) if e.status.is_server_error() || e.status == StatusCode::TOO_MANY_REQUESTS => {}
             _ => self.keep(key, built.clone()),
         }
         built
@@ -241,16 +360,33 @@ mod tests {
         let b = Builds::new(&limits);
         let kind = RigKind::Mapaman;
         let spec = |t: &str| t.parse::<Spec>().unwrap();
-        let p1 = b.plan(kind, spec("step:hold_s=1")).await.unwrap();
-        let p2 = b.plan(kind, spec(" step : hold_s = 1 ")).await.unwrap();
+        let p1 = b
+            .plan(kind, spec("step:hold_s=1"), Asker::Operator)
+            .await
+            .unwrap();
+        let p2 = b
+            .plan(kind, spec(" step : hold_s = 1 "), Asker::Operator)
+            .await
+            .unwrap();
         assert!(Arc::ptr_eq(&p1, &p2), "the same spec was built twice");
-        b.plan(kind, spec("step:hold_s=2")).await.unwrap();
-        b.plan(kind, spec("step:hold_s=3")).await.unwrap();
+        b.plan(kind, spec("step:hold_s=2"), Asker::Operator)
+            .await
+            .unwrap();
+        b.plan(kind, spec("step:hold_s=3"), Asker::Operator)
+            .await
+            .unwrap();
         assert_eq!(crate::sync::lock(&b.cache).len(), 2);
-        let p3 = b.plan(kind, spec("step:hold_s=1")).await.unwrap();
+        let p3 = b
+            .plan(kind, spec("step:hold_s=1"), Asker::Operator)
+            .await
+            .unwrap();
         assert!(!Arc::ptr_eq(&p1, &p3), "the oldest entry was kept");
         let e = b
-            .plan(kind, spec("sine:axis=pitch_deg,amplitude=30"))
+            .plan(
+                kind,
+                spec("sine:axis=pitch_deg,amplitude=30"),
+                Asker::Operator,
+            )
             .await
             .unwrap_err();
         assert_eq!(e.code, "unreachable_trajectory");

@@ -2,4 +2,5 @@
 //! build pool's and connections' limits.
 
 pub mod limits;
+pub mod policy;
 pub mod security;

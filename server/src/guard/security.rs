@@ -1,15 +1,36 @@
 //! Who may talk to the console: the `Host` a request names (the DNS-rebinding defence), the
-//! browser `Origin`, the operator token, and the security headers of every response. The rules
-//! only: the middleware that applies them to each request is `crate::edge::api::guard`.
+//! browser `Origin`, and the security headers of every response. The rules only: the
+//! middleware that applies them to each request is `crate::edge::api::guard`; who the caller
+//! is, `crate::service::people`; what they may do, `super::policy`.
 
 use crate::error::ApiError;
-use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode, Uri};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
 use axum::Router;
-use sha2::{Digest, Sha256};
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
-use subtle::ConstantTimeEq;
 
-/// The names, origins and token that decide access; built once when the server starts.
+/// A secret (a token): shown by `Debug` as `[redacted]`, so no log or panic message prints it.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Secret(String);
+
+impl Secret {
+    /// Wraps a secret.
+    pub fn new(text: impl Into<String>) -> Secret {
+        Secret(text.into())
+    }
+
+    /// The secret itself, for the one place that needs it.
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("[redacted]")
+    }
+}
+
+/// The names and origins that decide access; built once when the server starts.
 #[derive(Debug, Clone)]
 pub struct Access {
     /// Host names (lower case, IPv6 in brackets, no port) a request may name.
@@ -21,12 +42,6 @@ pub struct Access {
     port: u16,
     /// Origins allowed besides our own (`--allow-origin`), exactly as given.
     origins: Vec<String>,
-    /// SHA-256 of the operator token.
-    token: Option<[u8; 32]>,
-}
-
-fn digest(text: &str) -> [u8; 32] {
-    Sha256::digest(text.as_bytes()).into()
 }
 
 /// Splits `host[:port]` (IPv6 in brackets) into its lower-case host and its port; `None` when
@@ -67,14 +82,9 @@ fn host_name(ip: IpAddr) -> String {
 }
 
 impl Access {
-    /// The access rules of a server listening on `local`, with extra host names, extra
-    /// origins and an operator token.
-    pub fn new(
-        local: SocketAddr,
-        allow_host: &[String],
-        allow_origin: &[String],
-        token: Option<&str>,
-    ) -> Access {
+    /// The access rules of a server listening on `local`, with extra host names and extra
+    /// origins.
+    pub fn new(local: SocketAddr, allow_host: &[String], allow_origin: &[String]) -> Access {
         let mut hosts: Vec<String> = ["localhost", "127.0.0.1", "[::1]"]
             .iter()
             .map(|h| h.to_string())
@@ -92,7 +102,6 @@ impl Access {
             any_ip: local.ip().is_unspecified(),
             port: local.port(),
             origins: allow_origin.to_vec(),
-            token: token.map(digest),
         }
     }
 
@@ -101,12 +110,7 @@ impl Access {
         if self.hosts.iter().any(|h| h == host) {
             return true;
         }
-        self.any_ip
-            && (host.parse::<Ipv4Addr>().is_ok()
-                || host
-                    .strip_prefix('[')
-                    .and_then(|h| h.strip_suffix(']'))
-                    .is_some_and(|h| h.parse::<Ipv6Addr>().is_ok()))
+        self.any_ip && is_ip_literal(host)
     }
 
     /// Checks the host a request names (its `Host` header, and the authority of an
@@ -138,8 +142,12 @@ impl Access {
     }
 
     /// Whether a browser origin may use the console: one of `--allow-origin`, or an origin
-    /// whose host is one of ours on our port. Never compared with the request's own `Host`.
-    pub fn origin_ok(&self, origin: &str) -> bool {
+    /// whose host is one of our names on our port. An IP-literal origin passes only when it is
+    /// the address the request was sent to (`reached`, its checked `Host`) on a console bound
+    /// to every interface: a page served by this console, however it was reached (a LAN
+    /// address, a NAT's public one). A page served from any other address at our port — another
+    /// machine's — does not, though its requests name one of our IP literals as their Host.
+    pub fn origin_ok(&self, origin: &str, reached: Option<&str>) -> bool {
         if self.origins.iter().any(|o| o == origin) {
             return true;
         }
@@ -151,49 +159,37 @@ impl Access {
             "https" => 443,
             _ => return false,
         };
-        split_host(rest).is_some_and(|(host, port)| {
-            self.host_ok(&host) && port.unwrap_or(default_port) == self.port
-        })
-    }
-
-    /// Whether the request may pass the origin check (no `Origin`: not a browser; the token
-    /// decides).
-    pub fn origin_allowed(&self, headers: &HeaderMap) -> bool {
-        match headers.get(header::ORIGIN) {
-            None => true,
-            Some(v) => v.to_str().is_ok_and(|o| self.origin_ok(o)),
-        }
-    }
-
-    /// Whether a token is needed at all.
-    pub fn token_required(&self) -> bool {
-        self.token.is_some()
-    }
-
-    /// Whether an `Authorization` header carries the operator token: `Bearer TOKEN`, the
-    /// scheme in any case (RFC 9110). Compares SHA-256 digests in constant time, so neither
-    /// the token's bytes nor its length show in the timing.
-    pub fn token_ok(&self, auth: Option<&HeaderValue>) -> bool {
-        let Some(want) = &self.token else {
-            return true;
-        };
-        let given = auth
-            .and_then(|v| v.to_str().ok())
-            .map(str::trim)
-            .and_then(|v| v.split_once([' ', '\t']))
-            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
-            .map(|(_, t)| t.trim())
-            .filter(|t| !t.is_empty());
-        let Some(given) = given else {
+        let Some((host, port)) = split_host(rest) else {
             return false;
         };
-        bool::from(digest(given).ct_eq(want))
+        if port.unwrap_or(default_port) != self.port {
+            return false;
+        }
+        if self.hosts.contains(&host) {
+            return true;
+        }
+        let reached = reached.and_then(split_host).map(|(h, _)| h);
+        self.any_ip && is_ip_literal(&host) && reached.as_deref() == Some(host.as_str())
+    }
+
+    /// Whether the request may pass the origin check (no `Origin`: not a browser; the
+    /// credentials decide).
+    pub fn origin_allowed(&self, headers: &HeaderMap) -> bool {
+        let reached = headers.get(header::HOST).and_then(|v| v.to_str().ok());
+        match headers.get(header::ORIGIN) {
+            None => true,
+            Some(v) => v.to_str().is_ok_and(|o| self.origin_ok(o, reached)),
+        }
     }
 }
 
-/// Whether a method changes something (needs the token and counts against the rate limit).
-pub fn mutating(method: &Method) -> bool {
-    !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS)
+/// Whether a host (as [`split_host`] gives it) is an IP address.
+fn is_ip_literal(host: &str) -> bool {
+    host.parse::<Ipv4Addr>().is_ok()
+        || host
+            .strip_prefix('[')
+            .and_then(|h| h.strip_suffix(']'))
+            .is_some_and(|h| h.parse::<Ipv6Addr>().is_ok())
 }
 
 /// The page's Content-Security-Policy: everything from its own origin only; no inline
@@ -244,7 +240,6 @@ mod tests {
             "127.0.0.1:8080".parse().unwrap(),
             &["Demo.Example".to_string()],
             &["https://proxy.example".to_string()],
-            Some("secret"),
         )
     }
 
@@ -262,37 +257,40 @@ mod tests {
         let a = access();
         assert!(a.host_ok("demo.example") && a.host_ok("localhost") && a.host_ok("[::1]"));
         assert!(!a.host_ok("10.0.0.1") && !a.host_ok("evil.example"));
-        let any = Access::new("0.0.0.0:1".parse().unwrap(), &[], &[], None);
+        let any = Access::new("0.0.0.0:1".parse().unwrap(), &[], &[]);
         assert!(any.host_ok("10.0.0.1") && any.host_ok("[fe80::1]") && !any.host_ok("x.example"));
     }
 
     #[test]
     fn origins_are_ours_on_our_port_or_allowed() {
         let a = access();
-        assert!(a.origin_ok("http://localhost:8080"));
-        assert!(a.origin_ok("http://demo.example:8080"));
-        assert!(a.origin_ok("https://proxy.example"));
-        assert!(!a.origin_ok("http://localhost:3000"));
-        assert!(!a.origin_ok("http://evil.example:8080"));
-        assert!(!a.origin_ok("null"));
-        assert!(!a.origin_ok("ftp://localhost:8080"));
+        assert!(a.origin_ok("http://localhost:8080", None));
+        assert!(a.origin_ok("http://demo.example:8080", None));
+        assert!(a.origin_ok("https://proxy.example", None));
+        assert!(!a.origin_ok("http://localhost:3000", None));
+        assert!(!a.origin_ok("http://evil.example:8080", None));
+        assert!(!a.origin_ok("null", None));
+        assert!(!a.origin_ok("ftp://localhost:8080", None));
     }
 
     #[test]
-    fn the_token_is_bearer_in_any_case_and_exact() {
-        let a = access();
-        let h = |s: &str| HeaderValue::from_str(s).unwrap();
-        assert!(a.token_ok(Some(&h("Bearer secret"))));
-        assert!(a.token_ok(Some(&h("bEaReR  secret "))));
-        for bad in [
-            "Bearer secre",
-            "Bearer secrets",
-            "Basic secret",
-            "secret",
-            "Bearer",
-        ] {
-            assert!(!a.token_ok(Some(&h(bad))), "{bad}");
-        }
-        assert!(!a.token_ok(None));
+    fn on_every_interface_an_ip_origin_must_be_the_address_reached() {
+        let any = Access::new("0.0.0.0:8080".parse().unwrap(), &[], &[]);
+        // Our own page, reached at a LAN address.
+        assert!(any.origin_ok("http://10.0.0.5:8080", Some("10.0.0.5:8080")));
+        assert!(any.origin_ok("http://[fd00::5]:8080", Some("[fd00::5]:8080")));
+        // Another machine's page at our port, sending to us: refused.
+        assert!(!any.origin_ok("http://10.0.0.66:8080", Some("10.0.0.5:8080")));
+        assert!(!any.origin_ok("http://10.0.0.66:8080", None));
+        assert!(!any.origin_ok("http://10.0.0.5:9999", Some("10.0.0.5:8080")));
+        // Loopback is always ours.
+        assert!(any.origin_ok("http://127.0.0.1:8080", Some("10.0.0.5:8080")));
+    }
+
+    #[test]
+    fn a_secret_never_shows_in_debug() {
+        let s = Secret::new("hunter2-hunter2-hunter2");
+        assert_eq!(format!("{s:?}"), "[redacted]");
+        assert_eq!(s.expose(), "hunter2-hunter2-hunter2");
     }
 }

@@ -158,6 +158,15 @@ pub async fn resolve(
     state: &AppState,
     t: &TrajectoryRef,
 ) -> ApiResult<(Option<Spec>, std::sync::Arc<Plan>, String)> {
+    resolve_for(state, t, crate::guard::limits::Asker::Operator).await
+}
+
+/// As [`resolve`], for `asker` (a watcher's preview builds in the watchers' own queue).
+pub async fn resolve_for(
+    state: &AppState,
+    t: &TrajectoryRef,
+    asker: crate::guard::limits::Asker,
+) -> ApiResult<(Option<Spec>, std::sync::Arc<Plan>, String)> {
     match parse_ref(state, t)? {
         None => {
             let TrajectoryRef::Name(name) = t else {
@@ -175,7 +184,7 @@ pub async fn resolve(
                 TrajectoryRef::Name(n) => n.clone(),
                 TrajectoryRef::Spec(_) => spec.to_string(),
             };
-            let plan = state.builds.plan(state.kind(), spec.clone()).await?;
+            let plan = state.builds.plan(state.kind(), spec.clone(), asker).await?;
             Ok((Some(spec), plan, name))
         }
     }

@@ -2,12 +2,16 @@
 //! the trial queue and its worker, tunings, recordings, uploads, faults, the live backlash
 //! estimate, the step metrics and the Prometheus counters.
 
+pub mod audit;
 pub mod backlash;
 pub mod catalog;
 pub mod console;
+pub mod control;
 pub mod faults;
 pub mod job;
+pub mod lease;
 pub mod metrics;
+pub mod people;
 pub mod recording;
 pub mod state;
 pub mod step;

@@ -39,8 +39,21 @@ pub struct Config {
     pub rate_hz: f64,
     /// Trial store path.
     pub db: PathBuf,
-    /// Operator token: required on every mutating request when set.
-    pub operator_token: Option<String>,
+    /// Operator token: the single-person mode's credential, required on every mutating
+    /// request when set (people have their own tokens, `labconsole users`).
+    pub operator_token: Option<crate::guard::security::Secret>,
+    /// Whether anonymous requests may watch (status, telemetry, trials) and latch the e-stop
+    /// (`--anonymous-viewers on|off`).
+    pub anonymous_viewers: bool,
+    /// A lease's length (`--lease-s`).
+    pub lease: Duration,
+    /// A holder without a sign of life this long loses the lease (`--lease-idle-s`).
+    pub lease_idle: Duration,
+    /// What the gains become at a change of holder when the next holder did not say
+    /// (`--lease-gains keep|defaults`).
+    pub lease_gains: crate::doc::wire::people::LeaseGains,
+    /// Days the audit trail keeps a row (`--audit-keep-days`).
+    pub audit_keep_days: u32,
     /// Extra browser origins allowed to open WebSockets and call the API.
     pub allow_origin: Vec<String>,
     /// Largest request body, bytes.
@@ -75,6 +88,11 @@ impl Config {
             rate_hz: 1000.0,
             db,
             operator_token: None,
+            anonymous_viewers: true,
+            lease: Duration::from_secs(900),
+            lease_idle: Duration::from_secs(60),
+            lease_gains: crate::doc::wire::people::LeaseGains::Keep,
+            audit_keep_days: 365,
             allow_origin: Vec::new(),
             body_limit: 1 << 20,
             max_queued_trials: 16,
@@ -142,8 +160,8 @@ pub struct Inner {
     pub streams: crate::stream::streams::Streams,
     /// The Foxglove endpoint's Host and Origin rules (`None`: the endpoint is off).
     pub foxglove_access: Option<crate::guard::security::Access>,
-    /// The Foxglove endpoint's URL, as `GET /api/status` gives it (`None`: off or not bound).
-    pub foxglove_url: Option<String>,
+    /// The Foxglove endpoint's scheme and address (`None`: off or not bound).
+    pub foxglove_url: Option<(&'static str, SocketAddr)>,
     /// Uploaded trajectories by name.
     pub uploads: super::uploads::Uploads,
     /// The gains, the chosen strategy, the live run and a rig trial's hold on the rig.
@@ -161,8 +179,12 @@ pub struct Inner {
     pub stopping: AtomicBool,
     /// Faults injected over REST (as requested, with their rig times).
     pub injected: super::faults::Injected,
-    /// Host, origin and token rules.
+    /// Host and origin rules.
     pub access: crate::guard::security::Access,
+    /// People, their sessions and the operator token: who a request is.
+    pub people: super::people::People,
+    /// The control lease.
+    pub lease: super::lease::Lease,
     /// The per-address limit of mutating requests.
     pub rate: crate::guard::limits::RateLimit,
     /// The pool and cache of heavy trajectory builds.
@@ -190,6 +212,12 @@ impl Inner {
     /// The `GET /api/status` document (`None` only before the control thread's first report,
     /// which it makes as it starts).
     pub fn status_doc(&self) -> Option<wire::Status> {
+        self.status_for(None)
+    }
+
+    /// The status document for a request that named `host` (its checked `Host`): an
+    /// endpoint bound to every interface is given at that host.
+    pub fn status_for(&self, host: Option<&str>) -> Option<wire::Status> {
         let st = self.live.status()?;
         let trajectory = self.console.run_trajectory();
         let mut doc = wire::Status::of(
@@ -197,10 +225,22 @@ impl Inner {
             self.live.plant(),
             &st,
             trajectory,
-            self.cfg.operator_token.is_some(),
+            self.people.credentials_exist(),
         );
-        doc.foxglove = self.foxglove_url.clone();
+        doc.foxglove = self.foxglove_url.and_then(|(scheme, a)| {
+            if !a.ip().is_unspecified() {
+                return Some(format!("{scheme}://{a}"));
+            }
+            let (name, _) = crate::guard::security::split_host(host?)?;
+            Some(format!("{scheme}://{name}:{}", a.port()))
+        });
         Some(doc)
+    }
+
+    /// The lease's document now.
+    pub fn lease_doc(&self) -> crate::doc::wire::people::LeaseDoc {
+        let required = self.people.has_people();
+        self.lease.with(|b, now| b.doc(now, required))
     }
 
     /// Sends an event frame to every WebSocket client, in order, through their own queues.

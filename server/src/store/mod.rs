@@ -13,10 +13,12 @@ use rusqlite::{params, Connection, OptionalExtension, Transaction};
 use std::path::Path;
 use std::sync::Mutex;
 
+mod people;
 mod pool;
 mod stream;
 mod tunes;
 
+pub use people::{AuditQuery, AuditRow, UserRow};
 pub use stream::BlobChunks;
 
 /// Why the store failed.
@@ -101,6 +103,8 @@ const MIGRATIONS: &[Migration] = &[
     ),
     // Schema 5: the tunings of `POST /api/tunes` (`store/tunes.rs`).
     Migration::Sql(tunes::TABLE),
+    // Schema 6: people, the audit trail, who ran a trial or a recording (`store/people.rs`).
+    Migration::Sql(people::TABLES),
 ];
 
 /// Schema 3: one row per finished repeat, with its metrics and its series in the binary
@@ -197,6 +201,8 @@ pub struct TrialRow {
     pub error: Option<String>,
     /// Repeats committed so far, over all strategies (counted in `repeats`, not kept apart).
     pub completed_repeats: u32,
+    /// Who asked for it (`None`: a console without people, or a trial from before them).
+    pub by: Option<String>,
 }
 
 /// A committed repeat, without its samples.
@@ -227,6 +233,8 @@ pub struct RecordingRow {
     pub trajectory: String,
     /// Size of the MCAP file.
     pub bytes: u64,
+    /// Who started the run (`None`: a console without people).
+    pub by: Option<String>,
 }
 
 /// The store: one writer connection behind a std Mutex and a few read-only connections
@@ -339,10 +347,15 @@ impl Store {
 
     /// Stores a new queued trial; returns its id.
     pub fn insert_trial(&self, request: &str) -> Result<i64, StoreError> {
+        self.insert_trial_by(request, None)
+    }
+
+    /// Stores a new queued trial that `by` asked for; returns its id.
+    pub fn insert_trial_by(&self, request: &str, by: Option<&str>) -> Result<i64, StoreError> {
         self.write(|c| {
             c.execute(
-                "INSERT INTO trials (created, state, request) VALUES (?1, 'queued', ?2)",
-                params![now(), request],
+                "INSERT INTO trials (created, state, request, by) VALUES (?1, 'queued', ?2, ?3)",
+                params![now(), request, by],
             )?;
             Ok(c.last_insert_rowid())
         })
@@ -440,6 +453,7 @@ impl Store {
             result: r.get(5)?,
             error: r.get(6)?,
             completed_repeats: r.get(7)?,
+            by: r.get(8)?,
         })
     }
 
@@ -448,7 +462,7 @@ impl Store {
         self.read(|c| {
             Ok(c.query_row(
                 "SELECT id, created, state, progress, request, result, error, \
-                 (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id) \
+                 (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id), by \
                  FROM trials WHERE id = ?1",
                 params![id],
                 Store::row,
@@ -468,7 +482,7 @@ impl Store {
         self.read(|c| {
             let mut st = c.prepare(
                 "SELECT id, created, state, progress, request, NULL, error, \
-                 (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id) \
+                 (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id), by \
                  FROM trials WHERE id < ?1 ORDER BY id DESC LIMIT ?2",
             )?;
             let rows = st.query_map(params![before, limit as i64], Store::row)?;
@@ -576,7 +590,7 @@ impl Store {
     pub fn recordings(&self) -> Result<Vec<RecordingRow>, StoreError> {
         self.read(|c| {
             let mut st = c.prepare(
-                "SELECT run_id, created, trajectory, length(mcap) FROM recordings \
+                "SELECT run_id, created, trajectory, length(mcap), by FROM recordings \
                  ORDER BY run_id DESC",
             )?;
             let rows = st.query_map([], |r| {
@@ -585,6 +599,7 @@ impl Store {
                     created: r.get(1)?,
                     trajectory: r.get(2)?,
                     bytes: r.get::<_, i64>(3)? as u64,
+                    by: r.get(4)?,
                 })
             })?;
             Ok(rows.collect::<Result<_, _>>()?)

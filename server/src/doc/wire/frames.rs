@@ -101,6 +101,15 @@ pub enum Frame {
         /// Samples per second per channel (at most the `max_rate_hz` asked).
         rate_hz: f64,
     },
+    /// The control lease changed hands, or someone joined or left its queue.
+    Lease(super::people::LeaseDoc),
+    /// The lease's holder has this long left (sent at 5 and 1 minute before the end).
+    LeaseWarning {
+        /// The holder.
+        name: String,
+        /// Seconds left.
+        left_s: u64,
+    },
     /// A client message was refused; nothing changed.
     Error {
         /// `bad_message`, `unknown_channel`, `bad_channels` or `bad_rate`.
@@ -209,6 +218,8 @@ impl Frame {
         "rejected",
         "trial",
         "subscribed",
+        "lease",
+        "lease_warning",
         "error",
     ];
 
@@ -227,6 +238,8 @@ impl Frame {
             Frame::Rejected { .. } => "rejected",
             Frame::Trial { .. } => "trial",
             Frame::Subscribed { .. } => "subscribed",
+            Frame::Lease(_) => "lease",
+            Frame::LeaseWarning { .. } => "lease_warning",
             Frame::Error { .. } => "error",
         }
     }

@@ -15,6 +15,7 @@ pub mod frames;
 pub mod gains;
 pub mod identify;
 pub mod names;
+pub mod people;
 pub mod recordings;
 pub mod rig;
 pub mod status;

@@ -16,6 +16,8 @@ pub struct RecordingDoc {
     pub trajectory: String,
     /// Size of the MCAP file, bytes.
     pub bytes: u64,
+    /// Who started the run (`null`: a console without people).
+    pub by: Option<String>,
     /// Where to download it.
     pub url: String,
 }

@@ -71,7 +71,9 @@ pub struct Status {
     /// Whether mutating requests need the operator token.
     pub auth_required: bool,
     /// The Foxglove WebSocket endpoint (`ws://HOST:PORT`, `wss://` with TLS), or null when it
-    /// is off or its port was busy.
+    /// is off or its port was busy. An endpoint on every interface (`0.0.0.0`, `[::]`) is
+    /// given at the host the request named (`GET /api/status`, the `hello` frame), and is null
+    /// in the periodic `status` frames, which no one request asked for.
     pub foxglove: Option<String>,
 }
 

@@ -72,9 +72,46 @@ pub struct PutGains(pub BTreeMap<String, BTreeMap<String, f64>>);
 pub async fn put_gains(
     State(s): State<AppState>,
     Json(body): Json<PutGains>,
-) -> ApiResult<axum::Json<GainsDoc>> {
+) -> ApiResult<axum::response::Response> {
+    use axum::response::IntoResponse;
+    let before = s.console.gains();
     apply_gains(&s, &body.0)?;
-    Ok(axum::Json(gains_doc(&s)))
+    let diff = gains_diff(s.kind(), &before, &s.console.gains());
+    let mut r = axum::Json(gains_doc(&s)).into_response();
+    r.extensions_mut().insert(crate::error::AuditNote(diff));
+    Ok(r)
+}
+
+/// What changed between two gain sets, for the audit trail: `dual.kpo 0.5 -> 0.8, ...`.
+pub(crate) fn gains_diff(
+    kind: controller::rig::RigKind,
+    before: &GainSet,
+    after: &GainSet,
+) -> String {
+    let mut out = Vec::new();
+    for &st in kind.strategies() {
+        for d in gain_defs(kind, st) {
+            let (a, b) = (
+                before[st].get(kind, st, d.name),
+                after[st].get(kind, st, d.name),
+            );
+            if a != b {
+                let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v}"));
+                out.push(format!(
+                    "{}.{} {} -> {}",
+                    st.name(),
+                    d.name,
+                    show(a),
+                    show(b)
+                ));
+            }
+        }
+    }
+    if out.is_empty() {
+        "no gain changed".into()
+    } else {
+        out.join(", ")
+    }
 }
 
 /// Applies gain changes (`{STRATEGY: {GAIN: value}}`) as one command, all or nothing; the one

@@ -11,6 +11,7 @@ pub mod faults;
 pub mod gains;
 pub mod guard;
 pub mod identify;
+pub mod people;
 pub mod plots;
 pub mod recordings;
 pub mod run;
@@ -31,7 +32,12 @@ pub use tunes::*;
 
 /// The status now, or 503 before the control thread's first report.
 pub(crate) fn status_now(s: &AppState) -> ApiResult<crate::doc::wire::Status> {
-    s.status_doc().ok_or_else(|| {
+    status_at(s, None)
+}
+
+/// [`status_now`] for a request that named `host`.
+pub(crate) fn status_at(s: &AppState, host: Option<&str>) -> ApiResult<crate::doc::wire::Status> {
+    s.status_for(host).ok_or_else(|| {
         ApiError::new(
             axum::http::StatusCode::SERVICE_UNAVAILABLE,
             "not_reported",

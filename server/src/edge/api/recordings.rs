@@ -83,12 +83,13 @@ pub(crate) fn recorder(
     id: u64,
     trajectory: &str,
     strategy: Option<Strategy>,
+    by: Option<&str>,
 ) -> ApiResult<Recorder> {
     let kind = s.kind();
     let strategy = strategy
         .or_else(|| s.live.status().map(|st| st.strategy))
         .map_or("", |st| st.name());
-    let run = BTreeMap::from([
+    let mut run = BTreeMap::from([
         ("run_id".to_string(), id.to_string()),
         ("rig".to_string(), kind.name().to_string()),
         ("plant".to_string(), s.live.plant().to_string()),
@@ -97,6 +98,9 @@ pub(crate) fn recorder(
         ("rate_hz".to_string(), s.cfg.rate_hz.to_string()),
         ("version".to_string(), crate::VERSION.to_string()),
     ]);
+    if let Some(by) = by {
+        run.insert("by".to_string(), by.to_string());
+    }
     let gains = s.console.gains();
     let all: Vec<_> = kind
         .strategies()
@@ -175,6 +179,7 @@ pub async fn list_recordings(State(s): State<AppState>) -> ApiResult<axum::Json<
             created: r.created,
             trajectory: r.trajectory,
             bytes: r.bytes,
+            by: r.by,
         })
         .collect();
     Ok(axum::Json(RecordingList {

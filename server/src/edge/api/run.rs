@@ -53,7 +53,12 @@ fn require_idle(s: &AppState) -> ApiResult<()> {
               (status = 429, description = "Trajectory builds or the control thread's command queue are at their limit (`busy`)"),
               (status = 503, description = "The control thread did not answer (`control_busy`) or has stopped (`control_down`)")))]
 /// Starts a live run.
-pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiResult<Response> {
+pub async fn post_run(
+    State(s): State<AppState>,
+    caller: Option<axum::Extension<crate::service::people::Caller>>,
+    Json(b): Json<PostRun>,
+) -> ApiResult<Response> {
+    let by = caller.and_then(|c| c.0.name().map(str::to_string));
     let strategy = b
         .strategy
         .as_deref()
@@ -80,7 +85,7 @@ pub async fn post_run(State(s): State<AppState>, Json(b): Json<PostRun>) -> ApiR
     }
     let id = s.console.next_run_id();
     if record {
-        let rec = super::recordings::recorder(&s, id, &name, strategy)?;
+        let rec = super::recordings::recorder(&s, id, &name, strategy, by.as_deref())?;
         s.recordings.install(rec);
     }
     let run = LiveRun {

@@ -1,6 +1,6 @@
 //! `GET /api/health`, `GET /api/status` and `GET /api/rig`.
 
-use super::{status_now, ApiResult};
+use super::ApiResult;
 use crate::doc::wire::{self, Auth, Geometry, Health, PlantParam, Rig, Sources, Status};
 use crate::service::state::AppState;
 use axum::extract::State;
@@ -20,14 +20,20 @@ pub async fn health() -> Json<Health> {
 /// the rate limit) before this handler runs.
 pub async fn auth(State(s): State<AppState>) -> Json<Auth> {
     Json(Auth {
-        token_required: s.access.token_required(),
+        token_required: s.people.credentials_exist(),
     })
 }
 
 #[utoipa::path(get, path = "/api/status", responses((status = 200, description = "Rig, plant, strategy, state, fault, trajectory, progress and loop statistics", body = Status)))]
 /// The live rig's status.
-pub async fn status(State(s): State<AppState>) -> ApiResult<Json<Status>> {
-    status_now(&s).map(Json)
+pub async fn status(
+    State(s): State<AppState>,
+    headers: axum::http::HeaderMap,
+) -> ApiResult<Json<Status>> {
+    let host = headers
+        .get(axum::http::header::HOST)
+        .and_then(|h| h.to_str().ok());
+    super::status_at(&s, host).map(Json)
 }
 
 #[utoipa::path(get, path = "/api/rig", responses((status = 200, description = "Axes, units, sensors, strategies, error sources, geometry and plant parameters", body = Rig)))]

@@ -1,11 +1,14 @@
 //! `/api/trajectories`: the built-in and uploaded trajectories listed, read with a preview,
 //! uploaded (JSON or CSV) and deleted, over the catalogue (`service::catalog`) and the uploads.
 
+use crate::doc::wire::people::Role;
 use crate::doc::wire::{TrajectoryDoc, TrajectoryList, TrajectorySummary};
 use crate::error::{ApiError, Path, Query};
+use crate::guard::limits::Asker;
 use crate::service::catalog::{
-    add_trajectory, builtins, resolve, trajectory_doc, upload_spec, TrajectoryRef,
+    add_trajectory, builtins, resolve_for, trajectory_doc, upload_spec, TrajectoryRef,
 };
+use crate::service::people::Caller;
 use crate::service::state::AppState;
 use axum::body::Bytes;
 use axum::extract::State;
@@ -16,12 +19,25 @@ use utoipa::ToSchema;
 
 type ApiResult<T> = Result<T, ApiError>;
 
+/// Whose build a preview is: an operator's, or a watcher's (viewers and anonymous clients
+/// build in their own queue, rate-limited per address).
+fn asker(caller: Option<axum::Extension<Caller>>) -> Asker {
+    match caller {
+        Some(axum::Extension(c)) if c.role() >= Some(Role::Operator) => Asker::Operator,
+        Some(axum::Extension(c)) => Asker::Watcher(c.from),
+        None => Asker::Watcher(None),
+    }
+}
+
 #[utoipa::path(get, path = "/api/trajectories", responses((status = 200, description = "Built-in and uploaded trajectories", body = TrajectoryList)))]
 /// Built-in and uploaded trajectories.
 pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Json<TrajectoryList>> {
+    // The built-in trajectories are a fixed few, cached after their first build: listing them
+    // is no viewer's build to limit.
     let mut v = Vec::new();
     for (name, desc) in builtins(&s) {
-        let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
+        let (_, plan, _) =
+            resolve_for(&s, &TrajectoryRef::Name(name.clone()), Asker::Operator).await?;
         v.push(TrajectorySummary {
             name,
             builtin: true,
@@ -49,12 +65,19 @@ pub async fn list_trajectories(State(s): State<AppState>) -> ApiResult<axum::Jso
 /// One trajectory, with a preview.
 pub async fn get_trajectory(
     State(s): State<AppState>,
+    caller: Option<axum::Extension<Caller>>,
     Path(name): Path<String>,
 ) -> ApiResult<axum::Json<TrajectoryDoc>> {
     let upload = s.uploads.get(&name);
     let builtin = upload.is_none();
     let source = upload.map_or("spec", |u| u.source);
-    let (_, plan, _) = resolve(&s, &TrajectoryRef::Name(name.clone())).await?;
+    let builtin_name = builtins(&s).iter().any(|(n, _)| *n == name);
+    let asker = if builtin_name {
+        Asker::Operator
+    } else {
+        asker(caller)
+    };
+    let (_, plan, _) = resolve_for(&s, &TrajectoryRef::Name(name.clone()), asker).await?;
     Ok(axum::Json(trajectory_doc(
         &s, &name, &plan, builtin, source,
     )))

@@ -114,8 +114,10 @@ pub(crate) fn plant_map(p: &controller::params::PlantParams) -> BTreeMap<String,
 /// Queues a trial (one strategy, or a whole comparison).
 pub async fn post_trial(
     State(s): State<AppState>,
+    caller: Option<axum::Extension<crate::service::people::Caller>>,
     Json(b): Json<PostTrial>,
 ) -> ApiResult<Response> {
+    let by = caller.and_then(|c| c.0.name().map(str::to_string));
     let kind = s.kind();
     let rate = s.live.rate_hz();
     let c = checked(&b, rate)?;
@@ -167,7 +169,7 @@ pub async fn post_trial(
         cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
     };
     let st = s.clone();
-    let id = tokio::task::spawn_blocking(move || enqueue(&st, &text, job))
+    let id = tokio::task::spawn_blocking(move || enqueue(&st, &text, job, by.as_deref()))
         .await
         .map_err(|e| ApiError::internal(format!("the trial could not be queued: {e}")))??;
     Ok((
@@ -290,13 +292,13 @@ fn request_doc(
 /// clients and hands it to the worker; returns its id. One blocking task from the first step
 /// to the last: a client that goes away meanwhile (its handler dropped at an await) cannot
 /// leave a stored `queued` trial no worker runs, nor a queue place taken for good.
-fn enqueue(s: &AppState, request: &str, mut job: Job) -> ApiResult<i64> {
+fn enqueue(s: &AppState, request: &str, mut job: Job, by: Option<&str>) -> ApiResult<i64> {
     s.trials.reserve().map_err(|(taken, max)| {
         ApiError::busy(format!(
             "{taken} trials are queued or running; the limit is {max}"
         ))
     })?;
-    let id = s.store.insert_trial(request).inspect_err(|_| {
+    let id = s.store.insert_trial_by(request, by).inspect_err(|_| {
         s.trials.release();
     })?;
     job.id = id;
@@ -342,6 +344,7 @@ fn trial_doc(row: &crate::store::TrialRow) -> TrialDoc {
                 }
             }),
         error: row.error.clone(),
+        by: row.by.clone(),
         runs: None,
         stored_bytes: None,
     }

@@ -13,14 +13,22 @@
 //!
 //! Topics: `/labconsole/task`, `/labconsole/joints`, `/labconsole/controller` (one message per
 //! control tick, log time = rig time), `/labconsole/status` and `/labconsole/events` (the
-//! `/ws` frames). Parameters: `STRATEGY.GAIN`, every gain of the rig; settable only when no
-//! operator token is configured (the protocol cannot carry one), through the same validation
-//! and single command as `PUT /api/gains`.
+//! `/ws` frames). Parameters: `STRATEGY.GAIN`, every gain of the rig; settable by whoever
+//! `PUT /api/gains` would take them from (an operator, holding the lease where it is needed;
+//! the credential comes with the upgrade: `Authorization: Bearer`, the session cookie, or
+//! `?token=` in the URL for clients that cannot set headers), through the same validation and
+//! single command, and audited as theirs. Without a credential, sets are taken only on an open
+//! console (loopback, no token, no people).
+//!
+//! A client holds one subscription per channel (a second is refused: subscriptions cannot
+//! multiply its bandwidth), its sample messages are held to [`BYTES_PER_S`], and a client that
+//! answers no ping for [`PONG_DEADLINE`] is closed.
 
 pub mod protocol;
 
 use crate::doc::wire::frames::Route;
 use crate::error::ApiError;
+use crate::service::people::Caller;
 use crate::service::recording::layout::{
     frame_schema, sample_topics, Row, SampleTopic, EVENTS, STATUS,
 };
@@ -49,15 +57,71 @@ const EVENTS_ID: u32 = 5;
 const REQUESTS_PER_S: u32 = 50;
 /// Largest request, bytes.
 const MAX_REQUEST: usize = 64 * 1024;
-/// Subscriptions a client may hold.
-const MAX_SUBSCRIPTIONS: usize = 64;
+/// Subscriptions a client may hold: one per channel.
+const MAX_SUBSCRIPTIONS: usize = EVENTS_ID as usize;
+/// Sample bytes a client is sent per second at most; beyond, samples wait for the next second
+/// (lost, and the client told once a second).
+pub const BYTES_PER_S: usize = 8 << 20;
+/// How often the endpoint pings.
+const PING_EVERY: Duration = Duration::from_secs(10);
+/// A client that answered no ping for this long is closed (its slot comes back).
+pub const PONG_DEADLINE: Duration = Duration::from_secs(30);
 
-/// The endpoint's router: one WebSocket at `/`, anything else a 404 in the error shape.
+/// The endpoint's router: one WebSocket at `/`, anything else a 404 in the error shape; every
+/// answer with the console's security headers.
 pub fn router(state: AppState) -> axum::Router {
-    axum::Router::new()
+    let r = axum::Router::new()
         .route("/", axum::routing::get(upgrade))
-        .fallback(|| async { ApiError::not_found("the Foxglove endpoint is a WebSocket at /") })
-        .with_state(state)
+        .fallback(|| async { ApiError::not_found("the Foxglove endpoint is a WebSocket at /") });
+    crate::guard::security::headers(r).with_state(state)
+}
+
+/// Who opens the session: the upgrade's `Authorization`, session cookie or `?token=`.
+fn caller(
+    s: &AppState,
+    uri: &Uri,
+    headers: &HeaderMap,
+    peer: Option<std::net::IpAddr>,
+) -> Result<Caller, ApiError> {
+    let bad = |e: crate::service::people::BadToken| {
+        ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", e)
+    };
+    let token = uri
+        .query()
+        .into_iter()
+        .flat_map(|q| q.split('&'))
+        .find_map(|kv| kv.strip_prefix("token="));
+    if let Some(t) = token {
+        let t = percent_decoded(t).ok_or_else(|| bad(crate::service::people::BadToken))?;
+        let (person, _) = s
+            .people
+            .by_token(&t)
+            .ok_or_else(|| bad(crate::service::people::BadToken))?;
+        return Ok(Caller {
+            person: Some(person),
+            via: crate::service::people::Via::Token,
+            from: peer,
+        });
+    }
+    s.people.caller(headers, peer).map_err(bad)
+}
+
+/// A query value with `%XX` escapes decoded (`None` when malformed or not UTF-8).
+fn percent_decoded(v: &str) -> Option<String> {
+    let b = v.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
 }
 
 /// The upgrade: the Host and Origin rules of `/ws`, the subprotocol, a client slot.
@@ -65,6 +129,7 @@ async fn upgrade(
     State(s): State<AppState>,
     uri: Uri,
     headers: HeaderMap,
+    peer: Option<axum::Extension<axum::extract::ConnectInfo<std::net::SocketAddr>>>,
     up: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Response {
     let Some(access) = s.foxglove_access.as_ref() else {
@@ -78,6 +143,18 @@ async fn upgrade(
             StatusCode::FORBIDDEN,
             "forbidden_origin",
             "this origin may not open the console's Foxglove endpoint (see --allow-origin)",
+        )
+        .into_response();
+    }
+    let who = match caller(&s, &uri, &headers, peer.map(|p| p.0 .0.ip())) {
+        Ok(c) => c,
+        Err(e) => return e.into_response(),
+    };
+    if who.person.is_none() && !s.people.anonymous_viewers() {
+        return ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "sign in first: this console needs a person's token (?token=TOKEN in the URL)",
         )
         .into_response();
     }
@@ -108,7 +185,7 @@ async fn upgrade(
     up.protocols([SUBPROTOCOL])
         .max_message_size(MAX_REQUEST)
         .max_frame_size(MAX_REQUEST)
-        .on_upgrade(move |socket| session(s, socket, samples, joined))
+        .on_upgrade(move |socket| session(s, socket, samples, joined, who))
 }
 
 /// Every parameter name of the rig, `STRATEGY.GAIN`.
@@ -137,11 +214,10 @@ fn parameter(s: &AppState, name: &str) -> Option<Parameter> {
     })
 }
 
-/// Applies a `setParameters` request as `PUT /api/gains` would: all or nothing.
-fn set_parameters(s: &AppState, params: &[Parameter]) -> Result<(), SetError> {
-    if s.cfg.operator_token.is_some() {
-        return Err(SetError::TokenRequired);
-    }
+/// Applies a `setParameters` request as `PUT /api/gains` would, for whom it would: all or
+/// nothing.
+fn set_parameters(s: &AppState, who: &Caller, params: &[Parameter]) -> Result<(), SetError> {
+    crate::edge::api::guard::may_command(s, who).map_err(SetError::NotAllowed)?;
     let mut body: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
     for p in params {
         let name: String = p.name.chars().take(60).collect();
@@ -161,12 +237,9 @@ fn set_parameters(s: &AppState, params: &[Parameter]) -> Result<(), SetError> {
 /// Why a `setParameters` request changed nothing.
 #[derive(Debug, thiserror::Error)]
 enum SetError {
-    /// The console has an operator token, which this protocol cannot carry.
-    #[error(
-        "setting gains is refused here: this console requires an operator token, which the \
-         Foxglove protocol cannot carry; use the REST API or the dashboard"
-    )]
-    TokenRequired,
+    /// This session may not command the rig (REST would refuse too).
+    #[error("setting gains is refused: {}", .0.message)]
+    NotAllowed(crate::error::ApiError),
     /// A name that is not `STRATEGY.GAIN`.
     #[error("`{0}` is not a parameter; they are STRATEGY.GAIN")]
     NotParameter(String),
@@ -188,6 +261,13 @@ struct Session {
     param_subs: BTreeSet<String>,
     /// Requests in the current second, and when it began.
     window: (tokio::time::Instant, u32),
+    /// Who opened the session.
+    who: Caller,
+    /// Sample bytes sent in the current second, when it began, and whether the client was
+    /// told of samples held back in it.
+    bytes: (tokio::time::Instant, usize, bool),
+    /// A set's audit row, written by the session's loop.
+    audit: Option<crate::store::AuditRow>,
 }
 
 /// What a session sends next.
@@ -205,7 +285,7 @@ impl Session {
     /// One sample as a message on every subscription of each topic (the row filled once, only
     /// when some topic is subscribed).
     fn sample(
-        &self,
+        &mut self,
         kind: controller::rig::RigKind,
         topics: &[SampleTopic],
         t: &Telemetry,
@@ -214,8 +294,22 @@ impl Session {
     ) {
         let at = ns(t.t_s);
         let mut filled = false;
+        let now = tokio::time::Instant::now();
+        if now.duration_since(self.bytes.0) >= Duration::from_secs(1) {
+            self.bytes = (now, 0, false);
+        }
+        if self.bytes.1 >= BYTES_PER_S {
+            if !self.bytes.2 {
+                self.bytes.2 = true;
+                out.push(Out::Text(status(
+                    Level::Warning,
+                    &format!("more than {BYTES_PER_S} bytes of samples a second: samples are held back until the next second"),
+                )));
+            }
+            return;
+        }
         for (topic, id) in topics.iter().zip(1u32..) {
-            let subs = self.subscribed(id);
+            let subs = self.subs.get(&id).map_or(&[][..], Vec::as_slice);
             if subs.is_empty() {
                 continue;
             }
@@ -224,6 +318,7 @@ impl Session {
                 filled = true;
             }
             topic.message(row, buf);
+            self.bytes.1 += (buf.len() + 13) * subs.len();
             for sub in subs {
                 out.push(Out::Binary(protocol::message_data(
                     *sub,
@@ -247,6 +342,15 @@ impl Session {
                         out.push(Out::Text(status(
                             Level::Error,
                             &format!("no channel {}", sub.channel_id),
+                        )));
+                    } else if let Some(held) = self.subscribed(sub.channel_id).first() {
+                        out.push(Out::Text(status(
+                            Level::Error,
+                            &format!(
+                                "channel {} is already subscribed (subscription {held}): one \
+                                 subscription per channel",
+                                sub.channel_id
+                            ),
                         )));
                     } else if self.by_id.contains_key(&sub.id) {
                         out.push(Out::Text(status(
@@ -292,7 +396,25 @@ impl Session {
                 ));
             }
             ClientMsg::SetParameters { parameters, id } => {
-                if let Err(e) = set_parameters(s, &parameters) {
+                let r = set_parameters(s, &self.who, &parameters);
+                let names: Vec<&str> = parameters
+                    .iter()
+                    .map(|p| p.name.as_str())
+                    .take(20)
+                    .collect();
+                self.audit = Some(crate::store::AuditRow {
+                    at_unix: crate::service::audit::unix_now(),
+                    who: self.who.name().map(str::to_string),
+                    role: self.who.role(),
+                    from: self.who.from.map(|ip| ip.to_string()),
+                    action: "gains".into(),
+                    status: if r.is_ok() { 200 } else { 409 },
+                    detail: match &r {
+                        Ok(()) => format!("foxglove: set {}", names.join(", ")),
+                        Err(e) => format!("foxglove: refused: {e}"),
+                    },
+                });
+                if let Err(e) = r {
                     out.push(Out::Text(status(Level::Error, &e.to_string())));
                 }
                 if id.is_some() {
@@ -456,6 +578,7 @@ async fn session(
     socket: WebSocket,
     mut samples: broadcast::Receiver<Arc<Vec<Telemetry>>>,
     (client, mut events): (Client, tokio::sync::mpsc::Receiver<EventFrame>),
+    who: Caller,
 ) {
     let timeout = s.cfg.limits.ws_send_timeout;
     let kind = s.kind();
@@ -467,11 +590,15 @@ async fn session(
         by_id: HashMap::new(),
         param_subs: BTreeSet::new(),
         window: (tokio::time::Instant::now(), 0),
+        who,
+        bytes: (tokio::time::Instant::now(), 0, false),
+        audit: None,
     };
     let mut ok = flush(&mut tx, &mut out, timeout).await;
     let (mut row, mut buf) = (Row::new(kind), String::with_capacity(1024));
     let mut last_ns = 0;
-    let mut ping = tokio::time::interval(Duration::from_secs(15));
+    let mut ping = tokio::time::interval(PING_EVERY);
+    let mut last_pong = tokio::time::Instant::now();
     while ok {
         tokio::select! {
             biased;
@@ -512,13 +639,22 @@ async fn session(
                         break;
                     }
                     sess.request(&s, t.as_str(), &mut out);
+                    if let Some(row) = sess.audit.take() {
+                        s.audit(row).await;
+                    }
                 }
+                Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
                 Some(Ok(Message::Binary(_))) => out.push(Out::Text(status(
                     Level::Error, "this server takes no client messages (no clientPublish)"))),
                 Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
                 Some(Ok(_)) => {}
             },
-            _ = ping.tick() => out.push(Out::Ping),
+            _ = ping.tick() => {
+                if last_pong.elapsed() > PONG_DEADLINE {
+                    break;
+                }
+                out.push(Out::Ping);
+            }
         }
         ok = flush(&mut tx, &mut out, timeout).await;
     }

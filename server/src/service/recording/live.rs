@@ -174,6 +174,10 @@ impl Recorder {
             recordings.max_bytes,
             recordings.store.clone(),
         );
+        let by = meta
+            .iter()
+            .find(|(k, _)| *k == "labconsole.run")
+            .and_then(|(_, m)| m.get("by").cloned());
         let pending = recordings.pending.clone();
         lock(&pending).insert(run_id);
         let done = pending.clone();
@@ -183,7 +187,14 @@ impl Recorder {
                 match record(kind, rx, &sh, meta, max) {
                     Ok(_) if sh.discard.load(Ordering::Relaxed) => {}
                     Ok(bytes) => {
-                        if let Err(e) = store.save_recording(run_id, &trajectory, &bytes) {
+                        let saved =
+                            store
+                                .save_recording(run_id, &trajectory, &bytes)
+                                .and_then(|()| {
+                                    by.as_deref()
+                                        .map_or(Ok(()), |by| store.set_recording_by(run_id, by))
+                                });
+                        if let Err(e) = saved {
                             tracing::warn!("the recording of run {run_id} was not stored: {e}");
                         }
                     }
