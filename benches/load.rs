@@ -143,7 +143,18 @@ async fn main() {
         );
         tasks.push(tokio::spawn(async move {
             use futures_util::SinkExt;
-            let (mut ws, _) = tokio_tungstenite::connect_async(url).await.expect("ws");
+            // As the dashboard does: a refused connection (a full per-address cap while a
+            // thousand join at once) is tried again shortly.
+            let mut ws = loop {
+                match tokio_tungstenite::connect_async(&url).await {
+                    Ok((ws, _)) => break ws,
+                    Err(e) if Instant::now() < deadline => {
+                        let _ = e;
+                        tokio::time::sleep(Duration::from_millis(100 + (i as u64 % 50) * 4)).await;
+                    }
+                    Err(e) => panic!("ws: {e}"),
+                }
+            };
             let dashboard = hall || i % 2 == 1;
             if dashboard {
                 ws.send(tokio_tungstenite::tungstenite::Message::Text(
@@ -260,6 +271,9 @@ async fn main() {
     );
     let measured = (seconds as f64 - 1.0).max(1e-9);
     for (dashboard, what) in [(false, "full stream"), (true, "dashboard's subscription")] {
+        if hall && !dashboard {
+            continue; // every viewer of the hall takes the dashboard's subscription
+        }
         let mut b: Vec<f64> = (0..clients)
             .filter(|i| (hall || i % 2 == 1) == dashboard)
             .map(|i| bytes[i].load(Ordering::Relaxed) as f64 / measured / 1024.0)

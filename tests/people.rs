@@ -240,6 +240,12 @@ fn every_mutation_and_refusal_is_in_the_audit_trail_for_admins() {
     l.call(&l.ada, "POST", "/api/lease", None);
     assert_eq!(l.call(&l.ada, "PUT", "/api/gains", Some(kpo(0.62))).0, 200);
     l.call(&l.ben, "PUT", "/api/gains", Some(kpo(0.7)));
+    // A stored trial says who ran it.
+    let trial = json!({"trajectory": "step", "strategy": "single", "repeats": 1});
+    let (st, v) = l.call(&l.ada, "POST", "/api/trials", Some(trial));
+    assert_eq!(st, 202, "{v}");
+    let id = v["id"].as_i64().unwrap();
+    assert_eq!(l.get(&format!("/api/trials/{id}"))["by"], "ada");
     l.call(&l.vera, "POST", "/api/estop", None);
     // Not for operators.
     let (st, v) = l.call(&l.ada, "GET", "/api/audit", None);
