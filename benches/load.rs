@@ -112,10 +112,14 @@ async fn main() {
     let rps = env("LOAD_RPS", 200);
     let dir = std::env::temp_dir().join(format!("labconsole-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let cfg = server::Config {
+    let mut cfg = server::Config {
         operator_token: Some(server::guard::security::Secret::new("load")),
         ..server::Config::loopback(controller::rig::RigKind::Mapaman, dir.join("load.sqlite"))
     };
+    // All viewers come from this one address here; a hall's come from many. The per-address
+    // cap would make them join in waves (refused, retried), which is the joining, not the
+    // steady state this measures.
+    cfg.limits.max_connections_per_address = cfg.limits.max_connections;
     let served = common::serve(cfg).await;
     let addr = served.addr.clone();
     let (st, body) = http(&addr, "POST", "/api/run", r#"{"trajectory":"bicycle8"}"#).await;
@@ -131,7 +135,9 @@ async fn main() {
     let sizes: Arc<[Sizes; 2]> = Arc::new(Default::default());
     let lagged = Arc::new(AtomicU64::new(0));
     let deadline = Instant::now() + Duration::from_secs(seconds);
-    let measure_from = Instant::now() + Duration::from_secs(1);
+    // A thousand handshakes take a moment: the measured window starts after them.
+    let settle = Duration::from_secs(if hall { 2 } else { 1 });
+    let measure_from = Instant::now() + settle;
     let mut tasks = Vec::new();
     for i in 0..clients {
         let (url, batches, bytes, sizes, lagged) = (
@@ -174,10 +180,10 @@ async fn main() {
                 };
                 if let Ok(t) = m.to_text() {
                     if t.contains("\"type\":\"telemetry\"") {
-                        batches[i].fetch_add(1, Ordering::Relaxed);
                         if Instant::now() < measure_from {
                             continue;
                         }
+                        batches[i].fetch_add(1, Ordering::Relaxed);
                         bytes[i].fetch_add(t.len() as u64, Ordering::Relaxed);
                         if let Some(z) = deflate.as_mut() {
                             let kind = &sizes[dashboard as usize];
@@ -197,7 +203,7 @@ async fn main() {
         }));
     }
     // Steady REST load: GET /api/status at `rps`, and a PUT /api/gains every 10th request.
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    tokio::time::sleep(settle).await;
     let bare = bare_loop(
         1000.0,
         deadline
@@ -237,9 +243,10 @@ async fn main() {
     let _ = std::fs::remove_dir_all(&dir);
 
     lat.sort_by(f64::total_cmp);
+    let measured = (seconds as f64 - settle.as_secs_f64()).max(1e-9);
     let per_client: Vec<f64> = batches
         .iter()
-        .map(|b| b.load(Ordering::Relaxed) as f64 / (seconds as f64))
+        .map(|b| b.load(Ordering::Relaxed) as f64 / measured)
         .collect();
     let mut pc = per_client.clone();
     pc.sort_by(f64::total_cmp);
@@ -269,7 +276,6 @@ async fn main() {
         pc.last().copied().unwrap_or(0.0),
         lagged.load(Ordering::Relaxed)
     );
-    let measured = (seconds as f64 - 1.0).max(1e-9);
     for (dashboard, what) in [(false, "full stream"), (true, "dashboard's subscription")] {
         if hall && !dashboard {
             continue; // every viewer of the hall takes the dashboard's subscription
