@@ -12,6 +12,7 @@ mod access;
 mod auth;
 mod backlash;
 mod cli;
+mod conventions;
 mod docs;
 mod foxglove;
 mod identify;

@@ -417,7 +417,7 @@ fn unpaired_trials_give_each_strategy_its_own_draws() {
 
 /// `"preset"` in a trial: `paper` (the default) runs on the calibrated plant, `ideal` on the
 /// first release's (different metrics), and the stored request records the preset and every
-/// plant parameter as used, overrides on top; an unknown preset is 400 `unknown_preset` and a
+/// plant parameter as used, overrides on top; an unknown preset is 422 `unknown_preset` and a
 /// preset on the live rig 422, nothing queued either way.
 #[test]
 fn trials_take_a_plant_preset() {
@@ -460,7 +460,7 @@ fn trials_take_a_plant_preset() {
         "/api/trials",
         Some(json!({"strategy": "single", "preset": "perfect"})),
     );
-    util::assert_error(code, &doc, 400, "unknown_preset");
+    util::assert_error(code, &doc, 422, "unknown_preset");
     let (code, doc) = s.call(
         "POST",
         "/api/trials",

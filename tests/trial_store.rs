@@ -173,7 +173,7 @@ fn the_decimated_series_keeps_the_envelope() {
         ("channels=,", 422, "invalid_channels"),
         ("max_points=1", 422, "invalid_max_points"),
         ("max_points=999999999", 422, "invalid_max_points"),
-        ("strategy=double-dual", 422, "invalid_strategy"),
+        ("strategy=double-dual", 422, "unknown_strategy"),
         ("repeat=7", 404, "not_found"),
         ("limit=3", 400, "bad_request"),
         ("max_points=x", 400, "bad_request"),
@@ -396,7 +396,7 @@ fn uploads_are_bounded_in_count_duration_and_total_size() {
     let (code, doc) = up("big2", big);
     util::assert_error(code, &doc, 409, "uploads_full");
     let (code, doc) = s.call("GET", "/api/trajectories/big2", None);
-    assert_eq!(code, 404, "nothing was stored: {doc}");
+    util::assert_error(code, &doc, 422, "unknown_trajectory");
     // Replacing big1 with itself is no new upload.
     let (code, doc) = up("big1", big);
     assert_eq!(code, 201, "{doc}");

@@ -97,7 +97,7 @@ fn bad_tunings_are_refused_and_change_nothing() {
         ),
         (
             json!({"strategy": "triple", "robust": "backlash_deg=1"}),
-            "invalid_strategy",
+            "unknown_strategy",
         ),
         (
             json!({"strategy": "dual", "robust": "backlash_deg=1", "iterations": 500}),

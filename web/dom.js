@@ -43,6 +43,11 @@ export function setProp(el, prop, value) {
 }
 
 export const PALETTE = ['#4ea1ff', '#ff9f43', '#2ed573', '#e056fd', '#ffd32a', '#ff6b81', '#7bed9f'];
+/** One colour per strategy, on every surface: the same as the server's figures
+ *  (`server/src/doc/figures/mod.rs`, `color`; a test compares the two). */
+export const STRATEGY_COLORS = { single: '#3b8eea', dual: '#f08a24', 'double-dual': '#22b35e' };
+/** A strategy's colour (another name: the palette's fourth). */
+export const strategyColor = (name) => STRATEGY_COLORS[name] || PALETTE[3];
 export const DESIRED = '#9aa4b2';
 
 /** The text for a failed request; 401 says what to do about it. */

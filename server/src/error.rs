@@ -66,10 +66,7 @@ impl ApiError {
 impl From<controller::experiment::ExperimentError> for ApiError {
     /// An experiment refused: its own stable code; 422 for the input, 500 for a failed run.
     fn from(e: controller::experiment::ExperimentError) -> Self {
-        use controller::experiment::ExperimentError as E;
         let status = match &e {
-            // A name the request could not spell: 400, as the handlers' own preset check says.
-            E::Name(controller::spec::SpecError::UnknownPreset { .. }) => StatusCode::BAD_REQUEST,
             e if e.is_input() => StatusCode::UNPROCESSABLE_ENTITY,
             _ => StatusCode::INTERNAL_SERVER_ERROR,
         };

@@ -79,10 +79,22 @@ pub struct TaskFrame {
     pub home: [f64; 3],
 }
 
+impl Axis {
+    /// The name without its unit: `roll` for `roll_deg`, `x` for `x_mm`.
+    pub fn bare(&self) -> &'static str {
+        self.name
+            .rsplit_once('_')
+            .map_or(self.name, |(bare, _)| bare)
+    }
+}
+
 impl TaskFrame {
-    /// Index of the axis called `name` (e.g. `roll_deg`), if the rig has one.
+    /// Index of the axis called `name`, with its unit or without (`roll_deg` or `roll`: every
+    /// surface takes both and answers with the unit-suffixed name), if the rig has one.
     pub fn axis_index(&self, name: &str) -> Option<usize> {
-        self.axes.iter().position(|a| a.name == name)
+        self.axes
+            .iter()
+            .position(|a| a.name == name || a.bare() == name)
     }
 }
 

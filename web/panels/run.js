@@ -3,9 +3,10 @@
 // starts is the Run card's choice (`chosenTrajectory`, panels/trajectories.js).
 
 import { api } from '../api.js';
-import { store, operable, loopState } from '../store.js';
+import { store, events, operable, loopState } from '../store.js';
 import { applyStatus, loadStatus } from '../actions.js';
-import { $, setMsg, banner, errorText } from '../dom.js';
+import { $, h, setMsg, setText, banner, errorText } from '../dom.js';
+import { sourceLabel } from '../channels.js';
 
 /** Each control and the loop states it is offered in. */
 const ALLOWED = {
@@ -16,7 +17,28 @@ const ALLOWED = {
   reset: () => true,
 };
 
+/** The last live run's numbers, from the `run` frame that ended it: per source and axis, RMS
+ *  and max (edge units), in the server's order (the rig's axes). */
+function showLastRun(m) {
+  if (!m.metrics) return;
+  const how = { completed: 'completed', stopped: 'stopped', fault: `ended in a fault: ${m.fault || ''}` }[m.event] || m.event;
+  setText($('last-run-head'), `Last run ${m.run_id} ${how}`);
+  const rows = [];
+  for (const [src, axes] of Object.entries(m.metrics)) {
+    for (const [axis, st] of Object.entries(axes)) {
+      const f = (v) => (v == null ? '–' : Number(v).toFixed(3));
+      rows.push(h('tr', {}, ...[sourceLabel(src), axis, f(st.rms), f(st.max)].map((t) => h('td', { text: t }))));
+    }
+  }
+  $('last-run-table').tBodies[0].replaceChildren(...rows);
+  $('last-run').hidden = false;
+}
+
 export function init() {
+  events.on('run', (m) => {
+    if (m.event === 'completed' || m.event === 'stopped' || m.event === 'fault') showLastRun(m);
+  });
+
   store.subscribe(
     (s) => [operable(s), loopState(s)],
     ([ok, st]) => {

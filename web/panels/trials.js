@@ -11,7 +11,7 @@ import { StaticPlot } from '../plots.js';
 import { mapChannels, sourceLabel, SOURCE_ORDER, axisList } from '../channels.js';
 import { fmt } from '../scope.js';
 import { store, events, operable } from '../store.js';
-import { $, h, setMsg, errorText, onLayoutResize, PALETTE } from '../dom.js';
+import { $, h, setMsg, errorText, onLayoutResize, strategyColor } from '../dom.js';
 import { specOf, fillSelect, paramsFollow } from './trajectories.js';
 
 const FINISHED = new Set(['done', 'failed', 'aborted', 'cancelled']);
@@ -424,7 +424,7 @@ export function init() {
       });
       const wrap = h('div', { class: 'scope' }, h('div', { class: 'scope-head' }, h('span', { class: 'scope-title', text: `${a.base} error (${a.unit}), ${src}` })));
       box.append(wrap);
-      const p = new StaticPlot(wrap, { series: strategies.map((s, i) => ({ label: s, color: PALETTE[i % PALETTE.length] })), height: 150, testid: `trial-plot-${a.name}` });
+      const p = new StaticPlot(wrap, { series: strategies.map((s) => ({ label: s, color: strategyColor(s) })), height: 150, testid: `trial-plot-${a.name}` });
       p.set(x, ys);
       const destroy = p.destroy.bind(p);
       p.destroy = () => {

@@ -132,7 +132,7 @@ pub fn files(
         h,
         "<h2>Figures</h2>\n<p>The first repeat of each strategy, sampled at {SAMPLE_HZ} Hz; \
          traces over time are decimated to at most {} points (the minimum and maximum of each \
-         bucket). Errors are measured − desired at the same run time.</p>",
+         bucket). Errors are desired − measured at the same run time.</p>",
         figures::MAX_POINTS
     );
     h.push_str(&figs_html);

@@ -135,12 +135,16 @@ fn parse_ref(state: &AppState, t: &TrajectoryRef) -> ApiResult<Option<Spec>> {
                 return Err(file_not_allowed());
             }
             name.parse::<Spec>().map_err(|e| {
-                // A bare name that is no trajectory kind is a missing resource; a spec that
-                // does not parse is an invalid one.
+                // A bare name that is no trajectory kind nor upload is an unknown trajectory
+                // (the typo `bicyle8`); a spec that does not parse is an invalid one. Both are
+                // the request's fault, 422, wherever a trajectory is named.
                 if name.contains(':') {
                     ApiError::invalid("invalid_trajectory", e.to_string())
                 } else {
-                    ApiError::not_found(format!("no trajectory `{name}`: {e}"))
+                    ApiError::invalid(
+                        "unknown_trajectory",
+                        format!("no trajectory `{}`: {e}", trajectories::quote(name)),
+                    )
                 }
             })?
         }
@@ -172,11 +176,12 @@ pub async fn resolve_for(
             let TrajectoryRef::Name(name) = t else {
                 return Err(ApiError::internal("an upload named by an object"));
             };
-            let plan = state
-                .uploads
-                .get(name)
-                .map(|u| u.plan)
-                .ok_or_else(|| ApiError::not_found(format!("no trajectory `{name}`")))?;
+            let plan = state.uploads.get(name).map(|u| u.plan).ok_or_else(|| {
+                ApiError::invalid(
+                    "unknown_trajectory",
+                    format!("no trajectory `{}`", trajectories::quote(name)),
+                )
+            })?;
             Ok((None, plan, name.clone()))
         }
         Some(spec) => {

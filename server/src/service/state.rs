@@ -286,13 +286,18 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
             run_id: *id,
             event: RunEvent::Started,
             fault: None,
+            metrics: None,
         },
         Event::RunRefused { id, why } => Frame::Rejected {
             run_id: Some(*id),
             message: why.to_string(),
         },
         Event::RunEnded {
-            id, outcome, fault, ..
+            id,
+            outcome,
+            fault,
+            metrics,
+            ..
         } => Frame::Run {
             run_id: *id,
             event: match outcome {
@@ -301,6 +306,8 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
                 RunOutcome::Faulted => RunEvent::Fault,
             },
             fault: fault.map(|f| f.to_string()),
+            metrics: Some(crate::doc::report::metrics_doc(&metrics.finish()))
+                .filter(|m| !m.is_empty()),
         },
         Event::Rejected(r) => Frame::Rejected {
             run_id: None,

@@ -479,13 +479,24 @@ impl Store {
     /// Up to `limit` trials with ids below `before`, newest first (without their results): one
     /// page of a cursor walk (the next page starts before the last id of this one).
     pub fn trials_before(&self, before: i64, limit: usize) -> Result<Vec<TrialRow>, StoreError> {
+        self.trials_of(None, before, limit)
+    }
+
+    /// As [`Store::trials_before`], only the trials of `rig` (`None`: every rig's).
+    pub fn trials_of(
+        &self,
+        rig: Option<&str>,
+        before: i64,
+        limit: usize,
+    ) -> Result<Vec<TrialRow>, StoreError> {
         self.read(|c| {
             let mut st = c.prepare(
                 "SELECT id, created, state, progress, request, NULL, error, \
                  (SELECT COUNT(*) FROM repeats r WHERE r.trial_id = trials.id), by \
-                 FROM trials WHERE id < ?1 ORDER BY id DESC LIMIT ?2",
+                 FROM trials WHERE id < ?1 AND (?3 IS NULL OR (CASE WHEN json_valid(request) \
+                 THEN json_extract(request, '$.rig') END) = ?3) ORDER BY id DESC LIMIT ?2",
             )?;
-            let rows = st.query_map(params![before, limit as i64], Store::row)?;
+            let rows = st.query_map(params![before, limit as i64, rig], Store::row)?;
             Ok(rows.collect::<Result<_, _>>()?)
         })
     }

@@ -1,8 +1,8 @@
 //! The papers' figures, drawn from stored sample series: the one place that draws them, for
 //! `GET /api/trials/{id}/plot.svg|png` and for the `compare --report` document.
 //!
-//! A figure is a [`Kind`] (`tracking`: desired and measured; `error`: measured − desired at
-//! the same run time) of an [`Axis`], with one trace per strategy (the same repeat of each).
+//! A figure is a [`Kind`] (`tracking`: desired and measured; `error`: desired − measured at
+//! the same run time, the sign of the papers' plots and of every other surface) of an [`Axis`], with one trace per strategy (the same repeat of each).
 //! MaPaMan-I: roll and pitch in degrees, heave in mm, measured by the `computed` source (FK of
 //! the rocker and strut encoders, the `*_fb_*` channels) over time in seconds. 3-RRR: x and y
 //! in mm as the tablet measures them over time, and `path`: tracking is the path itself (y
@@ -44,15 +44,17 @@ const MAX_PATH_POINTS: usize = 1500;
 pub enum Kind {
     /// Desired and measured.
     Tracking,
-    /// Measured − desired.
+    /// Desired − measured.
     Error,
 }
 
 /// A task-space axis of a rig, or the 3-RRR's path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Axis {
-    /// Its name in a query (`roll`).
+    /// Its name without its unit (`roll`); a query takes it or [`Axis::full`] (`roll_deg`).
     pub name: &'static str,
+    /// Its name with its unit, as every other surface names it (`roll_deg`; `path` has none).
+    pub full: &'static str,
     /// Its unit (`°`, `mm`).
     pub unit: &'static str,
     /// The desired channel(s): one, or x and y for the path.
@@ -62,13 +64,14 @@ pub struct Axis {
 }
 
 const fn axis(
-    name: &'static str,
+    (name, full): (&'static str, &'static str),
     unit: &'static str,
     desired: &'static [&'static str],
     measured: &'static [&'static str],
 ) -> Axis {
     Axis {
         name,
+        full,
         unit,
         desired,
         measured,
@@ -76,19 +79,29 @@ const fn axis(
 }
 
 const MAPAMAN_AXES: [Axis; 3] = [
-    axis("roll", "°", &["roll_d_deg"], &["roll_fb_deg"]),
-    axis("pitch", "°", &["pitch_d_deg"], &["pitch_fb_deg"]),
-    axis("heave", "mm", &["heave_d_mm"], &["heave_fb_mm"]),
+    axis(("roll", "roll_deg"), "°", &["roll_d_deg"], &["roll_fb_deg"]),
+    axis(
+        ("pitch", "pitch_deg"),
+        "°",
+        &["pitch_d_deg"],
+        &["pitch_fb_deg"],
+    ),
+    axis(
+        ("heave", "heave_mm"),
+        "mm",
+        &["heave_d_mm"],
+        &["heave_fb_mm"],
+    ),
 ];
 const RRR3_AXES: [Axis; 3] = [
     axis(
-        "path",
+        ("path", "path"),
         "mm",
         &["x_d_mm", "y_d_mm"],
         &["x_tab_mm", "y_tab_mm"],
     ),
-    axis("x", "mm", &["x_d_mm"], &["x_tab_mm"]),
-    axis("y", "mm", &["y_d_mm"], &["y_tab_mm"]),
+    axis(("x", "x_mm"), "mm", &["x_d_mm"], &["x_tab_mm"]),
+    axis(("y", "y_mm"), "mm", &["y_d_mm"], &["y_tab_mm"]),
 ];
 
 /// The axes of a rig, the default first.
@@ -132,17 +145,20 @@ impl Figure {
         let all = axes(rig);
         let axis = match axis {
             None => all[0],
-            Some(a) => *all.iter().find(|x| x.name == a).ok_or_else(|| {
-                (
-                    "invalid_axis",
-                    format!(
-                        "no axis `{}` on {}; axes: {}",
-                        trajectories::quote(a),
-                        rig.name(),
-                        all.iter().map(|x| x.name).collect::<Vec<_>>().join(", ")
-                    ),
-                )
-            })?,
+            Some(a) => *all
+                .iter()
+                .find(|x| x.name == a || x.full == a)
+                .ok_or_else(|| {
+                    (
+                        "invalid_axis",
+                        format!(
+                            "no axis `{}` on {}; axes: {}",
+                            trajectories::quote(a),
+                            rig.name(),
+                            all.iter().map(|x| x.full).collect::<Vec<_>>().join(", ")
+                        ),
+                    )
+                })?,
         };
         Ok(Figure { kind, axis })
     }
@@ -174,7 +190,7 @@ impl Figure {
             .collect()
     }
 
-    /// What it shows, in words: `roll: desired and computed`, `roll error: computed − desired`.
+    /// What it shows, in words: `roll: desired and computed`, `roll error: desired − computed`.
     pub fn describe(&self, rig: RigKind) -> String {
         let source = match rig {
             RigKind::Mapaman => "computed",
@@ -182,9 +198,9 @@ impl Figure {
         };
         match (self.kind, self.axis.name) {
             (Kind::Tracking, "path") => format!("path: desired and {source}"),
-            (Kind::Error, "path") => format!("path error: |{source} − desired|"),
+            (Kind::Error, "path") => format!("path error: |desired − {source}|"),
             (Kind::Tracking, a) => format!("{a}: desired and {source}"),
-            (Kind::Error, a) => format!("{a} error: {source} − desired"),
+            (Kind::Error, a) => format!("{a} error: desired − {source}"),
         }
     }
 }
@@ -227,13 +243,28 @@ struct Line {
 }
 
 /// A strategy's colour (the same in every figure).
-fn color(strategy: &str) -> RGBColor {
-    match strategy {
-        "single" => RGBColor(0x1f, 0x77, 0xb4),
-        "dual" => RGBColor(0xd6, 0x27, 0x28),
-        "double-dual" => RGBColor(0x2c, 0xa0, 0x2c),
-        _ => RGBColor(0x94, 0x67, 0xbd),
+/// The error of sample `k`: desired − measured (the papers' sign, every surface's), or for the
+/// path the distance between the two points.
+fn error_at(d: &[&[f32]], m: &[&[f32]], k: usize, path: bool) -> f32 {
+    if path {
+        (d[0][k] - m[0][k]).hypot(d[1][k] - m[1][k])
+    } else {
+        d[0][k] - m[0][k]
     }
+}
+
+/// One colour per strategy, the dashboard's too (`web/dom.js`, `STRATEGY_COLORS`).
+pub const STRATEGY_COLORS: [(&str, RGBColor); 3] = [
+    ("single", RGBColor(0x3b, 0x8e, 0xea)),
+    ("dual", RGBColor(0xf0, 0x8a, 0x24)),
+    ("double-dual", RGBColor(0x22, 0xb3, 0x5e)),
+];
+
+fn color(strategy: &str) -> RGBColor {
+    STRATEGY_COLORS
+        .iter()
+        .find(|(s, _)| *s == strategy)
+        .map_or(RGBColor(0x94, 0x67, 0xbd), |(_, c)| *c)
 }
 
 /// A column of a series, or a sentence naming what is missing.
@@ -319,15 +350,7 @@ pub fn svg(fig: Figure, title: &str, traces: &[Trace<'_>]) -> Result<String, Fig
                     .iter()
                     .map(|n| col(s, n, tr.strategy))
                     .collect::<Result<_, _>>()?;
-                let e = (0..s.len())
-                    .map(|k| {
-                        if is_path {
-                            (m[0][k] - d[0][k]).hypot(m[1][k] - d[1][k])
-                        } else {
-                            m[0][k] - d[0][k]
-                        }
-                    })
-                    .collect();
+                let e = (0..s.len()).map(|k| error_at(&d, &m, k, is_path)).collect();
                 over_time(&s.t_s, e)
             }
         };
@@ -510,6 +533,37 @@ mod tests {
     }
 
     #[test]
+    fn the_error_is_desired_minus_measured() {
+        let (d, m): (&[f32], &[f32]) = (&[1.0, 2.0], &[0.25, 3.0]);
+        assert_eq!(error_at(&[d], &[m], 0, false), 0.75);
+        assert_eq!(error_at(&[d], &[m], 1, false), -1.0);
+        assert_eq!(error_at(&[d, d], &[m, m], 0, true), 0.75f32.hypot(0.75));
+        let f = Figure::parse(RigKind::Mapaman, Some("error"), None).unwrap();
+        assert_eq!(
+            f.describe(RigKind::Mapaman),
+            "roll error: desired − computed"
+        );
+    }
+
+    #[test]
+    fn each_strategy_has_the_dashboards_colour() {
+        let dom =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../web/dom.js")).unwrap();
+        let line = dom
+            .lines()
+            .find(|l| l.starts_with("export const STRATEGY_COLORS"))
+            .expect("STRATEGY_COLORS in web/dom.js");
+        for (name, c) in STRATEGY_COLORS {
+            let hex = format!("'{name}': '#{:02x}{:02x}{:02x}'", c.0, c.1, c.2);
+            let bare = hex.replacen('\'', "", 2);
+            assert!(
+                line.contains(&hex) || line.contains(&bare),
+                "{name}: {line}"
+            );
+        }
+    }
+
+    #[test]
     fn queries_name_kinds_and_axes_of_the_rig() {
         let f = Figure::parse(RigKind::Mapaman, None, None).unwrap();
         assert_eq!((f.kind, f.axis.name), (Kind::Tracking, "roll"));
@@ -523,7 +577,19 @@ mod tests {
         );
         let (code, msg) = Figure::parse(RigKind::Mapaman, None, Some("path")).unwrap_err();
         assert_eq!(code, "invalid_axis");
-        assert!(msg.contains("roll, pitch, heave"), "{msg}");
+        assert!(msg.contains("roll_deg, pitch_deg, heave_mm"), "{msg}");
+        // With the unit or without, as every surface takes an axis.
+        for name in ["roll", "roll_deg"] {
+            let f = Figure::parse(RigKind::Mapaman, None, Some(name)).unwrap();
+            assert_eq!(f.axis.full, "roll_deg");
+        }
+        assert_eq!(
+            Figure::parse(RigKind::Rrr3, None, Some("x_mm"))
+                .unwrap()
+                .axis
+                .name,
+            "x"
+        );
         assert_eq!(Figure::all(RigKind::Rrr3).len(), 6);
     }
 

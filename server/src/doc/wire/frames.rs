@@ -72,6 +72,11 @@ pub enum Frame {
         event: RunEvent,
         /// The fault's sentence when it ended in a fault.
         fault: Option<String>,
+        /// When it ended (`completed`, `stopped`, `fault`): its metrics over what it ran,
+        /// `{SOURCE: {AXIS: {"rms", "max"}}}` in edge units, as a trial's (`null` when it
+        /// started, or ended before a sample was measured).
+        #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, super::trials::Stat>>>)]
+        metrics: Option<super::trials::MetricsDoc>,
     },
     /// The control thread refused a command (a run start, a pause with no run, ...).
     Rejected {
@@ -380,6 +385,7 @@ mod tests {
                 run_id: 2,
                 event: RunEvent::Completed,
                 fault: None,
+                metrics: None,
             },
             Frame::Rejected {
                 run_id: Some(2),

@@ -193,6 +193,8 @@ pub struct TrialDoc {
     /// Why it failed, was aborted or cancelled.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// The rig it ran on (`null`: a trial from before this was kept).
+    pub rig: Option<String>,
     /// Who asked for it (`null`: a console without people, or a trial from before them).
     pub by: Option<String>,
     /// Every committed repeat (in `GET /api/trials/{id}` only).

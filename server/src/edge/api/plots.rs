@@ -15,7 +15,7 @@ use serde::Deserialize;
 #[derive(Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 pub struct PlotQuery {
-    /// `tracking` (desired and measured, default) or `error` (measured − desired).
+    /// `tracking` (desired and measured, default) or `error` (desired − measured).
     pub kind: Option<String>,
     /// MaPaMan-I: `roll` (default), `pitch`, `heave`; 3-RRR: `path` (default), `x`, `y`.
     pub axis: Option<String>,
@@ -53,6 +53,7 @@ async fn figure_svg(s: AppState, id: i64, q: PlotQuery) -> ApiResult<String> {
         })
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    super::trials::this_rigs(&s, id, &row.request)?;
     let request: Option<TrialRequest> = serde_json::from_str(&row.request).ok();
     let repeat = q.repeat.unwrap_or(0);
     if let Some(r) = &request {

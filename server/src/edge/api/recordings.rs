@@ -43,6 +43,7 @@ pub async fn trial_recording(
         .call(move |st| st.trial(id))
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    super::trials::this_rigs(&s, id, &row.request)?;
     let kind = s.kind();
     let body = stream(move |tx| {
         let out = ChunkWriter {

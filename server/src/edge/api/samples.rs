@@ -39,13 +39,16 @@ pub(super) fn stream(produce: impl FnOnce(mpsc::Sender<Chunk>) + Send + 'static)
 
 /// The trial's repeats, or 404 when there is no such trial.
 pub(super) async fn repeats_of(s: &AppState, id: i64) -> ApiResult<Vec<RepeatRow>> {
-    s.store
+    let (request, repeats) = s
+        .store
         .call(move |st| match st.trial(id)? {
-            Some(_) => st.repeats(id).map(Some),
+            Some(row) => st.repeats(id).map(|r| Some((row.request, r))),
             None => Ok(None),
         })
         .await?
-        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    super::trials::this_rigs(s, id, &request)?;
+    Ok(repeats)
 }
 
 /// The stream's error: the body ends there (the client sees a cut transfer, never a body that
@@ -298,7 +301,7 @@ pub async fn samples_json(
     let strategy = match &q.strategy {
         Some(st) => kind
             .strategy(st)
-            .map_err(|e| ApiError::invalid("invalid_strategy", e))?
+            .map_err(|e| ApiError::invalid("unknown_strategy", e))?
             .name()
             .to_string(),
         None => reps

@@ -227,8 +227,9 @@ fn checked(b: &PostTrial, rate: f64) -> ApiResult<Checked> {
                 "a preset names a simulated plant; the live rig's plant cannot be changed",
             ))
         }
-        Some(name) => controller::presets::preset(name)
-            .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "unknown_preset", e))?,
+        Some(name) => {
+            controller::presets::preset(name).map_err(|e| ApiError::invalid("unknown_preset", e))?
+        }
         None => controller::presets::preset(controller::presets::DEFAULT_PRESET)
             .map_err(ApiError::internal)?,
     };
@@ -320,6 +321,26 @@ fn enqueue(s: &AppState, request: &str, mut job: Job, by: Option<&str>) -> ApiRe
     Ok(id)
 }
 
+/// The rig a stored request names (`None`: a request from before it was kept).
+pub(crate) fn request_rig(request: &str) -> Option<String> {
+    serde_json::from_str::<TrialRequest>(request).ok()?.rig
+}
+
+/// 409 `other_rig` for a stored trial of another rig than this console's: its strategies,
+/// channels and figures are not this rig's.
+pub(crate) fn this_rigs(s: &AppState, id: i64, request: &str) -> ApiResult<()> {
+    match request_rig(request) {
+        Some(r) if r != s.kind().name() => Err(ApiError::conflict(
+            "other_rig",
+            format!(
+                "trial {id} ran on {r}; this console is {}: open it on a {r} console",
+                s.kind().name()
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// A stored trial as a document (without its runs).
 fn trial_doc(row: &crate::store::TrialRow) -> TrialDoc {
     TrialDoc {
@@ -344,6 +365,7 @@ fn trial_doc(row: &crate::store::TrialRow) -> TrialDoc {
                 }
             }),
         error: row.error.clone(),
+        rig: request_rig(&row.request),
         by: row.by.clone(),
         runs: None,
         stored_bytes: None,
@@ -359,6 +381,9 @@ pub struct TrialsPage {
     pub limit: Option<u32>,
     /// Only trials with ids below this one (the `next` of the previous page).
     pub before: Option<i64>,
+    /// `all`, or a rig's name (default: this console's rig: another rig's trials are of no use
+    /// to its strategies and figures).
+    pub rig: Option<String>,
 }
 
 #[utoipa::path(get, path = "/api/trials", params(TrialsPage),
@@ -377,9 +402,25 @@ pub async fn list_trials(
         ));
     }
     let before = q.before.unwrap_or(i64::MAX);
+    let rig = match q.rig.as_deref() {
+        None => Some(s.kind().name().to_string()),
+        Some("all") => None,
+        Some(r) => match controller::rig::RigKind::from_name(r) {
+            Some(k) => Some(k.name().to_string()),
+            None => {
+                return Err(ApiError::invalid(
+                    "invalid_query",
+                    format!(
+                        "rig takes mapaman, rrr3 or all, not `{}`",
+                        trajectories::quote(r)
+                    ),
+                ))
+            }
+        },
+    };
     let rows = s
         .store
-        .call(move |st| st.trials_before(before, limit as usize))
+        .call(move |st| st.trials_of(rig.as_deref(), before, limit as usize))
         .await?;
     let next = (rows.len() == limit as usize)
         .then(|| rows.last().map(|r| r.id))

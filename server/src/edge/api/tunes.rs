@@ -76,7 +76,7 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
     let kind = s.kind();
     let strategy = kind
         .strategy(&b.strategy)
-        .map_err(|e| bad("invalid_strategy", e))?;
+        .map_err(|e| bad("unknown_strategy", e))?;
     let iterations = b.iterations.unwrap_or(10);
     if !(1..=MAX_ITERATIONS).contains(&iterations) {
         return Err(bad(
@@ -125,7 +125,7 @@ pub async fn post_tune(State(s): State<AppState>, Json(b): Json<PostTune>) -> Ap
             .as_deref()
             .unwrap_or(controller::presets::DEFAULT_PRESET),
     )
-    .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "unknown_preset", e))?;
+    .map_err(|e| ApiError::invalid("unknown_preset", e))?;
     let start = s.console.gains()[strategy];
     let gains = resolve_gains(kind, strategy, &start, &b.gains.clone().unwrap_or_default())
         .map_err(|e| bad("invalid_tune", format!("gains: {e}")))?;
