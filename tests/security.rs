@@ -418,10 +418,17 @@ async fn a_stalled_websocket_reader_is_closed_and_others_keep_receiving() {
 async fn websocket_clients_are_capped_and_health_stays_fast() {
     let _guard = util::timing_bound();
     let dir = tempfile::tempdir().unwrap();
+    // Every client here is 127.0.0.1: the per-address cap (64 by default) is not what this
+    // measures, and 32 handshakes at once plus the probe sit close to it.
     let s = Server::start_with(
         "mapaman",
         &dir.path().join("db.sqlite"),
-        &["--max-ws-clients", "256"],
+        &[
+            "--max-ws-clients",
+            "256",
+            "--max-connections-per-address",
+            "1024",
+        ],
     );
     let stop = Arc::new(AtomicBool::new(false));
     let probes = Arc::new(AtomicUsize::new(0));

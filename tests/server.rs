@@ -452,11 +452,11 @@ async fn a_client_that_stops_reading_is_told_it_lagged() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lagging_client_loses_batches_but_keeps_every_event_in_order() {
     let (s, _dir, mut ws) = slow_reader().await;
-    // Stop reading; let the socket fill, then change the gains 30 times (each change is a
-    // `gains` event per strategy, with the values), and stay stalled while telemetry flows on:
-    // far more batches than a client's queue holds.
+    // Stop reading; let the socket fill, then change the gains 30 times (each change is one
+    // `gains` event, of the strategy that changed, with its values; none is the default 0.5),
+    // and stay stalled while telemetry flows on: far more batches than a client's queue holds.
     tokio::time::sleep(Duration::from_secs(1)).await;
-    let want: Vec<f64> = (0..30).map(|i| 0.5 + 0.01 * f64::from(i)).collect();
+    let want: Vec<f64> = (1..=30).map(|i| 0.5 + 0.01 * f64::from(i)).collect();
     for kpo in &want {
         let (code, v) = tokio::task::block_in_place(|| {
             s.call("PUT", "/api/gains", Some(json!({"dual": {"kpo": kpo}})))
@@ -504,9 +504,9 @@ async fn a_client_more_than_its_event_queue_behind_is_closed_with_the_reason() {
     let (s, _dir, mut ws) = slow_reader().await;
     // Long enough for the socket's buffers to fill and the client's send to block.
     tokio::time::sleep(Duration::from_secs(8)).await;
-    // 300 changes: 900 gains events (one per strategy), far over the queue of 256.
+    // 300 changes of `dual`: 300 gains events, far over the queue of 256.
     for i in 0..300 {
-        let kpo = 0.5 + 0.001 * f64::from(i);
+        let kpo = 0.5 + 0.001 * f64::from(i + 1);
         let (code, v) = tokio::task::block_in_place(|| {
             s.call("PUT", "/api/gains", Some(json!({"dual": {"kpo": kpo}})))
         });

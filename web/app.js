@@ -47,6 +47,8 @@ function onFrame(frame) {
     case 'state':
       applyStateEvent({ state: m.state, fault: m.fault ?? null });
       if (m.state === 'estop') marker('estop', 'e-stop');
+      // The e-stop's banner goes with the e-stop: a reset clears it.
+      if (m.state !== 'estop' && /^E-STOP/.test($('message').textContent)) banner('');
       if (m.state === 'fault') marker('fault', 'fault');
       break;
     case 'fault':
@@ -64,7 +66,10 @@ function onFrame(frame) {
       break;
     case 'run':
       if (m.event === 'completed' || m.event === 'stopped' || m.event === 'fault') {
-        banner(`Run ${m.run_id} ${m.event}.`, m.event === 'fault' ? 'error' : 'info');
+        // A run ended by an e-stop says so (the status is in `estop`), not "fault".
+        const estop = store.get().status && store.get().status.state === 'estop';
+        const how = estop ? 'stopped by the E-STOP' : m.event === 'fault' ? `ended in a fault${m.fault ? `: ${m.fault}` : ''}` : m.event;
+        banner(`Run ${m.run_id} ${how}.`, m.event === 'fault' && !estop ? 'error' : 'info');
       }
       if (m.event === 'started') marker('run', `run ${m.run_id}`);
       events.emit('run', m);

@@ -52,12 +52,18 @@ export const DESIRED = '#9aa4b2';
 
 /** The text for a failed request; 401 says what to do about it. */
 export function errorText(e) {
+  const said = plain((e && e.message) || String(e));
   if (e && e.status === 401) {
     return auth.token
-      ? `Not authorised: the server refused the operator token (${e.message})`
-      : `Not authorised: enter the operator token first (${e.message})`;
+      ? `Not authorised: the server refused the operator token (${said})`
+      : `Not authorised: enter the operator token first (${said})`;
   }
-  return (e && e.message) || String(e);
+  return said;
+}
+
+/** A server sentence for the page: its code quotes (`name`) become typographic ones. */
+export function plain(text) {
+  return String(text).replace(/`([^`]*)`/g, '‘$1’');
 }
 
 /** An inline message under a control: '' clears it; kind is 'error', 'ok' or 'info'. */

@@ -21,6 +21,7 @@ const STATUS = {
   fault: true,
   drive: true,
   estop_seq: true,
+  estop_by: true,
   trajectory: true,
   run_id: true,
   t_s: true,

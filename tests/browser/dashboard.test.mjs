@@ -18,7 +18,7 @@ import assert from 'node:assert/strict';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
-import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid, reset } from './helpers.mjs';
+import { rest, until, ensureIdle, waitText, launchArgs, shortTrajectory, trajectoryNames, sleep, tid, reset, shown } from './helpers.mjs';
 // The frames the dashboard reads against this server's Frame schema (its own test, run with
 // this file's: tests/tools.rs runs the files it names).
 import './frames.test.mjs';
@@ -267,7 +267,8 @@ test('a bad gain is refused with the server message inline; a good one is applie
   if (!(await page.isVisible(input))) await page.click(`${tid('gains-others')} summary`);
   await page.fill(input, String(bad));
   await page.press(input, 'Enter');
-  await waitText(page, `gain-msg-${strategy}-${name}`, message);
+  // The page shows the server's sentence, its code quotes made typographic.
+  await waitText(page, `gain-msg-${strategy}-${name}`, shown(message));
   assert.equal(await page.getAttribute(input, 'aria-invalid'), 'true');
   assert.equal((await rest('GET', '/api/gains')).json.gains[strategy][name], original, 'the refused value changed nothing');
 
@@ -277,7 +278,7 @@ test('a bad gain is refused with the server message inline; a good one is applie
   await until(async () => Math.abs((await rest('GET', '/api/gains')).json.gains[strategy][name] - good) < 1e-6 * Math.max(1, Math.abs(good)), 5000, `${strategy}.${name} = ${good} on the server`);
   await page.waitForFunction((sel) => document.querySelector(sel).getAttribute('aria-invalid') !== 'true', input, { timeout: 5000 });
   const msg = await page.textContent(tid(`gain-msg-${strategy}-${name}`));
-  assert.ok(!msg.includes(message), 'the refusal message is gone');
+  assert.ok(!msg.includes(shown(message)), 'the refusal message is gone');
   await rest('PUT', '/api/gains', { [strategy]: { [name]: original } });
   await closeDashboard(d);
 });

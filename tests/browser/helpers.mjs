@@ -67,6 +67,11 @@ export async function ensureIdle() {
 }
 
 /** Waits until the text of test id `id` satisfies `want` (a string or a RegExp). */
+/** A server sentence as the page shows it: code quotes (`name`) become typographic ones. */
+export function shown(text) {
+  return String(text).replace(/`([^`]*)`/g, '‘$1’');
+}
+
 export async function waitText(page, id, want, ms = 10000) {
   try {
     await page.waitForFunction(

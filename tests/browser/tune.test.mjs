@@ -48,7 +48,7 @@ test('a refused tuning shows the server’s sentence and queues nothing', { time
     const n = (await rest('GET', '/api/tunes')).json.tunes.length;
     await page.fill(tid('tune-robust'), 'backlash=1..2');
     await page.click(tid('tune-start'));
-    await waitText(page, 'tune-msg', /^robust: `backlash` is not a plant parameter/);
+    await waitText(page, 'tune-msg', /^robust: ‘backlash’ is not a plant parameter/);
     assert.equal((await rest('GET', '/api/tunes')).json.tunes.length, n, 'nothing queued');
     await page.fill(tid('tune-iterations'), '51');
     await page.fill(tid('tune-robust'), 'backlash_deg=0.5..2');

@@ -3,7 +3,7 @@
 // starts is the Run card's choice (`chosenTrajectory`, panels/trajectories.js).
 
 import { api } from '../api.js';
-import { store, events, operable, loopState } from '../store.js';
+import { store, events, operable, canMutate, loopState } from '../store.js';
 import { applyStatus, loadStatus } from '../actions.js';
 import { $, h, setMsg, setText, banner, errorText } from '../dom.js';
 import { sourceLabel } from '../channels.js';
@@ -101,7 +101,12 @@ export function init() {
     try {
       applyStatus(await api('POST', '/api/estop'), mark);
       setTimeout(loadStatus, 250);
-      banner('E-STOP latched. Reset to clear it.', 'warn');
+      banner(
+        canMutate(store.get())
+          ? 'E-STOP latched. Clear the cause, then Reset.'
+          : 'E-STOP latched. The operator resets it once the cause is cleared.',
+        'warn',
+      );
     } catch (e) {
       banner(`E-STOP REQUEST FAILED: ${errorText(e)}`);
     }

@@ -4,7 +4,7 @@
 // actions.applyStatus fills from GET /api/status, the `status` frames and the state events.
 
 import { store, activeStrategy } from '../store.js';
-import { $, setText, setData, setProp } from '../dom.js';
+import { $, setText, setData, setProp, plain } from '../dom.js';
 
 export function init() {
   let lastOverruns = null;
@@ -38,7 +38,9 @@ export function init() {
     setData(document.body, 'state', state);
     const fault = $('fault');
     setProp(fault, 'hidden', !st.fault);
-    setText(fault, st.fault || '');
+    // An e-stop says it is one and who pressed it; the fault's sentence otherwise.
+    const who = st.state === 'estop' && st.estop_by ? ` — pressed by ${st.estop_by}` : '';
+    setText(fault, st.fault ? `${plain(st.fault)}${who}` : '');
     const drive = $('drive');
     if (drive && st.drive) {
       setText(drive, st.drive.replaceAll('_', ' '));

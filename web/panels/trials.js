@@ -189,6 +189,7 @@ export function init() {
           { testid: `trial-row-${t.id}`, dataset: { state: t.state }, class: t.id === trial.open ? 'open' : '' },
           h('td', { text: t.id }),
           h('td', { text: created && !isNaN(created) ? created.toLocaleString() : t.created || '', title: t.created || '' }),
+          h('td', { text: t.rig || '' }),
           h('td', { text: r.trajectory }),
           h('td', { text: r.strategies }),
           h('td', { text: r.repeats }),

@@ -52,9 +52,13 @@ impl LoopCore {
                 {
                     self.reject(Rejection::LimpGains);
                 } else {
+                    // One event per strategy whose gains changed: a change of `dual.kpo` is
+                    // one `gains` frame, not one per strategy.
                     for &s in self.cfg.kind.strategies() {
-                        self.gains[s] = set[s];
-                        self.emit(Event::Gains(s, set[s]));
+                        if self.gains[s] != set[s] {
+                            self.gains[s] = set[s];
+                            self.emit(Event::Gains(s, set[s]));
+                        }
                     }
                     let s = self.ctl.strategy();
                     self.ctl.set_gains(self.gains[s]);

@@ -433,6 +433,25 @@ fn gains_take_effect_on_the_next_tick() {
 }
 
 #[test]
+fn a_change_of_one_strategys_gains_is_one_event() {
+    let k = RigKind::Mapaman;
+    let (mut c, ep) = core(k, sim(k));
+    let mut set = crate::strategy::GainSet::defaults(k);
+    set[Strategy::Dual].kp *= 1.5;
+    ep.send(Command::SetAllGains(Box::new(set))).unwrap();
+    ticks(&mut c, 1);
+    let gains: Vec<Event> = events(&ep)
+        .into_iter()
+        .filter(|e| matches!(e, Event::Gains(..)))
+        .collect();
+    assert_eq!(gains, [Event::Gains(Strategy::Dual, set[Strategy::Dual])]);
+    // The same set again changes nothing and says nothing.
+    ep.send(Command::SetAllGains(Box::new(set))).unwrap();
+    ticks(&mut c, 1);
+    assert!(!events(&ep).iter().any(|e| matches!(e, Event::Gains(..))));
+}
+
+#[test]
 fn a_plan_for_the_other_rig_is_refused() {
     let (mut c, ep) = core(RigKind::Rrr3, sim(RigKind::Rrr3));
     start(&ep, RigKind::Mapaman, "bicycle8:duration_s=10", 3);

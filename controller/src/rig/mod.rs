@@ -27,6 +27,9 @@ pub enum Strategy {
 }
 
 impl Strategy {
+    /// Every strategy, in the papers' order: what documents and tables list them in.
+    pub const ALL: [Strategy; 3] = [Strategy::Single, Strategy::Dual, Strategy::DoubleDual];
+
     /// The public name (`single`, `dual`, `double-dual`).
     pub fn name(self) -> &'static str {
         match self {

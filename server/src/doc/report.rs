@@ -67,8 +67,11 @@ pub fn result(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> TrialRes
         .iter()
         .find(|(s, _)| *s == Strategy::Single)
         .map(|(_, r)| &r.metrics);
-    let strategies = results
-        .iter()
+    // The papers' order, whatever order the request named them in.
+    let mut ordered: Vec<&(Strategy, TrialResult)> = results.iter().collect();
+    ordered.sort_by_key(|(s, _)| Strategy::ALL.iter().position(|x| x == s));
+    let strategies = ordered
+        .into_iter()
         .map(|(s, r)| {
             let doc = StrategyResult {
                 metrics: metrics_doc(&r.metrics),

@@ -90,6 +90,8 @@ pub fn app(state: AppState) -> Router {
         .route("/api/trials/{id}/recording.mcap", get(api::trial_recording))
         .route("/api/recordings", get(api::list_recordings))
         .route("/api/identify/backlash", get(api::identify_backlash))
+        .route("/api/runs", get(api::runs::list_runs))
+        .route("/api/runs/{run}", get(api::runs::get_run))
         .route("/api/runs/{run}/recording.mcap", get(api::run_recording))
         .route(
             "/api/runs/{run}/recording",

@@ -54,6 +54,19 @@ use utoipa::OpenApi;
         api::list_tunes,
         api::get_tune,
         api::delete_tune,
+        api::runs::list_runs,
+        api::runs::get_run,
+        api::people::get_session,
+        api::people::sign_in,
+        api::people::sign_out,
+        api::people::get_lease,
+        api::people::ask_lease,
+        api::people::leave_lease,
+        api::people::hand_off,
+        api::people::force_lease,
+        api::people::audit,
+        api::people::audit_csv,
+        api::people::audit_jsonl,
         openapi_json
     ),
     components(schemas(
@@ -69,7 +82,11 @@ use utoipa::OpenApi;
         crate::doc::wire::Frame,
         crate::doc::wire::Source,
         crate::doc::wire::TrialState,
-        crate::doc::wire::trials::StepDoc
+        crate::doc::wire::trials::StepDoc,
+        crate::doc::wire::people::SignIn,
+        crate::doc::wire::people::LeaseAsk,
+        crate::doc::wire::people::HandOff,
+        crate::doc::wire::people::Force
     )),
     modifiers(&ErrorResponses, &Bearer)
 )]
@@ -151,8 +168,19 @@ impl utoipa::Modify for ErrorResponses {
                 if path.contains('{') || names_trajectory {
                     codes.push(("404", "No such resource"));
                 }
-                if (mutating && !estop) || path == "/api/auth" {
-                    codes.push(("401", "The operator token is missing or wrong"));
+                // A wrong token is refused on any route; signing in is needed to command (and,
+                // with `--anonymous-viewers off`, to watch and to stop).
+                if path != "/api/health" {
+                    codes.push((
+                        "401",
+                        "A token that is not this console's, or no sign-in where one is needed",
+                    ));
+                }
+                if mutating && !estop {
+                    codes.push((
+                        "409",
+                        "Not possible now: the rig's state, or the control lease held by someone else (`lease_required`)",
+                    ));
                 }
                 if (mutating && !estop) || path == "/api/auth" || stored {
                     codes.push((
@@ -212,7 +240,8 @@ impl utoipa::Modify for Bearer {
             .get_or_insert_with(Default::default)
             .add_security_scheme("bearer", SecurityScheme::Http(scheme));
         for (path, item) in doc.paths.paths.iter_mut() {
-            let estop = path == "/api/estop";
+            // Open without a token: the e-stop, and signing in or out (a token is the body).
+            let estop = path == "/api/estop" || path == "/api/session";
             for (op, mutating) in operations(item) {
                 let Some(op) = op else { continue };
                 if mutating || path == "/api/auth" {
@@ -257,6 +286,7 @@ mod tests {
                             "image/svg+xml",
                             "image/png",
                             "application/x-mcap",
+                            "application/jsonl",
                         ]
                         .iter()
                         .any(|t| r["content"][t].is_object())

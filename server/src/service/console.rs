@@ -58,6 +58,17 @@ impl From<QueueFull> for crate::error::ApiError {
 struct RunInfo {
     id: Option<u64>,
     trajectory: Option<String>,
+    /// When it started (RFC 3339).
+    started: Option<String>,
+}
+
+/// What the console knew of a run that ended: its trajectory and when it started.
+#[derive(Debug, Clone, Default)]
+pub struct EndedRun {
+    /// Its trajectory's name.
+    pub trajectory: Option<String>,
+    /// When it started (RFC 3339).
+    pub started: Option<String>,
 }
 
 /// The console's hold on the live rig.
@@ -69,6 +80,8 @@ pub struct Console {
     next_run: AtomicU64,
     waiters: Mutex<HashMap<u64, (RunWaiter, String)>>,
     rig_trial: Mutex<Option<Sender<HubMsg>>>,
+    /// Who latched the last e-stop (a name, or `anonymous`).
+    estop_by: Mutex<Option<String>>,
 }
 
 impl Console {
@@ -82,7 +95,19 @@ impl Console {
             next_run: AtomicU64::new(first_run),
             waiters: Mutex::new(HashMap::new()),
             rig_trial: Mutex::new(None),
+            estop_by: Mutex::new(None),
         }
+    }
+
+    /// Latches the e-stop for `by` (a person's name, or `None`: anonymous).
+    pub fn estop(&self, by: Option<&str>) {
+        *lock(&self.estop_by) = Some(by.unwrap_or("anonymous").to_string());
+        self.live.estop();
+    }
+
+    /// Who latched the last e-stop.
+    pub fn estop_by(&self) -> Option<String> {
+        lock(&self.estop_by).clone()
     }
 
     /// The gains of every strategy, as last accepted.
@@ -171,6 +196,8 @@ impl Console {
         let waiter = lock(&self.waiters).remove(&id);
         let mut run = lock(&self.run);
         run.id = Some(id);
+        run.started =
+            Some(humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string());
         if let Some((w, name)) = waiter {
             run.trajectory = Some(name);
             let _ = w.send(None);
@@ -184,11 +211,16 @@ impl Console {
         }
     }
 
-    /// The hub: run `id` ended.
-    pub fn run_ended(&self, id: u64) {
+    /// The hub: run `id` ended; what the console knew of it.
+    pub fn run_ended(&self, id: u64) -> EndedRun {
         let mut run = lock(&self.run);
-        if run.id == Some(id) {
-            *run = RunInfo::default();
+        if run.id != Some(id) {
+            return EndedRun::default();
+        }
+        let ended = std::mem::take(&mut *run);
+        EndedRun {
+            trajectory: ended.trajectory,
+            started: ended.started,
         }
     }
 

@@ -227,6 +227,9 @@ impl Inner {
             trajectory,
             self.people.credentials_exist(),
         );
+        if st.state == controller::live::State::Estop {
+            doc.estop_by = self.console.estop_by();
+        }
         doc.foxglove = self.foxglove_url.and_then(|(scheme, a)| {
             if !a.ip().is_unspecified() {
                 return Some(format!("{scheme}://{a}"));
@@ -316,6 +319,52 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
     }
 }
 
+/// Stores a live run's result (`GET /api/runs`), on a short thread of its own: the hub never
+/// waits for the store. A rig trial's runs are the trial's, stored with it, not here.
+fn keep_run(
+    state: &AppState,
+    id: u64,
+    known: super::console::EndedRun,
+    outcome: RunOutcome,
+    t_s: f64,
+    metrics: &controller::trial::MetricsAcc,
+    fault: Option<String>,
+) {
+    let doc = wire::RunSummary {
+        id,
+        trajectory: known.trajectory,
+        strategy: state
+            .live
+            .status()
+            .map_or("", |st| st.strategy.name())
+            .to_string(),
+        outcome: match outcome {
+            RunOutcome::Completed => "completed",
+            RunOutcome::Stopped => "stopped",
+            RunOutcome::Faulted => "fault",
+        }
+        .to_string(),
+        fault,
+        started: known.started,
+        ended: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        t_s: wire::num(t_s),
+        metrics: Some(crate::doc::report::metrics_doc(&metrics.finish())).filter(|m| !m.is_empty()),
+        recording: state
+            .recordings
+            .writing(id)
+            .then(|| format!("/api/runs/{id}/recording.mcap")),
+    };
+    let (store, rig) = (state.store.clone(), state.kind().name());
+    let text = serde_json::to_string(&doc).unwrap_or_default();
+    let _ = std::thread::Builder::new()
+        .name("run-store".into())
+        .spawn(move || {
+            if let Err(e) = store.save_run(id, rig, &text) {
+                tracing::warn!("run {id}'s result was not stored: {e}");
+            }
+        });
+}
+
 /// The hub thread's body: runs until `stopping`.
 pub fn hub(state: AppState) {
     let period = Duration::from_secs_f64(1.0 / BATCH_HZ);
@@ -390,9 +439,20 @@ fn event(state: &AppState, e: &Event, listener: Option<&std::sync::mpsc::Sender<
             outcome,
             metrics,
             fault,
-            ..
+            t_s,
         } => {
-            state.console.run_ended(*id);
+            let known = state.console.run_ended(*id);
+            if listener.is_none() {
+                keep_run(
+                    state,
+                    *id,
+                    known,
+                    *outcome,
+                    *t_s,
+                    metrics,
+                    fault.map(|f| f.to_string()),
+                );
+            }
             if let Some(l) = listener {
                 let _ = l.send(HubMsg::Ended {
                     id: *id,

@@ -15,6 +15,7 @@ use std::sync::Mutex;
 
 mod people;
 mod pool;
+mod runs;
 mod stream;
 mod tunes;
 
@@ -105,6 +106,8 @@ const MIGRATIONS: &[Migration] = &[
     Migration::Sql(tunes::TABLE),
     // Schema 6: people, the audit trail, who ran a trial or a recording (`store/people.rs`).
     Migration::Sql(people::TABLES),
+    // Schema 7: live runs' results (`store/runs.rs`).
+    Migration::Sql(runs::TABLE),
 ];
 
 /// Schema 3: one row per finished repeat, with its metrics and its series in the binary

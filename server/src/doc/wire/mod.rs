@@ -35,8 +35,8 @@ pub use status::{
 };
 pub use trajectories::{TrajectoryDoc, TrajectoryList, TrajectorySummary};
 pub use trials::{
-    GainsFrom, RunDoc, SamplesDoc, Stat, StrategyResult, TrialDeleted, TrialDoc, TrialOn,
-    TrialPage, TrialQueued, TrialRequest, TrialResult,
+    GainsFrom, RunDoc, RunPage, RunSummary, SamplesDoc, Stat, StrategyResult, TrialDeleted,
+    TrialDoc, TrialOn, TrialPage, TrialQueued, TrialRequest, TrialResult,
 };
 
 /// A finite number rounded to 6 decimals (documents stay stable and readable); `None`

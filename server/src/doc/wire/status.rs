@@ -23,7 +23,7 @@ pub struct Health {
 /// The live rig's status.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 #[schema(example = json!({"rig": "mapaman", "plant": "sim", "strategy": "dual", "state": "idle",
-    "fault": null, "fault_code": null, "drive": "switch_on_disabled", "estop_seq": 0, "loop_delay_ticks": 0,
+    "fault": null, "fault_code": null, "drive": "switch_on_disabled", "estop_seq": 0, "estop_by": null, "loop_delay_ticks": 0,
     "trajectory": null, "run_id": null, "t_s": 0.0, "progress": 0.0,
     "rig_time_s": 12.5, "loop": {"rate_hz": 1000.0, "alive": true, "ticks": 12500, "overruns": 0,
     "missed": 0, "period_us": {"p50": 1000.0, "p99": 1012.0, "max": 1090.0},
@@ -50,6 +50,9 @@ pub struct Status {
     pub drive: &'static str,
     /// E-stops latched so far: a reset sends the count of the status it acted on.
     pub estop_seq: u64,
+    /// Who latched the e-stop in force (a person's name, `operator`, `local` on an open
+    /// console, or `anonymous`); null when no e-stop is latched.
+    pub estop_by: Option<String>,
     /// The loop's delay to the rig, control ticks: the commands the rig has not acknowledged
     /// in its newest frame (0 for the in-process plant).
     pub loop_delay_ticks: u32,
@@ -173,6 +176,7 @@ impl Status {
             fault_code: st.fault.map(|f| f.code()),
             drive: st.drive.name(),
             estop_seq: st.estop_seq,
+            estop_by: None,
             loop_delay_ticks: st.loop_delay_ticks,
             trajectory,
             run_id: st.run_id,

@@ -90,8 +90,11 @@ pub struct Stat {
     pub rms: Option<f64>,
 }
 
-/// By error source (`computed`, `imu`, `tablet`, `truth`), then channel (`roll_deg`).
-pub type MetricsDoc = BTreeMap<String, BTreeMap<String, Stat>>;
+/// By error source (`computed`, `imu`, `tablet`, `truth`), then channel (`roll_deg`), in
+/// that order: the rig's sources, then its axes in the rig's order (`roll_deg`, `pitch_deg`,
+/// `heave_mm`; `x_mm`, `y_mm`), as the papers' tables list them. Read back in the order
+/// written (an `IndexMap`), so a stored result keeps it too.
+pub type MetricsDoc = indexmap::IndexMap<String, indexmap::IndexMap<String, Stat>>;
 
 /// One strategy's result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -133,8 +136,9 @@ pub struct TrialResult {
     /// Where it ran (a trial's result; absent from the CLI's documents).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on: Option<TrialOn>,
-    /// By strategy.
-    pub strategies: BTreeMap<String, StrategyResult>,
+    /// By strategy, in the papers' order (`single`, `dual`, `double-dual`).
+    #[schema(value_type = BTreeMap<String, StrategyResult>)]
+    pub strategies: indexmap::IndexMap<String, StrategyResult>,
 }
 
 /// A committed repeat.
@@ -251,4 +255,39 @@ pub struct SamplesDoc {
     pub t_s: Vec<Option<f64>>,
     /// By channel name: one value per point (null where there was no value).
     pub channels: BTreeMap<String, Vec<Option<f64>>>,
+}
+
+/// A live run's result: `GET /api/runs/{run}`, an item of `GET /api/runs`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunSummary {
+    /// The run's id (as in `run` frames and the status).
+    pub id: u64,
+    /// Its trajectory's name.
+    pub trajectory: Option<String>,
+    /// The strategy it ran.
+    pub strategy: String,
+    /// `completed`, `stopped` or `fault`.
+    pub outcome: String,
+    /// The fault's sentence when it ended in one.
+    pub fault: Option<String>,
+    /// When it started and ended (RFC 3339).
+    pub started: Option<String>,
+    /// When it ended.
+    pub ended: String,
+    /// Trajectory time reached, s.
+    pub t_s: Option<f64>,
+    /// Its metrics, as a trial's (`null`: it ended before a sample was measured).
+    #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
+    pub metrics: Option<MetricsDoc>,
+    /// Its recording, when it was recorded (`"record": true`).
+    pub recording: Option<String>,
+}
+
+/// `GET /api/runs`: a page of live runs, newest first.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct RunPage {
+    /// The runs.
+    pub runs: Vec<RunSummary>,
+    /// The `before` of the next page; null on the last.
+    pub next: Option<u64>,
 }

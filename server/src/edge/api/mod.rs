@@ -15,6 +15,7 @@ pub mod people;
 pub mod plots;
 pub mod recordings;
 pub mod run;
+pub mod runs;
 pub mod samples;
 pub mod status;
 pub mod trajectories;

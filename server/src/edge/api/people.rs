@@ -108,7 +108,7 @@ fn noted(status: StatusCode, doc: LeaseDoc, note: String) -> Response {
     r
 }
 
-#[utoipa::path(post, path = "/api/lease", request_body(content = LeaseAsk, description = "Optional: what the gains become when the lease comes to you"),
+#[utoipa::path(post, path = "/api/lease", request_body(content = Option<LeaseAsk>, description = "Optional: what the gains become when the lease comes to you"),
     responses((status = 200, description = "The lease is yours (it was free, or you held it)", body = LeaseDoc),
               (status = 202, description = "Queued: the lease comes to you when the holder releases, hands over or times out", body = LeaseDoc),
               (status = 403, description = "A viewer may not command the rig (`forbidden`)", body = Object)))]
@@ -339,7 +339,8 @@ async fn export(s: &AppState, p: AuditParams) -> ApiResult<Vec<AuditEntry>> {
 }
 
 #[utoipa::path(get, path = "/api/audit.csv", params(AuditParams),
-    responses((status = 200, description = "The audit trail as CSV (a header, then newest first)", content_type = "text/csv", body = String)))]
+    responses((status = 200, description = "The audit trail as CSV (a header, then newest first)", content_type = "text/csv", body = String),
+              (status = 422, description = "A parameter out of range (`invalid_query`)", body = Object)))]
 /// The audit trail as CSV (admin).
 pub async fn audit_csv(
     State(s): State<AppState>,
@@ -381,7 +382,8 @@ pub async fn audit_csv(
 }
 
 #[utoipa::path(get, path = "/api/audit.jsonl", params(AuditParams),
-    responses((status = 200, description = "The audit trail as JSON Lines, one entry per line, newest first", content_type = "application/jsonl", body = String)))]
+    responses((status = 200, description = "The audit trail as JSON Lines, one entry per line, newest first", content_type = "application/jsonl", body = String),
+              (status = 422, description = "A parameter out of range (`invalid_query`)", body = Object)))]
 /// The audit trail as JSON Lines (admin).
 pub async fn audit_jsonl(
     State(s): State<AppState>,

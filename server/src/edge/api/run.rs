@@ -184,8 +184,11 @@ fn running(s: &AppState) -> ApiResult<()> {
 
 #[utoipa::path(post, path = "/api/estop", responses((status = 200, description = "E-stop latched (within two control ticks); the status. Open to viewers: anyone who sees danger may stop the rig, without the token and without the rate limit", body = Status)))]
 /// Latches an emergency stop.
-pub async fn estop(State(s): State<AppState>) -> ApiResult<axum::Json<Status>> {
-    s.live.estop();
+pub async fn estop(
+    State(s): State<AppState>,
+    caller: Option<axum::Extension<crate::service::people::Caller>>,
+) -> ApiResult<axum::Json<Status>> {
+    s.console.estop(caller.as_ref().and_then(|c| c.0.name()));
     settled_status(&s).await
 }
 
