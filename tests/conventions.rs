@@ -183,3 +183,74 @@ fn a_live_run_ends_with_its_numbers_in_the_run_frame() {
         .collect();
     assert_eq!(axes.len(), 3, "{end}");
 }
+
+#[test]
+fn documents_list_axes_in_the_rigs_order_and_strategies_in_the_papers() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start_with("mapaman", &dir.path().join("db.sqlite"), &[]);
+    let id = trial(
+        &s,
+        json!({"trajectory": "step", "strategies": ["double-dual", "single"], "repeats": 1}),
+    );
+    // The text as sent (serde_json's Value would sort the keys again).
+    let (st, _, body) = s.raw("GET", &format!("/api/trials/{id}"), &[], b"");
+    assert_eq!(st, 200);
+    let text = String::from_utf8(body).unwrap();
+    let result = &text[text.find("\"result\"").expect("a result")..];
+    let at = |k: &str| {
+        result
+            .find(&format!("\"{k}\""))
+            .unwrap_or_else(|| panic!("no {k}"))
+    };
+    assert!(
+        at("single") < at("double-dual"),
+        "strategies in the papers' order: {result}"
+    );
+    assert!(
+        at("roll_deg") < at("pitch_deg") && at("pitch_deg") < at("heave_mm"),
+        "{result}"
+    );
+}
+
+#[test]
+fn ended_live_runs_are_listed_with_their_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start_with("mapaman", &dir.path().join("db.sqlite"), &[]);
+    let (st, v) = s.call(
+        "POST",
+        "/api/run",
+        Some(json!({"trajectory": "sine:axis=roll_deg,amplitude=2,freq_hz=1,cycles=1", "strategy": "dual"})),
+    );
+    assert_eq!(st, 202, "{v}");
+    let id = v["run_id"].as_u64().unwrap();
+    let t0 = std::time::Instant::now();
+    let run = loop {
+        let (st, v) = s.call("GET", &format!("/api/runs/{id}"), None);
+        if st == 200 {
+            break v;
+        }
+        assert_error(st, &v, 404, "not_found");
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(30),
+            "run {id} never listed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    };
+    assert_eq!(run["outcome"], "completed", "{run}");
+    assert_eq!(run["strategy"], "dual");
+    assert!(
+        run["trajectory"].as_str().unwrap().starts_with("sine:"),
+        "{run}"
+    );
+    assert!(
+        run["metrics"]["computed"]["roll_deg"]["rms"]
+            .as_f64()
+            .unwrap()
+            > 0.0,
+        "{run}"
+    );
+    let page = s.get("/api/runs");
+    assert_eq!(page["runs"][0]["id"], id, "{page}");
+    let (st, v) = s.call("GET", "/api/runs?limit=0", None);
+    assert_error(st, &v, 422, "invalid_limit");
+}

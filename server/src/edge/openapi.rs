@@ -305,8 +305,10 @@ mod tests {
                 }
                 let mutating = method != "get";
                 let sec = &op["security"];
-                // The token's probe needs the token as a mutation does.
-                if (mutating && path != "/api/estop") || path == "/api/auth" {
+                // The token's probe needs the token as a mutation does; the e-stop and signing
+                // in or out need none.
+                let open = path == "/api/estop" || path == "/api/session";
+                if (mutating && !open) || path == "/api/auth" {
                     assert_eq!(sec, &serde_json::json!([{"bearer": []}]), "{method} {path}");
                     assert!(op["responses"]["401"].is_object(), "{method} {path}");
                 } else if !mutating {
