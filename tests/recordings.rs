@@ -36,7 +36,7 @@ print(json.dumps({"channels": list(chans.values()), "metadata": meta, "first": f
                   "stats": stats, "messages": summary.statistics.message_count}))
 "#;
 
-fn read_mcap(bytes: &[u8]) -> Value {
+pub(crate) fn read_mcap(bytes: &[u8]) -> Value {
     let ok = Command::new("python3")
         .args(["-c", "import mcap"])
         .status()

@@ -144,7 +144,12 @@ fn the_dashboard_in_headless_chromium() {
     });
     let text = browser_tests(
         &s,
-        &["dashboard.test.mjs", "scope.test.mjs", "tune.test.mjs"],
+        &[
+            "dashboard.test.mjs",
+            "scope.test.mjs",
+            "tune.test.mjs",
+            "results.test.mjs",
+        ],
         &[
             ("LABCONSOLE_BACKLASH_DEG", "1.2"),
             // The tuning and 400 px pictures go to LABCONSOLE_SCREENSHOT_DIR (docs/ to refresh

@@ -50,7 +50,7 @@ export const FRAME_FIELDS = {
   fault: { state: true, fault: true },
   strategy: { strategy: true },
   gains: { strategy: true },
-  run: { run_id: true, event: true, fault: true, metrics: true },
+  run: { run_id: true, event: true, fault: true, metrics: true, step: true },
   rejected: { run_id: true, message: true },
   trial: { id: true, state: true, progress: true },
   subscribed: { rate_hz: true },

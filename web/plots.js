@@ -19,6 +19,9 @@ function niceStep(span, count) {
  * color}], e.g. desired (x_d, y_d) and measured (x_tab, y_tab). A reference is drawn dashed
  * and faded on the same axes.
  */
+/** The smallest extent of the XY view, mm. */
+const MIN_XY_SPAN_MM = 10;
+
 export class XYPlot {
   constructor(parent, { title, pairs, size = 320, testid }) {
     this.pairs = pairs;
@@ -48,10 +51,19 @@ export class XYPlot {
     this.noteEl.textContent = text;
   }
 
-  update(ring, t0, t1) {
+  /**
+   * The path over the current run whole, not the time window: from `view.runFrom` (ring time
+   * of the run's start) to the newest sample, as far as the ring reaches back (its ~60 s);
+   * the window [t0, t1] when there is no run.
+   */
+  update(ring, t0, t1, view = {}) {
+    const from = Number.isFinite(view.runFrom) && view.runFrom <= t1 ? view.runFrom : null;
+    this.wholeRun = from != null;
+    if (from != null) t0 = from;
     const n = ring.copyWindow(this.keys, t0, t1, this.scratch);
     this.live = { n, ys: this.scratch.ys };
     this.root.dataset.points = String(n);
+    this.root.dataset.span = this.wholeRun ? 'run' : 'window';
     this.draw();
   }
 
@@ -112,9 +124,10 @@ export class XYPlot {
       g.fillText('no samples yet', 12, 20);
       return;
     }
-    // Equal aspect: one mm is the same length along x and y.
+    // Equal aspect: one mm is the same length along x and y; at least MIN_XY_SPAN_MM across,
+    // so a rig at rest shows a point, not its encoders' noise blown up.
     const m = 34;
-    const span = Math.max(x1 - x0, y1 - y0, 1) * 1.1;
+    const span = Math.max(x1 - x0, y1 - y0, MIN_XY_SPAN_MM) * 1.1;
     const cx = (x0 + x1) / 2;
     const cy = (y0 + y1) / 2;
     const k = (Math.min(W, H) - 2 * m) / span;
@@ -141,15 +154,19 @@ export class XYPlot {
     g.fillText('x mm →', W - m - 40, H - 4);
     g.fillText('↑ y mm', 2, 12);
     // Paths: frozen first (dashed, faded), then live.
+    // The measured path first, then the desired one on top (thin, dashed): it never hides
+    // under the measured path that follows it closely.
+    const order = this.pairs.map((_, j) => j).sort((a, b) => Number(Boolean(this.pairs[a].desired)) - Number(Boolean(this.pairs[b].desired)));
     const stroke = (s, dashed) => {
       const stride = Math.max(1, Math.floor(s.n / 4000));
-      for (let j = 0; j < this.pairs.length; j++) {
+      for (const j of order) {
         const xs = s.ys[2 * j];
         const ys = s.ys[2 * j + 1];
+        const desired = Boolean(this.pairs[j].desired);
         g.strokeStyle = this.pairs[j].color;
         g.globalAlpha = dashed ? 0.55 : 1;
-        g.setLineDash(dashed ? [5, 3] : []);
-        g.lineWidth = 1.4;
+        g.setLineDash(dashed ? [5, 3] : desired ? [4, 3] : []);
+        g.lineWidth = desired ? 1.1 : 1.8;
         g.beginPath();
         let pen = false;
         for (let i = 0; i < s.n; i += stride) {

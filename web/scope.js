@@ -568,20 +568,23 @@ export class Scope {
     const th = theme();
     const top = u.bbox.top;
     const bottom = u.bbox.top + u.bbox.height;
+    // uPlot's canvas is in device pixels: the label's size and offsets are scaled by the
+    // pixel ratio, so a marker reads at 12 CSS px on a phone's dense screen as on a desktop.
+    const dpr = window.devicePixelRatio || 1;
     g.save();
-    g.font = th.font;
+    g.font = `${Math.round(12 * dpr)}px system-ui, sans-serif`;
     g.textBaseline = 'top';
     for (const m of this.markers) {
       const x = Math.round(u.valToPos(m.x, 'x', true)) + 0.5;
       g.strokeStyle = MARKER_COLORS[m.kind] || th.axis;
       g.fillStyle = g.strokeStyle;
-      g.lineWidth = 1;
-      g.setLineDash([3, 3]);
+      g.lineWidth = dpr;
+      g.setLineDash([3 * dpr, 3 * dpr]);
       g.beginPath();
       g.moveTo(x, top);
       g.lineTo(x, bottom);
       g.stroke();
-      g.fillText(m.label, x + 3, top + 2);
+      g.fillText(m.label, x + 3 * dpr, top + 2 * dpr);
     }
     g.restore();
   }

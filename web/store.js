@@ -198,6 +198,22 @@ export const holdsLease = (s) => !s.lease || !s.lease.required || (!!s.session &
 /** The page may change things: it holds a token or an operator's session, or the server needs
  *  none; and the lease where the console requires one. */
 export const canMutate = (s) => (s.hasToken || signedInOperator(s) || !s.authRequired) && holdsLease(s);
+/** Why this page cannot change anything, in a sentence ('' when it can): what the read-only
+ *  notice says and every disabled mutating control's tooltip. */
+export const readOnlyWhy = (s) => {
+  if (!s.serverUp) return 'The console cannot be reached: nothing can be changed from here until it is back.';
+  if (!(s.hasToken || signedInOperator(s) || !s.authRequired)) {
+    if (s.session && s.session.role === 'viewer') return `Read-only: ${s.session.name} is a viewer. An operator runs, tunes and resets the rig; the E-STOP works for everyone.`;
+    return 'Read-only: sign in or enter the operator token to run, tune or reset the rig. The E-STOP works without it.';
+  }
+  if (!holdsLease(s)) {
+    const holder = s.lease && s.lease.holder;
+    return holder
+      ? `Read-only: ${holder.name} holds the control lease. Ask for control to run, tune or reset the rig; the E-STOP works for everyone.`
+      : 'Read-only: the control lease is free. Ask for control to run, tune or reset the rig.';
+  }
+  return '';
+};
 /** ...and the console can be reached: what a panel's mutating controls follow. */
 export const operable = (s) => s.serverUp && canMutate(s);
 /** The loop's state (`idle`, `running`, ...), null before the first status. */

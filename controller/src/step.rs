@@ -20,6 +20,14 @@ pub struct StepResponse {
     /// From the step's start until the response stays within `band` of the target, s; `None`
     /// if it is still outside when the hold ends.
     pub settling_s: Option<f64>,
+    /// The response at the end of the hold: the mean of its last tenth (at least one sample),
+    /// in the samples' unit.
+    pub final_value: f64,
+    /// Target minus final value (desired − measured, the sign of every error here).
+    pub steady_state_error: f64,
+    /// The furthest the response got towards the target, in percent of the step (100 at the
+    /// target; above 100 with overshoot).
+    pub peak_pct: f64,
 }
 
 /// The settling band: 2 % of the step, the usual choice.
@@ -59,7 +67,7 @@ pub fn response(t: &[f64], desired: &[f64], measured: &[f64], band: f64) -> Opti
         (Some(a), Some(b)) => Some(t[b] - t[a]),
         _ => None,
     };
-    let mut overshoot: f64 = 0.0;
+    let mut peak = f64::NEG_INFINITY;
     let mut last_out = None;
     let mut any = false;
     for i in start..end {
@@ -67,7 +75,7 @@ pub fn response(t: &[f64], desired: &[f64], measured: &[f64], band: f64) -> Opti
             continue;
         }
         any = true;
-        overshoot = overshoot.max(progress(i) - 1.0);
+        peak = peak.max(progress(i));
         if (measured[i] - target).abs() > band * far {
             last_out = Some(i);
         }
@@ -80,12 +88,24 @@ pub fn response(t: &[f64], desired: &[f64], measured: &[f64], band: f64) -> Opti
         Some(i) if i + 1 < end => Some(t[i + 1] - t[start]),
         Some(_) => None,
     };
+    let final_value = tail_mean(&measured[reached..end]).unwrap_or(f64::NAN);
     Some(StepResponse {
         amplitude,
         rise_s,
-        overshoot_pct: 100.0 * overshoot,
+        overshoot_pct: 100.0 * (peak - 1.0).max(0.0),
         settling_s,
+        final_value,
+        steady_state_error: target - final_value,
+        peak_pct: 100.0 * peak,
     })
+}
+
+/// The mean of the finite values in the last tenth of `v` (at least its last finite value).
+fn tail_mean(v: &[f64]) -> Option<f64> {
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    let k = (finite.len() / 10).max(1).min(finite.len());
+    let tail = &finite[finite.len().checked_sub(k)?..];
+    (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
 }
 
 #[cfg(test)]
@@ -152,6 +172,34 @@ mod tests {
         assert_eq!(r.rise_s, None);
         assert_eq!(r.settling_s, None);
         assert_eq!(r.overshoot_pct, 0.0);
+        // Held at half the step: the final value, the error left and how far it got say so.
+        assert!((r.final_value - 0.5).abs() < 1e-12, "{}", r.final_value);
+        assert!((r.steady_state_error - 0.5).abs() < 1e-12);
+        assert!((r.peak_pct - 50.0).abs() < 1e-9, "{}", r.peak_pct);
+    }
+
+    #[test]
+    fn a_response_that_stalls_and_falls_back_reports_its_peak_and_its_end() {
+        // Up to 76 % of a 5-unit step, then back to 20 % by the end of the hold (a loop held
+        // by friction whose windup relaxes).
+        let t: Vec<f64> = (0..3000).map(|k| k as f64 * 1e-3).collect();
+        let d: Vec<f64> = t
+            .iter()
+            .map(|&t| if t >= 0.5 { 5.0 } else { 0.0 })
+            .collect();
+        let m: Vec<f64> = t
+            .iter()
+            .map(|&t| match t {
+                t if t < 0.5 => 0.0,
+                t if t < 1.0 => 3.8 * (t - 0.5) / 0.5,
+                t => 3.8 - 2.8 * ((t - 1.0) / 2.0).min(1.0),
+            })
+            .collect();
+        let r = response(&t, &d, &m, SETTLING_BAND).unwrap();
+        assert_eq!(r.rise_s, None);
+        assert!((r.peak_pct - 76.0).abs() < 0.5, "{}", r.peak_pct);
+        assert!((r.final_value - 1.0).abs() < 0.2, "{}", r.final_value);
+        assert!((r.steady_state_error - 4.0).abs() < 0.2);
     }
 
     #[test]

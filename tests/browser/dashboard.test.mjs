@@ -141,7 +141,8 @@ test('a run moves the plots; freeze keeps a copy; stop ends it', { timeout: 9000
     c = await probe();
   }
   assert.ok(moved(), `a desired value changes during the run (${JSON.stringify(a.desired)} → ${JSON.stringify(c.desired)})`);
-  const progress = await page.$eval(tid('run-progress'), (p) => p.value);
+  // The bar follows the status frames (one a second): wait for the next rather than read once.
+  const progress = await until(async () => (await page.$eval(tid('run-progress'), (p) => p.value)) || null, 5000, 'the run progress bar to move');
   assert.ok(progress > 0, `the run progress bar moves (${progress})`);
 
   await sleep(2500); // a fuller window for the picture
@@ -268,15 +269,18 @@ test('a bad gain is refused with the server message inline; a good one is applie
   await page.fill(input, String(bad));
   await page.press(input, 'Enter');
   // The page shows the server's sentence, its code quotes made typographic.
-  await waitText(page, `gain-msg-${strategy}-${name}`, shown(message));
-  assert.equal(await page.getAttribute(input, 'aria-invalid'), 'true');
+  const said = tid(`gain-msg-${strategy}-${name}`);
+  await until(async () => ((await page.textContent(said)) || '').includes(shown(message)), 10000, 'the refusal sentence');
+  // The field shows again what the rig runs, and the sentence says so.
+  assert.equal(Number(await page.inputValue(input)), original, 'the refused value is put back');
+  assert.ok((await page.textContent(tid(`gain-msg-${strategy}-${name}`))).includes(`${name} stays ${original}`));
   assert.equal((await rest('GET', '/api/gains')).json.gains[strategy][name], original, 'the refused value changed nothing');
 
   const good = original > 0 ? Math.min(original * 1.1, Number.isFinite(max) ? max : Infinity) : (Number.isFinite(min) ? min : 0) + 0.01;
   await page.fill(input, String(good));
   await page.press(input, 'Enter');
   await until(async () => Math.abs((await rest('GET', '/api/gains')).json.gains[strategy][name] - good) < 1e-6 * Math.max(1, Math.abs(good)), 5000, `${strategy}.${name} = ${good} on the server`);
-  await page.waitForFunction((sel) => document.querySelector(sel).getAttribute('aria-invalid') !== 'true', input, { timeout: 5000 });
+  await waitText(page, `gain-msg-${strategy}-${name}`, 'applied');
   const msg = await page.textContent(tid(`gain-msg-${strategy}-${name}`));
   assert.ok(!msg.includes(shown(message)), 'the refusal message is gone');
   await rest('PUT', '/api/gains', { [strategy]: { [name]: original } });

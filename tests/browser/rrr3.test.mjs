@@ -35,3 +35,26 @@ test('on the 3-RRR the backlash line says why there is no estimate, in the serve
   await context.close();
   assert.deepEqual(errors, [], 'the page threw');
 });
+
+test('on the 3-RRR the XY view shows the run whole, and a trial view draws the path figure', { timeout: 120000 }, async () => {
+  const { page, context, errors } = await openPage(browser);
+  await page.locator(tid('plot-xy')).scrollIntoViewIfNeeded();
+  const started = await rest('POST', '/api/run', { trajectory: 'circle:radius_mm=40,speed_mm_s=42' });
+  assert.equal(started.status, 202, started.text);
+  await page.waitForFunction((sel) => document.querySelector(sel).dataset.span === 'run', tid('plot-xy'), { timeout: 20000 });
+  await rest('POST', '/api/run/stop');
+  const q = await rest('POST', '/api/trials', { trajectory: 'circle:radius_mm=40,speed_mm_s=42', strategies: ['single'], repeats: 1 });
+  assert.equal(q.status, 202, q.text);
+  await page.goto(`${process.env.LABCONSOLE_URL.replace(/\/+$/, '')}/#trial=${q.json.id}`);
+  for (let k = 0; k < 150; k++) {
+    const doc = (await rest('GET', `/api/trials/${q.json.id}`)).json;
+    if (doc.state === 'done') break;
+    await new Promise((r) => setTimeout(r, 400));
+  }
+  await page.reload();
+  const img = `${tid('trial-path-figure')}`;
+  await page.waitForSelector(img, { timeout: 20000 });
+  await page.waitForFunction((sel) => document.querySelector(sel).complete && document.querySelector(sel).naturalWidth > 0, img, { timeout: 20000 });
+  await context.close();
+  assert.deepEqual(errors, [], 'the page threw');
+});

@@ -3,8 +3,23 @@
 // `operable` selector), so this one knows no other panel's buttons.
 
 import { api, auth, checkToken, onAuthorized, onUnauthorized } from '../api.js';
-import { store, canMutate } from '../store.js';
+import { store, readOnlyWhy } from '../store.js';
 import { $, setMsg, banner, errorText, clearNotAuthorised } from '../dom.js';
+
+/**
+ * Every mutating control that is disabled says why in its tooltip (`data-why`): the page's
+ * reason when it is read-only; its own title again when it is enabled.
+ */
+function sayWhyDisabled(why) {
+  for (const el of document.querySelectorAll('[data-mutating]')) {
+    if (!('title0' in el.dataset)) el.dataset.title0 = el.title || '';
+    const want = el.disabled && why ? why : el.dataset.title0;
+    if (el.title !== want) el.title = want;
+    if (el.disabled && why) {
+      if (el.dataset.why !== why) el.dataset.why = why;
+    } else if ('why' in el.dataset) delete el.dataset.why;
+  }
+}
 
 export function init() {
   store.set({ hasToken: !!auth.token });
@@ -15,10 +30,22 @@ export function init() {
     store.set({ hasToken: !!auth.token, tokenRefused: false });
   }
 
+  // Why the page is read-only, said once at the top and on every disabled control it affects.
+  store.subscribe(
+    readOnlyWhy,
+    (why) => {
+      const notice = $('readonly-notice');
+      notice.textContent = why;
+      notice.hidden = !why;
+      sayWhyDisabled(why);
+    },
+    { now: true },
+  );
+  new MutationObserver(() => sayWhyDisabled(readOnlyWhy(store.get()))).observe(document.body, { subtree: true, attributes: true, attributeFilter: ['disabled'] });
+
   store.subscribe(
     (s) => [s.hasToken, s.tokenRefused, s.authRequired],
     ([token, refused, required]) => {
-      $('readonly-notice').hidden = canMutate(store.get());
       const badge = $('auth-status');
       if (token && refused) {
         badge.textContent = 'token refused';

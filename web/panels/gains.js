@@ -110,7 +110,7 @@ export function init() {
         input.dataset.active = String(v);
         const def = ((doc.schema[s] || {})[name] || {}).default;
         input.closest('.gain').dataset.changed = String(Number.isFinite(def) && Math.abs(v - def) > 1e-9 * Math.max(1, Math.abs(def)));
-        // Leave alone what the user is typing and a refused value they may want to fix.
+        // Leave alone what the user is typing, and a value that is not a number yet.
         if (document.activeElement !== input && input.getAttribute('aria-invalid') !== 'true') input.value = String(v);
       }
     }
@@ -195,8 +195,12 @@ export function init() {
       }, 2500);
       setGains(doc);
     } catch (e) {
-      input.setAttribute('aria-invalid', 'true');
-      setMsg(msgId, errorText(e));
+      // Refused: the field shows again what the rig runs, and the sentence what was refused.
+      const active = input.dataset.active ?? '';
+      input.value = active;
+      input.removeAttribute('aria-invalid');
+      delete input.dataset.submitted;
+      setMsg(msgId, `${errorText(e)} ${name} stays ${active}.`);
     } finally {
       input.classList.remove('pending');
     }

@@ -5,8 +5,9 @@
 import { api } from '../api.js';
 import { store, events, operable, canMutate, loopState } from '../store.js';
 import { applyStatus, loadStatus } from '../actions.js';
-import { $, h, setMsg, setText, banner, errorText } from '../dom.js';
-import { sourceLabel } from '../channels.js';
+import { $, h, setMsg, setText, banner, errorText, plain } from '../dom.js';
+import { sourceLabel, axisList } from '../channels.js';
+import { showStep } from './tuning.js';
 
 /** Each control and the loop states it is offered in. */
 const ALLOWED = {
@@ -17,12 +18,20 @@ const ALLOWED = {
   reset: () => true,
 };
 
-/** The last live run's numbers, from the `run` frame that ended it: per source and axis, RMS
- *  and max (edge units), in the server's order (the rig's axes). */
+/**
+ * The last live run's numbers (`last-run`), from the `run` frame that ended it or a stored
+ * run (`GET /api/runs/{id}`, `#run=ID`): per source and axis, RMS and max (edge units), in the
+ * server's order (the rig's axes); links to its figures and samples; a step run's response in
+ * the tuning dock's `step-metrics`.
+ */
 function showLastRun(m) {
   if (!m.metrics) return;
-  const how = { completed: 'completed', stopped: 'stopped', fault: `ended in a fault: ${m.fault || ''}` }[m.event] || m.event;
-  setText($('last-run-head'), `Last run ${m.run_id} ${how}`);
+  const id = m.run_id ?? m.id;
+  const event = m.event || m.outcome;
+  const how = { completed: 'completed', stopped: 'stopped', fault: `ended in a fault: ${plain(m.fault || '')}` }[event] || event;
+  const axes = axisList(store.get()).map((a) => a.name.replace(/_[^_]+$/, ''));
+  const base = `/api/runs/${id}`;
+  setText($('last-run-head'), `Last run ${id} ${how}`);
   const rows = [];
   for (const [src, axes] of Object.entries(m.metrics)) {
     for (const [axis, st] of Object.entries(axes)) {
@@ -31,13 +40,51 @@ function showLastRun(m) {
     }
   }
   $('last-run-table').tBodies[0].replaceChildren(...rows);
+  $('last-run-links').replaceChildren(
+    h('a', { href: `#run=${id}`, text: '#', title: 'A link to this run' }),
+    ' · ',
+    h('a', { href: `${base}/samples.csv`, download: `run-${id}-samples.csv`, text: 'samples.csv', testid: 'last-run-csv' }),
+    ' · ',
+    h('a', { href: `${base}/samples.parquet`, download: `run-${id}-samples.parquet`, text: 'parquet' }),
+    ' · figures: ',
+    ...axes.flatMap((a, k) => [k ? ', ' : '', h('a', { href: `${base}/plot.svg?axis=${a}`, text: a, testid: `last-run-svg-${a}` })]),
+  );
   $('last-run').hidden = false;
+  $('last-run').dataset.runId = String(id);
+  if (m.step) showStep(m.step, `live run ${id} on the rig`, { runId: String(id) });
+}
+
+/** `#run=ID`: the stored run's card. */
+async function runFromHash() {
+  const m = /^#run=(\d{1,15})$/.exec(location.hash);
+  if (!m) return;
+  try {
+    showLastRun(await api('GET', `/api/runs/${m[1]}`));
+  } catch (e) {
+    setMsg('run-msg', errorText(e));
+  }
 }
 
 export function init() {
   events.on('run', (m) => {
     if (m.event === 'completed' || m.event === 'stopped' || m.event === 'fault') showLastRun(m);
   });
+  // What the rig runs now, whoever started it: a viewer sees the operator's run here, not
+  // the choice in this page's own select.
+  store.subscribe(
+    (s) => {
+      const st = s.status;
+      return st && (st.state === 'running' || st.state === 'paused') && st.trajectory ? `Now on the rig: run ${st.run_id ?? '?'} · ${st.trajectory} · ${st.strategy || ''}${st.state === 'paused' ? ' · paused' : ''}` : '';
+    },
+    (text) => {
+      const el = $('run-now');
+      el.textContent = text;
+      el.hidden = !text;
+    },
+    { now: true },
+  );
+  window.addEventListener('hashchange', runFromHash);
+  runFromHash();
 
   store.subscribe(
     (s) => [operable(s), loopState(s)],

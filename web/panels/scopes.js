@@ -123,9 +123,9 @@ export function init() {
     const xyWrap = $('plot-xy-wrap');
     xyWrap.hidden = !(ax && ay && ax.d && ay.d);
     if (!xyWrap.hidden) {
-      const pairs = [{ x: ax.d, y: ay.d, label: 'desired', color: DESIRED }];
+      const pairs = [{ x: ax.d, y: ay.d, label: 'desired', color: DESIRED, desired: true }];
       if (ax.measured[src] && ay.measured[src]) pairs.push({ x: ax.measured[src], y: ay.measured[src], label: src, color: PALETTE[0] });
-      charts.xy = new XYPlot($('plot-xy-box'), { title: 'x–y (mm), equal scale', pairs, testid: 'plot-xy' });
+      charts.xy = new XYPlot($('plot-xy-box'), { title: 'x–y (mm), equal scale, the whole run', pairs, testid: 'plot-xy' });
     }
 
     // Joint space: one chart per joint (desired θ_d, corrected command, motor, rocker).
@@ -238,7 +238,8 @@ export function init() {
     const w = viewWindow();
     if (!w) return;
     const t = performance.now();
-    const view = { offset: offset(), markers: scope.markers };
+    const runFrom = store.get().runStartRigS;
+    const view = { offset: offset(), markers: scope.markers, runFrom: Number.isFinite(runFrom) ? runFrom : null };
     for (const c of scope.all) if (onScreen.has(c.root)) c.update(scope.ring, w[0], w[1], view);
     // uPlot paints in a microtask queued by each update: measure after those.
     queueMicrotask(() => {

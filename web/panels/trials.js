@@ -260,8 +260,10 @@ export function init() {
     head.replaceChildren(
       h('b', { text: `Trial ${id}` }),
       ` · ${r.trajectory} · ${r.strategies} · ${r.repeats} repeats · seed ${doc.request?.seed ?? '–'} · on ${r.on} · ${doc.state}`,
-      doc.state === 'done' ? h('a', { href: `/api/trials/${id}/samples.csv`, download: `trial-${id}-samples.csv`, testid: 'trial-csv', text: ' samples.csv' }) : null,
+      h('a', { href: `#trial=${id}`, class: 'permalink', title: 'A link to this trial', text: ' #' }),
     );
+    downloads(id, doc);
+    if (location.hash !== `#trial=${id}` && /^#(trial|run)=/.test(location.hash || '#trial=')) history.replaceState(null, '', `#trial=${id}`);
     head.dataset.trialId = String(id);
     gainsTable(doc.request);
     const results = $('trial-results');
@@ -276,6 +278,45 @@ export function init() {
     }
     clearPlot();
     if (doc.state === 'done') setupPlot(doc);
+  }
+
+  /**
+   * Links to every figure and download of a done trial (`trial-downloads`): the figures of
+   * each axis (SVG, PNG), the samples (CSV, Parquet) and the MCAP recording; on the 3-RRR, the
+   * path figure drawn in the view.
+   */
+  function downloads(id, doc) {
+    const box = $('trial-downloads');
+    const fig = $('trial-figure');
+    fig.replaceChildren();
+    if (doc.state !== 'done') {
+      box.replaceChildren();
+      return;
+    }
+    const base = `/api/trials/${id}`;
+    const link = (href, text, testid, file) => h('a', { href, text, testid, download: file || '' });
+    const axes = axisList(store.get()).map((a) => a.name.replace(/_[^_]+$/, ''));
+    const rrr = store.get().rig && store.get().rig.rig === 'rrr3';
+    const figures = [...(rrr ? ['path'] : []), ...axes];
+    box.replaceChildren(
+      'Downloads: ',
+      link(`${base}/samples.csv`, 'samples.csv', 'trial-csv', `trial-${id}-samples.csv`),
+      ' · ',
+      link(`${base}/samples.parquet`, 'samples.parquet', 'trial-parquet', `trial-${id}-samples.parquet`),
+      ' · ',
+      link(`${base}/recording.mcap`, 'recording.mcap', 'trial-mcap', `trial-${id}.mcap`),
+      h('br'),
+      'Figures: ',
+      ...figures.flatMap((a, k) => [
+        k ? ' · ' : '',
+        `${a} `,
+        link(`${base}/plot.svg?axis=${a}`, 'SVG', `trial-svg-${a}`, `trial-${id}-${a}.svg`),
+        '/',
+        link(`${base}/plot.png?axis=${a}`, 'PNG', `trial-png-${a}`, `trial-${id}-${a}.png`),
+        ...(a === 'path' ? [] : [' (error ', link(`${base}/plot.svg?axis=${a}&kind=error`, 'SVG', `trial-svg-${a}-error`, `trial-${id}-${a}-error.svg`), ')']),
+      ]),
+    );
+    if (rrr) fig.replaceChildren(h('img', { src: `${base}/plot.svg?axis=path`, alt: `trial ${id}: the path, desired and measured`, class: 'trial-path', testid: 'trial-path-figure' }));
   }
 
   /** Axis names in the rig's order, then the rest (path_mm). */
@@ -299,6 +340,7 @@ export function init() {
     const base = (axis) => axis.replace(/_[^_]+$/, '');
     const num = (v, d = 2) => (Number.isFinite(v) ? v.toFixed(d) : '–');
     const out = [];
+    let anyPaper = false;
     for (const src of sources) {
       const axisSet = new Set();
       for (const s of strategies) for (const a of Object.keys((result.strategies[s].metrics || {})[src] || {})) axisSet.add(a);
@@ -315,13 +357,26 @@ export function init() {
       const tbody = h('tbody');
       for (const s of strategies) {
         const m = (result.strategies[s].metrics || {})[src] || {};
+        const paper = ((result.strategies[s].paper || {})[src]) || {};
+        // Our value, and the paper's in brackets where the paper has one.
+        const cell = (a, stat) => {
+          const ours = m[a] && m[a][stat];
+          const theirs = paper[a] && paper[a][stat];
+          if (Number.isFinite(theirs)) anyPaper = true;
+          return h(
+            'td',
+            { dataset: { axis: a, stat }, title: String(ours) },
+            num(ours),
+            Number.isFinite(theirs) ? h('span', { class: 'paper-value', dataset: { paper: String(theirs) }, text: ` [${num(theirs)}]` }) : null,
+          );
+        };
         tbody.append(
           h(
             'tr',
             { dataset: { strategy: s, source: src, kind: 'metrics' } },
             h('th', { text: s }),
-            ...axes.map((a) => h('td', { dataset: { axis: a, stat: 'max' }, text: num(m[a] && m[a].max), title: String(m[a] && m[a].max) })),
-            ...axes.map((a) => h('td', { dataset: { axis: a, stat: 'rms' }, text: num(m[a] && m[a].rms), title: String(m[a] && m[a].rms) })),
+            ...axes.map((a) => cell(a, 'max')),
+            ...axes.map((a) => cell(a, 'rms')),
           ),
         );
         const imp = (result.strategies[s].improvement_pct || {})[src] || null;
@@ -356,6 +411,10 @@ export function init() {
       ),
     );
     out.push(timing);
+    if (anyPaper) {
+      const which = store.get().rig && store.get().rig.rig === 'rrr3' ? 'the 3-RRR paper, Table 1 (single = no correction)' : 'the MaPaMan-I paper, Tables III–V';
+      out.unshift(h('p', { class: 'hint', testid: 'paper-values', text: `[ ] the paper's value: ${which}, measured on its rig.` }));
+    }
     if (!sources.length) out.unshift(h('p', { class: 'hint', text: 'The result has no metrics.' }));
     return out;
   }
@@ -367,7 +426,7 @@ export function init() {
     $('trial-plot-note').textContent = '';
   }
 
-  /** The source and repeat selects of a done trial (repeats counted from 1). */
+  /** The source and repeat selects of a done trial (repeats counted from 0, as in the API). */
   function setupPlot(doc) {
     const S = store.get();
     const channels = new Set((S.hello && S.hello.channels ? S.hello.channels.map((c) => (typeof c === 'string' ? c : c.name)) : []));
@@ -378,7 +437,7 @@ export function init() {
     srcSel.replaceChildren(...map.sources.map((s) => h('option', { value: s, text: sourceLabel(s) })));
     if (map.sources.includes(prev)) srcSel.value = prev;
     const n = Math.max(1, Number(doc.request && doc.request.repeats) || 1);
-    $('trial-repeat').replaceChildren(...Array.from({ length: n }, (_, k) => h('option', { value: String(k), text: `repeat ${k + 1}` })));
+    $('trial-repeat').replaceChildren(...Array.from({ length: n }, (_, k) => h('option', { value: String(k), text: `repeat ${k}` })));
     $('trial-plot-tools').hidden = false;
     drawPlot();
   }
@@ -435,8 +494,17 @@ export function init() {
       trial.plots.push(p);
     }
     const decimated = docs.some((d) => d.decimated);
-    $('trial-plot-note').textContent = `${strategies.length} strategies · repeat ${rep + 1} · ${docs[0].samples} samples each${decimated ? `, ${n} points drawn` : ''} · error = desired − measured`;
+    $('trial-plot-note').textContent = `${strategies.length} strategies · repeat ${rep} · ${docs[0].samples} samples each${decimated ? `, ${n} points drawn` : ''} · error = desired − measured`;
   }
+
+  // `#trial=ID` opens that trial: a link one can share (once the rig is known: the view's
+  // axes and figures are the rig's).
+  const fromHash = () => {
+    const m = /^#trial=(\d{1,15})$/.exec(location.hash);
+    if (m && store.get().rig && Number(m[1]) !== trial.open) open(Number(m[1]));
+  };
+  window.addEventListener('hashchange', fromHash);
+  store.subscribe('rig', fromHash, { now: true });
 
   $('trial-source').addEventListener('change', drawPlot);
   $('trial-repeat').addEventListener('change', drawPlot);

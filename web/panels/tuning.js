@@ -8,7 +8,7 @@ import { api } from '../api.js';
 import { fmt } from '../scope.js';
 import { sourceLabel } from '../channels.js';
 import { store, events, operable, activeStrategy } from '../store.js';
-import { $, h, setMsg, errorText } from '../dom.js';
+import { $, h, setMsg, errorText, plain } from '../dom.js';
 
 const FINISHED = new Set(['done', 'failed', 'aborted', 'cancelled']);
 
@@ -25,49 +25,66 @@ async function finished(id) {
   }
 }
 
+/**
+ * The step-metrics table (`step-metrics`): per source and axis, the step, rise, overshoot,
+ * settling, final value and steady-state error; when 90 % is never reached, the server's
+ * sentence of how far it got, on a row of its own. `what` names the run (a trial on the twin,
+ * or a live run on the rig); `data` goes on the box (`trialId` or `runId`).
+ */
+export function showStep(step, what, data) {
+  const box = $('step-metrics');
+  delete box.dataset.trialId;
+  delete box.dataset.runId;
+  Object.assign(box.dataset, data);
+  if (!step || !Object.keys(step).length) {
+    box.replaceChildren(h('p', { class: 'hint', text: `${what}: no step response in its samples.` }));
+    return;
+  }
+  const rows = [];
+  for (const [src, axes] of Object.entries(step)) {
+    for (const [axis, m] of Object.entries(axes)) {
+      const unit = axis.split('_').pop();
+      const v = (x, u) => (x == null ? '–' : `${fmt(x)} ${u}`);
+      rows.push(
+        h(
+          'tr',
+          { dataset: { source: src, axis } },
+          h('th', { text: `${axis.replace(/_[^_]+$/, '')} · ${sourceLabel(src)}` }),
+          h('td', { dataset: { stat: 'amplitude' }, text: v(m.amplitude, unit) }),
+          h('td', { dataset: { stat: 'rise_s' }, text: m.rise_s == null ? 'not reached' : v(m.rise_s, 's') }),
+          h('td', { dataset: { stat: 'overshoot_pct' }, text: v(m.overshoot_pct, '%') }),
+          h('td', { dataset: { stat: 'settling_s' }, text: m.settling_s == null ? 'not settled' : v(m.settling_s, 's') }),
+          h('td', { dataset: { stat: 'final_value' }, text: v(m.final_value, unit) }),
+          h('td', { dataset: { stat: 'steady_state_error' }, text: v(m.steady_state_error, unit) }),
+        ),
+      );
+      if (m.reason) rows.push(h('tr', { class: 'step-reason', dataset: { reason: `${src}:${axis}` } }, h('td', { colspan: '7', text: plain(m.reason) })));
+    }
+  }
+  box.replaceChildren(
+    h(
+      'table',
+      { class: 'results-table step-table' },
+      h('caption', { text: `step response · ${what} (10–90 % rise, settling within 2 %, error = desired − measured)` }),
+      h(
+        'thead',
+        {},
+        h('tr', {}, ...['axis', 'step', 'rise', 'overshoot', 'settling', 'final', 'error'].map((t) => h('th', { text: t }))),
+      ),
+      h('tbody', {}, ...rows),
+    ),
+  );
+}
+
 export function init() {
   let busy = false;
   store.subscribe(operable, (ok) => ($('step-run').disabled = !ok), { now: true });
 
   /** The step metrics of a trial document: per source, per axis (from `runs[0].step`). */
   function render(doc) {
-    const box = $('step-metrics');
     const run = (doc.runs || [])[0];
-    const step = run && run.step;
-    box.dataset.trialId = String(doc.id);
-    if (!step || !Object.keys(step).length) {
-      box.replaceChildren(h('p', { class: 'hint', text: `Trial ${doc.id}: no step response in its samples.` }));
-      return;
-    }
-    const rows = [];
-    for (const [src, axes] of Object.entries(step)) {
-      for (const [axis, m] of Object.entries(axes)) {
-        const unit = axis.split('_').pop();
-        rows.push(
-          h(
-            'tr',
-            { dataset: { source: src, axis } },
-            h('th', { text: `${axis.replace(/_[^_]+$/, '')} · ${sourceLabel(src)}` }),
-            h('td', { dataset: { stat: 'amplitude' }, text: `${fmt(m.amplitude)} ${unit}` }),
-            // No rise time: the response never reached 90 % of the step (a PD loop held short
-            // of the target by friction, say).
-            h('td', { dataset: { stat: 'rise_s' }, text: m.rise_s == null ? 'not reached' : `${fmt(m.rise_s)} s` }),
-            h('td', { dataset: { stat: 'overshoot_pct' }, text: m.overshoot_pct == null ? '–' : `${fmt(m.overshoot_pct)} %` }),
-            h('td', { dataset: { stat: 'settling_s' }, text: m.settling_s == null ? 'not settled' : `${fmt(m.settling_s)} s` }),
-          ),
-        );
-      }
-    }
     const st = doc.request && (doc.request.strategies || [])[0];
-    box.replaceChildren(
-      h(
-        'table',
-        { class: 'results-table step-table' },
-        h('caption', { text: `step response · ${st || ''} · trial ${doc.id} (10–90 % rise, settling within 2 %)` }),
-        h('thead', {}, h('tr', {}, h('th', { text: 'axis' }), h('th', { text: 'step' }), h('th', { text: 'rise' }), h('th', { text: 'overshoot' }), h('th', { text: 'settling' }))),
-        h('tbody', {}, ...rows),
-      ),
-    );
+    showStep(run && run.step, `${st || ''} · trial ${doc.id} on the twin`, { trialId: String(doc.id) });
   }
 
   $('step-run').addEventListener('click', async () => {

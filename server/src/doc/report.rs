@@ -55,6 +55,26 @@ fn improvement_doc(base: &Metrics, m: &Metrics) -> MetricsDoc {
     })
 }
 
+/// The papers' values for the cells of `m` that the papers have (`None` when the experiment
+/// is not one of theirs): source, axis, `max` and `rms`, edge units.
+fn paper_doc(exp: &Experiment, s: Strategy, m: &Metrics) -> Option<MetricsDoc> {
+    let mut doc = MetricsDoc::new();
+    for (src, chans) in &m.sources {
+        for (ch, _) in chans {
+            if let Some((max, rms)) = paper(exp, s, *src, ch.name) {
+                doc.entry(src.name().to_string()).or_default().insert(
+                    ch.name.to_string(),
+                    Stat {
+                        max: num(max),
+                        rms: num(rms),
+                    },
+                );
+            }
+        }
+    }
+    (!doc.is_empty()).then_some(doc)
+}
+
 /// Rounds to 6 decimals, so documents are stable and readable.
 fn round(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
@@ -76,6 +96,7 @@ pub fn result(exp: &Experiment, results: &[(Strategy, TrialResult)]) -> TrialRes
             let doc = StrategyResult {
                 metrics: metrics_doc(&r.metrics),
                 improvement_pct: base.map(|b| improvement_doc(b, &r.metrics)),
+                paper: paper_doc(exp, *s, &r.metrics),
                 simulated_s: round(r.simulated_s),
                 wall_s: round(r.wall_s),
                 realtime_factor: round(r.simulated_s / r.wall_s.max(1e-9)),

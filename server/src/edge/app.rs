@@ -92,6 +92,16 @@ pub fn app(state: AppState) -> Router {
         .route("/api/identify/backlash", get(api::identify_backlash))
         .route("/api/runs", get(api::runs::list_runs))
         .route("/api/runs/{run}", get(api::runs::get_run))
+        .route(
+            "/api/runs/{run}/samples.csv",
+            get(api::runs::run_samples_csv),
+        )
+        .route(
+            "/api/runs/{run}/samples.parquet",
+            get(api::runs::run_samples_parquet),
+        )
+        .route("/api/runs/{run}/plot.svg", get(api::runs::run_plot_svg))
+        .route("/api/runs/{run}/plot.png", get(api::runs::run_plot_png))
         .route("/api/runs/{run}/recording.mcap", get(api::run_recording))
         .route(
             "/api/runs/{run}/recording",

@@ -15,6 +15,7 @@ pub mod people;
 pub mod recording;
 pub mod state;
 pub mod step;
+pub mod tape;
 pub mod trials;
 pub mod tunes;
 pub mod uploads;

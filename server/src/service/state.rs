@@ -13,6 +13,7 @@
 //! distinct subscription.
 
 use super::console::HubMsg;
+use crate::doc::series::Series;
 use crate::doc::wire::{self, Frame, RunEvent, TelemetryBatch};
 use crate::store::Store;
 use crate::stream::clients::{EventFrame, FrameBytes, BATCH_HZ};
@@ -290,6 +291,7 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
             event: RunEvent::Started,
             fault: None,
             metrics: None,
+            step: None,
         },
         Event::RunRefused { id, why } => Frame::Rejected {
             run_id: Some(*id),
@@ -311,6 +313,7 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
             fault: fault.map(|f| f.to_string()),
             metrics: Some(crate::doc::report::metrics_doc(&metrics.finish()))
                 .filter(|m| !m.is_empty()),
+            step: None,
         },
         Event::Rejected(r) => Frame::Rejected {
             run_id: None,
@@ -321,6 +324,7 @@ fn event_frame(e: &Event, rig: controller::rig::RigKind) -> Frame {
 
 /// Stores a live run's result (`GET /api/runs`), on a short thread of its own: the hub never
 /// waits for the store. A rig trial's runs are the trial's, stored with it, not here.
+#[allow(clippy::too_many_arguments)]
 fn keep_run(
     state: &AppState,
     id: u64,
@@ -329,7 +333,12 @@ fn keep_run(
     t_s: f64,
     metrics: &controller::trial::MetricsAcc,
     fault: Option<String>,
-) {
+    taped: Option<Series>,
+) -> wire::RunSummary {
+    let step = taped
+        .as_ref()
+        .filter(|_| is_step(known.trajectory.as_deref()))
+        .and_then(|s| super::step::of_series(state.kind(), s));
     let doc = wire::RunSummary {
         id,
         trajectory: known.trajectory,
@@ -349,6 +358,8 @@ fn keep_run(
         ended: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
         t_s: wire::num(t_s),
         metrics: Some(crate::doc::report::metrics_doc(&metrics.finish())).filter(|m| !m.is_empty()),
+        step,
+        samples: taped.as_ref().map_or(0, Series::len),
         recording: state
             .recordings
             .writing(id)
@@ -359,10 +370,16 @@ fn keep_run(
     let _ = std::thread::Builder::new()
         .name("run-store".into())
         .spawn(move || {
-            if let Err(e) = store.save_run(id, rig, &text) {
+            if let Err(e) = store.save_run(id, rig, &text, taped.as_ref()) {
                 tracing::warn!("run {id}'s result was not stored: {e}");
             }
         });
+    doc
+}
+
+/// Whether a trajectory name is a step's (`step`, or a `step:...` spec).
+fn is_step(trajectory: Option<&str>) -> bool {
+    trajectory.is_some_and(|t| t == "step" || t.starts_with("step:"))
 }
 
 /// The hub thread's body: runs until `stopping`.
@@ -371,6 +388,7 @@ pub fn hub(state: AppState) {
     let (mut tel, mut events) = (Vec::with_capacity(4096), Vec::new());
     let mut seq: u64 = 0;
     let mut tick: u64 = 0;
+    let mut tape = super::tape::Tape::new(state.kind());
     while !state.stopping.load(Ordering::Relaxed) {
         std::thread::sleep(period);
         tick += 1;
@@ -379,12 +397,19 @@ pub fn hub(state: AppState) {
         state.live.drain_telemetry(&mut tel);
         state.live.drain_events(&mut events);
         let listener = state.console.trial_listener();
+        // A live run is taped from its first sample; a rig trial's runs are the trial's.
+        for e in &events {
+            if let (Event::RunStarted { id }, None) = (e, &listener) {
+                tape.start(*id);
+            }
+        }
         if !tel.is_empty() {
             seq += 1;
+            tel.iter().for_each(|t| tape.push(t));
             batch(&state, seq, &tel, &events, listener.as_ref());
         }
         for e in &events {
-            event(&state, e, listener.as_ref());
+            event(&state, e, listener.as_ref(), &mut tape);
         }
         if tick.is_multiple_of(25) {
             if let Some(doc) = state.status_doc() {
@@ -430,7 +455,13 @@ fn batch(
 
 /// The hub hands an event of the control thread to the console, a rig trial's listener, every
 /// client (with a `fault` frame of its own on entering fault or e-stop) and the recorder.
-fn event(state: &AppState, e: &Event, listener: Option<&std::sync::mpsc::Sender<HubMsg>>) {
+fn event(
+    state: &AppState,
+    e: &Event,
+    listener: Option<&std::sync::mpsc::Sender<HubMsg>>,
+    tape: &mut super::tape::Tape,
+) {
+    let mut frame = event_frame(e, state.kind());
     match e {
         Event::RunStarted { id } => state.console.run_started(*id),
         Event::RunRefused { id, why } => state.console.run_refused(*id, *why),
@@ -443,7 +474,7 @@ fn event(state: &AppState, e: &Event, listener: Option<&std::sync::mpsc::Sender<
         } => {
             let known = state.console.run_ended(*id);
             if listener.is_none() {
-                keep_run(
+                let doc = keep_run(
                     state,
                     *id,
                     known,
@@ -451,7 +482,11 @@ fn event(state: &AppState, e: &Event, listener: Option<&std::sync::mpsc::Sender<
                     *t_s,
                     metrics,
                     fault.map(|f| f.to_string()),
+                    tape.take(*id),
                 );
+                if let Frame::Run { step, .. } = &mut frame {
+                    *step = doc.step;
+                }
             }
             if let Some(l) = listener {
                 let _ = l.send(HubMsg::Ended {
@@ -464,7 +499,7 @@ fn event(state: &AppState, e: &Event, listener: Option<&std::sync::mpsc::Sender<
         }
         _ => {}
     }
-    state.broadcast(event_frame(e, state.kind()));
+    state.broadcast(frame);
     if let Event::State {
         state: st,
         fault: Some(f),

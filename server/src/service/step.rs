@@ -50,12 +50,26 @@ pub fn of_series(
                         rise_s: r.rise_s.and_then(num),
                         overshoot_pct: num(r.overshoot_pct),
                         settling_s: r.settling_s.and_then(num),
+                        final_value: num(r.final_value),
+                        steady_state_error: num(r.steady_state_error),
+                        peak_pct: num(r.peak_pct),
+                        reason: r.rise_s.is_none().then(|| short_of(&r, unit)),
                     },
                 );
             }
         }
     }
     (!out.is_empty()).then_some(out)
+}
+
+/// Why a response has no rise time, in a sentence: how far it got and where it ended.
+fn short_of(r: &controller::step::StepResponse, unit: &str) -> String {
+    let end_pct = 100.0 * (r.amplitude - r.steady_state_error) / r.amplitude;
+    format!(
+        "never reached 90 % of the step: at most {:.0} %, and {:.0} % at the end of the hold \
+         (final value {:.2} {unit}, steady-state error {:.2} {unit})",
+        r.peak_pct, end_pct, r.final_value, r.steady_state_error
+    )
 }
 
 /// The step metrics of each repeat `(strategy, repeat)` of trial `id`, in order.

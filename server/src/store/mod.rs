@@ -15,7 +15,7 @@ use std::sync::Mutex;
 
 mod people;
 mod pool;
-mod runs;
+pub mod runs;
 mod stream;
 mod tunes;
 
@@ -108,6 +108,8 @@ const MIGRATIONS: &[Migration] = &[
     Migration::Sql(people::TABLES),
     // Schema 7: live runs' results (`store/runs.rs`).
     Migration::Sql(runs::TABLE),
+    // Schema 8: live runs' samples (`store/runs.rs`).
+    Migration::Sql(runs::SAMPLES),
 ];
 
 /// Schema 3: one row per finished repeat, with its metrics and its series in the binary

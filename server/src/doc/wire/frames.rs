@@ -77,6 +77,10 @@ pub enum Frame {
         /// started, or ended before a sample was measured).
         #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, super::trials::Stat>>>)]
         metrics: Option<super::trials::MetricsDoc>,
+        /// When a `step` run ended: its step response per source and axis, as
+        /// `GET /api/runs/{run}`'s `step` (absent otherwise).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        step: Option<BTreeMap<String, BTreeMap<String, super::trials::StepDoc>>>,
     },
     /// The control thread refused a command (a run start, a pause with no run, ...).
     Rejected {
@@ -386,6 +390,7 @@ mod tests {
                 event: RunEvent::Completed,
                 fault: None,
                 metrics: None,
+                step: None,
             },
             Frame::Rejected {
                 run_id: Some(2),

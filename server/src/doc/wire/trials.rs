@@ -107,6 +107,11 @@ pub struct StrategyResult {
     #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub improvement_pct: Option<MetricsDoc>,
+    /// The papers' values for the same cells, when the trial is one of the papers' experiments
+    /// (MaPaMan-I's 126 s bicycle ride; the 3-RRR's four circles); absent otherwise.
+    #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper: Option<MetricsDoc>,
     /// Simulated (or ridden) time over all repeats, s.
     pub simulated_s: f64,
     /// Wall-clock time, s.
@@ -163,7 +168,7 @@ pub struct RunDoc {
 }
 
 /// A step's response on one axis (edge units: the axis' degrees or millimetres, seconds).
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct StepDoc {
     /// The step: target minus start.
     pub amplitude: Option<f64>,
@@ -174,6 +179,15 @@ pub struct StepDoc {
     /// Time from the step's start until it stays within 2 % of the step, s (null: not within
     /// the hold).
     pub settling_s: Option<f64>,
+    /// The response at the end of the hold (the mean of its last tenth), in the axis' unit.
+    pub final_value: Option<f64>,
+    /// Target minus final value (desired − measured), in the axis' unit.
+    pub steady_state_error: Option<f64>,
+    /// The furthest the response got towards the target, % of the step.
+    pub peak_pct: Option<f64>,
+    /// Why there is no rise time, when there is none (the response never reached 90 % of the
+    /// step: how far it got and where it ended); null when it did.
+    pub reason: Option<String>,
 }
 
 /// A trial.
@@ -279,6 +293,12 @@ pub struct RunSummary {
     /// Its metrics, as a trial's (`null`: it ended before a sample was measured).
     #[schema(value_type = Option<BTreeMap<String, BTreeMap<String, Stat>>>)]
     pub metrics: Option<MetricsDoc>,
+    /// A step run's response per source and axis (rise, overshoot, settling, final value,
+    /// steady-state error; the reason when it never reached 90 %); null for other runs.
+    pub step: Option<BTreeMap<String, BTreeMap<String, StepDoc>>>,
+    /// Samples kept of the run (100 Hz at first; `samples.csv`, `plot.svg`), 0 when none.
+    #[serde(default)]
+    pub samples: usize,
     /// Its recording, when it was recorded (`"record": true`).
     pub recording: Option<String>,
 }

@@ -1,6 +1,7 @@
 //! A stored trial's figures: `plot.svg` and `plot.png` (drawn by [`crate::doc::figures`]), one
 //! trace per strategy of the same repeat, built on the bounded blocking pool.
 
+use super::samples::Tapes;
 use super::ApiResult;
 use crate::doc::figures::{self, Figure, FigureError, Trace};
 use crate::doc::wire::TrialRequest;
@@ -87,13 +88,27 @@ async fn figure_svg(s: AppState, id: i64, q: PlotQuery) -> ApiResult<String> {
         trajectories::quote(&trajectory),
         fig.describe(kind)
     );
+    let keys = strategies.into_iter().map(|st| (st, repeat)).collect();
+    let repeats = Vec::new();
+    draw(s, fig, title, Tapes::Trial { id, repeats }, keys).await
+}
+
+/// Draws `fig` of the series `keys` of `tapes` (one trace per strategy) on the figure pool.
+pub(super) async fn draw(
+    s: AppState,
+    fig: Figure,
+    title: String,
+    tapes: Tapes,
+    keys: Vec<(String, u32)>,
+) -> ApiResult<String> {
+    let kind = s.kind();
     let s2 = s.clone();
     s.builds
         .run(move || {
             let only = fig.channels();
             let mut series = Vec::new();
-            for st in &strategies {
-                if let Some(x) = s2.store.series(kind, id, st, repeat, Some(&only))? {
+            for (st, repeat) in &keys {
+                if let Some(x) = tapes.load(&s2.store, kind, st, *repeat, Some(&only))? {
                     series.push((st.as_str(), x));
                 }
             }
@@ -104,6 +119,15 @@ async fn figure_svg(s: AppState, id: i64, q: PlotQuery) -> ApiResult<String> {
             Ok(figures::svg(fig, &title, &traces)?)
         })
         .await
+}
+
+/// The PNG of a figure's SVG text, on the figure pool.
+pub(super) async fn png_of(s: &AppState, svg: String) -> ApiResult<Response> {
+    let png = s
+        .builds
+        .run(move || Ok(figures::png::render(&svg, figures::png::system_fonts())?))
+        .await?;
+    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
 #[utoipa::path(get, path = "/api/trials/{id}/plot.svg", params(("id" = i64, Path, description = "Trial id"), PlotQuery),
@@ -134,9 +158,5 @@ pub async fn plot_png(
     Query(q): Query<PlotQuery>,
 ) -> ApiResult<Response> {
     let svg = figure_svg(s.clone(), id, q).await?;
-    let png = s
-        .builds
-        .run(move || Ok(figures::png::render(&svg, figures::png::system_fonts())?))
-        .await?;
-    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+    png_of(&s, svg).await
 }

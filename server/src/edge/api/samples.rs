@@ -62,12 +62,54 @@ pub(super) fn broken(e: impl std::fmt::Display) -> Chunk {
               (status = 404, description = "No such trial", body = Object)))]
 /// A trial's recorded series as CSV, streamed.
 pub async fn samples_csv(State(s): State<AppState>, Path(id): Path<i64>) -> ApiResult<Response> {
-    let reps = repeats_of(&s, id).await?;
+    let repeats = repeats_of(&s, id).await?;
+    Ok(csv_response(s, Tapes::Trial { id, repeats }))
+}
+
+/// Where a download's series come from: a trial's committed repeats, or a live run's one
+/// series (labelled with its strategy, repeat 0).
+pub(super) enum Tapes {
+    /// A stored trial's repeats.
+    Trial { id: i64, repeats: Vec<RepeatRow> },
+    /// A stored live run.
+    Run { id: u64, strategy: String },
+}
+
+impl Tapes {
+    /// The `(strategy, repeat)` of each series, in order.
+    fn keys(&self) -> Vec<(String, u32)> {
+        match self {
+            Tapes::Trial { repeats, .. } => repeats
+                .iter()
+                .map(|r| (r.strategy.clone(), r.repeat))
+                .collect(),
+            Tapes::Run { strategy, .. } => vec![(strategy.clone(), 0)],
+        }
+    }
+
+    /// One series, read from the store (`None`: deleted meanwhile).
+    pub(super) fn load(
+        &self,
+        store: &crate::store::Store,
+        kind: RigKind,
+        strategy: &str,
+        repeat: u32,
+        only: Option<&[&str]>,
+    ) -> Result<Option<Series>, crate::store::StoreError> {
+        match self {
+            Tapes::Trial { id, .. } => store.series(kind, *id, strategy, repeat, only),
+            Tapes::Run { id, .. } => store.run_series(kind, *id, only),
+        }
+    }
+}
+
+/// The CSV download of `tapes`, streamed.
+pub(super) fn csv_response(s: AppState, tapes: Tapes) -> Response {
     let kind = s.kind();
     let body = stream(move |tx| {
         let mut buf = crate::doc::channels::csv_header(kind);
-        for r in reps {
-            let series = match s.store.series(kind, id, &r.strategy, r.repeat, None) {
+        for (strategy, repeat) in tapes.keys() {
+            let series = match tapes.load(&s.store, kind, &strategy, repeat, None) {
                 Ok(Some(x)) => x,
                 Ok(None) => continue, // deleted meanwhile
                 Err(e) => {
@@ -77,7 +119,7 @@ pub async fn samples_csv(State(s): State<AppState>, Path(id): Path<i64>) -> ApiR
             };
             let full = aligned(kind, &series);
             for k in 0..full.len() {
-                csv_row(&mut buf, &r.strategy, r.repeat, &full, k);
+                csv_row(&mut buf, &strategy, repeat, &full, k);
                 if buf.len() >= CHUNK && tx.blocking_send(Ok(take(&mut buf))).is_err() {
                     return;
                 }
@@ -85,7 +127,7 @@ pub async fn samples_csv(State(s): State<AppState>, Path(id): Path<i64>) -> ApiR
         }
         let _ = tx.blocking_send(Ok(take(&mut buf)));
     });
-    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+    ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response()
 }
 
 fn take(buf: &mut String) -> Bytes {
@@ -169,7 +211,12 @@ pub async fn samples_parquet(
     State(s): State<AppState>,
     Path(id): Path<i64>,
 ) -> ApiResult<Response> {
-    let reps = repeats_of(&s, id).await?;
+    let repeats = repeats_of(&s, id).await?;
+    Ok(parquet_response(s, Tapes::Trial { id, repeats }))
+}
+
+/// The Parquet download of `tapes`, streamed (one row group per series).
+pub(super) fn parquet_response(s: AppState, tapes: Tapes) -> Response {
     let kind = s.kind();
     let body = stream(move |tx| {
         let schema = download_schema(kind);
@@ -185,8 +232,8 @@ pub async fn samples_parquet(
                 return;
             }
         };
-        for r in reps {
-            let series = match s.store.series(kind, id, &r.strategy, r.repeat, None) {
+        for (strategy, repeat) in tapes.keys() {
+            let series = match tapes.load(&s.store, kind, &strategy, repeat, None) {
                 Ok(Some(x)) => aligned(kind, &x),
                 Ok(None) => continue,
                 Err(e) => {
@@ -197,8 +244,8 @@ pub async fn samples_parquet(
             let batch = series.batch().and_then(|b| {
                 let n = b.num_rows();
                 let mut cols: Vec<ArrayRef> = vec![
-                    Arc::new(StringArray::from(vec![r.strategy.as_str(); n])),
-                    Arc::new(UInt32Array::from(vec![r.repeat; n])),
+                    Arc::new(StringArray::from(vec![strategy.as_str(); n])),
+                    Arc::new(UInt32Array::from(vec![repeat; n])),
                 ];
                 cols.extend(b.columns().iter().cloned());
                 RecordBatch::try_new(schema.clone(), cols).map_err(SeriesError::Batch)
@@ -220,7 +267,7 @@ pub async fn samples_parquet(
             }
         }
     });
-    Ok((
+    (
         [
             (header::CONTENT_TYPE, "application/vnd.apache.parquet"),
             (
@@ -230,7 +277,7 @@ pub async fn samples_parquet(
         ],
         body,
     )
-        .into_response())
+        .into_response()
 }
 
 /// `GET /api/trials/{id}/samples?strategy=S&repeat=K&channels=a,b&max_points=N`.
