@@ -227,9 +227,38 @@ pub struct IdentifyArgs {
     /// The trial store `trial:ID` reads [default: labconsole.sqlite].
     #[arg(long)]
     pub db: Option<String>,
-    /// Print one JSON document (`--backlash`).
+    /// Print one JSON document (`--backlash`, `--frequency`).
     #[arg(long)]
     pub json: bool,
+    /// Measure one joint's frequency response instead, in closed loop under `--strategy`
+    /// (docs/CLI.md, "identify --frequency").
+    #[arg(long)]
+    pub frequency: bool,
+    /// The strategy under test (`--frequency`) [default: single].
+    #[arg(long)]
+    pub strategy: Option<String>,
+    /// The joint excited, 1 to 3 (`--frequency`).
+    #[arg(long)]
+    pub joint: Option<usize>,
+    /// The excitation: `multisine`, `chirp` or `prbs` (`--frequency`).
+    #[arg(long, default_value = "multisine")]
+    pub excitation: String,
+    /// Lowest frequency, Hz (`--frequency`; also 1/period).
+    #[arg(long, default_value_t = 1.0)]
+    pub f_min_hz: f64,
+    /// Highest frequency, Hz (`--frequency`; at most a third of the loop rate).
+    #[arg(long, default_value_t = 300.0)]
+    pub f_max_hz: f64,
+    /// The travel window: the target never moves further, degrees (`--frequency`).
+    #[arg(long, default_value_t = 1.0)]
+    pub amplitude_deg: f64,
+    /// The margin target of the suggested gains: `optimal` (45°, 8 dB), `moderate`
+    /// (55°, 12 dB), `soft` (60°, 20 dB), `softest` (65°, 35 dB) (`--frequency`).
+    #[arg(long, default_value = "optimal")]
+    pub margins: String,
+    /// Where it runs: `sim` (the twin; `--frequency`).
+    #[arg(long, default_value = "sim")]
+    pub plant: String,
 }
 
 /// `serve`'s options, also the keys of its `--config` file (kebab-case, as the options): the

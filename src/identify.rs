@@ -23,6 +23,9 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
     if a.backlash {
         return crate::backlash::run(a);
     }
+    if a.frequency {
+        return crate::frequency::run(a);
+    }
     if a.recording.is_some() || a.db.is_some() || a.json {
         return Err(usage(
             "--recording, --db and --json go with --backlash (a fit prints tables)",

@@ -15,6 +15,7 @@ mod cli;
 mod conventions;
 mod docs;
 mod foxglove;
+mod frequency;
 mod identify;
 mod live;
 mod modules;

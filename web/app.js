@@ -19,6 +19,7 @@ import * as runPanel from './panels/run.js';
 import * as scopesPanel from './panels/scopes.js';
 import * as tuningPanel from './panels/tuning.js';
 import * as tunePanel from './panels/tune.js';
+import * as bodePanel from './panels/bode.js';
 import * as trialsPanel from './panels/trials.js';
 import * as backlashPanel from './panels/backlash.js';
 import * as leasePanel from './panels/lease.js';
@@ -128,6 +129,7 @@ runPanel.init();
 const scope = scopesPanel.init();
 tuningPanel.init();
 tunePanel.init();
+bodePanel.init();
 const trial = trialsPanel.init();
 backlashPanel.init();
 

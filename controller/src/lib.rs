@@ -9,6 +9,7 @@
 pub mod backlash;
 pub mod envelope;
 pub mod experiment;
+pub mod frequency;
 pub mod guarded;
 pub mod identify;
 pub mod live;

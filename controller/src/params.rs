@@ -33,7 +33,13 @@ pub struct DriveParams {
     pub c_g: f64,
     /// Amplifier voltage limit, V (12: the winding's nominal voltage).
     pub v_max: f64,
+    /// Latency of the command path (transport plus drive), s: a voltage acts this long after
+    /// the loop sent it (0: the in-process twin's ideal path; at most [`MAX_COMMAND_DELAY_S`]).
+    pub command_delay: f64,
 }
+
+/// The longest command delay the twin models, s.
+pub const MAX_COMMAND_DELAY_S: f64 = 0.1;
 
 impl Default for DriveParams {
     fn default() -> Self {
@@ -50,6 +56,7 @@ impl Default for DriveParams {
             k_g: 1000.0,
             c_g: 0.5,
             v_max: 12.0,
+            command_delay: 0.0,
         }
     }
 }
@@ -310,6 +317,16 @@ pub const PLANT_PARAMS: &[ParamDef] = &[
         max: 48.0,
         get: |p| p.drive.v_max,
         set: |p, v| p.drive.v_max = v,
+        only: None,
+    },
+    ParamDef {
+        name: "command_delay_ms",
+        unit: "ms",
+        doc: "latency of the command path, transport plus drive (a loop's measured delay: the status's loop_delay_ticks)",
+        min: 0.0,
+        max: MAX_COMMAND_DELAY_S * 1e3,
+        get: |p| p.drive.command_delay * 1e3,
+        set: |p, v| p.drive.command_delay = v * 1e-3,
         only: None,
     },
     ParamDef {

@@ -117,6 +117,11 @@ pub struct Plant {
     tablet: DelayedSampler<[f64; 2]>,
     /// The motors' holding brakes are applied.
     brake: bool,
+    /// The command path's delay line: the voltages sent, newest at `delay_head`; a voltage
+    /// acts `delay_ticks` periods after it was sent (allocated once, at construction).
+    delay_line: Box<[[f64; 3]]>,
+    delay_head: usize,
+    delay_ticks: usize,
 }
 
 /// A holding brake's torque on the motor shaft, as a multiple of the motor's stall torque at
@@ -261,6 +266,11 @@ impl Plant {
         let imu_bias = [0, 1, 2]
             .map(|_| (s.imu_bias_sd * gauss(&mut rng)).clamp(-s.imu_bias_max, s.imu_bias_max));
         let every = |rate: f64| (rate_hz / rate).round().max(1.0) as u64;
+        let delay = p
+            .drive
+            .command_delay
+            .clamp(0.0, crate::params::MAX_COMMAND_DELAY_S);
+        let delay_ticks = (delay / dt).round() as usize;
         let mut plant = Plant {
             p,
             kin,
@@ -294,6 +304,9 @@ impl Plant {
             imu: DelayedSampler::new(every(s.imu_rate)),
             tablet: DelayedSampler::new(every(s.tablet_rate)),
             brake: false,
+            delay_line: vec![[0.0; 3]; delay_ticks + 1].into_boxed_slice(),
+            delay_head: 0,
+            delay_ticks,
         };
         // Solve the pose at the homed cranks from scratch, then hang the links on the gears:
         // each link rests against its gear where the gear torque carries gravity.
@@ -433,6 +446,20 @@ impl Plant {
         }
     }
 
+    /// The voltages that act now: `u` goes into the command path's delay line and the one sent
+    /// `delay_ticks` periods ago comes out (`u` itself without a delay). Does not allocate.
+    fn delayed(&mut self, u: [f64; 3]) -> [f64; 3] {
+        let n = self.delay_line.len();
+        self.delay_head = (self.delay_head + 1) % n;
+        self.delay_line[self.delay_head] = u;
+        self.delay_line[(self.delay_head + n - self.delay_ticks) % n]
+    }
+
+    /// The link-side mass matrix at the last exact pose solve (kg·m², per joint angle).
+    pub fn mass_matrix(&self) -> Mat3 {
+        self.minv.try_inverse().unwrap_or_else(Mat3::identity)
+    }
+
     /// Applies (`true`) or releases the motors' holding brakes: a brake is a static friction
     /// on the motor shaft of [`BRAKE_TORQUE_STALLS`] stall torques, through the same implicit
     /// projection as the motor's Coulomb friction (a braked shaft sticks; it never reverses).
@@ -446,13 +473,13 @@ impl Plant {
         let d = self.p.drive;
         let lp = self.p.link;
         let h = self.h;
-        let u = u.map(|v| {
+        let u = self.delayed(u.map(|v| {
             if v.is_finite() {
                 v.clamp(-d.v_max, d.v_max)
             } else {
                 0.0
             }
-        });
+        }));
         // Constants of the step, so the inner loop multiplies instead of divides.
         let tau_m = if self.brake {
             d.tau_cm + BRAKE_TORQUE_STALLS * d.k_t * d.v_max / d.r

@@ -144,3 +144,21 @@ test('on a phone (390×844) the header is one row with the E-STOP in reach, and 
   }
   await close(d);
 });
+
+test('a frequency response from the tuning dock draws its Bode view and says its margins', { timeout: 90000 }, async () => {
+  await ensureIdle();
+  const d = await page();
+  const p = d.page;
+  await p.click(`${tid('bode')} summary`);
+  await p.selectOption(tid('bode-joint'), '2');
+  await p.click(tid('bode-start'));
+  await p.waitForFunction((sel) => document.querySelector(sel).dataset.jobId, tid('bode-plot'), { timeout: 60000 });
+  const id = Number(await p.getAttribute(tid('bode-plot'), 'data-job-id'));
+  const job = (await rest('GET', `/api/identify/frequency/${id}`)).json;
+  assert.equal(job.state, 'done');
+  assert.equal(job.result.joint, 2);
+  assert.ok(await p.isVisible(tid('bode-magnitude')) && await p.isVisible(tid('bode-phase')));
+  assert.match(await p.textContent(tid('margins')), /PM .* GM .* bandwidth/);
+  assert.ok((await p.textContent(tid('suggested-gains'))).trim().length > 10);
+  await close(d);
+});

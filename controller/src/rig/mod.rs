@@ -177,6 +177,14 @@ impl Kinematics {
         }
     }
 
+    /// The task pose of joint angles `theta` (Newton from `seed`, a pose near it).
+    pub fn fk_near(&self, theta: [f64; 3], seed: [f64; 3]) -> Result<[f64; 3], KinError> {
+        match self {
+            Kinematics::Mapaman(g) => g.fk_crank(theta, seed).map(|(x, _)| x),
+            Kinematics::Rrr3(g) => g.fk(theta, seed).map(|(x, _)| x),
+        }
+    }
+
     /// Home pose.
     pub fn home(&self) -> [f64; 3] {
         match self {

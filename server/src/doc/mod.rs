@@ -3,6 +3,7 @@
 
 pub mod channels;
 pub mod figures;
+pub mod frequency;
 pub mod report;
 pub mod report_html;
 pub mod series;

@@ -90,6 +90,18 @@ pub fn app(state: AppState) -> Router {
         .route("/api/trials/{id}/recording.mcap", get(api::trial_recording))
         .route("/api/recordings", get(api::list_recordings))
         .route("/api/identify/backlash", get(api::identify_backlash))
+        .route(
+            "/api/identify/frequency",
+            post(api::identify::post_frequency),
+        )
+        .route(
+            "/api/identify/frequency/{id}",
+            get(api::identify::get_frequency),
+        )
+        .route(
+            "/api/identify/frequency/{id}/cancel",
+            post(api::identify::cancel_frequency),
+        )
         .route("/api/runs", get(api::runs::list_runs))
         .route("/api/runs/{run}", get(api::runs::get_run))
         .route(
@@ -538,6 +550,7 @@ fn shared_state(cfg: Config, p: Parts) -> AppState {
         backlash: crate::service::backlash::LiveEstimate::new(&cfg.params),
         trials: crate::service::job::TrialQueue::new(p.trials, cfg.max_queued_trials),
         tunes: Default::default(),
+        frequency: Default::default(),
         counters: Counters::default(),
         stopping: AtomicBool::new(false),
         injected: Default::default(),

@@ -8,6 +8,7 @@ pub mod catalog;
 pub mod console;
 pub mod control;
 pub mod faults;
+pub mod frequency;
 pub mod job;
 pub mod lease;
 pub mod metrics;

@@ -151,6 +151,8 @@ impl Counters {
 pub struct Inner {
     /// The tunings of `POST /api/tunes`.
     pub tunes: crate::service::tunes::Tunes,
+    /// The frequency responses of `POST /api/identify/frequency`.
+    pub frequency: crate::service::frequency::FrequencyJobs,
     /// Configuration.
     pub cfg: Config,
     /// The control thread.
@@ -337,7 +339,12 @@ fn keep_run(
 ) -> wire::RunSummary {
     let step = taped
         .as_ref()
-        .filter(|_| is_step(known.trajectory.as_deref()))
+        .filter(|_| {
+            known
+                .trajectory
+                .as_deref()
+                .is_some_and(super::step::is_step)
+        })
         .and_then(|s| super::step::of_series(state.kind(), s));
     let doc = wire::RunSummary {
         id,
@@ -375,11 +382,6 @@ fn keep_run(
             }
         });
     doc
-}
-
-/// Whether a trajectory name is a step's (`step`, or a `step:...` spec).
-fn is_step(trajectory: Option<&str>) -> bool {
-    trajectory.is_some_and(|t| t == "step" || t.starts_with("step:"))
 }
 
 /// The hub thread's body: runs until `stopping`.

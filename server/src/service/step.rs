@@ -3,14 +3,19 @@
 //! by source, to [`controller::step::response`].
 
 use crate::doc::wire::trials::StepDoc;
-use crate::service::state::AppState;
-use crate::store::StoreError;
+use crate::store::{Store, StoreError};
 use controller::step::{response, SETTLING_BAND};
 use controller::trial::{sources, Source};
 use std::collections::BTreeMap;
 
 /// Step metrics by source, then axis (`roll_deg`).
 pub type StepMetrics = BTreeMap<String, BTreeMap<String, StepDoc>>;
+
+/// Whether a trajectory name is a step's (`step`, or a `step:...` spec): the runs whose
+/// samples have a step response.
+pub fn is_step(trajectory: &str) -> bool {
+    trajectory == "step" || trajectory.starts_with("step:")
+}
 
 /// How a source's measured channels are named (`roll_fb_deg`, `x_tab_mm`, ...).
 fn suffix(src: Source) -> &'static str {
@@ -74,14 +79,14 @@ fn short_of(r: &controller::step::StepResponse, unit: &str) -> String {
 
 /// The step metrics of each repeat `(strategy, repeat)` of trial `id`, in order.
 pub fn of_repeats(
-    s: &AppState,
+    store: &Store,
+    kind: controller::rig::RigKind,
     id: i64,
     keys: &[(String, u32)],
 ) -> Result<Vec<Option<StepMetrics>>, StoreError> {
-    let kind = s.kind();
     keys.iter()
         .map(|(strategy, repeat)| {
-            Ok(s.store
+            Ok(store
                 .series(kind, id, strategy, *repeat, None)?
                 .and_then(|series| of_series(kind, &series)))
         })

@@ -13,6 +13,7 @@ use rusqlite::{params, Connection, OptionalExtension, Transaction};
 use std::path::Path;
 use std::sync::Mutex;
 
+mod frequency;
 mod people;
 mod pool;
 pub mod runs;
@@ -110,6 +111,8 @@ const MIGRATIONS: &[Migration] = &[
     Migration::Sql(runs::TABLE),
     // Schema 8: live runs' samples (`store/runs.rs`).
     Migration::Sql(runs::SAMPLES),
+    // Schema 9: frequency-response jobs (`store/frequency.rs`).
+    Migration::Sql(frequency::TABLE),
 ];
 
 /// Schema 3: one row per finished repeat, with its metrics and its series in the binary
@@ -252,7 +255,7 @@ pub struct Store {
     pub aborted_on_open: usize,
 }
 
-fn now() -> String {
+pub(super) fn now() -> String {
     humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
 }
 
@@ -309,6 +312,7 @@ impl Store {
             [],
         )?;
         tunes::abort_unfinished(&conn)?;
+        frequency::abort_unfinished(&conn)?;
         Ok(Store {
             readers: pool::Readers::open(path, pool::READERS)?,
             writer: Mutex::new(conn),

@@ -2,6 +2,7 @@
 //! encoders (`controller::backlash`), for the last live run or a stored trial.
 
 use super::ApiResult;
+use crate::doc::wire::identify::{FrequencyJob, FrequencyRequest};
 use crate::doc::wire::BacklashReport;
 use crate::error::{ApiError, Query};
 use crate::service::state::AppState;
@@ -48,4 +49,130 @@ pub async fn identify_backlash(
                 .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
         }
     }
+}
+
+#[utoipa::path(post, path = "/api/identify/frequency", request_body = FrequencyRequest,
+    responses((status = 202, description = "Queued: `{id, state, progress}`; poll `GET /api/identify/frequency/{id}`", body = FrequencyJob),
+              (status = 422, description = "A bad joint, strategy, excitation, band, amplitude or margin target (`invalid_frequency`, `unknown_strategy`), or an excitation the rig's motion checks refuse; nothing queued", body = Object),
+              (status = 429, description = "Too many frequency responses queued or running (`busy`)", body = Object)))]
+/// Queues a frequency response of one joint in closed loop, on the twin of this console's rig
+/// with the strategy's live gains.
+pub async fn post_frequency(
+    State(s): State<AppState>,
+    crate::error::Json(b): crate::error::Json<FrequencyRequest>,
+) -> ApiResult<axum::response::Response> {
+    use axum::response::IntoResponse;
+    let kind = s.kind();
+    let bad = |m: String| ApiError::invalid("invalid_frequency", m);
+    match b.on.as_deref() {
+        None | Some("sim") => {}
+        Some("rig") => {
+            return Err(bad(
+                "on: rig is not built yet: measure on the twin (`sim`), with the rig's delay \
+                 as the plant's command_delay_ms"
+                    .into(),
+            ))
+        }
+        Some(o) => return Err(bad(format!("on is sim, not `{}`", trajectories::quote(o)))),
+    }
+    let strategy = match &b.strategy {
+        Some(n) => kind
+            .strategy(n)
+            .map_err(|e| ApiError::invalid("unknown_strategy", e))?,
+        None => s
+            .console
+            .chosen_strategy()
+            .or_else(|| s.live.status().map(|st| st.strategy))
+            .unwrap_or(controller::rig::Strategy::Single),
+    };
+    let rate_hz = s.live.rate_hz();
+    let (design, target) = controller::frequency::Ask {
+        joint: b.joint,
+        excitation: b.excitation.as_deref().unwrap_or("multisine"),
+        f_min_hz: b.f_min_hz.unwrap_or(1.0),
+        f_max_hz: b.f_max_hz.unwrap_or(300.0_f64.min(rate_hz / 3.0)),
+        amplitude_deg: b.amplitude_deg.unwrap_or(1.0),
+        margins: b.margins.as_deref().unwrap_or("optimal"),
+        rate_hz,
+    }
+    .check()
+    .map_err(|e| bad(e.to_string()))?;
+    // The motion checks before queueing: a refused excitation is the caller's error.
+    let e =
+        controller::frequency::excite::Excitation::new(design).map_err(|e| bad(e.to_string()))?;
+    controller::frequency::plan(kind, b.joint, &e).map_err(|e| bad(e.to_string()))?;
+    let spec = controller::trial::TrialSpec {
+        kind,
+        strategy,
+        gains: s.console.gains()[strategy],
+        params: s.cfg.params,
+        rate_hz,
+        repeats: 1,
+        seed: 1,
+    };
+    let work = crate::service::frequency::Work {
+        spec,
+        joint: b.joint,
+        design,
+        target,
+    };
+    let mut stored = b.clone();
+    stored.strategy = Some(strategy.name().to_string());
+    let id = s
+        .frequency
+        .submit(s.store.clone(), kind.name(), &stored, work)
+        .map_err(|e| match e {
+            crate::service::frequency::QueueError::Busy => ApiError::busy(e),
+            crate::service::frequency::QueueError::Store(e) => e.into(),
+        })?;
+    let job = FrequencyJob {
+        id,
+        state: "queued".into(),
+        progress: 0.0,
+        result: None,
+        error: None,
+    };
+    Ok((axum::http::StatusCode::ACCEPTED, Json(job)).into_response())
+}
+
+#[utoipa::path(get, path = "/api/identify/frequency/{id}", params(("id" = i64, Path, description = "Job id")),
+    responses((status = 200, description = "The job: state, progress and, when done, the response (`result`: margins with uncertainties, suggested gains, the Bode points)", body = FrequencyJob),
+              (status = 404, description = "No such job", body = Object)))]
+/// A frequency-response job.
+pub async fn get_frequency(
+    State(s): State<AppState>,
+    crate::error::Path(id): crate::error::Path<i64>,
+) -> ApiResult<Json<FrequencyJob>> {
+    let rig = s.kind().name();
+    let s2 = s.clone();
+    s.store
+        .call(move |st| s2.frequency.doc(st, rig, id))
+        .await?
+        .map(Json)
+        .ok_or_else(|| ApiError::not_found(format!("no frequency response {id}")))
+}
+
+#[utoipa::path(post, path = "/api/identify/frequency/{id}/cancel", params(("id" = i64, Path, description = "Job id")),
+    responses((status = 200, description = "The job, being cancelled (it ends at its next second of rig time)", body = FrequencyJob),
+              (status = 404, description = "No such job", body = Object),
+              (status = 409, description = "It has already ended (`job_ended`)", body = Object)))]
+/// Cancels a queued or running frequency response.
+pub async fn cancel_frequency(
+    State(s): State<AppState>,
+    crate::error::Path(id): crate::error::Path<i64>,
+) -> ApiResult<Json<FrequencyJob>> {
+    let rig = s.kind().name();
+    let s2 = s.clone();
+    let doc = s
+        .store
+        .call(move |st| s2.frequency.doc(st, rig, id))
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no frequency response {id}")))?;
+    if !s.frequency.cancel(id) {
+        return Err(ApiError::conflict(
+            "job_ended",
+            format!("frequency response {id} has already ended ({})", doc.state),
+        ));
+    }
+    Ok(Json(doc))
 }

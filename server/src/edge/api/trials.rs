@@ -477,16 +477,18 @@ pub async fn get_trial(
     let is_step = doc
         .request
         .as_ref()
-        .is_some_and(|r| r.trajectory == "step" || r.trajectory.starts_with("step:"));
+        .is_some_and(|r| crate::service::step::is_step(&r.trajectory));
     let steps = if is_step {
         let keys: Vec<(String, u32)> = reps
             .iter()
             .map(|r| (r.strategy.clone(), r.repeat))
             .collect();
-        let st = s.clone();
-        tokio::task::spawn_blocking(move || crate::service::step::of_repeats(&st, id, &keys))
-            .await
-            .map_err(|e| ApiError::internal(e.to_string()))??
+        let (store, kind) = (s.store.clone(), s.kind());
+        tokio::task::spawn_blocking(move || {
+            crate::service::step::of_repeats(&store, kind, id, &keys)
+        })
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))??
     } else {
         vec![None; reps.len()]
     };

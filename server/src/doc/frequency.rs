@@ -1,0 +1,117 @@
+//! A frequency-response measurement as its document ([`FrequencyDoc`]): degrees, decibels and
+//! hertz at the edge; the same for the CLI's `--json`, the stored job and the dashboard's Bode
+//! view.
+
+use crate::doc::wire::identify::{Bode, FrequencyDoc, FrequencyPoint, MarginsDoc, SuggestedGains};
+use crate::doc::wire::num;
+use controller::frequency::estimate::Line;
+use controller::frequency::margins::Margins;
+use controller::frequency::Measurement;
+use controller::strategy::{gain_defs, Gains};
+
+/// Rounded to 4 decimals (documents stay readable and stable).
+fn r4(v: f64) -> Option<f64> {
+    num((v * 1e4).round() / 1e4)
+}
+
+/// The Bode points of `lines`, phases unwrapped along them.
+fn bode(lines: &[Line]) -> Vec<Bode> {
+    let mut prev: Option<f64> = None;
+    lines
+        .iter()
+        .map(|l| {
+            let mut p = l.h.arg().to_degrees();
+            if let Some(q) = prev {
+                p -= 360.0 * ((p - q) / 360.0).round();
+            } else if p > 0.0 {
+                p -= 360.0;
+            }
+            prev = Some(p);
+            Bode {
+                mag_db: r4(20.0 * l.h.norm().log10()),
+                phase_deg: r4(p),
+                sigma_db: r4(20.0 * (1.0 + l.sigma_rel.min(1.0)).log10()),
+            }
+        })
+        .collect()
+}
+
+fn margins_doc(m: &Margins) -> MarginsDoc {
+    MarginsDoc {
+        bandwidth_hz: m.bandwidth_hz.and_then(|e| r4(e.value)),
+        phase_margin_deg: m.phase_margin_deg.and_then(|e| r4(e.value)),
+        gain_margin_db: m.gain_margin_db.and_then(|e| r4(e.value)),
+        peak_sensitivity_db: r4(m.peak_sensitivity_db.value),
+        crossover_hz: m.crossover_hz.and_then(r4),
+    }
+}
+
+/// The strategy's gains by name, in the gain table's order.
+pub fn gains_doc(m: &Measurement, g: &Gains) -> indexmap::IndexMap<String, f64> {
+    gain_defs(m.kind, m.strategy)
+        .iter()
+        .filter_map(|d| {
+            g.get(m.kind, m.strategy, d.name)
+                .map(|v| (d.name.to_string(), v))
+        })
+        .collect()
+}
+
+/// The document of a measurement made `on` the twin (`sim`) or the rig.
+pub fn doc(m: &Measurement, on: &str) -> FrequencyDoc {
+    let r = &m.responses;
+    let (motor, link, open, closed) = (
+        bode(&r.motor),
+        bode(&r.link),
+        bode(&m.open_loop),
+        bode(&r.closed_motor),
+    );
+    let points = (0..r.f_hz.len())
+        .map(|k| FrequencyPoint {
+            f_hz: r.f_hz[k],
+            coherence: r4(r.motor[k].coherence),
+            link_coherence: r4(r.link[k].coherence),
+            motor: motor[k].clone(),
+            link: link[k].clone(),
+            open_loop: open[k].clone(),
+            closed_loop: closed[k].clone(),
+        })
+        .collect();
+    let mg = &m.margins;
+    let d = &m.excitation;
+    let sigma = |e: Option<controller::frequency::margins::Est>| e.and_then(|e| r4(e.sigma));
+    FrequencyDoc {
+        rig: m.kind.name().to_string(),
+        strategy: m.strategy.name().to_string(),
+        joint: m.joint,
+        on: on.to_string(),
+        excitation: d.signal.name().to_string(),
+        f_min_hz: d.f_min_hz,
+        f_max_hz: d.f_max_hz,
+        amplitude_deg: (d.amplitude.to_degrees() * 1e4).round() / 1e4,
+        rig_time_s: (m.rig_time_s * 1e3).round() / 1e3,
+        bandwidth_hz: mg.bandwidth_hz.and_then(|e| r4(e.value)),
+        phase_margin_deg: mg.phase_margin_deg.and_then(|e| r4(e.value)),
+        gain_margin_db: mg.gain_margin_db.and_then(|e| r4(e.value)),
+        peak_sensitivity_db: r4(mg.peak_sensitivity_db.value),
+        crossover_hz: mg.crossover_hz.and_then(r4),
+        uncertainty: [
+            ("bandwidth_hz", sigma(mg.bandwidth_hz)),
+            ("phase_margin_deg", sigma(mg.phase_margin_deg)),
+            ("gain_margin_db", sigma(mg.gain_margin_db)),
+            ("peak_sensitivity_db", r4(mg.peak_sensitivity_db.sigma)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect(),
+        gains: gains_doc(m, &m.gains),
+        suggested_gains: m.suggested.as_ref().map(|(g, p)| SuggestedGains {
+            target: m.target.name.to_string(),
+            target_phase_margin_deg: m.target.pm_deg,
+            target_gain_margin_db: m.target.gm_db,
+            gains: gains_doc(m, g),
+            predicted: margins_doc(p),
+        }),
+        points,
+    }
+}
