@@ -136,7 +136,11 @@ fn table(d: &server::doc::wire::identify::FrequencyDoc) -> String {
             );
         }
         None => {
-            let _ = writeln!(out, "  no gains in range keep the margin target");
+            let why = d
+                .no_suggestion
+                .as_deref()
+                .unwrap_or("no gains keep the margin target");
+            let _ = writeln!(out, "  no suggested gains: {why}");
         }
     }
     let _ = writeln!(

@@ -12,7 +12,7 @@ fn wait(s: &Server, id: i64) -> Value {
         if ["done", "failed", "cancelled"].contains(&v["state"].as_str().unwrap()) {
             return v;
         }
-        assert!(t0.elapsed() < std::time::Duration::from_secs(60), "{v}");
+        assert!(t0.elapsed() < std::time::Duration::from_secs(90), "{v}");
         std::thread::sleep(std::time::Duration::from_millis(200));
     }
 }
@@ -41,6 +41,32 @@ fn a_joint_is_measured_on_the_twin_and_its_margins_stored() {
     assert!(r["uncertainty"]["phase_margin_deg"].as_f64().unwrap() >= 0.0);
     assert!(r["points"].as_array().unwrap().len() > 10);
     assert!(r["points"][0]["motor"]["mag_db"].is_number());
+    // The points as Parquet, read back by pyarrow.
+    let (st, _, pq) = s.raw(
+        "GET",
+        &format!("/api/identify/frequency/{}/points.parquet", done["id"]),
+        &[],
+        b"",
+    );
+    assert_eq!(st, 200);
+    let f = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(f.path(), &pq).unwrap();
+    let read = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import sys, pyarrow.parquet as pq; t = pq.read_table(sys.argv[1]); print(t.num_rows, t.column('open_loop_phase_deg')[0])",
+        ])
+        .arg(f.path())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&read.stdout);
+    let rows: usize = text
+        .split_whitespace()
+        .next()
+        .unwrap_or("0")
+        .parse()
+        .unwrap_or(0);
+    assert_eq!(rows, r["points"].as_array().unwrap().len(), "{text}");
     // Refused, with a sentence, nothing queued.
     for (body, code) in [
         (json!({"joint": 4}), "invalid_frequency"),
@@ -94,6 +120,8 @@ fn identify_frequency_prints_the_document_and_refuses_bad_options_with_exit_2() 
             "--frequency",
             "--joint",
             "1",
+            "--rig",
+            "rrr3",
             "--preset",
             "ideal",
             "--set",
@@ -108,7 +136,7 @@ fn identify_frequency_prints_the_document_and_refuses_bad_options_with_exit_2() 
         String::from_utf8_lossy(&out.stderr)
     );
     let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(doc["rig"], "mapaman");
+    assert_eq!(doc["rig"], "rrr3");
     assert!(doc["phase_margin_deg"].as_f64().is_some(), "{doc}");
     assert!(
         doc["suggested_gains"]["gains"]["kp"].as_f64().is_some(),
@@ -149,4 +177,46 @@ fn identify_frequency_prints_the_document_and_refuses_bad_options_with_exit_2() 
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         assert!(!out.stderr.is_empty());
     }
+}
+
+/// The same job on the live rig over UDP, against `labconsole emulate`: a real-time run of the
+/// excitation (16 s), the rig given back idle with its gains.
+#[test]
+fn the_same_job_runs_on_the_rig_over_the_udp_emulator() {
+    let _guard = crate::util::timing_bound();
+    let (_emu, addr) = crate::live::emulator("mapaman");
+    let dir = tempfile::tempdir().unwrap();
+    let key = crate::util::rig::key_path();
+    let plant = format!("udp://{addr}");
+    let s = Server::start_with(
+        "mapaman",
+        &dir.path().join("db.sqlite"),
+        &["--plant", &plant, "--rig-key-file", key.to_str().unwrap()],
+    );
+    let gains = s.get("/api/gains");
+    let (st, v) = s.call(
+        "POST",
+        "/api/identify/frequency",
+        Some(
+            json!({"joint": 1, "strategy": "single", "on": "rig", "f_min_hz": 2, "f_max_hz": 100}),
+        ),
+    );
+    assert_eq!(st, 202, "{v}");
+    let done = wait(&s, v["id"].as_i64().unwrap());
+    assert_eq!(done["state"], "done", "{done}");
+    let r = &done["result"];
+    assert_eq!(r["on"], "rig");
+    assert!(r["points"].as_array().unwrap().len() > 10, "{r}");
+    assert!(r["points"][0]["motor"]["mag_db"].is_number(), "{r}");
+    assert!(
+        (r["rig_time_s"].as_f64().unwrap() - 8.0).abs() < 0.01,
+        "{r}"
+    );
+    // The rig is given back: idle, the same gains.
+    let t0 = std::time::Instant::now();
+    while s.get("/api/status")["state"] != "idle" {
+        assert!(t0.elapsed() < std::time::Duration::from_secs(10));
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert_eq!(s.get("/api/gains")["gains"], gains["gains"]);
 }

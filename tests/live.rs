@@ -13,7 +13,7 @@ fn bin() -> Command {
 }
 
 /// An emulator process, killed when dropped (also when a test fails).
-struct Emulator(Child);
+pub(crate) struct Emulator(Child);
 
 impl Drop for Emulator {
     fn drop(&mut self) {
@@ -25,7 +25,7 @@ impl Drop for Emulator {
 use util::rig::key_path;
 
 /// Starts an emulator on a free loopback port; returns it and its address.
-fn emulator(rig: &str) -> (Emulator, String) {
+pub(crate) fn emulator(rig: &str) -> (Emulator, String) {
     emulator_with(rig, &[])
 }
 

@@ -57,7 +57,7 @@ export function init() {
     const box = $('suggested-gains');
     const s = doc.suggested_gains;
     if (!s) {
-      box.replaceChildren(h('p', { class: 'hint', text: 'No gains in range keep the margin target on this measurement (a loop with no gain crossover in the band: more amplitude, or another strategy).' }));
+      box.replaceChildren(h('p', { class: 'hint', text: `No suggested gains: ${plain(doc.no_suggestion || 'none keep the margin target')}.` }));
       return;
     }
     const rows = Object.entries(s.gains).map(([k, v]) => h('tr', { dataset: { gain: k } }, h('th', { text: k }), h('td', { text: String(doc.gains[k]) }), h('td', { text: v.toPrecision(4) })));

@@ -153,7 +153,7 @@ pub fn responses(e: &Excitation, rec: &Record<'_>) -> Option<Responses> {
 }
 
 /// `x` with each NaN replaced by the value before it (the first finite one before any).
-fn held(x: &[f64]) -> Vec<f64> {
+pub fn held(x: &[f64]) -> Vec<f64> {
     let first = x.iter().copied().find(|v| v.is_finite()).unwrap_or(0.0);
     let mut last = first;
     x.iter()

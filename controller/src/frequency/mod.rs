@@ -100,10 +100,15 @@ pub struct Measurement {
     pub margins: Margins,
     /// The margin target of the suggestion.
     pub target: Target,
-    /// Inner gains for the target, with their predicted margins (None: no gains in range keep
-    /// it).
+    /// Inner gains for the target, with their predicted margins (None: see `why_none`).
     pub suggested: Option<(Gains, Margins)>,
+    /// Why there is no suggestion, when there is none.
+    pub why_none: Option<String>,
 }
+
+/// The largest phase-margin uncertainty a suggestion is made on, degrees: beyond it the loop
+/// is too far from linear at this amplitude (friction, backlash) or too noisy to predict.
+pub const MAX_PM_SIGMA_DEG: f64 = 10.0;
 
 /// The analysis of a recorded excitation of `joint` under `strategy` with `gains`.
 #[allow(clippy::too_many_arguments)]
@@ -126,16 +131,46 @@ pub fn analyse(
             .find(|d| d.name == name)
             .map_or((0.0, f64::INFINITY), |d| (d.min, d.max))
     };
-    let suggested = margins::suggest(
-        kind,
-        strategy,
-        gains,
-        dt,
-        &responses,
-        target,
-        range("kp"),
-        range("kd"),
-    );
+    let (suggested, why_none) = match m.phase_margin_deg {
+        None => (
+            None,
+            Some(
+                "the loop has no gain crossover in the band: friction or backlash may hold the \
+                 joint against an excitation the loop's rate and following-error limits keep \
+                 small"
+                    .to_string(),
+            ),
+        ),
+        Some(pm) if pm.sigma > MAX_PM_SIGMA_DEG => (
+            None,
+            Some(format!(
+                "the phase margin is uncertain by ±{:.0}° (more than ±{MAX_PM_SIGMA_DEG:.0}°): the \
+                 loop is far from linear at this amplitude or the readings are too coarse; \
+                 no gains are predicted from it",
+                pm.sigma
+            )),
+        ),
+        Some(_) => {
+            let s = margins::suggest(
+                kind,
+                strategy,
+                gains,
+                dt,
+                &responses,
+                target,
+                range("kp"),
+                range("kd"),
+            );
+            let why = s.is_none().then(|| {
+                format!(
+                    "no inner gains within ×¼ to ×4 of these (and their ranges) keep PM ≥ {}° and \
+                     GM ≥ {} dB",
+                    target.pm_deg, target.gm_db
+                )
+            });
+            (s, why)
+        }
+    };
     Ok(Measurement {
         kind,
         strategy,
@@ -148,6 +183,7 @@ pub fn analyse(
         margins: m,
         target,
         suggested,
+        why_none,
     })
 }
 

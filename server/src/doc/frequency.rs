@@ -112,6 +112,69 @@ pub fn doc(m: &Measurement, on: &str) -> FrequencyDoc {
             gains: gains_doc(m, g),
             predicted: margins_doc(p),
         }),
+        no_suggestion: m.why_none.clone(),
         points,
     }
+}
+
+/// Why the points cannot be written as Parquet (a bug: the columns are built here).
+#[derive(Debug, thiserror::Error)]
+pub enum PointsError {
+    /// Arrow refused the batch.
+    #[error("frequency points: {0}")]
+    Batch(#[from] arrow_schema::ArrowError),
+    /// Parquet refused to write it.
+    #[error("frequency points: {0}")]
+    Parquet(#[from] parquet::errors::ParquetError),
+}
+
+/// The document's points as one Parquet file: `f_hz`, the coherences, then magnitude (dB),
+/// phase (degrees) and magnitude uncertainty (dB) of each response (null where there is none).
+pub fn points_parquet(d: &FrequencyDoc) -> Result<Vec<u8>, PointsError> {
+    use arrow_array::{ArrayRef, Float64Array, RecordBatch};
+    use arrow_schema::{DataType, Field, Schema};
+    use std::sync::Arc;
+    let mut names = vec![
+        "f_hz".to_string(),
+        "coherence".into(),
+        "link_coherence".into(),
+    ];
+    let mut cols: Vec<Vec<Option<f64>>> = vec![
+        d.points.iter().map(|p| Some(p.f_hz)).collect(),
+        d.points.iter().map(|p| p.coherence).collect(),
+        d.points.iter().map(|p| p.link_coherence).collect(),
+    ];
+    type Of = fn(&crate::doc::wire::identify::FrequencyPoint) -> &Bode;
+    let parts: [(&str, Of); 4] = [
+        ("motor", |p| &p.motor),
+        ("link", |p| &p.link),
+        ("open_loop", |p| &p.open_loop),
+        ("closed_loop", |p| &p.closed_loop),
+    ];
+    for (name, get) in parts {
+        for (suffix, field) in [
+            ("mag_db", (|b: &Bode| b.mag_db) as fn(&Bode) -> Option<f64>),
+            ("phase_deg", |b| b.phase_deg),
+            ("sigma_db", |b| b.sigma_db),
+        ] {
+            names.push(format!("{name}_{suffix}"));
+            cols.push(d.points.iter().map(|p| field(get(p))).collect());
+        }
+    }
+    let schema = Arc::new(Schema::new(
+        names
+            .iter()
+            .map(|n| Field::new(n, DataType::Float64, n != "f_hz"))
+            .collect::<Vec<_>>(),
+    ));
+    let arrays: Vec<ArrayRef> = cols
+        .into_iter()
+        .map(|c| Arc::new(Float64Array::from(c)) as ArrayRef)
+        .collect();
+    let batch = RecordBatch::try_new(schema.clone(), arrays)?;
+    let mut out = Vec::new();
+    let mut w = parquet::arrow::ArrowWriter::try_new(&mut out, schema, None)?;
+    w.write(&batch)?;
+    w.close()?;
+    Ok(out)
 }

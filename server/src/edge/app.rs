@@ -102,6 +102,10 @@ pub fn app(state: AppState) -> Router {
             "/api/identify/frequency/{id}/cancel",
             post(api::identify::cancel_frequency),
         )
+        .route(
+            "/api/identify/frequency/{id}/points.parquet",
+            get(api::identify::frequency_parquet),
+        )
         .route("/api/runs", get(api::runs::list_runs))
         .route("/api/runs/{run}", get(api::runs::get_run))
         .route(

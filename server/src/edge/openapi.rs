@@ -59,6 +59,7 @@ use utoipa::OpenApi;
         api::identify::post_frequency,
         api::identify::get_frequency,
         api::identify::cancel_frequency,
+        api::identify::frequency_parquet,
         api::runs::run_samples_csv,
         api::runs::run_samples_parquet,
         api::runs::run_plot_svg,

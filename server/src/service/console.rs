@@ -224,10 +224,16 @@ impl Console {
         }
     }
 
-    /// A rig trial takes the rig: the hub sends `listener` its samples and run ends, and
-    /// strategy and gain changes are refused until [`Console::release`].
-    pub fn hold_for_trial(&self, listener: Sender<HubMsg>) {
-        *lock(&self.rig_trial) = Some(listener);
+    /// A rig trial or a frequency response takes the rig: the hub sends `listener` its samples
+    /// and run ends, and strategy and gain changes are refused until [`Console::release`];
+    /// false (and nothing changes) when one holds it already.
+    pub fn try_hold(&self, listener: Sender<HubMsg>) -> bool {
+        let mut held = lock(&self.rig_trial);
+        if held.is_some() {
+            return false;
+        }
+        *held = Some(listener);
+        true
     }
 
     /// Starts a rig trial's run (named after its trajectory).

@@ -207,6 +207,17 @@ impl std::ops::Deref for AppState {
 }
 
 impl Inner {
+    /// The live gains and the chosen (or running) strategy: what a rig trial or a measurement
+    /// on the rig gives back when it ends.
+    pub fn rig_setting(&self) -> (controller::strategy::GainSet, Option<Strategy>) {
+        (
+            self.console.gains(),
+            self.console
+                .chosen_strategy()
+                .or_else(|| self.live.status().map(|s| s.strategy)),
+        )
+    }
+
     /// The rig.
     pub fn kind(&self) -> RigKind {
         self.cfg.rig

@@ -213,16 +213,18 @@ fn run_rig(job: &Job, progress: &mut Progress<'_>) -> Result<Results, End> {
     let kind = exp.kind;
     let every = every(job);
     let (tx, rx) = std::sync::mpsc::channel();
-    state.console.hold_for_trial(tx);
+    let (gains, strategy) = state.rig_setting();
+    if !state.console.try_hold(tx) {
+        return Err(End::Failed(
+            "a frequency response holds the rig; queue the trial again when it ends".into(),
+        ));
+    }
     // The trial takes the rig: strategy and gain changes are refused (409) until it ends, and
     // then the operator's live gains and strategy come back, whatever the outcome.
     let _clear = ClearListener {
         state: state.clone(),
-        gains: state.console.gains(),
-        strategy: state
-            .console
-            .chosen_strategy()
-            .or_else(|| state.live.status().map(|s| s.strategy)),
+        gains,
+        strategy,
     };
     let mut results = Vec::new();
     let t0 = Instant::now();

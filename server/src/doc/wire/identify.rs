@@ -163,8 +163,11 @@ pub struct FrequencyDoc {
     /// The gains under test, by name.
     #[schema(value_type = std::collections::BTreeMap<String, f64>)]
     pub gains: indexmap::IndexMap<String, f64>,
-    /// Gains for the margin target (null: none in the gains' ranges keeps it).
+    /// Gains for the margin target (null: see `no_suggestion`).
     pub suggested_gains: Option<SuggestedGains>,
+    /// Why there are no suggested gains, when there are none (no crossover, too uncertain, none
+    /// in range).
+    pub no_suggestion: Option<String>,
     /// The responses, line by line.
     pub points: Vec<FrequencyPoint>,
 }

@@ -64,17 +64,16 @@ pub async fn post_frequency(
     use axum::response::IntoResponse;
     let kind = s.kind();
     let bad = |m: String| ApiError::invalid("invalid_frequency", m);
-    match b.on.as_deref() {
-        None | Some("sim") => {}
-        Some("rig") => {
-            return Err(bad(
-                "on: rig is not built yet: measure on the twin (`sim`), with the rig's delay \
-                 as the plant's command_delay_ms"
-                    .into(),
-            ))
+    let on = match b.on.as_deref() {
+        None | Some("sim") => crate::service::frequency::On::Sim,
+        Some("rig") => crate::service::frequency::On::Rig,
+        Some(o) => {
+            return Err(bad(format!(
+                "on is sim or rig, not `{}`",
+                trajectories::quote(o)
+            )))
         }
-        Some(o) => return Err(bad(format!("on is sim, not `{}`", trajectories::quote(o)))),
-    }
+    };
     let strategy = match &b.strategy {
         Some(n) => kind
             .strategy(n)
@@ -111,6 +110,7 @@ pub async fn post_frequency(
         seed: 1,
     };
     let work = crate::service::frequency::Work {
+        on,
         spec,
         joint: b.joint,
         design,
@@ -120,7 +120,7 @@ pub async fn post_frequency(
     stored.strategy = Some(strategy.name().to_string());
     let id = s
         .frequency
-        .submit(s.store.clone(), kind.name(), &stored, work)
+        .submit(s.clone(), &stored, work)
         .map_err(|e| match e {
             crate::service::frequency::QueueError::Busy => ApiError::busy(e),
             crate::service::frequency::QueueError::Store(e) => e.into(),
@@ -175,4 +175,38 @@ pub async fn cancel_frequency(
         ));
     }
     Ok(Json(doc))
+}
+
+#[utoipa::path(get, path = "/api/identify/frequency/{id}/points.parquet", params(("id" = i64, Path, description = "Job id")),
+    responses((status = 200, description = "A done job's points as one Parquet file: f_hz, coherence, link_coherence, then {motor,link,open_loop,closed_loop}_{mag_db,phase_deg,sigma_db}", content_type = "application/vnd.apache.parquet", body = Vec<u8>),
+              (status = 404, description = "No such job, or it is not done (`not_found`)", body = Object)))]
+/// A frequency response's points as Parquet, for pandas, polars and pyarrow.
+pub async fn frequency_parquet(
+    State(s): State<AppState>,
+    crate::error::Path(id): crate::error::Path<i64>,
+) -> ApiResult<axum::response::Response> {
+    use axum::response::IntoResponse;
+    let rig = s.kind().name();
+    let s2 = s.clone();
+    let job = s
+        .store
+        .call(move |st| s2.frequency.doc(st, rig, id))
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no frequency response {id}")))?;
+    let doc = job.result.ok_or_else(|| {
+        ApiError::not_found(format!(
+            "frequency response {id} has no result ({})",
+            job.state
+        ))
+    })?;
+    let bytes = crate::doc::frequency::points_parquet(&doc)
+        .map_err(|e| ApiError::internal(e.to_string()))?;
+    Ok((
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "application/vnd.apache.parquet",
+        )],
+        bytes,
+    )
+        .into_response())
 }
