@@ -462,3 +462,62 @@ fn without_anonymous_viewers_only_the_page_and_health_are_open() {
     assert!(ws.is_err(), "an anonymous WebSocket was let in");
     let _ = util::TOKEN;
 }
+
+/// What a hostile or broken client may send to the people's routes: each is a 4xx in the JSON
+/// error shape (or read as no one), never a 500, and changes nothing.
+#[test]
+fn broken_sign_ins_lease_bodies_and_cookies_change_nothing() {
+    let l = lab(&[]);
+    let (st, _) = l.call(&l.ada, "POST", "/api/lease", None);
+    assert_eq!(st, 200);
+    let before = l.get("/api/lease");
+    let json_ct = [("Content-Type", "application/json")];
+    for (path, who, body) in [
+        ("/api/session", None, &b"not json"[..]),
+        ("/api/session", None, br#"{"token": 12345678901234567890}"#),
+        ("/api/session", None, br#"{"token": null}"#),
+        ("/api/session", None, br#"{"token": "a", "extra": 1}"#),
+        ("/api/lease/force", Some(&l.root), br#"{"to": 5}"#),
+        ("/api/lease/force", Some(&l.root), br#"{"to": "nobody"}"#),
+        (
+            "/api/lease/force",
+            Some(&l.root),
+            "{\"to\": \"a\\u0000b\"}".as_bytes(),
+        ),
+        ("/api/lease/handoff", Some(&l.ada), br#"{"to": ["ben"]}"#),
+        ("/api/lease/handoff", Some(&l.ada), b"{"),
+    ] {
+        let auth = who.map(|t| format!("Bearer {t}"));
+        let mut headers: Vec<(&str, &str)> = json_ct.to_vec();
+        if let Some(a) = &auth {
+            headers.push(("Authorization", a));
+        }
+        let (st, _, b) = l.s.raw("POST", path, &headers, body);
+        let v: Value = serde_json::from_slice(&b).unwrap_or(Value::Null);
+        assert!(
+            (400..500).contains(&st) && v["error"]["code"].is_string(),
+            "{path} {}: {st} {v}",
+            String::from_utf8_lossy(body)
+        );
+    }
+    // A very long token is refused as any wrong one.
+    let long = format!(r#"{{"token": "{}"}}"#, "x".repeat(100_000));
+    let (st, _, _) = l.s.raw("POST", "/api/session", &json_ct, long.as_bytes());
+    assert!((400..500).contains(&st), "{st}");
+    // Cookies that are not ours, repeated, long or broken read as no one.
+    for cookie in [
+        "labconsole_session=",
+        "labconsole_session=%zz%",
+        "labconsole_session=a; labconsole_session=b",
+        "a=b; c",
+        &format!("labconsole_session={}", "y".repeat(6000)),
+    ] {
+        let (st, _, b) = l.s.raw("GET", "/api/session", &[("Cookie", cookie)], b"");
+        let v: Value = serde_json::from_slice(&b).unwrap_or(Value::Null);
+        assert!(
+            (st == 200 && v["via"] == "anonymous") || (400..500).contains(&st),
+            "{cookie:.60}: {st} {v}"
+        );
+    }
+    assert_eq!(l.get("/api/lease")["holder"], before["holder"]);
+}

@@ -11,6 +11,7 @@ pub mod faults;
 pub mod frequency;
 pub mod job;
 pub mod lease;
+pub mod measure;
 pub mod metrics;
 pub mod people;
 pub mod recording;

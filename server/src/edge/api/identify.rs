@@ -120,7 +120,12 @@ pub async fn post_frequency(
     stored.strategy = Some(strategy.name().to_string());
     let id = s
         .frequency
-        .submit(s.clone(), &stored, work)
+        .submit(
+            s.store.clone(),
+            kind.name(),
+            &stored,
+            crate::service::measure::job(s.clone(), work),
+        )
         .map_err(|e| match e {
             crate::service::frequency::QueueError::Busy => ApiError::busy(e),
             crate::service::frequency::QueueError::Store(e) => e.into(),
@@ -179,7 +184,8 @@ pub async fn cancel_frequency(
 
 #[utoipa::path(get, path = "/api/identify/frequency/{id}/points.parquet", params(("id" = i64, Path, description = "Job id")),
     responses((status = 200, description = "A done job's points as one Parquet file: f_hz, coherence, link_coherence, then {motor,link,open_loop,closed_loop}_{mag_db,phase_deg,sigma_db}", content_type = "application/vnd.apache.parquet", body = Vec<u8>),
-              (status = 404, description = "No such job, or it is not done (`not_found`)", body = Object)))]
+              (status = 404, description = "No such job, or it ended without a result (`not_found`)", body = Object),
+              (status = 409, description = "It is still queued or running (`job_running`)", body = Object)))]
 /// A frequency response's points as Parquet, for pandas, polars and pyarrow.
 pub async fn frequency_parquet(
     State(s): State<AppState>,
@@ -193,12 +199,24 @@ pub async fn frequency_parquet(
         .call(move |st| s2.frequency.doc(st, rig, id))
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no frequency response {id}")))?;
-    let doc = job.result.ok_or_else(|| {
-        ApiError::not_found(format!(
-            "frequency response {id} has no result ({})",
-            job.state
-        ))
-    })?;
+    let doc = match job.result {
+        Some(d) => d,
+        None if job.state == "queued" || job.state == "running" => {
+            return Err(ApiError::conflict(
+                "job_running",
+                format!(
+                    "frequency response {id} is {}: its points come when it is done",
+                    job.state
+                ),
+            ))
+        }
+        None => {
+            return Err(ApiError::not_found(format!(
+                "frequency response {id} has no result ({})",
+                job.state
+            )))
+        }
+    };
     let bytes = crate::doc::frequency::points_parquet(&doc)
         .map_err(|e| ApiError::internal(e.to_string()))?;
     Ok((
