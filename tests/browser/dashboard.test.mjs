@@ -298,7 +298,7 @@ test('e-stop latches during a run and reset clears it', { timeout: 60000 }, asyn
   await page.click(tid('estop'));
   await waitText(page, 'state', 'estop');
   assert.ok(await page.isVisible(tid('fault')), 'the fault sentence is shown');
-  assert.ok((await page.textContent(tid('fault'))).trim().length > 3, 'the fault sentence is not empty');
+  assert.match(await page.textContent(tid('fault')), /^E-STOP latched.*Clear the cause, then Reset\.$/, 'the operator reads what to do');
   assert.ok(await page.isDisabled(tid('run-start')), 'no run can start while stopped');
   assert.equal((await rest('GET', '/api/status')).json.state, 'estop', 'the server latched the stop');
   await page.click(tid('reset'));

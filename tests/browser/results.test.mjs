@@ -118,7 +118,11 @@ test('a viewer sees what the operator runs, and its disabled controls say why', 
   assert.equal(started.status, 202, started.text);
   await p.waitForFunction((sel) => /sine:axis=pitch_deg/.test(document.querySelector(sel).textContent), tid('run-now'), { timeout: 10000 });
   assert.match(await p.textContent(tid('run-now')), new RegExp(`run ${started.json.run_id}`));
-  await rest('POST', '/api/run/stop');
+  // An e-stop says to a viewer that it is one and who resets it, not to press a disabled Reset.
+  await rest('POST', '/api/estop');
+  await p.waitForFunction((sel) => /^E-STOP latched/.test(document.querySelector(sel).textContent), tid('fault'), { timeout: 10000 });
+  assert.match(await p.textContent(tid('fault')), /The operator resets it once the cause is cleared\.$/);
+  await ensureIdle();
   await p.waitForFunction((sel) => document.querySelector(sel).hidden, tid('run-now'), { timeout: 10000 });
   await close(viewer);
 });

@@ -3,7 +3,7 @@
 // `data-state` and `data-server`. All from the store (`status`, `serverUp`), which
 // actions.applyStatus fills from GET /api/status, the `status` frames and the state events.
 
-import { store, activeStrategy } from '../store.js';
+import { store, activeStrategy, canMutate } from '../store.js';
 import { $, setText, setData, setProp, plain } from '../dom.js';
 
 export function init() {
@@ -38,9 +38,15 @@ export function init() {
     setData(document.body, 'state', state);
     const fault = $('fault');
     setProp(fault, 'hidden', !st.fault);
-    // An e-stop says it is one and who pressed it; the fault's sentence otherwise.
-    const who = st.state === 'estop' && st.estop_by ? ` — pressed by ${st.estop_by}` : '';
-    setText(fault, st.fault ? `${plain(st.fault)}${who}` : '');
+    // An e-stop says it is one, who pressed it and who clears it (the page's operator, or
+    // the operator for a viewer, whose Reset is disabled); the fault's sentence otherwise.
+    let text = st.fault ? plain(st.fault) : '';
+    if (st.state === 'estop') {
+      const who = st.estop_by ? `, pressed by ${st.estop_by}` : '';
+      const next = canMutate(store.get()) ? 'Clear the cause, then Reset.' : 'The operator resets it once the cause is cleared.';
+      text = `E-STOP latched${who}. ${next}`;
+    }
+    setText(fault, text);
     const drive = $('drive');
     if (drive && st.drive) {
       setText(drive, st.drive.replaceAll('_', ' '));
