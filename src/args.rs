@@ -259,6 +259,11 @@ pub struct IdentifyArgs {
     /// Where it runs: `sim` (the twin; `--frequency`).
     #[arg(long, default_value = "sim")]
     pub plant: String,
+    /// Fit the twin's `command_delay_ms` to a frequency response measured on the rig (the
+    /// `result` of `GET /api/identify/frequency/{id}`, or `--frequency --json` output): the
+    /// delay whose twin response's phase matches it best (`--frequency`).
+    #[arg(long, value_name = "FILE.json")]
+    pub fit_delay: Option<String>,
 }
 
 /// `serve`'s options, also the keys of its `--config` file (kebab-case, as the options): the

@@ -65,6 +65,9 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         repeats: 1,
         seed: a.seed,
     };
+    if let Some(file) = &a.fit_delay {
+        return fit_delay(a, file, spec, joint, target);
+    }
     let m = measure_sim(&spec, joint, design, target, |_| true).map_err(|e| match e {
         controller::frequency::FrequencyError::Path(_) => usage(format!("--frequency: {e}")),
         e => failed(e),
@@ -74,6 +77,135 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         println!("{}", server::doc::report::pretty(&doc));
     } else {
         print!("{}", table(&doc));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--fit-delay --json`: the fitted delay.
+#[derive(serde::Serialize)]
+struct DelayFit {
+    /// The delay, ms.
+    command_delay_ms: f64,
+    /// The phase residual at it, degrees RMS (coherence-weighted).
+    phase_rms_deg: f64,
+    /// Lines compared.
+    lines: usize,
+}
+
+/// Largest rig document read, bytes.
+const MAX_DOC: u64 = 16 << 20;
+/// The delays tried, ms: a grid, then a finer one around its best.
+const DELAY_MAX_MS: f64 = 30.0;
+
+/// `--fit-delay FILE.json`: the command delay whose twin response matches the measured one's
+/// phase best (the motor-side plant, lines with a coherence of 0.5 or more on both, weighted
+/// by it). The measured document names the joint, strategy, gains and excitation; the twin
+/// repeats them.
+fn fit_delay(
+    a: &IdentifyArgs,
+    file: &str,
+    mut spec: TrialSpec,
+    joint: usize,
+    target: controller::frequency::margins::Target,
+) -> Result<ExitCode, CliError> {
+    use server::doc::wire::identify::FrequencyDoc;
+    use std::io::Read;
+    let bad = |m: String| usage(format!("--fit-delay {}: {m}", trajectories::quote(file)));
+    let mut text = String::new();
+    std::fs::File::open(file)
+        .map_err(|e| bad(e.to_string()))?
+        .take(MAX_DOC)
+        .read_to_string(&mut text)
+        .map_err(|e| bad(e.to_string()))?;
+    let rig: FrequencyDoc =
+        serde_json::from_str(&text).map_err(|e| bad(format!("not a frequency response: {e}")))?;
+    if rig.rig != spec.kind.name() || rig.joint != joint || rig.strategy != spec.strategy.name() {
+        return Err(bad(format!(
+            "it is {} joint {} under {}, not {} joint {joint} under {}",
+            trajectories::quote(&rig.rig),
+            rig.joint,
+            trajectories::quote(&rig.strategy),
+            spec.kind.name(),
+            spec.strategy.name()
+        )));
+    }
+    for (name, v) in &rig.gains {
+        spec.gains
+            .set(spec.kind, spec.strategy, name, *v)
+            .map_err(|e| bad(e.to_string()))?;
+    }
+    // The measured response's excitation, repeated on the twin (the lines then coincide).
+    let (design, _) = Ask {
+        joint,
+        excitation: &rig.excitation,
+        f_min_hz: rig.f_min_hz,
+        f_max_hz: rig.f_max_hz,
+        amplitude_deg: rig.amplitude_deg,
+        margins: target.name,
+        rate_hz: RATE_HZ,
+    }
+    .check()
+    .map_err(|e| bad(e.to_string()))?;
+    let cost = |delay_ms: f64, spec: &mut TrialSpec| -> Result<(f64, usize), CliError> {
+        spec.params.drive.command_delay = delay_ms * 1e-3;
+        let m = measure_sim(spec, joint, design, target, |_| true).map_err(failed)?;
+        let twin = server::doc::frequency::doc(&m, "sim");
+        let (mut sum, mut w, mut n) = (0.0, 0.0, 0usize);
+        for p in &rig.points {
+            let Some(q) = twin.points.iter().find(|q| (q.f_hz - p.f_hz).abs() < 1e-9) else {
+                continue;
+            };
+            let (Some(cp), Some(cq), Some(a), Some(b)) = (
+                p.coherence,
+                q.coherence,
+                p.motor.phase_deg,
+                q.motor.phase_deg,
+            ) else {
+                continue;
+            };
+            if cp < 0.5 || cq < 0.5 {
+                continue;
+            }
+            let d = (a - b + 180.0).rem_euclid(360.0) - 180.0;
+            sum += cp * d * d;
+            w += cp;
+            n += 1;
+        }
+        Ok(((sum / w.max(1e-12)).sqrt(), n))
+    };
+    let mut best = (f64::INFINITY, 0.0, 0usize);
+    let mut grid = |from: f64, to: f64, step: f64, best: &mut (f64, f64, usize)| {
+        let mut d = from.max(0.0);
+        while d <= to.min(DELAY_MAX_MS) + 1e-9 {
+            let (c, n) = cost(d, &mut spec)?;
+            if n > 0 && c < best.0 {
+                *best = (c, d, n);
+            }
+            d += step;
+        }
+        Ok::<(), CliError>(())
+    };
+    grid(0.0, DELAY_MAX_MS, 1.0, &mut best)?;
+    let coarse = best.1;
+    grid(coarse - 1.0, coarse + 1.0, 0.1, &mut best)?;
+    if best.2 == 0 {
+        return Err(failed(
+            "no line of the measured response has a coherence of 0.5 or more on both",
+        ));
+    }
+    let (rms, delay, lines) = best;
+    if a.json {
+        let doc = DelayFit {
+            command_delay_ms: (delay * 10.0).round() / 10.0,
+            phase_rms_deg: (rms * 100.0).round() / 100.0,
+            lines,
+        };
+        println!("{}", server::doc::report::pretty(&doc));
+    } else {
+        println!(
+            "command_delay_ms = {delay:.1} (the twin's motor-side phase within {rms:.2}° RMS of \
+             the measured one over {lines} lines); use it as --set command_delay_ms={delay:.1}"
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -19,6 +19,7 @@ fn wait(s: &Server, id: i64) -> Value {
 
 #[test]
 fn a_joint_is_measured_on_the_twin_and_its_margins_stored() {
+    let _one = crate::util::cpu_hungry();
     let dir = tempfile::tempdir().unwrap();
     let s = Server::start_with(
         "rrr3",
@@ -114,6 +115,7 @@ fn a_joint_is_measured_on_the_twin_and_its_margins_stored() {
 
 #[test]
 fn identify_frequency_prints_the_document_and_refuses_bad_options_with_exit_2() {
+    let _one = crate::util::cpu_hungry();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"))
         .args([
             "identify",
@@ -219,4 +221,67 @@ fn the_same_job_runs_on_the_rig_over_the_udp_emulator() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     assert_eq!(s.get("/api/gains")["gains"], gains["gains"]);
+}
+
+/// `--fit-delay`: the twin's command delay fitted to a response measured elsewhere (here a
+/// twin of another seed with 3 ms of delay, standing for the rig) comes back within 0.3 ms; a
+/// response of another rig or joint is refused with exit 2.
+#[test]
+fn identify_fits_the_command_delay_to_a_measured_response() {
+    // Forty twin measurements on the cores: never beside a real-time test.
+    let _one = crate::util::cpu_hungry();
+    let bin = || std::process::Command::new(env!("CARGO_BIN_EXE_labconsole"));
+    let base = [
+        "identify",
+        "--frequency",
+        "--joint",
+        "2",
+        "--rig",
+        "rrr3",
+        "--preset",
+        "ideal",
+        "--set",
+        "backlash_deg=0",
+    ];
+    let out = bin()
+        .args(base)
+        .args(["--set", "command_delay_ms=3", "--seed", "7", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("rig.json");
+    std::fs::write(&file, &out.stdout).unwrap();
+    let out = bin()
+        .args(base)
+        .args(["--fit-delay", file.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let fit: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = fit["command_delay_ms"].as_f64().unwrap();
+    assert!((d - 3.0).abs() <= 0.3, "{fit}");
+    assert!(fit["lines"].as_u64().unwrap() > 10, "{fit}");
+    let out = bin()
+        .args(["identify", "--frequency", "--joint", "1", "--fit-delay"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    std::fs::write(&file, b"{\"not\": 1}").unwrap();
+    let out = bin()
+        .args(base)
+        .arg("--fit-delay")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
 }
