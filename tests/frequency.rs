@@ -185,7 +185,9 @@ fn identify_frequency_prints_the_document_and_refuses_bad_options_with_exit_2() 
 /// excitation (16 s), the rig given back idle with its gains.
 #[test]
 fn the_same_job_runs_on_the_rig_over_the_udp_emulator() {
-    let _guard = crate::util::timing_bound();
+    // Two real-time loops (the console's and the emulator's) for 8 s: alone, so that neither
+    // it nor the timing-bound tests beside it see each other's preemptions.
+    let _alone = crate::util::cpu_hungry();
     let (_emu, addr) = crate::live::emulator("mapaman");
     let dir = tempfile::tempdir().unwrap();
     let key = crate::util::rig::key_path();
