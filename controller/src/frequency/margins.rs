@@ -121,8 +121,9 @@ pub fn open_loop(kind: RigKind, s: Strategy, g: &Gains, dt: f64, r: &Responses) 
         .collect()
 }
 
-/// Unwrapped phases of `h`, degrees, starting in (−360, 0].
-fn phases(h: &[C]) -> Vec<f64> {
+/// Unwrapped phases of `h`, degrees, starting in (−360, 0] (the margins and the documents'
+/// Bode points read the same unwrapping).
+pub fn phases(h: &[C]) -> Vec<f64> {
     let mut out = Vec::with_capacity(h.len());
     let mut prev: Option<f64> = None;
     for v in h {

@@ -16,22 +16,15 @@ fn r4(v: f64) -> Option<f64> {
 
 /// The Bode points of `lines`, phases unwrapped along them.
 fn bode(lines: &[Line]) -> Vec<Bode> {
-    let mut prev: Option<f64> = None;
+    let h: Vec<_> = lines.iter().map(|l| l.h).collect();
+    let phases = controller::frequency::margins::phases(&h);
     lines
         .iter()
-        .map(|l| {
-            let mut p = l.h.arg().to_degrees();
-            if let Some(q) = prev {
-                p -= 360.0 * ((p - q) / 360.0).round();
-            } else if p > 0.0 {
-                p -= 360.0;
-            }
-            prev = Some(p);
-            Bode {
-                mag_db: r4(20.0 * l.h.norm().log10()),
-                phase_deg: r4(p),
-                sigma_db: r4(20.0 * (1.0 + l.sigma_rel.min(1.0)).log10()),
-            }
+        .zip(phases)
+        .map(|(l, p)| Bode {
+            mag_db: r4(20.0 * l.h.norm().log10()),
+            phase_deg: r4(p),
+            sigma_db: r4(20.0 * (1.0 + l.sigma_rel.min(1.0)).log10()),
         })
         .collect()
 }
