@@ -220,11 +220,12 @@ pub struct IdentifyArgs {
     /// encoders); needs `--recording`.
     #[arg(long)]
     pub backlash: bool,
-    /// What `--backlash` reads: `trial:ID` (a stored trial in `--db`), `FILE.csv` (the
-    /// samples.csv columns) or `FILE.mcap` (a trial's or a live run's recording).
-    #[arg(long, value_name = "trial:ID|FILE.csv|FILE.mcap")]
+    /// What `--backlash` reads: `trial:ID` (a stored trial in `--db`), `run:ID` (a stored live
+    /// run's samples in `--db`), `FILE.csv` (the samples.csv columns) or `FILE.mcap` (a trial's
+    /// or a live run's recording).
+    #[arg(long, value_name = "trial:ID|run:ID|FILE.csv|FILE.mcap")]
     pub recording: Option<String>,
-    /// The trial store `trial:ID` reads [default: labconsole.sqlite].
+    /// The store `trial:ID` and `run:ID` read [default: labconsole.sqlite].
     #[arg(long)]
     pub db: Option<String>,
     /// Print one JSON document (`--backlash`, `--frequency`).

@@ -18,10 +18,9 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
     if !a.fit.is_empty() {
         return Err(usage("--backlash estimates backlash; it takes no --fit"));
     }
-    let src = a
-        .recording
-        .as_deref()
-        .ok_or_else(|| usage("--backlash needs --recording trial:ID, FILE.csv or FILE.mcap"))?;
+    let src = a.recording.as_deref().ok_or_else(|| {
+        usage("--backlash needs --recording trial:ID, run:ID, FILE.csv or FILE.mcap")
+    })?;
     let report = if let Some(id) = src.strip_prefix("trial:") {
         if a.setup.preset.is_some() || !a.setup.set.is_empty() {
             return Err(usage(
@@ -31,18 +30,18 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         let id: i64 = id
             .parse()
             .map_err(|_| usage(format!("--recording trial:ID takes a number, not `{id}`")))?;
-        let db = a.db.as_deref().unwrap_or("labconsole.sqlite");
-        if !Path::new(db).is_file() {
-            return Err(usage(format!("--db {db}: no trial store there")));
-        }
-        let store = server::store::Store::open(Path::new(db))
-            .map_err(|e| usage(format!("--db {db}: {e}")))?;
+        let (db, store) = open_db(a)?;
         server::service::backlash::of_trial(&store, kind, id)
             .map_err(|e| usage(format!("--db {db}: {e}")))?
             .ok_or_else(|| usage(format!("--recording trial:{id}: no such trial in {db}")))?
+    } else if let Some(id) = src.strip_prefix("run:") {
+        let id: u64 = id
+            .parse()
+            .map_err(|_| usage(format!("--recording run:ID takes a number, not `{id}`")))?;
+        of_run(a, kind, id)?
     } else {
         if a.db.is_some() {
-            return Err(usage("--db goes with --recording trial:ID"));
+            return Err(usage("--db goes with --recording trial:ID or run:ID"));
         }
         of_file(a, kind, src)?
     };
@@ -55,6 +54,39 @@ pub fn run(a: &IdentifyArgs) -> Result<ExitCode, CliError> {
         print!("{}", table(&report));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The store of `--db` (default `labconsole.sqlite`), which must exist.
+fn open_db(a: &IdentifyArgs) -> Result<(&str, server::store::Store), CliError> {
+    let db = a.db.as_deref().unwrap_or("labconsole.sqlite");
+    if !Path::new(db).is_file() {
+        return Err(usage(format!("--db {db}: no trial store there")));
+    }
+    let store =
+        server::store::Store::open(Path::new(db)).map_err(|e| usage(format!("--db {db}: {e}")))?;
+    Ok((db, store))
+}
+
+/// A stored live run's samples, with the nominal plant of `--preset` and `--set` (a run's
+/// document does not store its plant).
+fn of_run(a: &IdentifyArgs, kind: RigKind, id: u64) -> Result<BacklashReport, CliError> {
+    use server::service::backlash::RunEstimate;
+    let params = a.setup.plant(kind, controller::presets::DEFAULT_PRESET)?;
+    let (db, store) = open_db(a)?;
+    match server::service::backlash::of_run(&store, kind, &params, id)
+        .map_err(|e| usage(format!("--db {db}: {e}")))?
+    {
+        RunEstimate::Report(r) => Ok(r),
+        RunEstimate::NoRun => Err(usage(format!(
+            "--recording run:{id}: no run {id} of the {} in {db}",
+            kind.name()
+        ))),
+        RunEstimate::NoSamples => Err(usage(format!(
+            "--recording run:{id}: the run is stored without its samples (only the newest \
+             {} runs keep theirs)",
+            server::store::runs::KEEP_SAMPLES
+        ))),
+    }
 }
 
 /// A CSV or MCAP file, read with the nominal plant of `--preset` and `--set`.
@@ -80,7 +112,7 @@ fn of_file(a: &IdentifyArgs, kind: RigKind, path: &str) -> Result<BacklashReport
         server::service::backlash::of_csv(&mut obs, &text)
     } else {
         return Err(usage(format!(
-            "--recording {path}: give a .csv or .mcap file, or trial:ID"
+            "--recording {path}: give a .csv or .mcap file, trial:ID or run:ID"
         )));
     };
     read.map_err(|e| usage(format!("--recording {path}: {e}")))?;

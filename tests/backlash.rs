@@ -1,5 +1,6 @@
 //! Backlash identification against the real binary: a live run on a simulated rig whose
-//! backlash the test sets (`GET /api/identify/backlash`), a stored trial (`?trial=ID`), and the
+//! backlash the test sets (`GET /api/identify/backlash`), the same run stored (`?run=ID`,
+//! `--recording run:ID`), a stored trial (`?trial=ID`), and the
 //! command line over the trial's `samples.csv`, its `recording.mcap` and `trial:ID`; each within
 //! 25 % of the set value. Bad recordings exit with 2 and a sentence.
 
@@ -26,6 +27,23 @@ fn check(doc: &Value, want: f64) {
     }
 }
 
+/// `identify --backlash --json` with the `paper` plant and `backlash_deg=B` as the nominal one.
+fn estimate(backlash_deg: &str, args: &[&str]) -> Value {
+    json_of(
+        labconsole()
+            .args([
+                "identify",
+                "--backlash",
+                "--json",
+                "--preset",
+                "paper",
+                "--set",
+            ])
+            .arg(format!("backlash_deg={backlash_deg}"))
+            .args(args),
+    )
+}
+
 fn labconsole() -> Command {
     Command::new(env!("CARGO_BIN_EXE_labconsole"))
 }
@@ -43,6 +61,8 @@ fn the_live_runs_backlash_is_identified() {
     let (st, v) = s.call("GET", "/api/identify/backlash?trial=x", None);
     assert_eq!(st, 400, "{v}");
     let (st, v) = s.call("GET", "/api/identify/backlash?run=1", None);
+    assert_error(st, &v, 404, "not_found");
+    let (st, v) = s.call("GET", "/api/identify/backlash?run=-1", None);
     assert_eq!(st, 400, "{v}");
     let (st, v) = s.call("GET", "/api/identify/backlash?trial=99", None);
     assert_error(st, &v, 404, "not_found");
@@ -68,6 +88,55 @@ fn the_live_runs_backlash_is_identified() {
     assert_eq!(doc["source"], format!("live run {id}"), "{doc}");
     assert!(doc["samples"].as_u64().unwrap() > 10_000, "{doc}");
     check(&doc, 1.2);
+
+    // The same run once stored: its kept samples (100 Hz) over REST and from the command line
+    // (the run's plant given as `--preset` and `--set`, as a file's is).
+    let stored = s.get(&format!("/api/identify/backlash?run={id}"));
+    assert_eq!(stored["source"], format!("run {id}"), "{stored}");
+    let kept = s.get(&format!("/api/runs/{id}"))["samples"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(stored["samples"].as_u64(), Some(kept), "{stored}");
+    check(&stored, 1.2);
+    let db = dir.path().join("t.sqlite");
+    let cli = estimate(
+        "1.2",
+        &[
+            "--db",
+            db.to_str().unwrap(),
+            "--recording",
+            &format!("run:{id}"),
+        ],
+    );
+    assert_eq!(cli["joints"], stored["joints"], "{cli} vs {stored}");
+    let (st, v) = s.call(
+        "GET",
+        &format!("/api/identify/backlash?run={id}&trial=1"),
+        None,
+    );
+    assert_error(st, &v, 400, "bad_request");
+    let (st, v) = s.call("GET", "/api/identify/backlash?run=999", None);
+    assert_error(st, &v, 404, "not_found");
+    for (rec, why) in [
+        ("run:999".to_string(), "no run 999"),
+        ("run:x".to_string(), "takes a number"),
+        (format!("run:{id}"), "no trial store there"),
+    ] {
+        let db = if why.contains("store") {
+            dir.path().join("none.sqlite")
+        } else {
+            db.clone()
+        };
+        let out = labconsole()
+            .args(["identify", "--backlash", "--db", db.to_str().unwrap()])
+            .args(["--recording", &rec])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{rec}: {err}");
+        assert!(err.contains(why), "{rec}: {err}");
+        assert!(out.stdout.is_empty(), "{rec}");
+    }
 }
 
 #[test]
@@ -103,18 +172,7 @@ fn a_trials_backlash_is_identified_over_rest_and_from_its_files() {
         assert_eq!(st, 200);
         let file = dir.path().join(name);
         std::fs::write(&file, body).unwrap();
-        let doc = json_of(
-            labconsole()
-                .args(["identify", "--backlash", "--json"])
-                .args([
-                    "--preset",
-                    "paper",
-                    "--set",
-                    "backlash_deg=0.6",
-                    "--recording",
-                    file.to_str().unwrap(),
-                ]),
-        );
+        let doc = estimate("0.6", &["--recording", file.to_str().unwrap()]);
         check(&doc, 0.6);
         assert_eq!(doc["samples"], rest["samples"], "{name}: {doc}");
         for k in 0..3 {

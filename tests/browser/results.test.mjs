@@ -75,7 +75,12 @@ test('a live step run ends with its step response, its numbers and its downloads
   }
   if (heave.reason) assert.ok((await p.textContent(tid('step-metrics'))).includes(heave.reason.slice(0, 30)));
   // The card's links: samples and figures of the stored run.
-  await linksAnswer(p, 'last-run-links');
+  const hrefs = await linksAnswer(p, 'last-run-links');
+  // MaPaMan-I: the run's backlash estimate from its kept samples, as REST gives it.
+  assert.ok(hrefs.includes(`/api/identify/backlash?run=${id}`), `${hrefs}`);
+  const bl = await rest('GET', `/api/identify/backlash?run=${id}`);
+  assert.equal(bl.json.source, `run ${id}`);
+  assert.equal(bl.json.samples, run.samples);
   await close(d);
 });
 

@@ -48,6 +48,10 @@ function showLastRun(m) {
     h('a', { href: `${base}/samples.parquet`, download: `run-${id}-samples.parquet`, text: 'parquet' }),
     ' · figures: ',
     ...axes.flatMap((a, k) => [k ? ', ' : '', h('a', { href: `${base}/plot.svg?axis=${a}`, text: a, testid: `last-run-svg-${a}` })]),
+    // Backlash from the run's kept samples, where the rig has link-side encoders.
+    ...(store.get().rig?.rig === 'mapaman'
+      ? [' · ', h('a', { href: `/api/identify/backlash?run=${id}`, text: 'backlash', title: 'Each joint’s backlash from this run’s motor and rocker encoders (JSON)', testid: 'last-run-backlash' })]
+      : []),
   );
   $('last-run').hidden = false;
   $('last-run').dataset.runId = String(id);

@@ -171,6 +171,43 @@ pub fn of_trial(
     )))
 }
 
+/// A stored live run's estimate, or why there is none.
+#[derive(Debug)]
+pub enum RunEstimate {
+    /// No run of that id on this rig.
+    NoRun,
+    /// The run is stored, its samples are not (only the newest runs keep theirs).
+    NoSamples,
+    /// The estimate over its samples.
+    Report(BacklashReport),
+}
+
+/// The estimate over a stored live run's samples (the run's tape, 100 Hz at first), with
+/// `params` as the nominal plant: a run's document does not store the plant, so the caller
+/// gives the one the run ran on (the console's own, as the live estimate takes).
+pub fn of_run(
+    store: &Store,
+    kind: RigKind,
+    params: &PlantParams,
+    id: u64,
+) -> Result<RunEstimate, BacklashError> {
+    if store.run_doc(id, kind.name())?.is_none() {
+        return Ok(RunEstimate::NoRun);
+    }
+    let names = needed();
+    let only: Vec<&str> = names.iter().map(String::as_str).collect();
+    let Some(s) = store.run_series(kind, id, Some(&only))? else {
+        return Ok(RunEstimate::NoSamples);
+    };
+    let mut obs = Observer::new(Config::of(params));
+    feed_series(&mut obs, &s);
+    Ok(RunEstimate::Report(BacklashReport::new(
+        format!("run {id}"),
+        obs.samples(),
+        &obs.estimate(),
+    )))
+}
+
 /// Largest CSV file read, bytes.
 pub const MAX_FILE: u64 = 1 << 30;
 

@@ -10,18 +10,22 @@ use axum::extract::State;
 use axum::Json;
 use serde::Deserialize;
 
-/// `GET /api/identify/backlash?trial=ID`.
+/// `GET /api/identify/backlash?trial=ID` or `?run=ID`.
 #[derive(Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 pub struct BacklashQuery {
     /// A stored trial (every committed repeat of every strategy); without it, the last live
     /// run (or the one running now).
     pub trial: Option<i64>,
+    /// A stored live run (its kept samples, `GET /api/runs/{run}`), with the console's plant
+    /// as the nominal model; not with `trial`.
+    pub run: Option<u64>,
 }
 
 #[utoipa::path(get, path = "/api/identify/backlash", params(BacklashQuery),
     responses((status = 200, description = "Per joint: backlash and its uncertainty (degrees), the measured lost motion, the flank-changing reversals used; `null` values where a joint's load never reversed", body = BacklashReport),
-              (status = 404, description = "No live run since the server started, or no such trial", body = Object),
+              (status = 400, description = "`bad_request`: an unknown or malformed parameter, or both `trial` and `run`", body = Object),
+              (status = 404, description = "No live run since the server started, no such trial or run, or a run whose samples are no longer kept", body = Object),
               (status = 409, description = "`no_link_encoders`: the rig has no link-side joint encoders (3-RRR)", body = Object)))]
 /// The backlash of each joint, estimated from the encoders' hysteresis at reversals.
 pub async fn identify_backlash(
@@ -32,13 +36,16 @@ pub async fn identify_backlash(
     if let Some(why) = crate::service::backlash::unsupported(kind) {
         return Err(ApiError::conflict("no_link_encoders", why));
     }
-    match q.trial {
-        None => s.backlash.report().map(Json).ok_or_else(|| {
+    match (q.trial, q.run) {
+        (Some(_), Some(_)) => Err(ApiError::bad_request(
+            "give trial or run, not both: each is its own estimate",
+        )),
+        (None, None) => s.backlash.report().map(Json).ok_or_else(|| {
             ApiError::not_found(
                 "no live run since the server started: start one (POST /api/run), then ask again",
             )
         }),
-        Some(id) => {
+        (Some(id), None) => {
             // A stored series that cannot be read is the server's failure: 500.
             let r = s
                 .store
@@ -47,6 +54,24 @@ pub async fn identify_backlash(
                 .map_err(|e| ApiError::internal(e.to_string()))?;
             r.map(Json)
                 .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
+        }
+        (None, Some(id)) => {
+            use crate::service::backlash::RunEstimate;
+            let params = s.cfg.params;
+            let r = s
+                .store
+                .call(move |st| crate::service::backlash::of_run(st, kind, &params, id))
+                .await
+                .map_err(|e| ApiError::internal(e.to_string()))?;
+            match r {
+                RunEstimate::Report(r) => Ok(Json(r)),
+                RunEstimate::NoRun => Err(ApiError::not_found(format!("no run {id}"))),
+                RunEstimate::NoSamples => Err(ApiError::not_found(format!(
+                    "run {id} is stored without its samples (only the newest {} runs of a rig \
+                     keep theirs)",
+                    crate::store::runs::KEEP_SAMPLES
+                ))),
+            }
         }
     }
 }
