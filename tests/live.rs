@@ -310,37 +310,8 @@ async fn a_displaced_rig_is_not_moved_until_a_run_and_then_approaches_without_a_
 fn a_stalled_console_is_communication_lost_and_the_rig_stays_stopped() {
     let _guard = util::timing_bound();
     let (_emu, addr) = emulator("mapaman");
-    let child = run_udp_cmd(&addr, &["--trajectory", SINE, "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(2500));
-    let pid = child.id().to_string();
-    let sig = |s: &str| {
-        let ok = Command::new("kill").args([s, &pid]).status().unwrap();
-        assert!(ok.success());
-    };
-    sig("-STOP");
-    std::thread::sleep(Duration::from_millis(240));
-    sig("-CONT");
-    let woke = Instant::now();
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
-    assert!(err.contains("Communication with the rig was lost"), "{err}");
-    assert!(woke.elapsed() < Duration::from_secs(2));
-    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(doc["outcome"], "fault");
-    assert_eq!(doc["fault_code"], "communication_lost", "{doc}");
-    // The rig stays stopped: a second console gets no run out of it without a reset.
-    let out = run_udp(&addr, &["--trajectory", SINE]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
-    assert!(
-        err.contains("its drive had no command within its timeout"),
-        "{err}"
-    );
+    let run = |extra: &[&str]| run_udp_cmd(&addr, extra);
+    crate::rig_agent::stalled_console_faults(&run, SINE);
 }
 
 /// Regression: `single.kp=1000, kd=10, deriv_cutoff_hz=400` switched ±12 V at ~140 Hz over
@@ -508,27 +479,11 @@ fn injections_keys_and_versions_on_a_rig() {
 #[test]
 fn nobody_without_the_key_or_an_enable_moves_an_idle_rig() {
     let _guard = util::timing_bound();
-    use controller::live::drive::{Controlword, DriveState};
     let (_emu, addr) = emulator("mapaman");
-    let addr: std::net::SocketAddr = addr.parse().unwrap();
-    let intruder = controller::live::protocol::Auth::new(b"not the rig's key at all, sorry");
-    let volts = [12.0, -12.0, 12.0];
-    let every = Controlword(Controlword::ENABLE);
-    assert!(util::rig::session_frame(addr, &intruder, every, volts, 300).is_none());
-    // A keyed console that sends voltages without enabling: the brake holds.
-    let key = util::rig::key().auth();
-    let (before, d) = util::rig::session_frame(addr, &key, Controlword(0), volts, 100).unwrap();
-    assert_eq!(d.state, DriveState::SwitchOnDisabled);
-    let (after, d) = util::rig::session_frame(addr, &key, Controlword(0), volts, 300).unwrap();
-    assert_eq!(d.state, DriveState::SwitchOnDisabled);
-    for k in 0..3 {
-        assert!(
-            (after.motor[k] - before.motor[k]).abs() < 0.2f64.to_radians(),
-            "{:?} -> {:?}",
-            before.motor,
-            after.motor
-        );
-    }
+    crate::rig_agent::no_motion_without_key_or_enable(
+        controller::rig::RigKind::Mapaman,
+        addr.parse().unwrap(),
+    );
 }
 
 /// `--initial-joints-deg` takes three finite angles inside the joint range; anything else exits

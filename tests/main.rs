@@ -23,6 +23,7 @@ mod people;
 mod plots;
 mod recordings;
 mod report;
+mod rig_agent;
 mod run_api;
 mod safety;
 mod security;

@@ -162,7 +162,16 @@ fn emulator(args: &[&str]) -> (Child, SocketAddr) {
 /// sensor frames of the session came back.
 fn converse(socket: &UdpSocket, to: SocketAddr, ms: u64, seq: &mut u32) -> usize {
     let word = (Controlword(Controlword::DISABLE), [0.0; 3]);
-    util::rig::converse(socket, to, &util::rig::key().auth(), word, ms, seq).0
+    util::rig::converse(
+        controller::rig::RigKind::Mapaman,
+        socket,
+        to,
+        &util::rig::key().auth(),
+        word,
+        ms,
+        seq,
+    )
+    .0
 }
 
 /// Regression: `labconsole emulate` obeyed whoever sent the last datagram.

@@ -155,6 +155,7 @@ pub fn fake_rig(kind: RigKind, mut script: Script) -> FakeRig {
 /// `volts` for `ms`, and returns the newest sensor frame and drive report of the session (none
 /// if it never opened).
 pub fn session_frame(
+    rig: RigKind,
     to: SocketAddr,
     key: &Auth,
     word: Controlword,
@@ -162,14 +163,15 @@ pub fn session_frame(
     ms: u64,
 ) -> Option<(SensorFrame, DriveReport)> {
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    converse(&socket, to, key, (word, volts), ms, &mut 0).1
+    converse(rig, &socket, to, key, (word, volts), ms, &mut 0).1
 }
 
-/// From `socket`: a hello to the rig at `to` under `key` (its nonce from `seq`), then the
+/// From `socket`: a hello to the `rig` at `to` under `key` (its nonce from `seq`), then the
 /// command `(word, volts)` every millisecond for `ms`. How many sensor frames of the session
 /// came back, and the newest with its drive report. Before the session opens (or while the rig
 /// serves another console) nothing comes back.
 pub fn converse(
+    rig: RigKind,
     socket: &UdpSocket,
     to: SocketAddr,
     key: &Auth,
@@ -187,7 +189,7 @@ pub fn converse(
         *seq += 1;
         let h = Header {
             kind: Kind::Command,
-            rig: RigKind::Mapaman,
+            rig,
             flags: 0,
             seq: *seq,
             ack: 0,
