@@ -8,6 +8,7 @@
 
 pub mod backlash;
 pub mod envelope;
+pub mod ethercat;
 pub mod experiment;
 pub mod frequency;
 pub mod guarded;

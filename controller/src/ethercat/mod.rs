@@ -1,0 +1,17 @@
+//! EtherCAT: an emulated chain of CiA 402 drives, down to the registers a MainDevice uses
+//! (`esc`: memory, AL states, SII, sync managers, FMMUs, watchdog; `sii`: the EEPROM image;
+//! `od` and `coe`: the object dictionary and its SDO server; `cia402`: the drive's state
+//! machine; `cmd`: the datagram commands; `frame`: datagrams through the chain), and `loopback`, an in-process frame pair
+//! for ethercrab, the MainDevice the console uses.
+
+pub mod cia402;
+pub mod cmd;
+pub mod coe;
+pub mod esc;
+pub mod frame;
+pub mod loopback;
+pub mod od;
+pub mod sii;
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,199 @@
+//! ethercrab, unmodified, against the emulated chain over the in-process frame pair: it scans
+//! the chain, reads each SubDevice's identity, remaps a PDO over CoE, brings the chain to OP
+//! and exchanges process data with CiA 402 drives; a SubDevice that drops out of OP shows in
+//! the next cycle.
+
+use super::cia402::{self, cw, obj, Axis};
+use super::esc::{self, Esc};
+use super::frame::Chain;
+use super::od::{Access, Dictionary};
+use super::sii::Identity;
+use crate::live::drive::DriveState;
+use ethercrab::error::{Error, MailboxError};
+use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
+use std::cell::RefCell;
+use std::time::Duration;
+
+const VENDOR: u32 = 0x0000_0C0E;
+
+fn drive(joint: u32) -> Esc {
+    let id = Identity {
+        vendor: VENDOR,
+        product: 0x0000_0402,
+        revision: 1,
+        serial: 100 + joint,
+    };
+    let od = cia402::dictionary(&id, &[(0x2110, 32)]);
+    Esc::new(id, &format!("labconsole drive j{joint}"), od)
+}
+
+fn imu() -> Esc {
+    let id = Identity {
+        vendor: VENDOR,
+        product: 0x0000_1400,
+        revision: 1,
+        serial: 7,
+    };
+    let mut od = Dictionary::default();
+    for k in 1..=3 {
+        od.add(0x6000, k, 32, Access::Ro, true);
+    }
+    od.add_mapping(0x1A00, &[(0x6000, 1, 32), (0x6000, 2, 32), (0x6000, 3, 32)]);
+    // No outputs: its SM2 is assigned no PDO.
+    od.add(0x1C12, 0, 8, Access::Rw, false);
+    Esc::new(id, "labconsole imu", od)
+}
+
+fn chain() -> Chain {
+    Chain::new(vec![drive(1), drive(2), drive(3), imu()])
+}
+
+/// The drives' firmware for one cycle: outputs in, the state machine, inputs out.
+fn firmware(chain: &mut Chain, axes: &mut [Axis; 3]) {
+    for (k, a) in axes.iter_mut().enumerate() {
+        let e = &mut chain.escs[k];
+        if e.take_outputs() {
+            a.command(e.od.get(obj::CONTROLWORD, 0) as u16);
+        }
+        e.od.set(obj::STATUSWORD, 0, u32::from(cia402::statusword(a.state)));
+        e.od.set(0x2110, 0, 1000 * (k as u32 + 1));
+        e.put_inputs();
+        e.tick(0.001);
+    }
+    chain.escs[3].od.set(0x6000, 2, (-1234i32) as u32);
+    chain.escs[3].put_inputs();
+}
+
+fn main_device(
+    storage: &'static PduStorage<16, { PduStorage::element_size(1100) }>,
+) -> (
+    MainDevice<'static>,
+    ethercrab::PduTx<'static>,
+    ethercrab::PduRx<'static>,
+) {
+    let (tx, rx, pdu_loop) = storage.try_split().expect("one split per storage");
+    let timeouts = Timeouts {
+        wait_loop_delay: Duration::from_millis(0),
+        mailbox_response: Duration::from_millis(200),
+        ..Default::default()
+    };
+    (
+        MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default()),
+        tx,
+        rx,
+    )
+}
+
+#[test]
+fn ethercrab_brings_the_emulated_chain_to_op_and_exchanges_process_data() {
+    static STORAGE: PduStorage<16, { PduStorage::element_size(1100) }> = PduStorage::new();
+    let (md, tx, rx) = main_device(&STORAGE);
+    let chain = RefCell::new(chain());
+    let work = async {
+        let group = md
+            .init_single_group::<8, 256>(ethercrab::std::ethercat_now)
+            .await?;
+        assert_eq!(group.len(), 4);
+        let names: Vec<String> = group.iter(&md).map(|s| s.name().to_string()).collect();
+        assert_eq!(names[0], "labconsole drive j1");
+        assert_eq!(names[3], "labconsole imu");
+        for (k, sd) in group.iter(&md).enumerate().take(3) {
+            let id = sd.identity();
+            assert_eq!(
+                (id.vendor_id, id.product_id, id.serial),
+                (VENDOR, 0x402, 101 + k as u32)
+            );
+            let vendor: u32 = sd.sdo_read(obj::IDENTITY, 1).await?;
+            assert_eq!(vendor, VENDOR);
+            let mode: u8 = sd.sdo_read(obj::MODES, 0).await?;
+            assert_eq!(mode, cia402::mode::CST);
+        }
+        // A read-only object written: the drive's abort code comes back.
+        let d1 = group.iter(&md).next().unwrap();
+        match d1.sdo_write(obj::STATUSWORD, 0, 0u16).await {
+            Err(Error::Mailbox(MailboxError::Aborted { code, .. })) => {
+                assert_eq!(u32::from(code), super::od::Abort::READ_ONLY.0);
+            }
+            other => panic!("{other:?}"),
+        }
+        // Joint 3's inputs remapped in PRE-OP: statusword and the link encoder only.
+        let d3 = group.iter(&md).nth(2).unwrap();
+        d3.sdo_write(0x1C13, 0, 0u8).await?;
+        d3.sdo_write(0x1A00, 0, 0u8).await?;
+        d3.sdo_write(0x1A00, 1, 0x6041_0010u32).await?;
+        d3.sdo_write(0x1A00, 2, 0x2110_0020u32).await?;
+        d3.sdo_write(0x1A00, 0, 2u8).await?;
+        d3.sdo_write(0x1C13, 0, 1u8).await?;
+        let group = group.into_op(&md).await?;
+        {
+            let sizes: Vec<(usize, usize)> = group
+                .iter(&md)
+                .map(|s| (s.inputs_raw().len(), s.outputs_raw().len()))
+                .collect();
+            assert_eq!(sizes, vec![(19, 9), (19, 9), (6, 9), (12, 0)]);
+        }
+        // Enable the drives through the controlword, as the console will.
+        let mut axes = [Axis::default(); 3];
+        for word in [
+            cw::SHUTDOWN,
+            cw::SWITCH_ON,
+            cw::ENABLE_OPERATION,
+            cw::ENABLE_OPERATION,
+        ] {
+            for sd in group.iter(&md).take(3) {
+                sd.outputs_raw_mut()[..2].copy_from_slice(&word.to_le_bytes());
+            }
+            let r = group.tx_rx(&md).await?;
+            assert_eq!(
+                r.working_counter,
+                3 * 3 + 1,
+                "three drives in and out, the IMU in"
+            );
+            firmware(&mut chain.borrow_mut(), &mut axes);
+        }
+        group.tx_rx(&md).await?;
+        for (k, sd) in group.iter(&md).take(3).enumerate() {
+            let i = sd.inputs_raw();
+            let sw = u16::from_le_bytes([i[0], i[1]]);
+            assert_eq!(
+                cia402::state_of(sw),
+                Some(DriveState::OperationEnabled),
+                "{k}"
+            );
+            let link_at = if k == 2 { 2 } else { 15 };
+            let link = u32::from_le_bytes(i[link_at..link_at + 4].try_into().unwrap());
+            assert_eq!(link, 1000 * (k as u32 + 1));
+        }
+        let pitch = group.iter(&md).nth(3).unwrap().inputs_raw()[4..8].to_vec();
+        assert_eq!(i32::from_le_bytes(pitch.try_into().unwrap()), -1234);
+        // Drive 2 drops out of OP: the next cycle's states say so.
+        chain.borrow_mut().escs[1].fall_to_safe_op(esc::al::WATCHDOG);
+        let r = group.tx_rx(&md).await?;
+        assert_eq!(r.subdevice_states[0], SubDeviceState::Op);
+        assert_ne!(r.subdevice_states[1], SubDeviceState::Op);
+        // Drive 1's outputs stop for longer than its watchdog: it leaves OP on its own.
+        chain.borrow_mut().escs[0].tick(esc::WATCHDOG_S + 0.01);
+        let r = group.tx_rx(&md).await?;
+        assert_ne!(r.subdevice_states[0], SubDeviceState::Op);
+        assert_eq!(chain.borrow().escs[0].al_code(), esc::al::WATCHDOG);
+        Ok::<(), Error>(())
+    };
+    let serve = async { match super::loopback::serve(tx, rx, &chain).await {} };
+    futures_lite::future::block_on(futures_lite::future::or(serve, work)).unwrap();
+}
+
+#[test]
+fn a_refused_transition_has_a_code_and_must_be_acknowledged() {
+    let mut e = drive(1);
+    e.write(0x0120, &[esc::al::INIT | 0x10]);
+    assert_eq!(e.al_state(), (esc::al::INIT, false));
+    // No mailbox configured: PRE-OP is refused with its code, and the error must be
+    // acknowledged before going up.
+    e.write(0x0120, &[esc::al::PRE_OP]);
+    assert_eq!(
+        (e.al_state(), e.al_code()),
+        ((esc::al::INIT, true), esc::al::INVALID_TRANSITION)
+    );
+    e.write(0x0120, &[esc::al::INIT | 0x10]);
+    assert_eq!(e.al_state(), (esc::al::INIT, false));
+}
