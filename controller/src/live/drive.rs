@@ -12,6 +12,8 @@
 //! has come for [`COMMAND_TIMEOUT_S`] it runs the same quick stop as a fault reaction and
 //! latches `fault`, which only [`Controlword::FAULT_RESET`] clears. It never enables itself.
 
+use super::axis::{AxisHold, StopProfile};
+
 /// How long a drive's last command stays valid, s (its communication watchdog).
 pub const COMMAND_TIMEOUT_S: f64 = 0.05;
 /// The quick stop's deceleration at the link, rad/s² (≈ 1150°/s²: a joint at its 3 rad/s rate
@@ -152,9 +154,9 @@ pub struct DriveModel {
     silent: u64,
     timeout_ticks: u64,
     dt: f64,
-    hold: DriveHold,
-    /// The quick stop's profile: per joint (position, velocity), and the time at standstill.
-    stop: Option<([f64; 3], [f64; 3], f64)>,
+    hold: [AxisHold; 3],
+    /// The quick stop's profile, per joint.
+    stop: Option<[StopProfile; 3]>,
     prev_motor: Option<[f64; 3]>,
 }
 
@@ -169,7 +171,7 @@ impl DriveModel {
             silent: u64::MAX,
             timeout_ticks: (COMMAND_TIMEOUT_S / dt).round().max(1.0) as u64,
             dt,
-            hold: DriveHold::default(),
+            hold: [AxisHold::default(); 3],
             stop: None,
             prev_motor: None,
         }
@@ -218,7 +220,7 @@ impl DriveModel {
         }
         self.state = next;
         self.stop = None;
-        self.hold = DriveHold::default();
+        self.hold = [AxisHold::default(); 3];
     }
 
     /// One tick: `motor` is the drive's own motor encoder (at the link, rad), as the drive reads
@@ -256,13 +258,16 @@ impl DriveModel {
                 // word), the drive holds where it is: commanded = actual, and no sag at 0 V.
                 let own = self.word.has(Controlword::HOLD) || self.word.has(Controlword::ENABLE);
                 if own || !finite {
+                    let dt = self.dt;
                     DriveOutput {
-                        volts: self.hold.volts(motor, self.dt),
+                        volts: [0, 1, 2].map(|k| self.hold[k].volts(motor[k], dt)),
                         brake: false,
                         own: true,
                     }
                 } else {
-                    self.hold.release(motor);
+                    for (h, m) in self.hold.iter_mut().zip(motor) {
+                        h.release(m);
+                    }
                     DriveOutput {
                         volts: self.volts,
                         brake: false,
@@ -298,83 +303,19 @@ impl DriveModel {
             return None;
         }
         let limit = crate::rig::limits::JOINT_RATE;
-        let (pos, vel, still) =
-            self.stop
-                .get_or_insert((motor, rate.map(|r| r.clamp(-limit, limit)), 0.0));
-        let dv = QUICK_STOP_DECEL * self.dt;
-        let mut moving = false;
-        for k in 0..3 {
-            let v = vel[k];
-            let nv = if v.abs() <= dv {
-                0.0
-            } else {
-                v - dv * v.signum()
-            };
-            pos[k] += 0.5 * (v + nv) * self.dt;
-            vel[k] = nv;
-            moving |= nv != 0.0;
-        }
-        if !moving {
-            *still += self.dt;
-        }
-        if *still > QUICK_STOP_SETTLE_S {
+        let stops = self
+            .stop
+            .get_or_insert_with(|| [0, 1, 2].map(|k| StopProfile::start(motor[k], rate[k], limit)));
+        // It ends when every axis has stood still for the settle time.
+        let targets = stops.each_mut().map(|p| p.step(self.dt));
+        if targets.iter().all(Option::is_none) {
             return None;
         }
-        let target = *pos;
-        Some(self.hold.track(target, motor, self.dt))
-    }
-}
-
-/// A drive's own position hold, as servo amplifiers have: a PD on the drive's motor position
-/// at the link, engaged where the motor is when the hold starts. Used by the simulated rigs
-/// when the console asks them to hold, or when commands stop coming.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct DriveHold {
-    at: Option<[f64; 3]>,
-    prev: Option<[f64; 3]>,
-    integral: [f64; 3],
-}
-
-/// Gains of the drive hold: a PID on the motor position (V/rad, V/(rad·s), V·s/rad at the
-/// link). The integral takes up the load (gravity) within about a tenth of a second; it acts
-/// on the motor side of the gearhead, so the backlash cannot make it hunt.
-const DRIVE_HOLD_KP: f64 = 70.0;
-const DRIVE_HOLD_KI: f64 = 700.0;
-const DRIVE_HOLD_KD: f64 = 0.1;
-/// Clamp of the integral term, V.
-const DRIVE_HOLD_I_MAX: f64 = 6.0;
-
-impl DriveHold {
-    /// The hold's voltages for the motor position `motor` (rad at the link), period `dt`.
-    pub fn volts(&mut self, motor: [f64; 3], dt: f64) -> [f64; 3] {
-        if self.at.is_none() {
-            self.integral = [0.0; 3];
-        }
-        let at = *self.at.get_or_insert(motor);
-        let prev = self.prev.unwrap_or(motor);
-        self.prev = Some(motor);
-        [0, 1, 2].map(|k| {
-            let e = at[k] - motor[k];
-            self.integral[k] = (self.integral[k] + DRIVE_HOLD_KI * e * dt)
-                .clamp(-DRIVE_HOLD_I_MAX, DRIVE_HOLD_I_MAX);
-            DRIVE_HOLD_KP * e + self.integral[k] - DRIVE_HOLD_KD * (motor[k] - prev[k]) / dt
-        })
-    }
-
-    /// The voltages that bring the motor position `motor` to `target` (a moving hold: a quick
-    /// stop's profile), period `dt`.
-    pub fn track(&mut self, target: [f64; 3], motor: [f64; 3], dt: f64) -> [f64; 3] {
-        if self.at.is_none() {
-            self.integral = [0.0; 3];
-        }
-        self.at = Some(target);
-        self.volts(motor, dt)
-    }
-
-    /// Releases the hold (the console commands again).
-    pub fn release(&mut self, motor: [f64; 3]) {
-        self.at = None;
-        self.prev = Some(motor);
+        let dt = self.dt;
+        Some([0, 1, 2].map(|k| {
+            let target = targets[k].unwrap_or(stops[k].pos);
+            self.hold[k].track(target, motor[k], dt)
+        }))
     }
 }
 
@@ -480,10 +421,10 @@ mod tests {
                 end = Some(k);
                 break;
             }
-            let (pos, vel, _) = d.stop.unwrap();
-            assert!(vel[0] >= 0.0 && vel[0] <= 1.0);
-            m = pos[0];
-            v = vel[0];
+            let p = d.stop.unwrap()[0];
+            assert!(p.vel >= 0.0 && p.vel <= 1.0);
+            m = p.pos;
+            v = p.vel;
         }
         // 1 rad/s at 20 rad/s²: 50 ms to standstill over 25 mrad, then held for 100 ms.
         let end = end.expect("the quick stop ends");

@@ -24,6 +24,7 @@
 //! [`Endpoint`]), [`io`] (the rigs; `udp.rs`), [`plant`] (the `--plant` spec), [`inject`]
 //! (fault injection), [`protocol`], [`key`], [`emulator`], [`stats`], [`os`].
 
+pub mod axis;
 mod commands;
 mod core;
 pub mod drive;
