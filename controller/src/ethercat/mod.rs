@@ -1,7 +1,8 @@
 //! EtherCAT: an emulated chain of CiA 402 drives, down to the registers a MainDevice uses
 //! (`esc`: memory, AL states, SII, sync managers, FMMUs, watchdog; `sii`: the EEPROM image;
 //! `od` and `coe`: the object dictionary and its SDO server; `cia402`: the drive's state
-//! machine; `cmd`: the datagram commands; `frame`: datagrams through the chain), and `loopback`, an in-process frame pair
+//! machine; `cmd`: the datagram commands; `frame`: datagrams through the chain; `rig`: the
+//! chain of a rig, its drives' firmware in front of the simulated plant), and `loopback`, an in-process frame pair
 //! for ethercrab, the MainDevice the console uses.
 
 pub mod cia402;
@@ -11,7 +12,10 @@ pub mod esc;
 pub mod frame;
 pub mod loopback;
 pub mod od;
+pub mod rig;
 pub mod sii;
 
+#[cfg(test)]
+mod rig_tests;
 #[cfg(test)]
 mod tests;
