@@ -444,6 +444,10 @@ pub struct EmulateArgs {
     /// UDP address to listen on.
     #[arg(long, default_value = "127.0.0.1:9750")]
     pub listen: String,
+    /// Serve an emulated EtherCAT chain of CiA 402 drives on this network interface instead
+    /// of the rig protocol over UDP (raw Ethernet: needs CAP_NET_RAW).
+    #[arg(long, value_name = "IFACE", conflicts_with = "listen")]
+    pub ethercat: Option<String>,
     #[command(flatten)]
     pub setup: PlantArgs,
     /// Physics-tick rate of the emulated rig, Hz.

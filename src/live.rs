@@ -25,9 +25,11 @@ pub fn parse_plant(s: &str) -> Result<PlantSpec, CliError> {
 pub fn rig_key(spec: &PlantSpec, file: Option<&str>) -> Result<Option<RigKey>, CliError> {
     match (spec, file) {
         (PlantSpec::Sim, None) => Ok(None),
-        (PlantSpec::Sim, Some(_)) => Err(usage(
-            "--rig-key-file is for a rig over UDP (--plant udp://...), not the in-process plant",
+        (PlantSpec::Sim | PlantSpec::Ethercat(_), Some(_)) => Err(usage(
+            "--rig-key-file is for a rig over UDP (--plant udp://...), not the in-process plant \
+             or an EtherCAT chain",
         )),
+        (PlantSpec::Ethercat(_), None) => Ok(None),
         (PlantSpec::Udp(_), None) => Err(usage(
             "--plant udp://... needs --rig-key-file PATH: the rig protocol's shared key (the \
              same file as the rig's; e.g. `openssl rand -hex 32 > rig.key; chmod 600 rig.key`)",
@@ -61,6 +63,10 @@ pub fn open_rig(
         (PlantSpec::Udp(_), None) => {
             return Err(usage("--plant udp://... needs --rig-key-file PATH"))
         }
+        (PlantSpec::Ethercat(iface), _) => Box::new(
+            controller::ethercat::master::EthercatRig::connect(kind, *iface, params, rate_hz)
+                .map_err(|e| CliError::Failed(e.to_string()))?,
+        ),
     })
 }
 
@@ -288,6 +294,14 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
             return Err(usage("--duration-s must be a positive number of seconds"));
         }
     }
+    let start = a
+        .initial_joints_deg
+        .as_deref()
+        .map(|s| initial_joints(s, kind))
+        .transpose()?;
+    if let Some(iface) = &a.ethercat {
+        return emulate_ethercat(a, kind, params, iface, start);
+    }
     let injections = parse_injections(&a.inject, kind, true)?;
     let key = key_file(a.rig_key_file.as_deref().ok_or_else(|| {
         usage(
@@ -295,11 +309,6 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
              --rig-key-file names the same file)",
         )
     })?)?;
-    let start = a
-        .initial_joints_deg
-        .as_deref()
-        .map(|s| initial_joints(s, kind))
-        .transpose()?;
     let socket = UdpSocket::bind(&a.listen)
         .map_err(|e| usage(format!("cannot listen on {}: {e}", a.listen)))?;
     let local = socket
@@ -328,6 +337,82 @@ pub fn emulate(a: &EmulateArgs) -> Result<ExitCode, CliError> {
         stats.ticks, stats.commands, stats.rejected, stats.overruns
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// `emulate --ethercat IFACE`: the rig's chain of CiA 402 drives on a raw socket.
+fn emulate_ethercat(
+    a: &EmulateArgs,
+    kind: RigKind,
+    params: PlantParams,
+    iface: &str,
+    start: Option<[f64; 3]>,
+) -> Result<ExitCode, CliError> {
+    use controller::ethercat::{rig::EmulatedRig, serve, socket::RawSocket};
+    if a.rig_key_file.is_some() {
+        return Err(usage(
+            "--rig-key-file is for the UDP emulator; an EtherCAT chain has no key",
+        ));
+    }
+    let drops = a
+        .inject
+        .iter()
+        .map(|s| drop_out(s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let socket = RawSocket::open(iface).map_err(|e| {
+        usage(format!(
+            "--ethercat {iface}: cannot open it for raw Ethernet: {e} (it needs CAP_NET_RAW)"
+        ))
+    })?;
+    let (mut rig, mut chain) = EmulatedRig::new(kind, params, a.seed, a.rate_hz, start)
+        .map_err(|e| usage(e.to_string()))?;
+    eprintln!(
+        "labconsole: emulating the {} rig's EtherCAT chain (three CiA 402 drives and its {}) on \
+         ethercat://{iface} at {} Hz",
+        kind.name(),
+        if kind == RigKind::Mapaman {
+            "IMU"
+        } else {
+            "tablet"
+        },
+        a.rate_hz
+    );
+    let t0 = Instant::now();
+    let until = a.duration_s.map(Duration::from_secs_f64);
+    let stats = serve::serve(&socket, &mut rig, &mut chain, a.rate_hz, &drops, || {
+        until.is_some_and(|u| t0.elapsed() >= u)
+    })
+    .map_err(|e| CliError::Failed(e.to_string()))?;
+    eprintln!(
+        "labconsole: emulator stopped after {} ticks, {} frames, {} rejected, {} unsent, {} overruns",
+        stats.ticks, stats.frames, stats.rejected, stats.unsent, stats.overruns
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Parses the EtherCAT emulator's `--inject drop_op:subdevice=N,at_s=T` (N from 1 to 4).
+fn drop_out(s: &str) -> Result<controller::ethercat::serve::DropOut, CliError> {
+    let bad = || {
+        usage(format!(
+            "--inject on an EtherCAT chain takes drop_op:subdevice=N,at_s=T (N from 1 to 4, T \
+             seconds), not `{}`",
+            s.escape_debug()
+        ))
+    };
+    let rest = s.strip_prefix("drop_op:").ok_or_else(bad)?;
+    let (mut sub, mut at) = (None, None);
+    for kv in rest.split(',') {
+        match kv.split_once('=') {
+            Some(("subdevice", v)) => sub = v.parse::<usize>().ok().filter(|n| (1..=4).contains(n)),
+            Some(("at_s", v)) => at = v.parse::<f64>().ok().filter(|t| t.is_finite() && *t >= 0.0),
+            _ => return Err(bad()),
+        }
+    }
+    match (sub, at) {
+        (Some(subdevice), Some(at_s)) => {
+            Ok(controller::ethercat::serve::DropOut { subdevice, at_s })
+        }
+        _ => Err(bad()),
+    }
 }
 
 /// Parses `--initial-joints-deg A,B,C`: three joint angles in degrees, each inside the rig's

@@ -4,7 +4,6 @@
 use crate::util;
 
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -31,26 +30,13 @@ pub(crate) fn emulator(rig: &str) -> (Emulator, String) {
 
 /// Starts an emulator with extra options.
 fn emulator_with(rig: &str, extra: &[&str]) -> (Emulator, String) {
-    let mut child = bin()
-        .args(["emulate", "--listen", "127.0.0.1:0", "--rig", rig])
+    let mut cmd = bin();
+    cmd.args(["emulate", "--listen", "127.0.0.1:0", "--rig", rig])
         .arg("--rig-key-file")
         .arg(key_path())
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the emulator starts");
-    let mut line = String::new();
-    let stderr = child.stderr.take().unwrap();
-    BufReader::new(stderr).read_line(&mut line).unwrap();
-    let addr = line
-        .split("udp://")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .unwrap_or_else(|| panic!("no address in `{line}`"))
-        .to_string();
-    (Emulator(child), addr)
+        .args(extra);
+    let (child, line) = util::first_line(cmd);
+    (Emulator(child), util::udp_address(&line).to_string())
 }
 
 #[test]

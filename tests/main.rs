@@ -14,6 +14,7 @@ mod backlash;
 mod cli;
 mod conventions;
 mod docs;
+mod ethercat;
 mod foxglove;
 mod frequency;
 mod identify;

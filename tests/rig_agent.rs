@@ -11,7 +11,6 @@ use controller::live::drive::{Controlword, DriveState};
 use controller::live::protocol::{self, Header, Kind};
 use controller::rig::RigKind;
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -36,25 +35,12 @@ impl Drop for Rig {
 }
 
 /// Starts `cmd`, which prints its `udp://HOST:PORT` on its first line of standard error.
-fn start(mut cmd: Command) -> Rig {
-    let mut child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the rig starts");
-    let mut line = String::new();
-    BufReader::new(child.stderr.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .split("udp://")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .unwrap_or_else(|| panic!("no address in `{line}`"))
-        .parse()
-        .unwrap();
-    Rig { child, addr }
+fn start(cmd: Command) -> Rig {
+    let (child, line) = util::first_line(cmd);
+    Rig {
+        child,
+        addr: util::udp_address(&line),
+    }
 }
 
 /// The agent, built once per test binary with `make` and the system C compiler (warnings are

@@ -9,7 +9,7 @@ use controller::live::drive::Controlword;
 use controller::rig::RigKind;
 use serde_json::{json, Value};
 use std::net::{SocketAddr, UdpSocket};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use util::rig::{FakeRig, Script};
 use util::{assert_error, Server};
@@ -132,30 +132,13 @@ impl Drop for Child {
 use util::rig::key_path;
 
 fn emulator(args: &[&str]) -> (Child, SocketAddr) {
-    let mut child = bin()
-        .args(["emulate", "--listen", "127.0.0.1:0", "--rig", "mapaman"])
+    let mut cmd = bin();
+    cmd.args(["emulate", "--listen", "127.0.0.1:0", "--rig", "mapaman"])
         .arg("--rig-key-file")
         .arg(key_path())
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufRead::read_line(
-        &mut std::io::BufReader::new(child.stderr.take().unwrap()),
-        &mut line,
-    )
-    .unwrap();
-    let addr = line
-        .split("udp://")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .unwrap()
-        .parse()
-        .unwrap();
-    (Child(child), addr)
+        .args(args);
+    let (child, line) = util::first_line(cmd);
+    (Child(child), util::udp_address(&line))
 }
 
 /// Opens a session with the rig at `to` from `socket` and sends it `DISABLE` for `ms`; how many

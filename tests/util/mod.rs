@@ -286,3 +286,28 @@ pub fn wait_trial(s: &Server, id: i64, secs: u64) -> Value {
         std::thread::sleep(Duration::from_millis(100));
     }
 }
+
+/// Starts `cmd` (stdin and stdout closed, stderr piped) and reads the first line it prints on
+/// its standard error, where the emulators and the C agent say where they listen.
+pub fn first_line(mut cmd: Command) -> (Child, String) {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the program starts");
+    let mut line = String::new();
+    BufReader::new(child.stderr.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    (child, line)
+}
+
+/// The `udp://HOST:PORT` address in a line an emulator printed.
+pub fn udp_address(line: &str) -> std::net::SocketAddr {
+    line.split("udp://")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|a| a.parse().ok())
+        .unwrap_or_else(|| panic!("no address in `{line}`"))
+}

@@ -259,10 +259,13 @@ impl Esc {
     }
 
     /// The process-data clock: `dt` of emulator time passed. In OP, outputs that stopped
-    /// coming for [`WATCHDOG_S`] drop it to SAFE-OP with the watchdog's code.
+    /// coming for [`WATCHDOG_S`] drop it to SAFE-OP with the watchdog's code (a SubDevice
+    /// without outputs has no watchdog).
     pub fn tick(&mut self, dt: f64) {
         self.since_outputs_s += dt;
-        if self.al_state().0 == al::OP && self.since_outputs_s > WATCHDOG_S {
+        // The watchdog guards outputs: a SubDevice without any (a sensor) has none to expire.
+        let has_outputs = self.sm(2).1 > 0;
+        if has_outputs && self.al_state().0 == al::OP && self.since_outputs_s > WATCHDOG_S {
             self.set_al(al::SAFE_OP, al::WATCHDOG);
         }
     }

@@ -3,7 +3,11 @@
 //! (`drive::DriveModel`, three axes under one state) and each emulated EtherCAT drive
 //! (`ethercat::rig`, one axis each) run them.
 
-use super::drive::{QUICK_STOP_DECEL, QUICK_STOP_SETTLE_S};
+/// The quick stop's deceleration at the link, rad/s² (≈ 1150°/s²: a joint at its 3 rad/s rate
+/// limit stops within 0.15 s and 13°; at the papers' trajectory speeds, within 30 ms and 0.5°).
+pub const QUICK_STOP_DECEL: f64 = 20.0;
+/// How long a quick stop holds at standstill before the torque goes off and the brake on, s.
+pub const QUICK_STOP_SETTLE_S: f64 = 0.1;
 
 /// Gains of the drive hold: a PID on the motor position (V/rad, V/(rad·s), V·s/rad at the
 /// link). The integral takes up the load (gravity) within about a tenth of a second; it acts

@@ -13,14 +13,10 @@
 //! latches `fault`, which only [`Controlword::FAULT_RESET`] clears. It never enables itself.
 
 use super::axis::{AxisHold, StopProfile};
+pub use super::axis::{QUICK_STOP_DECEL, QUICK_STOP_SETTLE_S};
 
 /// How long a drive's last command stays valid, s (its communication watchdog).
 pub const COMMAND_TIMEOUT_S: f64 = 0.05;
-/// The quick stop's deceleration at the link, rad/s² (≈ 1150°/s²: a joint at its 3 rad/s rate
-/// limit stops within 0.15 s and 13°; at the papers' trajectory speeds, within 30 ms and 0.5°).
-pub const QUICK_STOP_DECEL: f64 = 20.0;
-/// How long a quick stop holds at standstill before the torque goes off and the brake on, s.
-pub const QUICK_STOP_SETTLE_S: f64 = 0.1;
 
 /// CiA 402's states of a drive (its status word).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]

@@ -231,6 +231,37 @@ pub enum Fault {
     Io(std::io::ErrorKind),
     /// The control thread itself failed (a bug): it commanded the hold and stopped.
     LoopDown,
+    /// The EtherCAT chain: a SubDevice (1-based position) or the whole chain failed.
+    Fieldbus {
+        /// The SubDevice's position in the chain, 1-based; 0 for the chain as a whole.
+        subdevice: u8,
+        /// What went wrong.
+        what: FieldbusFault,
+    },
+}
+
+/// What went wrong on the EtherCAT chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FieldbusFault {
+    /// The SubDevice left OP (its AL state now, 0x0130 bits 0..3, bit 4 the error flag).
+    NotOp {
+        /// The AL state it reports.
+        state: u8,
+    },
+    /// The cycle's working counter was not the chain's.
+    WorkingCounter {
+        /// What every SubDevice in OP gives.
+        expected: u16,
+        /// What came back.
+        got: u16,
+    },
+    /// No answer to the cycle's frame (a cable pulled, the chain powered off).
+    NoAnswer,
+    /// A drive reports a fault with its CiA 402 error code (0x603F).
+    DriveError {
+        /// The code.
+        code: u16,
+    },
 }
 
 impl fmt::Display for Fault {
@@ -432,7 +463,45 @@ impl fmt::Display for Fault {
                 "The control thread stopped after an internal error; the rig was told to hold. \
                  Restart the console."
             ),
+            Fault::Fieldbus { subdevice, what } => fieldbus(f, subdevice, what),
         }
+    }
+}
+
+/// The sentence of a fieldbus fault.
+fn fieldbus(f: &mut fmt::Formatter<'_>, subdevice: u8, what: FieldbusFault) -> fmt::Result {
+    let al = |s: u8| match s & 0x0F {
+        1 => "INIT",
+        2 => "PRE-OP",
+        3 => "BOOT",
+        4 => "SAFE-OP",
+        8 => "OP",
+        _ => "an unknown state",
+    };
+    match what {
+        FieldbusFault::NotOp { state } => {
+            write!(
+            f,
+            "EtherCAT SubDevice {subdevice} left OP (it is in {}{}): its drive stopped on its own.",
+            al(state),
+            if state & 0x10 != 0 { ", with an error" } else { "" }
+        )
+        }
+        FieldbusFault::WorkingCounter { expected, got } => write!(
+            f,
+            "The EtherCAT cycle's working counter was {got}, not {expected}: a SubDevice did not \
+             exchange its process data."
+        ),
+        FieldbusFault::NoAnswer => write!(
+            f,
+            "The EtherCAT chain did not answer a cycle (a cable pulled, or the chain powered \
+             off); its drives stop on their own watchdog."
+        ),
+        FieldbusFault::DriveError { code } => write!(
+            f,
+            "The drive at EtherCAT SubDevice {subdevice} faulted with error code {code:#06x} \
+             (0x603F) and stopped."
+        ),
     }
 }
 
@@ -463,6 +532,7 @@ impl Fault {
             Fault::NonFiniteOutput => "non_finite_output",
             Fault::Io(_) => "rig_io",
             Fault::LoopDown => "control_down",
+            Fault::Fieldbus { .. } => "fieldbus",
             Fault::RigRestarted => "rig_restarted",
             Fault::Dropout { .. } => "sensor_dropout",
             Fault::DriveDisabled { .. } => "drive_disabled",

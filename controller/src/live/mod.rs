@@ -51,7 +51,7 @@ pub use drive::{Controlword, DriveState};
 pub use key::RigKey;
 pub use messages::{Command, Event, LiveRun, Rejection, RunOutcome, State, Status, Telemetry};
 pub use plant::PlantSpec;
-pub use safety::{Fault, Limits, SensorKind};
+pub use safety::{Fault, FieldbusFault, Limits, SensorKind};
 pub use thread::{Endpoint, LiveHandle, COMMAND_QUEUE};
 
 #[cfg(test)]

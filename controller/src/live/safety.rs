@@ -18,7 +18,7 @@
 use crate::rig::RigKind;
 use crate::sensors::{missing_bit, SensorFrame};
 
-pub use super::fault::{Fault, SensorKind, ENABLE_TIMEOUT_S};
+pub use super::fault::{Fault, FieldbusFault, SensorKind, ENABLE_TIMEOUT_S};
 
 /// Safety limits. Thresholds in SI; docs/SAFETY.md gives each with its reason.
 #[derive(Debug, Clone, Copy, PartialEq)]

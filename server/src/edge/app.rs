@@ -367,6 +367,12 @@ pub fn open_rig(
             let key = cfg.rig_key.as_ref().ok_or(ServeError::NoRigKey)?;
             Box::new(UdpRig::connect(cfg.rig, addr, key, Duration::from_secs(3))?)
         }
+        PlantSpec::Ethercat(iface) => Box::new(controller::ethercat::master::EthercatRig::connect(
+            cfg.rig,
+            iface,
+            params,
+            cfg.rate_hz,
+        )?),
     })
 }
 
@@ -385,6 +391,9 @@ pub enum ServeError {
     /// The UDP rig does not answer or refuses.
     #[error(transparent)]
     Udp(#[from] controller::live::udp::ConnectError),
+    /// The EtherCAT chain does not come up, or is not the rig's.
+    #[error(transparent)]
+    Ethercat(#[from] controller::ethercat::master::ConnectError),
     /// The TLS certificate or key.
     #[error(transparent)]
     Tls(#[from] crate::edge::net::TlsError),

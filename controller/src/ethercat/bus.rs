@@ -1,0 +1,359 @@
+//! The fieldbus thread: ethercrab's MainDevice brings the chain up (scan, identities, PDO
+//! mapping over CoE, OP) and then cycles it at the loop's rate, taking the newest command from
+//! the console's ring and handing back each cycle's reading.
+
+use super::cia402::{cw, mode, obj};
+use super::pdo::{
+    check, decode, outputs, torque_on, tx_mapping, Cmd, Decoded, Group, Reading, Scale, PDI,
+    RX_MAPPING, SUBDEVICES,
+};
+use super::rig::{DRIVE_PRODUCT, IMU_PRODUCT, TABLET_PRODUCT, VENDOR};
+use crate::live::drive::{Controlword, DriveState};
+use crate::live::os;
+use crate::live::plant::Iface;
+use crate::live::safety::{Fault, FieldbusFault};
+use crate::params::PlantParams;
+use crate::rig::RigKind;
+use crate::sensors::SensorFrame;
+use ethercrab::subdevice_group::{Op, PreOp};
+use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Why the chain could not be brought up.
+#[derive(Debug, thiserror::Error)]
+pub enum ConnectError {
+    /// A second chain in one process (the frame storage is the process's).
+    #[error("this process already drives an EtherCAT chain")]
+    Twice,
+    /// The raw socket.
+    #[error("cannot open {iface} for EtherCAT: {source} (it needs CAP_NET_RAW: run as root or `setcap cap_net_raw+ep`)")]
+    Open {
+        /// The interface.
+        iface: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// ethercrab's scan, configuration or state change failed.
+    #[error("the EtherCAT chain on {iface} did not come up: {source}")]
+    Init {
+        /// The interface.
+        iface: String,
+        /// ethercrab's error.
+        source: ethercrab::error::Error,
+    },
+    /// The chain is not the rig's.
+    #[error("the EtherCAT chain on {iface} is not this rig's: {why}")]
+    Chain {
+        /// The interface.
+        iface: String,
+        /// Which SubDevice differs and how.
+        why: String,
+    },
+    /// The fieldbus thread did not report within the time allowed.
+    #[error("the EtherCAT chain on {0} did not come up within 20 s")]
+    Timeout(String),
+    /// The fieldbus thread could not be started.
+    #[error("cannot start the fieldbus thread: {0}")]
+    Thread(std::io::Error),
+}
+
+const MAX_FRAMES: usize = 16;
+const FRAME_DATA: usize = PduStorage::element_size(1100);
+/// The frames ethercrab sends and receives: one chain per process.
+pub(super) static STORAGE: PduStorage<MAX_FRAMES, FRAME_DATA> = PduStorage::new();
+
+/// The fieldbus thread's side.
+pub(super) struct Bus {
+    pub(super) kind: RigKind,
+    pub(super) iface: Iface,
+    pub(super) params: PlantParams,
+    pub(super) period_ns: u64,
+    pub(super) cmds: rtrb::Consumer<Cmd>,
+    pub(super) readings: rtrb::Producer<Reading>,
+    pub(super) stop: Arc<AtomicBool>,
+    pub(super) recover: Arc<AtomicU32>,
+}
+
+impl Bus {
+    pub(super) fn run(mut self, ready: std::sync::mpsc::Sender<Result<(), ConnectError>>) {
+        let name = self.iface.as_str().to_string();
+        let Ok((tx, rx, pdu_loop)) = STORAGE.try_split() else {
+            let _ = ready.send(Err(ConnectError::Twice));
+            return;
+        };
+        let io = match ethercrab::std::tx_rx_task(&name, tx, rx) {
+            Ok(io) => io,
+            Err(source) => {
+                let _ = ready.send(Err(ConnectError::Open {
+                    iface: name,
+                    source,
+                }));
+                return;
+            }
+        };
+        let timeouts = Timeouts {
+            pdu: Duration::from_millis(30),
+            state_transition: Duration::from_secs(5),
+            mailbox_response: Duration::from_secs(1),
+            ..Timeouts::default()
+        };
+        let md = MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default());
+        let work = self.work(&md, &ready);
+        let io = async {
+            // The socket's task ends only when the interface fails.
+            let _ = io.await;
+        };
+        futures_lite::future::block_on(futures_lite::future::or(io, work));
+        // Whatever ended it, the console hears no more from the chain: its watchdog trips.
+        let _ = self.readings.push(Reading {
+            frame: SensorFrame::default(),
+            drives: [DriveState::NotReady; 3],
+            fault: Some(Fault::Fieldbus {
+                subdevice: 0,
+                what: FieldbusFault::NoAnswer,
+            }),
+            epoch: self.recover.load(Ordering::SeqCst),
+        });
+    }
+
+    async fn work(
+        &mut self,
+        md: &MainDevice<'_>,
+        ready: &std::sync::mpsc::Sender<Result<(), ConnectError>>,
+    ) {
+        let iface = self.iface.as_str().to_string();
+        let init = |source| ConnectError::Init {
+            iface: iface.clone(),
+            source,
+        };
+        let group = match md
+            .init_single_group::<SUBDEVICES, PDI>(ethercrab::std::ethercat_now)
+            .await
+        {
+            Ok(g) => g,
+            Err(e) => {
+                let _ = ready.send(Err(init(e)));
+                return;
+            }
+        };
+        let found: Vec<(String, u32, u32, u32)> = group
+            .iter(md)
+            .map(|sd| {
+                let id = sd.identity();
+                (
+                    sd.name().to_string(),
+                    id.vendor_id,
+                    id.product_id,
+                    id.serial,
+                )
+            })
+            .collect();
+        if let Err(why) = self.check_chain(&found) {
+            let _ = ready.send(Err(ConnectError::Chain {
+                iface: iface.clone(),
+                why,
+            }));
+            return;
+        }
+        let scales = match self.configure(&group, md).await {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = ready.send(Err(init(e)));
+                return;
+            }
+        };
+        let group = match group.into_op(md).await {
+            Ok(g) => g,
+            Err(e) => {
+                let _ = ready.send(Err(init(e)));
+                return;
+            }
+        };
+        let _ = ready.send(Ok(()));
+        self.cycle(&group, md, scales).await;
+    }
+
+    /// Each SubDevice must be the one the rig's chain has at its place.
+    fn check_chain(&self, found: &[(String, u32, u32, u32)]) -> Result<(), String> {
+        let sensor = match self.kind {
+            RigKind::Mapaman => (IMU_PRODUCT, "the IMU"),
+            RigKind::Rrr3 => (TABLET_PRODUCT, "the tablet"),
+        };
+        if found.len() != SUBDEVICES {
+            return Err(format!(
+                "it has {} SubDevices, the rig has {SUBDEVICES} (three drives and {})",
+                found.len(),
+                sensor.1
+            ));
+        }
+        for (k, (name, vendor, product, serial)) in found.iter().enumerate() {
+            let (want, what) = if k < 3 {
+                (
+                    (DRIVE_PRODUCT, k as u32 + 1),
+                    format!("the drive of joint {}", k + 1),
+                )
+            } else {
+                ((sensor.0, 1), sensor.1.to_string())
+            };
+            if (*vendor, *product, *serial) != (VENDOR, want.0, want.1) {
+                return Err(format!(
+                    "SubDevice {} is `{name}` (vendor {vendor:#010x}, product {product:#010x}, \
+                     serial {serial}), not {what} (vendor {VENDOR:#010x}, product {:#010x}, \
+                     serial {})",
+                    k + 1,
+                    want.0,
+                    want.1
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Bus {
+    /// Maps each drive's PDOs (as a lab configures a drive in PRE-OP) and reads its scale.
+    async fn configure(
+        &self,
+        group: &Group<PreOp>,
+        md: &MainDevice<'_>,
+    ) -> Result<[Scale; 3], ethercrab::error::Error> {
+        let mut scales = [Scale {
+            counts: 1.0,
+            gear: 1.0,
+            rated: 1.0,
+        }; 3];
+        for (k, sd) in group.iter(md).take(3).enumerate() {
+            for (assign, pdo, map) in [
+                (0x1C12u16, 0x1600u16, RX_MAPPING.to_vec()),
+                (0x1C13, 0x1A00, tx_mapping(self.kind)),
+            ] {
+                sd.sdo_write(assign, 0, 0u8).await?;
+                sd.sdo_write(pdo, 0, 0u8).await?;
+                for (i, m) in map.iter().enumerate() {
+                    sd.sdo_write(pdo, i as u8 + 1, *m).await?;
+                }
+                sd.sdo_write(pdo, 0, map.len() as u8).await?;
+                sd.sdo_write(assign, 1, pdo).await?;
+                sd.sdo_write(assign, 0, 1u8).await?;
+            }
+            sd.sdo_write(obj::MODES, 0, mode::CST).await?;
+            let inc: u32 = sd.sdo_read(obj::ENCODER_RESOLUTION, 1).await?;
+            let revs: u32 = sd.sdo_read(obj::ENCODER_RESOLUTION, 2).await?;
+            let motor: u32 = sd.sdo_read(obj::GEAR_RATIO, 1).await?;
+            let shaft: u32 = sd.sdo_read(obj::GEAR_RATIO, 2).await?;
+            let rated: u32 = sd.sdo_read(obj::RATED_TORQUE, 0).await?;
+            scales[k] = Scale {
+                counts: f64::from(inc) / f64::from(revs.max(1)),
+                gear: f64::from(motor) / f64::from(shaft.max(1)),
+                rated: f64::from(rated.max(1)) * 1e-3,
+            };
+        }
+        Ok(scales)
+    }
+
+    /// The cycles, until the console lets go of the rig.
+    async fn cycle(&mut self, group: &Group<Op>, md: &MainDevice<'_>, scales: [Scale; 3]) {
+        let t0 = os::now_ns();
+        let mut next = t0 + self.period_ns;
+        let mut cmd = Cmd {
+            volts: [0.0; 3],
+            word: Controlword(Controlword::DISABLE),
+        };
+        let mut last = Decoded::default();
+        let mut n = 0u64;
+        let mut stopping: Option<u64> = None;
+        let mut epoch = 0u32;
+        let mut reset_left = 0u8;
+        let mut pending: Option<u64> = None;
+        loop {
+            os::sleep_until(next);
+            let now = os::now_ns();
+            next += (now.saturating_sub(next) / self.period_ns + 1) * self.period_ns;
+            // The newest command; a fault reset among those that came since counts, whichever
+            // came last.
+            let mut reset = false;
+            while let Ok(c) = self.cmds.pop() {
+                reset |= c.word.has(Controlword::FAULT_RESET);
+                cmd = c;
+            }
+            // The console let go: the drives stop on their quick-stop ramp and switch their
+            // torque off before the cycles end (a drive left with torque on would fault on its
+            // watchdog); at most for `LET_GO_S`.
+            if self.stop.load(Ordering::Relaxed) {
+                let since = *stopping.get_or_insert(now);
+                let off = last.drives.iter().all(|d| !torque_on(*d));
+                if off || now - since > (LET_GO_S * 1e9) as u64 {
+                    return;
+                }
+                cmd = Cmd {
+                    volts: [0.0; 3],
+                    word: Controlword(Controlword::QUICK_STOP),
+                };
+            }
+            let asked = self.recover.load(Ordering::SeqCst);
+            if asked != epoch {
+                epoch = asked;
+                for sd in group.iter(md) {
+                    // OP with the error acknowledged, for a SubDevice that fell out of it.
+                    let _ = sd.register_write(0x0120u16, 0x0018u16).await;
+                }
+            }
+            // A fault reset as CiA 402 wants it: bit 7 clear, then set for three cycles (a
+            // rising edge whichever cycle the drive reads), then two cycles of grace for the
+            // inputs, a cycle behind, to show it.
+            // A drive still in its fault reaction cannot be reset yet: the reset waits for the
+            // reaction to end (at most `LET_GO_S`), its fault not reported meanwhile.
+            if reset {
+                pending = Some(pending.unwrap_or(now));
+            }
+            if let Some(since) = pending {
+                let reacting = last.drives.contains(&DriveState::FaultReactionActive);
+                if !reacting && reset_left == 0 {
+                    reset_left = 6;
+                    pending = None;
+                } else if now - since > (LET_GO_S * 1e9) as u64 {
+                    pending = None;
+                }
+            }
+            let word = match reset_left {
+                6 => Some(cw::DISABLE_VOLTAGE),
+                3..=5 => Some(cw::FAULT_RESET),
+                _ => None,
+            };
+            let resetting = reset_left > 0 || pending.is_some();
+            reset_left = reset_left.saturating_sub(1);
+            for (k, sd) in group.iter(md).take(3).enumerate() {
+                let out = outputs(cmd, word, k, &last, &scales[k], &self.params);
+                sd.outputs_raw_mut()[..9].copy_from_slice(&out);
+            }
+            n += 1;
+            let t = (os::now_ns() - t0) as f64 * 1e-9;
+            let reading = match group.tx_rx(md).await {
+                Err(_) => Reading {
+                    frame: last.frame,
+                    drives: last.drives,
+                    fault: Some(Fault::Fieldbus {
+                        subdevice: 0,
+                        what: FieldbusFault::NoAnswer,
+                    }),
+                    epoch,
+                },
+                Ok(r) => {
+                    last = decode(self.kind, group, md, &scales, t, n);
+                    Reading {
+                        frame: last.frame,
+                        drives: last.drives,
+                        fault: check(&r.subdevice_states, r.working_counter, &last, resetting),
+                        epoch,
+                    }
+                }
+            };
+            let _ = self.readings.push(reading);
+        }
+    }
+}
+
+/// How long the cycles go on after the console let go, for the drives' own stop, s.
+const LET_GO_S: f64 = 1.0;

@@ -1,0 +1,164 @@
+//! The console's EtherCAT MainDevice (`--plant ethercat://IFACE`): ethercrab, unmodified, on a
+//! `fieldbus` thread of its own. It scans the chain, checks each SubDevice against the rig's
+//! chain (which drive drives which joint, which device is the IMU or the tablet), maps every
+//! drive's PDOs over CoE, brings the chain to OP and then exchanges process data every period.
+//! The control thread sees [`EthercatRig`], a [`RigIo`]: commands go to the fieldbus thread
+//! and readings come back through wait-free rings, so the control thread never waits for the
+//! bus. The console's control word becomes each drive's CiA 402 controlword; its voltages
+//! become target torques (cyclic synchronous torque) through the nominal motor model.
+
+use super::bus::Bus;
+pub use super::bus::ConnectError;
+use super::pdo::{Cmd, Reading};
+use crate::live::drive::{Controlword, DriveState};
+use crate::live::io::{LinkStatus, RigIo};
+use crate::live::plant::Iface;
+use crate::live::safety::Fault;
+use crate::params::PlantParams;
+use crate::rig::RigKind;
+use crate::sensors::SensorFrame;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The rig's EtherCAT chain as the control loop sees it.
+pub struct EthercatRig {
+    kind: RigKind,
+    iface: Iface,
+    to_bus: rtrb::Producer<Cmd>,
+    from_bus: rtrb::Consumer<Reading>,
+    link: LinkStatus,
+    stop: Arc<AtomicBool>,
+    recover: Arc<AtomicU32>,
+    /// Resets asked for; readings taken before the fieldbus thread acted on the newest are
+    /// dropped (they still show what the reset clears).
+    epoch: u32,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl EthercatRig {
+    /// Brings the chain on `iface` up for rig `kind` (its nominal drive model in `params`) and
+    /// starts cycling it at `rate_hz`.
+    pub fn connect(
+        kind: RigKind,
+        iface: Iface,
+        params: PlantParams,
+        rate_hz: f64,
+    ) -> Result<EthercatRig, ConnectError> {
+        let (to_bus, cmds) = rtrb::RingBuffer::new(8);
+        let (readings, from_bus) = rtrb::RingBuffer::new(8);
+        let (ready, up) = std::sync::mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let recover = Arc::new(AtomicU32::new(0));
+        let bus = Bus {
+            kind,
+            iface,
+            params,
+            period_ns: (1e9 / rate_hz).round() as u64,
+            cmds,
+            readings,
+            stop: stop.clone(),
+            recover: recover.clone(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("fieldbus".into())
+            .spawn(move || bus.run(ready))
+            .map_err(ConnectError::Thread)?;
+        match up.recv_timeout(Duration::from_secs(20)) {
+            Ok(Ok(())) => Ok(EthercatRig {
+                kind,
+                iface,
+                to_bus,
+                from_bus,
+                link: LinkStatus::default(),
+                stop,
+                recover,
+                epoch: 0,
+                thread: Some(thread),
+            }),
+            Ok(Err(e)) => Err(e),
+            Err(_) => {
+                stop.store(true, Ordering::SeqCst);
+                Err(ConnectError::Timeout(iface.as_str().into()))
+            }
+        }
+    }
+}
+
+impl Drop for EthercatRig {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The state of three drives as one: the least advanced (a fault first), as the console's
+/// drive state has one value.
+fn combined(s: [DriveState; 3]) -> DriveState {
+    use DriveState as S;
+    let rank = |d: DriveState| match d {
+        S::Fault => 0,
+        S::FaultReactionActive => 1,
+        S::QuickStopActive => 2,
+        S::NotReady => 3,
+        S::SwitchOnDisabled => 4,
+        S::ReadyToSwitchOn => 5,
+        S::SwitchedOn => 6,
+        S::OperationEnabled => 7,
+    };
+    s.into_iter()
+        .min_by_key(|&d| rank(d))
+        .unwrap_or(S::NotReady)
+}
+
+impl RigIo for EthercatRig {
+    fn kind(&self) -> RigKind {
+        self.kind
+    }
+
+    fn poll(&mut self) -> Result<Option<SensorFrame>, Fault> {
+        let mut newest = None;
+        while let Ok(r) = self.from_bus.pop() {
+            if r.epoch == self.epoch {
+                newest = Some(r);
+            }
+        }
+        let Some(r) = newest else {
+            return Ok(None);
+        };
+        let drive = combined(r.drives);
+        self.link = LinkStatus {
+            rig_holding: matches!(
+                drive,
+                DriveState::QuickStopActive | DriveState::FaultReactionActive
+            ),
+            drive,
+            ..LinkStatus::default()
+        };
+        match r.fault {
+            Some(f) => Err(f),
+            None => Ok(Some(r.frame)),
+        }
+    }
+
+    fn command(&mut self, volts: [f64; 3], word: Controlword) -> Result<(), Fault> {
+        // A full ring means the fieldbus thread is behind: it takes the newest it finds.
+        let _ = self.to_bus.push(Cmd { volts, word });
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!("ethercat://{}", self.iface.as_str())
+    }
+
+    fn link(&self) -> LinkStatus {
+        self.link
+    }
+
+    fn resync(&mut self) {
+        self.epoch = self.epoch.wrapping_add(1);
+        self.recover.store(self.epoch, Ordering::SeqCst);
+    }
+}

@@ -1,0 +1,322 @@
+//! EtherCAT end to end: `labconsole run` and `serve` with `--plant ethercat://IFACE` drive,
+//! through ethercrab, the chain that `labconsole emulate --ethercat` serves on the other end of
+//! a veth pair. The emulator's end lives in a network namespace of its own, the console's in
+//! the test's, so the frames never leave the pair. A live run completes and matches the
+//! in-process twin; the strategies keep their order; a SubDevice that drops out of OP and a
+//! pulled cable fault the run, naming what failed; an e-stop quick-stops every drive.
+
+use crate::util;
+
+use serde_json::Value;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_labconsole"))
+}
+
+fn ip(args: &[&str]) {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .expect("iproute2's ip");
+    assert!(
+        out.status.success(),
+        "ip {}: {} (the EtherCAT tests need root, or CAP_NET_ADMIN and CAP_NET_RAW)",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A veth pair: `console` in this namespace, `rig` in namespace `ns`. Removed when dropped.
+struct Veth {
+    ns: String,
+    console: String,
+    rig: String,
+}
+
+impl Veth {
+    fn new() -> Veth {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let id = format!(
+            "{}{}",
+            std::process::id() % 100_000,
+            N.fetch_add(1, Ordering::SeqCst)
+        );
+        let v = Veth {
+            ns: format!("lcec{id}"),
+            console: format!("lce{id}a"),
+            rig: format!("lce{id}b"),
+        };
+        ip(&["netns", "add", &v.ns]);
+        ip(&[
+            "link", "add", &v.console, "type", "veth", "peer", "name", &v.rig, "netns", &v.ns,
+        ]);
+        ip(&["link", "set", &v.console, "up"]);
+        ip(&["-n", &v.ns, "link", "set", &v.rig, "up"]);
+        v
+    }
+
+    /// The rig's end down (a pulled cable) or up.
+    fn cable(&self, up: bool) {
+        ip(&[
+            "-n",
+            &self.ns,
+            "link",
+            "set",
+            &self.rig,
+            if up { "up" } else { "down" },
+        ]);
+    }
+}
+
+impl Drop for Veth {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["link", "del", &self.console])
+            .output();
+        let _ = Command::new("ip").args(["netns", "del", &self.ns]).output();
+    }
+}
+
+/// The emulator in the rig's namespace, killed when dropped.
+struct Emulator(Child);
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn emulator(v: &Veth, rig: &str, extra: &[&str]) -> Emulator {
+    let mut cmd = Command::new("ip");
+    cmd.args(["netns", "exec", &v.ns])
+        .arg(env!("CARGO_BIN_EXE_labconsole"))
+        .args(["emulate", "--rig", rig, "--ethercat", &v.rig])
+        .args(["--duration-s", "120"])
+        .args(extra);
+    let (child, line) = util::first_line(cmd);
+    assert!(line.contains("ethercat://"), "{line}");
+    Emulator(child)
+}
+
+fn run(v: &Veth, rig: &str, extra: &[&str]) -> (std::process::Output, Value) {
+    let out = bin()
+        .args([
+            "run",
+            "--rig",
+            rig,
+            "--plant",
+            &format!("ethercat://{}", v.console),
+            "--json",
+        ])
+        .args(extra)
+        .output()
+        .unwrap();
+    let doc = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
+    (out, doc)
+}
+
+fn rms(doc: &Value, strategy: &str, source: &str, axis: &str) -> f64 {
+    doc["strategies"][strategy]["metrics"][source][axis]["rms"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{strategy} {source} {axis}: {doc}"))
+}
+
+#[test]
+fn a_live_run_through_ethercrab_completes_as_on_the_twin_and_keeps_the_strategies_order() {
+    let _guard = util::timing_bound();
+    let v = Veth::new();
+    let _emu = emulator(&v, "mapaman", &[]);
+    let sine = "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=2";
+    let (out, doc) = run(&v, "mapaman", &["--trajectory", sine]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(doc["outcome"], "completed", "{doc}");
+    let (out, twin) = {
+        let o = bin()
+            .args([
+                "run",
+                "--rig",
+                "mapaman",
+                "--plant",
+                "sim",
+                "--json",
+                "--trajectory",
+                sine,
+            ])
+            .output()
+            .unwrap();
+        let d: Value = serde_json::from_slice(&o.stdout).unwrap();
+        (o, d)
+    };
+    assert!(out.status.success());
+    for axis in ["roll_deg", "pitch_deg", "heave_mm"] {
+        let (a, b) = (
+            rms(&doc, "dual", "computed", axis),
+            rms(&twin, "dual", "computed", axis),
+        );
+        assert!(
+            (a - b).abs() <= 0.05 * b + 0.01,
+            "{axis}: EtherCAT {a}, in process {b}"
+        );
+    }
+    // The papers' ride, shortened: the strategies in the twin's order of roll error.
+    let ride = "bicycle8:duration_s=10";
+    let mut bus = Vec::new();
+    for s in ["single", "dual", "double-dual"] {
+        let (out, doc) = run(&v, "mapaman", &["--trajectory", ride, "--strategy", s]);
+        assert!(
+            out.status.success(),
+            "{s}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        bus.push((rms(&doc, s, "computed", "roll_deg"), s));
+    }
+    let trial = bin()
+        .args([
+            "trial",
+            "--rig",
+            "mapaman",
+            "--trajectory",
+            ride,
+            "--repeats",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let t: Value = serde_json::from_slice(&trial.stdout).unwrap();
+    let mut twin: Vec<(f64, &str)> = ["single", "dual", "double-dual"]
+        .iter()
+        .map(|s| {
+            (
+                t["strategies"][s]["metrics"]["computed"]["roll_deg"]["rms"]["mean"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
+                *s,
+            )
+        })
+        .collect();
+    bus.sort_by(|a, b| b.0.total_cmp(&a.0));
+    twin.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let order = |x: &[(f64, &str)]| x.iter().map(|p| p.1.to_string()).collect::<Vec<_>>();
+    assert_eq!(order(&bus), order(&twin), "EtherCAT {bus:?}, twin {twin:?}");
+}
+
+#[test]
+fn a_subdevice_out_of_op_and_a_pulled_cable_fault_the_run_naming_them() {
+    let _guard = util::timing_bound();
+    let v = Veth::new();
+    {
+        let _emu = emulator(&v, "rrr3", &["--inject", "drop_op:subdevice=2,at_s=2"]);
+        let (out, doc) = run(
+            &v,
+            "rrr3",
+            &[
+                "--trajectory",
+                "sine:axis=x_mm,amplitude=5,freq_hz=0.5,cycles=4",
+            ],
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{err}");
+        assert_eq!(doc["fault_code"], "fieldbus", "{doc}");
+        assert!(err.contains("EtherCAT SubDevice 2 left OP"), "{err}");
+    }
+    let _emu = emulator(&v, "rrr3", &[]);
+    let child = bin()
+        .args([
+            "run",
+            "--rig",
+            "rrr3",
+            "--plant",
+            &format!("ethercat://{}", v.console),
+            "--json",
+        ])
+        .args([
+            "--trajectory",
+            "sine:axis=x_mm,amplitude=5,freq_hz=0.5,cycles=4",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2000));
+    let cut = Instant::now();
+    v.cable(false);
+    let out = child.wait_with_output().unwrap();
+    let ended = cut.elapsed();
+    v.cable(true);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let code = doc["fault_code"].as_str().unwrap_or("");
+    assert!(code == "fieldbus" || code == "communication_lost", "{doc}");
+    assert!(ended < Duration::from_secs(2), "{ended:?}");
+}
+
+/// Polls the status until `pred` holds (5 s at most).
+fn wait(s: &util::Server, pred: &dyn Fn(&Value) -> bool, what: &str) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let st = s.get("/api/status");
+        if pred(&st) {
+            return st;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "{what}: {st}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Starts a run on the console and waits for its drives to enable.
+fn run_enabled(s: &util::Server) {
+    let (code, doc) = s.call(
+        "POST",
+        "/api/run",
+        Some(serde_json::json!({"trajectory": "sine:axis=x_mm,amplitude=5,freq_hz=0.5,cycles=4"})),
+    );
+    assert_eq!(code, 202, "{doc}");
+    wait(s, &|st| st["drive"] == "operation_enabled", "enabled");
+}
+
+/// An e-stop quick-stops every drive and switches them off; after a reset a run enables them
+/// again. A drive whose SubDevice fell out of OP faults the run; a reset brings the SubDevice
+/// back to OP and clears the drive's fault, and the next run enables it.
+#[test]
+fn an_estop_quick_stops_every_drive_and_a_reset_brings_the_chain_back() {
+    let _guard = util::timing_bound();
+    let v = Veth::new();
+    let _emu = emulator(&v, "rrr3", &["--inject", "drop_op:subdevice=3,at_s=4"]);
+    let dir = tempfile::tempdir().unwrap();
+    let plant = format!("ethercat://{}", v.console);
+    let s = util::Server::start_with("rrr3", &dir.path().join("t.sqlite"), &["--plant", &plant]);
+    run_enabled(&s);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(s.call("POST", "/api/estop", None).0, 200);
+    let st = wait(&s, &|st| st["drive"] == "switch_on_disabled", "stopped");
+    assert_eq!(st["fault_code"], "estop", "{st}");
+    let seq = st["estop_seq"].clone();
+    let (code, doc) = s.call(
+        "POST",
+        "/api/reset",
+        Some(serde_json::json!({"estop_seq": seq})),
+    );
+    assert_eq!(code, 200, "{doc}");
+    wait(&s, &|st| st["state"] == "idle", "idle");
+    // The emulator takes SubDevice 3 out of OP 4 s after it started.
+    run_enabled(&s);
+    let st = wait(&s, &|st| st["fault_code"] == "fieldbus", "the drop-out");
+    assert!(
+        st["fault"].as_str().unwrap_or("").contains("SubDevice 3"),
+        "{st}"
+    );
+    let (code, doc) = s.call("POST", "/api/reset", None);
+    assert_eq!(code, 200, "{doc}");
+    wait(&s, &|st| st["state"] == "idle", "idle after the reset");
+    run_enabled(&s);
+}
