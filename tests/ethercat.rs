@@ -3,7 +3,9 @@
 //! a veth pair. The emulator's end lives in a network namespace of its own, the console's in
 //! the test's, so the frames never leave the pair. A live run completes and matches the
 //! in-process twin; the strategies keep their order; a SubDevice that drops out of OP and a
-//! pulled cable fault the run, naming what failed; an e-stop quick-stops every drive.
+//! pulled cable fault the run, naming what failed; an e-stop quick-stops every drive. Each test
+//! runs alone (`cpu_hungry`): a console, its fieldbus thread and the emulator are three
+//! real-time loops, which made the timing-bound tests beside them stall in a full suite.
 
 use crate::util;
 
@@ -127,7 +129,7 @@ fn rms(doc: &Value, strategy: &str, source: &str, axis: &str) -> f64 {
 
 #[test]
 fn a_live_run_through_ethercrab_completes_as_on_the_twin_and_keeps_the_strategies_order() {
-    let _guard = util::timing_bound();
+    let _guard = util::cpu_hungry();
     let v = Veth::new();
     let _emu = emulator(&v, "mapaman", &[]);
     let sine = "sine:axis=roll_deg,amplitude=3,freq_hz=0.5,cycles=2";
@@ -211,7 +213,7 @@ fn a_live_run_through_ethercrab_completes_as_on_the_twin_and_keeps_the_strategie
 
 #[test]
 fn a_subdevice_out_of_op_and_a_pulled_cable_fault_the_run_naming_them() {
-    let _guard = util::timing_bound();
+    let _guard = util::cpu_hungry();
     let v = Veth::new();
     {
         let _emu = emulator(&v, "rrr3", &["--inject", "drop_op:subdevice=2,at_s=2"]);
@@ -289,7 +291,7 @@ fn run_enabled(s: &util::Server) {
 /// back to OP and clears the drive's fault, and the next run enables it.
 #[test]
 fn an_estop_quick_stops_every_drive_and_a_reset_brings_the_chain_back() {
-    let _guard = util::timing_bound();
+    let _guard = util::cpu_hungry();
     let v = Veth::new();
     let _emu = emulator(&v, "rrr3", &["--inject", "drop_op:subdevice=3,at_s=4"]);
     let dir = tempfile::tempdir().unwrap();

@@ -93,8 +93,12 @@ impl Bus {
                 return;
             }
         };
+        // ethercrab's defaults (30 ms a PDU, 10 ms an EEPROM read) leave no room for a busy
+        // machine: a longer wait costs nothing when the chain answers, and a chain that does
+        // not is caught by the console's own 50 ms watchdog first.
         let timeouts = Timeouts {
-            pdu: Duration::from_millis(30),
+            pdu: Duration::from_millis(100),
+            eeprom: Duration::from_millis(100),
             state_transition: Duration::from_secs(5),
             mailbox_response: Duration::from_secs(1),
             ..Timeouts::default()
