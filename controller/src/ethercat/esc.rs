@@ -166,11 +166,13 @@ impl Esc {
     }
 
     /// Sync manager `n`'s buffer (start, length) if enabled.
+    /// One that reaches past the ESC's memory is not enabled (a real ESC refuses such a
+    /// configuration; the emulator must not index past its memory).
     fn sm(&self, n: usize) -> (usize, usize) {
         let r = 0x0800 + 8 * n;
         let start = u16::from_le_bytes([self.mem[r], self.mem[r + 1]]) as usize;
         let len = u16::from_le_bytes([self.mem[r + 2], self.mem[r + 3]]) as usize;
-        if self.mem[r + 6] & 0x01 != 0 {
+        if self.mem[r + 6] & 0x01 != 0 && start + len <= MEM {
             (start, len)
         } else {
             (0, 0)

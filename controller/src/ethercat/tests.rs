@@ -197,3 +197,79 @@ fn a_refused_transition_has_a_code_and_must_be_acknowledged() {
     e.write(0x0120, &[esc::al::INIT | 0x10]);
     assert_eq!(e.al_state(), (esc::al::INIT, false));
 }
+
+/// A datagram frame of one `cmd` at configured address 0x1000 + `ado` with `data`.
+fn frame(cmd: u8, adp: u16, ado: u16, data: &[u8]) -> Vec<u8> {
+    let mut f = vec![0xFF; 6];
+    f.extend([0x10; 6]);
+    f.extend(super::frame::ETHERTYPE.to_be_bytes());
+    let len = 10 + data.len() + 2;
+    f.extend(((len as u16) | 0x1000).to_le_bytes());
+    f.extend([cmd, 0]);
+    f.extend(adp.to_le_bytes());
+    f.extend(ado.to_le_bytes());
+    f.extend((data.len() as u16).to_le_bytes());
+    f.extend([0, 0]);
+    f.extend(data);
+    f.extend([0, 0]);
+    f
+}
+
+/// Regression: a MainDevice that configured a sync manager past the ESC's memory (SM1 at
+/// 0x1FF0, 0x200 long) panicked the emulator at its next mailbox or process-data access. Now
+/// such a sync manager is disabled, and seeded hostile frames never panic the chain.
+#[test]
+fn hostile_frames_never_panic_the_chain() {
+    use super::cmd;
+    let mut chain = chain();
+    let mut sm = [0u8; 8];
+    sm[..2].copy_from_slice(&0x1FF0u16.to_le_bytes());
+    sm[2..4].copy_from_slice(&0x0200u16.to_le_bytes());
+    sm[6] = 1;
+    for n in 0..4u16 {
+        let mut f = frame(cmd::BWR, 0, 0x0800 + 8 * n, &sm);
+        chain.process(&mut f).unwrap();
+    }
+    // Into PRE-OP and beyond, a mailbox write, process data, an inputs tick.
+    for ctl in [esc::al::PRE_OP, esc::al::SAFE_OP, esc::al::OP] {
+        chain
+            .process(&mut frame(cmd::BWR, 0, 0x0120, &[ctl, 0]))
+            .unwrap();
+    }
+    chain
+        .process(&mut frame(cmd::BWR, 0, 0x1FF0, &[0xAB; 16]))
+        .unwrap();
+    chain
+        .process(&mut frame(cmd::BRD, 0, 0x1FF0, &[0; 16]))
+        .unwrap();
+    for e in &mut chain.escs {
+        e.take_outputs();
+        e.put_inputs();
+        e.tick(1.0);
+    }
+    // Random frames: every command, addresses anywhere, lengths cut or overlong.
+    let mut s = 0x2545_F491_4F6C_DD1Du64;
+    let mut next = || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s
+    };
+    for _ in 0..20_000 {
+        let n = (next() % 64) as usize;
+        let data: Vec<u8> = (0..n).map(|_| next() as u8).collect();
+        let mut f = frame((next() % 16) as u8, next() as u16, next() as u16, &data);
+        let cut = (next() as usize) % (f.len() + 1);
+        if next() % 4 == 0 {
+            f.truncate(cut);
+        } else if next() % 4 == 0 {
+            f[14] = next() as u8;
+            f[15] = next() as u8;
+        }
+        let _ = chain.process(&mut f);
+        for e in &mut chain.escs {
+            e.take_outputs();
+            e.put_inputs();
+        }
+    }
+}
