@@ -291,7 +291,9 @@ fn check_enable_stop_and_timeout(addr: SocketAddr) {
     assert_eq!(d.state, DriveState::SwitchOnDisabled, "the stop ends");
     let (_, d) = say(Controlword::ENABLE, 0.0, 60);
     assert_eq!(d.state, DriveState::OperationEnabled);
-    let (_, d) = say(Controlword::DISABLE, 0.0, 10);
+    // 50 ms: well inside a quick stop's 0.1 s hold at standstill, so only an immediate
+    // disable can be off by then (10 ms left a loaded machine one frame from before it).
+    let (_, d) = say(Controlword::DISABLE, 0.0, 50);
     assert_eq!(
         d.state,
         DriveState::SwitchOnDisabled,
@@ -305,7 +307,7 @@ fn check_enable_stop_and_timeout(addr: SocketAddr) {
     assert_eq!(d.fault.map(|f| f.byte()), Some(1));
     let (_, d) = say(Controlword::ENABLE, 0.0, 60);
     assert_eq!(d.state, DriveState::Fault, "only a fault reset clears it");
-    let (_, d) = say(Controlword::FAULT_RESET, 0.0, 20);
+    let (_, d) = say(Controlword::FAULT_RESET, 0.0, 50);
     assert_eq!(d.state, DriveState::SwitchOnDisabled);
     assert_eq!(d.fault, None);
 }
