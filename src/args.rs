@@ -286,7 +286,7 @@ pub struct ServeArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub set: Vec<String>,
-    /// `sim` or `udp://HOST:PORT` [default: sim].
+    /// `sim`, `udp://HOST:PORT` or `ethercat://IFACE` [default: sim].
     #[arg(long)]
     pub plant: Option<String>,
     /// Control-loop rate, Hz [default: 1000].
@@ -296,6 +296,13 @@ pub struct ServeArgs {
     /// `--plant udp://...`.
     #[arg(long = "rig-key-file", value_name = "PATH")]
     pub rig_key_file: Option<String>,
+    /// The EtherCAT drives' mode, `cst` or `csp` [default: cst]; for `--plant ethercat://IFACE`.
+    #[arg(long = "drive-mode", value_name = "cst|csp")]
+    pub drive_mode: Option<String>,
+    /// Which SubDevice of the EtherCAT chain is which part of the rig [default: the
+    /// emulator's chain]; for `--plant ethercat://IFACE`.
+    #[arg(long = "rig-description", value_name = "FILE.toml")]
+    pub rig_description: Option<String>,
     /// Trial store (SQLite, created if missing) [default: labconsole.sqlite].
     #[arg(long)]
     pub db: Option<String>,
@@ -408,7 +415,8 @@ impl std::fmt::Debug for TokenArg {
 pub struct RunArgs {
     #[command(flatten)]
     pub setup: PlantArgs,
-    /// `sim` (in-process simulated plant) or `udp://HOST:PORT` (a rig, or `labconsole emulate`).
+    /// `sim` (in-process simulated plant), `udp://HOST:PORT` (a rig, or `labconsole emulate`)
+    /// or `ethercat://IFACE` (EtherCAT drives, or `labconsole emulate --ethercat`).
     #[arg(long, default_value = "sim")]
     pub plant: String,
     /// Strategy.
@@ -437,6 +445,15 @@ pub struct RunArgs {
     /// `--plant udp://...`.
     #[arg(long = "rig-key-file", value_name = "PATH")]
     pub rig_key_file: Option<String>,
+    /// The EtherCAT drives' mode: `cst` (cyclic synchronous torque: the console closes every
+    /// loop) or `csp` (cyclic synchronous position: the drive closes the motor loop)
+    /// [default: cst]; for `--plant ethercat://IFACE`.
+    #[arg(long = "drive-mode", value_name = "cst|csp")]
+    pub drive_mode: Option<String>,
+    /// Which SubDevice of the EtherCAT chain is which part of the rig [default: the
+    /// emulator's chain]; for `--plant ethercat://IFACE`.
+    #[arg(long = "rig-description", value_name = "FILE.toml")]
+    pub rig_description: Option<String>,
 }
 
 #[derive(Args, Debug)]
@@ -473,6 +490,14 @@ pub struct EmulateArgs {
         allow_hyphen_values = true
     )]
     pub initial_joints_deg: Option<String>,
+    /// The emulated EtherCAT chain's places, identities and encoder objects [default: the
+    /// emulator's own chain]; with `--ethercat`.
+    #[arg(
+        long = "rig-description",
+        value_name = "FILE.toml",
+        requires = "ethercat"
+    )]
+    pub rig_description: Option<String>,
 }
 
 /// The simulated plant of a command: `--rig`, `--preset`, `--set` (the options every command

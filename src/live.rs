@@ -1,6 +1,7 @@
 //! `labconsole run` and `labconsole emulate`: the live rig from the command line.
 
 use crate::args::{failed, run_experiment, usage, CliError, EmulateArgs, RunArgs};
+use controller::ethercat::master::{EthercatRig, Fieldbus};
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig};
@@ -43,9 +44,9 @@ fn key_file(path: &str) -> Result<RigKey, CliError> {
     RigKey::from_file(std::path::Path::new(path)).map_err(|e| usage(e.to_string()))
 }
 
-/// Opens the rig's I/O.
+/// Opens the rig's I/O (an EtherCAT chain set up as `fb` says).
 pub fn open_rig(
-    spec: &PlantSpec,
+    (spec, fb): (&PlantSpec, &Fieldbus),
     key: Option<&RigKey>,
     kind: RigKind,
     params: PlantParams,
@@ -64,7 +65,7 @@ pub fn open_rig(
             return Err(usage("--plant udp://... needs --rig-key-file PATH"))
         }
         (PlantSpec::Ethercat(iface), _) => Box::new(
-            controller::ethercat::master::EthercatRig::connect(kind, *iface, params, rate_hz)
+            EthercatRig::connect(*iface, params, rate_hz, *fb)
                 .map_err(|e| CliError::Failed(e.to_string()))?,
         ),
     })
@@ -75,6 +76,12 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     let plant = parse_plant(&a.plant)?;
     let key = rig_key(&plant, a.rig_key_file.as_deref())?;
     let exp = run_experiment(a)?;
+    let fb = crate::fieldbus::fieldbus(
+        &plant,
+        exp.kind,
+        a.drive_mode.as_deref(),
+        a.rig_description.as_deref(),
+    )?;
     let (strategy, gains) = exp.strategies[0];
     let injections = parse_injections(&a.inject, exp.kind, false)?;
     let real = plant != PlantSpec::Sim;
@@ -92,7 +99,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
             .map_err(|e| usage(e.to_string()))?;
     }
     let io = open_rig(
-        &plant,
+        (&plant, &fb),
         key.as_ref(),
         exp.kind,
         exp.params,
@@ -145,6 +152,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
         let doc = RunDoc {
             result: report::result(&exp, &results),
             plant: handle.plant(),
+            drive_mode: handle.drive_mode().name(),
             outcome,
             fault: end.fault.map(|f| f.to_string()),
             fault_code: end.fault.map(|f| f.code()),
@@ -156,8 +164,9 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     } else {
         print!("{}", report::tables(&exp, &results, false));
         println!(
-            "plant {} | outcome {outcome} at t = {:.3} s",
+            "plant {} ({}) | outcome {outcome} at t = {:.3} s",
             handle.plant(),
+            handle.drive_mode().name(),
             end.t_s
         );
         for spec in &a.inject {
@@ -183,6 +192,7 @@ struct RunDoc<'a> {
     #[serde(flatten)]
     result: server::doc::wire::trials::TrialResult,
     plant: &'a str,
+    drive_mode: &'static str,
     outcome: &'static str,
     fault: Option<String>,
     fault_code: Option<&'static str>,
@@ -358,12 +368,16 @@ fn emulate_ethercat(
         .iter()
         .map(|s| drop_out(s))
         .collect::<Result<Vec<_>, _>>()?;
+    let desc = match &a.rig_description {
+        Some(path) => crate::fieldbus::read_description(path, kind)?,
+        None => controller::ethercat::description::RigDescription::emulated(kind),
+    };
     let socket = RawSocket::open(iface).map_err(|e| {
         usage(format!(
             "--ethercat {iface}: cannot open it for raw Ethernet: {e} (it needs CAP_NET_RAW)"
         ))
     })?;
-    let (mut rig, mut chain) = EmulatedRig::new(kind, params, a.seed, a.rate_hz, start)
+    let (mut rig, mut chain) = EmulatedRig::new(&desc, params, a.seed, a.rate_hz, start)
         .map_err(|e| usage(e.to_string()))?;
     eprintln!(
         "labconsole: emulating the {} rig's EtherCAT chain (three CiA 402 drives and its {}) on \

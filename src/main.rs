@@ -4,6 +4,7 @@
 mod args;
 mod backlash;
 mod cli;
+mod fieldbus;
 mod frequency;
 mod identify;
 mod live;

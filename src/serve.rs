@@ -88,9 +88,13 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
     let rig = RigKind::from_name(&rig_name)
         .ok_or_else(|| usage(format!("unknown rig `{rig_name}`; rigs: mapaman, rrr3")))?;
     let plant = m.plant.unwrap_or_else(|| "sim".into());
-    let rig_key = crate::live::rig_key(
-        &crate::live::parse_plant(&plant)?,
-        m.rig_key_file.as_deref(),
+    let spec = crate::live::parse_plant(&plant)?;
+    let rig_key = crate::live::rig_key(&spec, m.rig_key_file.as_deref())?;
+    let fieldbus = crate::fieldbus::fieldbus(
+        &spec,
+        rig,
+        m.drive_mode.as_deref(),
+        m.rig_description.as_deref(),
     )?;
     let rate_hz = m.rate_hz.unwrap_or(1000.0);
     if !(rate_hz.is_finite() && (100.0..=10_000.0).contains(&rate_hz)) {
@@ -197,6 +201,7 @@ pub fn config(a: &ServeArgs) -> Result<(server::Config, bool), CliError> {
             foxglove,
             params,
             rig_key,
+            fieldbus,
         },
         generated,
     ))

@@ -3,7 +3,9 @@
 //! a veth pair. The emulator's end lives in a network namespace of its own, the console's in
 //! the test's, so the frames never leave the pair. A live run completes and matches the
 //! in-process twin; the strategies keep their order; a SubDevice that drops out of OP and a
-//! pulled cable fault the run, naming what failed; an e-stop quick-stops every drive. Each test
+//! pulled cable fault the run, naming what failed; an e-stop quick-stops every drive; cyclic
+//! synchronous position runs the outer loops on a chain a rig description gives in another
+//! order, and a console expecting another chain refuses it. Each test
 //! runs alone (`cpu_hungry`): a console, its fieldbus thread and the emulator are three
 //! real-time loops, which made the timing-bound tests beside them stall in a full suite.
 
@@ -286,7 +288,7 @@ fn run_enabled(s: &util::Server) {
     wait(s, &|st| st["drive"] == "operation_enabled", "enabled");
 }
 
-/// An e-stop quick-stops every drive and switches them off; after a reset a run enables them
+/// Under CSP, an e-stop quick-stops every drive and switches them off; after a reset a run enables them
 /// again. A drive whose SubDevice fell out of OP faults the run; a reset brings the SubDevice
 /// back to OP and clears the drive's fault, and the next run enables it.
 #[test]
@@ -296,8 +298,14 @@ fn an_estop_quick_stops_every_drive_and_a_reset_brings_the_chain_back() {
     let _emu = emulator(&v, "rrr3", &["--inject", "drop_op:subdevice=3,at_s=4"]);
     let dir = tempfile::tempdir().unwrap();
     let plant = format!("ethercat://{}", v.console);
-    let s = util::Server::start_with("rrr3", &dir.path().join("t.sqlite"), &["--plant", &plant]);
+    // Under cyclic synchronous position (the run's test has torque): the status and the rig
+    // say so.
+    let args = ["--plant", &plant, "--drive-mode", "csp"];
+    let s = util::Server::start_with("rrr3", &dir.path().join("t.sqlite"), &args);
+    assert_eq!(s.get("/api/rig")["drive_mode"], "csp");
+    assert_eq!(s.get("/api/rig")["strategy_drive_modes"]["dual"][2], "csp");
     run_enabled(&s);
+    assert_eq!(s.get("/api/status")["drive_mode"], "csp");
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(s.call("POST", "/api/estop", None).0, 200);
     let st = wait(&s, &|st| st["drive"] == "switch_on_disabled", "stopped");
@@ -321,4 +329,169 @@ fn an_estop_quick_stops_every_drive_and_a_reset_brings_the_chain_back() {
     assert_eq!(code, 200, "{doc}");
     wait(&s, &|st| st["state"] == "idle", "idle after the reset");
     run_enabled(&s);
+}
+
+/// A chain in another order than the emulator's own, its encoders on other objects: the drive
+/// of joint 1 third, the IMU second, the link and strut encoders on 0x3000:01 and :02 at 2^18
+/// counts, joint 2's drive with no serial (any drive of its product will do).
+fn shuffled() -> String {
+    let mut doc = String::from("rig = \"mapaman\"\n");
+    for (joint, position, serial) in [(1, 3, "serial = 1\n"), (2, 1, ""), (3, 4, "serial = 3\n")] {
+        doc += &format!(
+            "\n[[drive]]\njoint = {joint}\nposition = {position}\nvendor = 0x4C430001\n\
+             product = 0x402\n{serial}\
+             link_encoder = {{ index = 0x3000, subindex = 1, counts_per_rev = 262144 }}\n\
+             strut_encoder = {{ index = 0x3000, subindex = 2, counts_per_rev = 262144 }}\n\
+             encoder_status = {{ index = 0x3001 }}\n"
+        );
+    }
+    doc + "\n[sensor]\nposition = 2\nvendor = 0x4C430001\nproduct = 0x1400\n"
+}
+
+/// Cyclic synchronous position on a chain that a rig description gives: the drives close the
+/// motor loop, the console its outer loops on their targets (as the papers' Galil did); the
+/// dual loop still takes out the backlash the motor encoder cannot see, and the run reports
+/// the mode. A console that expects the emulator's own chain refuses this one, naming the
+/// SubDevice that differs.
+#[test]
+fn cyclic_synchronous_position_on_a_described_chain_keeps_the_dual_loops_gain() {
+    let _guard = util::cpu_hungry();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("rig.toml");
+    std::fs::write(&file, shuffled()).unwrap();
+    let file = file.to_str().unwrap();
+    let v = Veth::new();
+    let _emu = emulator(&v, "mapaman", &["--rig-description", file]);
+    let (out, doc) = run(&v, "mapaman", &["--trajectory", "step"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("SubDevice 1 is `labconsole drive j2`") && err.contains("joint 1"),
+        "{err}"
+    );
+    assert_eq!(doc, Value::Null);
+    let ride = "bicycle8:duration_s=10";
+    let mut roll = Vec::new();
+    for s in ["single", "dual"] {
+        let args = [
+            "--trajectory",
+            ride,
+            "--strategy",
+            s,
+            "--drive-mode",
+            "csp",
+            "--rig-description",
+            file,
+        ];
+        let (out, doc) = run(&v, "mapaman", &args);
+        assert!(
+            out.status.success(),
+            "{s}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(doc["drive_mode"], "csp", "{doc}");
+        assert_eq!(doc["outcome"], "completed", "{doc}");
+        roll.push(rms(&doc, s, "computed", "roll_deg"));
+    }
+    // Measured: single 0.55°, dual 0.41° (the drive's own integral already takes out much of
+    // what the PD leaves under CST, 1.31° and 0.88°).
+    assert!(roll[1] < 0.9 * roll[0], "roll rms single, dual: {roll:?}");
+}
+
+/// The fieldbus options are checked before any interface is touched: each refusal is exit 2
+/// with a sentence naming the option (no root needed, no chain reached).
+#[test]
+fn bad_fieldbus_options_exit_2_with_a_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: String| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let good = write("good.toml", shuffled());
+    // The good description with one edit.
+    let edit = |name: &str, from: &str, to: &str| write(name, shuffled().replacen(from, to, 1));
+    let twice = edit("twice.toml", "joint = 3", "joint = 2");
+    let unknown = edit("unknown.toml", "serial = 1", "serail = 1");
+    let negative = edit("negative.toml", "product = 0x402", "product = -1");
+    let far = edit("far.toml", "position = 4", "position = 9");
+    let mapped = edit("mapped.toml", "0x3001", "0x6041");
+    let strut = "strut_encoder = { index = 0x3000, subindex = 2, counts_per_rev = 262144 }\n";
+    let no_strut = edit("strut.toml", strut, "");
+    let chain = ["--plant", "ethercat://lcenone0"];
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["run", "--drive-mode", "csp"],
+            "are for an EtherCAT chain",
+        ),
+        (
+            vec!["run", "--rig-description", &good],
+            "are for an EtherCAT chain",
+        ),
+        (vec!["run", "--drive-mode", "cso"], "--drive-mode takes cst"),
+        (
+            vec!["run", "--rig-description", "/nonexistent/rig.toml"],
+            "cannot read it",
+        ),
+        (vec!["run", "--rig-description", &twice], "joint 2 has two"),
+        (
+            vec!["run", "--rig-description", &unknown],
+            "unknown field `serail`",
+        ),
+        (vec!["run", "--rig-description", &negative], "invalid value"),
+        (
+            vec!["run", "--rig-description", &far],
+            "positions must be 1 to 4",
+        ),
+        (vec!["run", "--rig-description", &mapped], "carry already"),
+        (
+            vec!["run", "--rig-description", &no_strut],
+            "needs a link_encoder and a strut_encoder",
+        ),
+        (
+            vec!["run", "--rig", "rrr3", "--rig-description", &good],
+            "not this console's `rrr3`",
+        ),
+        (
+            vec!["serve", "--rig-description", &twice],
+            "joint 2 has two",
+        ),
+        (
+            vec![
+                "emulate",
+                "--ethercat",
+                "lcenone0",
+                "--rig-description",
+                &twice,
+            ],
+            "joint 2 has two",
+        ),
+    ];
+    for (args, says) in &cases {
+        let mut cmd = bin();
+        cmd.args(args);
+        let sim_only = args.iter().any(|a| *a == "csp" || *a == good.as_str())
+            && says.contains("EtherCAT chain");
+        if args[0] != "emulate" && !sim_only {
+            cmd.args(chain);
+        }
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let out = bin()
+        .args(["serve", "--drive-mode", "csp", "--bind", "127.0.0.1:0"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = bin()
+        .args(["emulate", "--rig-description", &good])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "clap: --rig-description needs --ethercat"
+    );
 }

@@ -52,7 +52,12 @@ export function init() {
       setText(drive, st.drive.replaceAll('_', ' '));
       setData(drive, 'drive', st.drive);
     }
-    if (st.plant) setText($('plant'), st.plant);
+    if (st.plant) {
+      // Who closes the motor loop, where it is not the console's voltages (an EtherCAT chain).
+      const mode = st.drive_mode && st.drive_mode !== 'voltage' ? ` · ${st.drive_mode}` : '';
+      setText($('plant'), st.plant + mode);
+      setData($('plant'), 'driveMode', st.drive_mode ?? 'voltage');
+    }
     const active = st.state === 'running' || st.state === 'paused';
     setText(
       $('run-info'),

@@ -3,17 +3,16 @@
 //! the console's ring and handing back each cycle's reading.
 
 use super::cia402::{cw, mode, obj};
+use super::description::{RigDescription, SUBDEVICES};
 use super::pdo::{
-    check, decode, outputs, torque_on, tx_mapping, Cmd, Decoded, Group, Reading, Scale, PDI,
-    RX_MAPPING, SUBDEVICES,
+    check, decode, outputs, torque_on, Cmd, Decoded, Group, Reading, Scale, PDI, RX_MAPPING,
 };
-use super::rig::{DRIVE_PRODUCT, IMU_PRODUCT, TABLET_PRODUCT, VENDOR};
 use crate::live::drive::{Controlword, DriveState};
+use crate::live::io::DriveMode;
 use crate::live::os;
 use crate::live::plant::Iface;
 use crate::live::safety::{Fault, FieldbusFault};
 use crate::params::PlantParams;
-use crate::rig::RigKind;
 use crate::sensors::SensorFrame;
 use ethercrab::subdevice_group::{Op, PreOp};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
@@ -66,9 +65,10 @@ pub(super) static STORAGE: PduStorage<MAX_FRAMES, FRAME_DATA> = PduStorage::new(
 
 /// The fieldbus thread's side.
 pub(super) struct Bus {
-    pub(super) kind: RigKind,
+    pub(super) desc: RigDescription,
     pub(super) iface: Iface,
     pub(super) params: PlantParams,
+    pub(super) mode: DriveMode,
     pub(super) period_ns: u64,
     pub(super) cmds: rtrb::Consumer<Cmd>,
     pub(super) readings: rtrb::Producer<Reading>,
@@ -118,6 +118,7 @@ impl Bus {
                 subdevice: 0,
                 what: FieldbusFault::NoAnswer,
             }),
+            applied: [0.0; 3],
             epoch: self.recover.load(Ordering::SeqCst),
         });
     }
@@ -154,7 +155,7 @@ impl Bus {
                 )
             })
             .collect();
-        if let Err(why) = self.check_chain(&found) {
+        if let Err(why) = self.desc.check(&found) {
             let _ = ready.send(Err(ConnectError::Chain {
                 iface: iface.clone(),
                 why,
@@ -178,42 +179,6 @@ impl Bus {
         let _ = ready.send(Ok(()));
         self.cycle(&group, md, scales).await;
     }
-
-    /// Each SubDevice must be the one the rig's chain has at its place.
-    fn check_chain(&self, found: &[(String, u32, u32, u32)]) -> Result<(), String> {
-        let sensor = match self.kind {
-            RigKind::Mapaman => (IMU_PRODUCT, "the IMU"),
-            RigKind::Rrr3 => (TABLET_PRODUCT, "the tablet"),
-        };
-        if found.len() != SUBDEVICES {
-            return Err(format!(
-                "it has {} SubDevices, the rig has {SUBDEVICES} (three drives and {})",
-                found.len(),
-                sensor.1
-            ));
-        }
-        for (k, (name, vendor, product, serial)) in found.iter().enumerate() {
-            let (want, what) = if k < 3 {
-                (
-                    (DRIVE_PRODUCT, k as u32 + 1),
-                    format!("the drive of joint {}", k + 1),
-                )
-            } else {
-                ((sensor.0, 1), sensor.1.to_string())
-            };
-            if (*vendor, *product, *serial) != (VENDOR, want.0, want.1) {
-                return Err(format!(
-                    "SubDevice {} is `{name}` (vendor {vendor:#010x}, product {product:#010x}, \
-                     serial {serial}), not {what} (vendor {VENDOR:#010x}, product {:#010x}, \
-                     serial {})",
-                    k + 1,
-                    want.0,
-                    want.1
-                ));
-            }
-        }
-        Ok(())
-    }
 }
 
 impl Bus {
@@ -228,10 +193,13 @@ impl Bus {
             gear: 1.0,
             rated: 1.0,
         }; 3];
-        for (k, sd) in group.iter(md).take(3).enumerate() {
+        for (at, sd) in group.iter(md).enumerate() {
+            let Some(k) = self.desc.joint_at(at) else {
+                continue;
+            };
             for (assign, pdo, map) in [
                 (0x1C12u16, 0x1600u16, RX_MAPPING.to_vec()),
-                (0x1C13, 0x1A00, tx_mapping(self.kind)),
+                (0x1C13, 0x1A00, self.desc.tx_mapping(k)),
             ] {
                 sd.sdo_write(assign, 0, 0u8).await?;
                 sd.sdo_write(pdo, 0, 0u8).await?;
@@ -242,7 +210,11 @@ impl Bus {
                 sd.sdo_write(assign, 1, pdo).await?;
                 sd.sdo_write(assign, 0, 1u8).await?;
             }
-            sd.sdo_write(obj::MODES, 0, mode::CST).await?;
+            let m = match self.mode {
+                DriveMode::Csp => mode::CSP,
+                DriveMode::Voltage | DriveMode::Cst => mode::CST,
+            };
+            sd.sdo_write(obj::MODES, 0, m).await?;
             let inc: u32 = sd.sdo_read(obj::ENCODER_RESOLUTION, 1).await?;
             let revs: u32 = sd.sdo_read(obj::ENCODER_RESOLUTION, 2).await?;
             let motor: u32 = sd.sdo_read(obj::GEAR_RATIO, 1).await?;
@@ -264,6 +236,7 @@ impl Bus {
         let mut cmd = Cmd {
             volts: [0.0; 3],
             word: Controlword(Controlword::DISABLE),
+            target: None,
         };
         let mut last = Decoded::default();
         let mut n = 0u64;
@@ -294,6 +267,7 @@ impl Bus {
                 cmd = Cmd {
                     volts: [0.0; 3],
                     word: Controlword(Controlword::QUICK_STOP),
+                    target: None,
                 };
             }
             let asked = self.recover.load(Ordering::SeqCst);
@@ -328,9 +302,11 @@ impl Bus {
             };
             let resetting = reset_left > 0 || pending.is_some();
             reset_left = reset_left.saturating_sub(1);
-            for (k, sd) in group.iter(md).take(3).enumerate() {
-                let out = outputs(cmd, word, k, &last, &scales[k], &self.params);
-                sd.outputs_raw_mut()[..9].copy_from_slice(&out);
+            for (at, sd) in group.iter(md).enumerate() {
+                if let Some(k) = self.desc.joint_at(at) {
+                    let out = outputs(cmd, word, k, &last, &scales[k], (&self.params, self.mode));
+                    sd.outputs_raw_mut()[..9].copy_from_slice(&out);
+                }
             }
             n += 1;
             let t = (os::now_ns() - t0) as f64 * 1e-9;
@@ -342,14 +318,22 @@ impl Bus {
                         subdevice: 0,
                         what: FieldbusFault::NoAnswer,
                     }),
+                    applied: last.applied(&self.params),
                     epoch,
                 },
                 Ok(r) => {
-                    last = decode(self.kind, group, md, &scales, t, n);
+                    last = decode(&self.desc, group, md, &scales, (t, n));
                     Reading {
                         frame: last.frame,
                         drives: last.drives,
-                        fault: check(&r.subdevice_states, r.working_counter, &last, resetting),
+                        fault: check(
+                            &self.desc,
+                            &r.subdevice_states,
+                            r.working_counter,
+                            &last,
+                            resetting,
+                        ),
+                        applied: last.applied(&self.params),
                         epoch,
                     }
                 }

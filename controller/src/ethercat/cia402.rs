@@ -163,10 +163,10 @@ impl Axis {
 }
 
 /// A drive's dictionary: identity, the CiA 402 objects, `extra` vendor inputs (a link-side
-/// encoder, say: (index, bits)), and default mappings for CST (RxPDO 0x1600: controlword,
+/// encoder, say: (index, subindex, bits)), and default mappings for CST (RxPDO 0x1600: controlword,
 /// target torque, target position, mode; TxPDO 0x1A00: statusword, position, velocity,
 /// torque, error code, mode display, then the extra inputs).
-pub fn dictionary(id: &super::sii::Identity, extra: &[(u16, u8)]) -> Dictionary {
+pub fn dictionary(id: &super::sii::Identity, extra: &[(u16, u8, u8)]) -> Dictionary {
     use obj::*;
     let mut d = Dictionary::default();
     for (k, v) in [id.vendor, id.product, id.revision, id.serial]
@@ -195,8 +195,11 @@ pub fn dictionary(id: &super::sii::Identity, extra: &[(u16, u8)]) -> Dictionary 
     for (i, b) in outputs {
         d.add(i, 0, b, Access::Rw, true);
     }
-    for &(i, b) in inputs.iter().chain(extra) {
+    for &(i, b) in &inputs {
         d.add(i, 0, b, Access::Ro, true);
+    }
+    for &(i, sub, b) in extra {
+        d.add(i, sub, b, Access::Ro, true);
     }
     d.add(QUICK_STOP_OPTION, 0, 16, Access::Rw, false);
     d.set(QUICK_STOP_OPTION, 0, 2);
@@ -216,8 +219,8 @@ pub fn dictionary(id: &super::sii::Identity, extra: &[(u16, u8)]) -> Dictionary 
     let rx: Vec<(u16, u8, u8)> = outputs.iter().map(|&(i, b)| (i, 0, b)).collect();
     let tx: Vec<(u16, u8, u8)> = inputs
         .iter()
-        .chain(extra)
         .map(|&(i, b)| (i, 0, b))
+        .chain(extra.iter().copied())
         .collect();
     d.add_mapping(0x1600, &rx);
     d.add_mapping(0x1A00, &tx);

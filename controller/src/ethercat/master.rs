@@ -4,14 +4,17 @@
 //! drive's PDOs over CoE, brings the chain to OP and then exchanges process data every period.
 //! The control thread sees [`EthercatRig`], a [`RigIo`]: commands go to the fieldbus thread
 //! and readings come back through wait-free rings, so the control thread never waits for the
-//! bus. The console's control word becomes each drive's CiA 402 controlword; its voltages
-//! become target torques (cyclic synchronous torque) through the nominal motor model.
+//! bus. The console's control word becomes each drive's CiA 402 controlword. Under cyclic
+//! synchronous torque its voltages become target torques through the nominal motor model;
+//! under cyclic synchronous position its θ_cmd becomes each drive's target position and the
+//! drive closes the motor loop.
 
 use super::bus::Bus;
 pub use super::bus::ConnectError;
+use super::description::RigDescription;
 use super::pdo::{Cmd, Reading};
 use crate::live::drive::{Controlword, DriveState};
-use crate::live::io::{LinkStatus, RigIo};
+use crate::live::io::{DriveMode, LinkStatus, RigIo};
 use crate::live::plant::Iface;
 use crate::live::safety::Fault;
 use crate::params::PlantParams;
@@ -21,6 +24,25 @@ use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+/// How the console drives a chain: the drives' mode and which SubDevice is which.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Fieldbus {
+    /// Cyclic synchronous torque or position (`--drive-mode`).
+    pub mode: DriveMode,
+    /// The chain (`--rig-description`).
+    pub description: RigDescription,
+}
+
+impl Fieldbus {
+    /// The emulator's chain of `kind` under cyclic synchronous torque.
+    pub fn emulated(kind: RigKind) -> Fieldbus {
+        Fieldbus {
+            mode: DriveMode::Cst,
+            description: RigDescription::emulated(kind),
+        }
+    }
+}
+
 /// The rig's EtherCAT chain as the control loop sees it.
 pub struct EthercatRig {
     kind: RigKind,
@@ -28,6 +50,11 @@ pub struct EthercatRig {
     to_bus: rtrb::Producer<Cmd>,
     from_bus: rtrb::Consumer<Reading>,
     link: LinkStatus,
+    mode: DriveMode,
+    /// This tick's position target (CSP), taken by the next command.
+    target: Option<[f64; 3]>,
+    /// What the drives report they apply, as voltages of the nominal motor model.
+    applied: Option<[f64; 3]>,
     stop: Arc<AtomicBool>,
     recover: Arc<AtomicU32>,
     /// Resets asked for; readings taken before the fieldbus thread acted on the newest are
@@ -37,23 +64,29 @@ pub struct EthercatRig {
 }
 
 impl EthercatRig {
-    /// Brings the chain on `iface` up for rig `kind` (its nominal drive model in `params`) and
-    /// starts cycling it at `rate_hz`.
+    /// Brings the chain on `iface` up as `fb` describes it (its nominal drive model in
+    /// `params`) and starts cycling it at `rate_hz`.
     pub fn connect(
-        kind: RigKind,
         iface: Iface,
         params: PlantParams,
         rate_hz: f64,
+        fb: Fieldbus,
     ) -> Result<EthercatRig, ConnectError> {
+        let kind = fb.description.kind();
+        let mode = match fb.mode {
+            DriveMode::Voltage => DriveMode::Cst,
+            m => m,
+        };
         let (to_bus, cmds) = rtrb::RingBuffer::new(8);
         let (readings, from_bus) = rtrb::RingBuffer::new(8);
         let (ready, up) = std::sync::mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let recover = Arc::new(AtomicU32::new(0));
         let bus = Bus {
-            kind,
+            desc: fb.description,
             iface,
             params,
+            mode,
             period_ns: (1e9 / rate_hz).round() as u64,
             cmds,
             readings,
@@ -71,6 +104,9 @@ impl EthercatRig {
                 to_bus,
                 from_bus,
                 link: LinkStatus::default(),
+                mode,
+                target: None,
+                applied: None,
                 stop,
                 recover,
                 epoch: 0,
@@ -129,6 +165,7 @@ impl RigIo for EthercatRig {
             return Ok(None);
         };
         let drive = combined(r.drives);
+        self.applied = Some(r.applied);
         self.link = LinkStatus {
             rig_holding: matches!(
                 drive,
@@ -145,8 +182,25 @@ impl RigIo for EthercatRig {
 
     fn command(&mut self, volts: [f64; 3], word: Controlword) -> Result<(), Fault> {
         // A full ring means the fieldbus thread is behind: it takes the newest it finds.
-        let _ = self.to_bus.push(Cmd { volts, word });
+        let target = self.target.take();
+        let _ = self.to_bus.push(Cmd {
+            volts,
+            word,
+            target,
+        });
         Ok(())
+    }
+
+    fn target(&mut self, theta: [f64; 3]) {
+        self.target = Some(theta);
+    }
+
+    fn drive_mode(&self) -> DriveMode {
+        self.mode
+    }
+
+    fn applied(&self) -> Option<[f64; 3]> {
+        self.applied
     }
 
     fn describe(&self) -> String {

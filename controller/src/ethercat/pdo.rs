@@ -3,8 +3,10 @@
 //! and the drives' states, with the cycle's faults.
 
 use super::cia402::{self, cw, mode};
-use super::rig::{vendor, LINK_COUNTS, NO_READING};
+use super::description::{RigDescription, SUBDEVICES};
+use super::rig::NO_READING;
 use crate::live::drive::{Controlword, DriveState};
+use crate::live::io::DriveMode;
 use crate::live::safety::{Fault, FieldbusFault};
 use crate::params::PlantParams;
 use crate::rig::RigKind;
@@ -12,8 +14,6 @@ use crate::sensors::{missing_bit, SensorFrame, Timed};
 use ethercrab::subdevice_group::Op;
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 
-/// SubDevices of a rig's chain: three drives and a sensor.
-pub(super) const SUBDEVICES: usize = 4;
 /// The group's process image, bytes.
 pub(super) const PDI: usize = 256;
 /// What every SubDevice in OP adds to a cycle's working counter: 3 per drive (inputs read,
@@ -27,6 +27,8 @@ pub(super) type Group<S> = SubDeviceGroup<SUBDEVICES, PDI, DefaultLock, S>;
 pub(super) struct Cmd {
     pub(super) volts: [f64; 3],
     pub(super) word: Controlword,
+    /// The position target θ_cmd (rad at the link), under cyclic synchronous position.
+    pub(super) target: Option<[f64; 3]>,
 }
 
 /// What one cycle brought back.
@@ -35,6 +37,8 @@ pub(super) struct Reading {
     pub(super) frame: SensorFrame,
     pub(super) drives: [DriveState; 3],
     pub(super) fault: Option<Fault>,
+    /// What the drives apply, as the nominal motor model's voltages.
+    pub(super) applied: [f64; 3],
     /// The resets the fieldbus thread had acted on when it took this reading.
     pub(super) epoch: u32,
 }
@@ -60,25 +64,6 @@ pub(super) fn torque_on(s: DriveState) -> bool {
     )
 }
 
-/// The drives' inputs as mapped: statusword, position, velocity, torque, error code, mode,
-/// then (MaPaMan-I) the link and strut encoders, and the encoders' status.
-pub(super) fn tx_mapping(kind: RigKind) -> Vec<u32> {
-    let mut m = vec![
-        0x6041_0010,
-        0x6064_0020,
-        0x606C_0020,
-        0x6077_0010,
-        0x603F_0010,
-        0x6061_0008,
-    ];
-    if kind == RigKind::Mapaman {
-        m.push(u32::from(vendor::LINK_POSITION) << 16 | 0x20);
-        m.push(u32::from(vendor::STRUT_POSITION) << 16 | 0x20);
-    }
-    m.push(u32::from(vendor::ENCODER_STATUS) << 16 | 0x10);
-    m
-}
-
 /// The drives' outputs as mapped: controlword, target torque, target position, mode.
 pub(super) const RX_MAPPING: [u32; 4] = [0x6040_0010, 0x6071_0010, 0x607A_0020, 0x6060_0008];
 
@@ -92,11 +77,22 @@ pub(super) struct Decoded {
     pub(super) positions: [i32; 3],
     /// Motor speeds, rad/s at the motor.
     pub(super) speeds: [f64; 3],
+    /// The drives' actual torques, N·m at the motor.
+    pub(super) torques: [f64; 3],
+}
+
+impl Decoded {
+    /// The voltages that give the drives' actual torques at their speeds (the nominal motor
+    /// model, as the console's voltages become target torques).
+    pub(super) fn applied(&self, p: &PlantParams) -> [f64; 3] {
+        [0, 1, 2].map(|k| self.torques[k] * p.drive.r / p.drive.k_t + p.drive.k_t * self.speeds[k])
+    }
 }
 
 /// A cycle's fault: a SubDevice out of OP, a wrong working counter, a drive's own fault (not
 /// while the console resets it).
 pub(super) fn check(
+    desc: &RigDescription,
     states: &[SubDeviceState],
     wkc: u16,
     d: &Decoded,
@@ -135,7 +131,7 @@ pub(super) fn check(
         );
         if faulted && d.errors[k] != 0 && !resetting {
             return Some(Fault::Fieldbus {
-                subdevice: k as u8 + 1,
+                subdevice: desc.drive(k).device.position as u8,
                 what: FieldbusFault::DriveError { code: d.errors[k] },
             });
         }
@@ -143,16 +139,17 @@ pub(super) fn check(
     None
 }
 
-/// Drive `k`'s outputs for the console's command: its CiA 402 controlword for the state it
-/// is in (or `word`, a fault reset's), and the target torque of the voltage (or, while it
-/// enables, a hold where it is).
+/// Drive `k`'s outputs for the console's command in `m` (cyclic synchronous torque or
+/// position): its CiA 402 controlword for the state it is in (or `word`, a fault reset's), and
+/// the target torque of the voltage or the target position of θ_cmd (while it enables, or
+/// without a finite target, a hold where it is).
 pub(super) fn outputs(
     cmd: Cmd,
     word: Option<u16>,
     k: usize,
     last: &Decoded,
     s: &Scale,
-    p: &PlantParams,
+    (p, m): (&PlantParams, DriveMode),
 ) -> [u8; 9] {
     use DriveState as S;
     let w = cmd.word;
@@ -174,8 +171,15 @@ pub(super) fn outputs(
     } else {
         cw::ENABLE_OPERATION
     };
+    let target = cmd
+        .target
+        .map(|t| t[k] * s.gear * s.counts / std::f64::consts::TAU)
+        .filter(|c| c.is_finite() && c.abs() < 2.0e9);
     let (m, torque, target) = if hold {
         (mode::CSP, 0i16, last.positions[k])
+    } else if m == DriveMode::Csp {
+        let at = target.map_or(last.positions[k], |c| c.round() as i32);
+        (mode::CSP, 0i16, at)
     } else {
         let u = cmd.volts[k].clamp(-p.drive.v_max, p.drive.v_max);
         let u = if u.is_finite() { u } else { 0.0 };
@@ -202,14 +206,13 @@ fn u16_at(b: &[u8], at: usize) -> u16 {
 }
 
 /// The cycle's inputs as a sensor frame (time `t`, s since the chain came up) and the drives'
-/// states.
+/// states, each SubDevice where `desc` has it.
 pub(super) fn decode(
-    kind: RigKind,
+    desc: &RigDescription,
     group: &Group<Op>,
     md: &MainDevice<'_>,
     scales: &[Scale; 3],
-    t: f64,
-    n: u64,
+    (t, n): (f64, u64),
 ) -> Decoded {
     let tau = std::f64::consts::TAU;
     let mut d = Decoded {
@@ -221,16 +224,23 @@ pub(super) fn decode(
         ..Decoded::default()
     };
     let (mut rocker, mut strut) = ([f64::NAN; 3], [f64::NAN; 3]);
-    for (k, sd) in group.iter(md).take(3).enumerate() {
+    for (at, sd) in group.iter(md).enumerate() {
         let i = sd.inputs_raw();
+        let Some(k) = desc.joint_at(at) else {
+            if at + 1 == usize::from(desc.sensor().position) {
+                sense(desc.kind(), &i, t, &mut d.frame);
+            }
+            continue;
+        };
         let s = scales[k];
+        let layout = desc.layout(k);
         d.drives[k] = cia402::state_of(u16_at(&i, 0)).unwrap_or(DriveState::NotReady);
         let pos = i32_at(&i, 2);
         d.positions[k] = pos;
         d.speeds[k] = f64::from(i32_at(&i, 6)) * tau / s.counts;
+        d.torques[k] = f64::from(u16_at(&i, 10) as i16) / 1000.0 * s.rated;
         d.errors[k] = u16_at(&i, 12);
-        let status_at = if kind == RigKind::Mapaman { 23 } else { 15 };
-        let status = u16_at(&i, status_at);
+        let status = layout.status.map_or(0, |at| u16_at(&i, at));
         let motor = f64::from(pos) * tau / s.counts / s.gear;
         if pos == NO_READING || status & 1 != 0 {
             d.frame.motor[k] = f64::NAN;
@@ -238,44 +248,114 @@ pub(super) fn decode(
         } else {
             d.frame.motor[k] = motor;
         }
-        if kind == RigKind::Mapaman {
-            for (g, at, out) in [(1, 15, &mut rocker), (2, 19, &mut strut)] {
-                let c = i32_at(&i, at);
-                if c == NO_READING || status & (1 << g) != 0 {
-                    d.frame.missing |= missing_bit(g, k);
-                } else {
-                    out[k] = f64::from(c) * tau / f64::from(LINK_COUNTS);
-                }
+        for (g, enc, out) in [(1, layout.link, &mut rocker), (2, layout.strut, &mut strut)] {
+            let Some((at, per_rev)) = enc else { continue };
+            let c = i32_at(&i, at);
+            if c == NO_READING || status & (1 << g) != 0 {
+                d.frame.missing |= missing_bit(g, k);
+            } else {
+                out[k] = f64::from(c) * tau / f64::from(per_rev);
             }
         }
     }
-    let sensor = group
-        .iter(md)
-        .nth(3)
-        .map(|sd| sd.inputs_raw().to_vec())
-        .unwrap_or_default();
-    let value = |k: usize| f64::from(i32_at(&sensor, 4 * k)) * 1e-6;
+    if desc.kind() == RigKind::Mapaman {
+        d.frame.rocker = Some(rocker);
+        d.frame.strut = Some(strut);
+    }
+    d
+}
+
+/// The rig's sensor from its SubDevice's inputs: values (µrad or µm), sample counter, age.
+fn sense(kind: RigKind, sensor: &[u8], t: f64, frame: &mut SensorFrame) {
+    let value = |k: usize| f64::from(i32_at(sensor, 4 * k)) * 1e-6;
+    let n = match kind {
+        RigKind::Mapaman => 3,
+        RigKind::Rrr3 => 2,
+    };
+    let seq = i32_at(sensor, 4 * n) as u32;
+    let age = f64::from(i32_at(sensor, 4 * n + 4) as u32) * 1e-6;
+    let (t, seq64) = (t - age, u64::from(seq));
     match kind {
         RigKind::Mapaman => {
-            d.frame.rocker = Some(rocker);
-            d.frame.strut = Some(strut);
-            let seq = i32_at(&sensor, 12) as u32;
-            let age = f64::from(i32_at(&sensor, 16) as u32) * 1e-6;
-            d.frame.imu = (seq != 0).then(|| Timed {
-                t: t - age,
-                seq: u64::from(seq),
+            frame.imu = (seq != 0).then(|| Timed {
+                t,
+                seq: seq64,
                 value: [value(0), value(1), value(2)],
             });
         }
         RigKind::Rrr3 => {
-            let seq = i32_at(&sensor, 8) as u32;
-            let age = f64::from(i32_at(&sensor, 12) as u32) * 1e-6;
-            d.frame.tablet = (seq != 0).then(|| Timed {
-                t: t - age,
-                seq: u64::from(seq),
+            frame.tablet = (seq != 0).then(|| Timed {
+                t,
+                seq: seq64,
                 value: [value(0), value(1)],
             });
         }
     }
-    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mode_and_target(o: [u8; 9]) -> (u8, i16, i32) {
+        (
+            o[8],
+            i16::from_le_bytes([o[2], o[3]]),
+            i32::from_le_bytes([o[4], o[5], o[6], o[7]]),
+        )
+    }
+
+    /// Under CSP a drive gets θ_cmd as its target through the gear and the encoder; without a
+    /// finite target, or while it enables, it holds where it is; under CST the voltage's torque.
+    #[test]
+    fn each_mode_sends_its_target_and_a_missing_one_holds() {
+        let p = PlantParams::for_rig(RigKind::Rrr3);
+        let s = Scale {
+            counts: 65536.0,
+            gear: 100.0,
+            rated: 0.5,
+        };
+        let last = Decoded {
+            drives: [DriveState::OperationEnabled; 3],
+            positions: [1234, -5, 7],
+            ..Decoded::default()
+        };
+        let cmd = |target| Cmd {
+            volts: [2.0; 3],
+            word: Controlword::VOLTS,
+            target,
+        };
+        let rad = 0.01;
+        let want = (rad * 100.0 * 65536.0 / std::f64::consts::TAU).round() as i32;
+        let csp = (&p, DriveMode::Csp);
+        let o = outputs(cmd(Some([rad, 0.0, 0.0])), None, 0, &last, &s, csp);
+        assert_eq!(mode_and_target(o), (mode::CSP, 0, want));
+        assert_eq!(u16::from_le_bytes([o[0], o[1]]), cw::ENABLE_OPERATION);
+        for t in [
+            None,
+            Some([f64::NAN; 3]),
+            Some([f64::INFINITY; 3]),
+            Some([1e12; 3]),
+        ] {
+            let o = outputs(cmd(t), None, 0, &last, &s, csp);
+            assert_eq!(mode_and_target(o), (mode::CSP, 0, 1234), "{t:?}");
+        }
+        let enabling = Cmd {
+            word: Controlword(Controlword::ENABLE),
+            ..cmd(Some([rad; 3]))
+        };
+        let o = outputs(enabling, None, 1, &last, &s, csp);
+        assert_eq!(mode_and_target(o), (mode::CSP, 0, -5));
+        let o = outputs(
+            cmd(Some([rad; 3])),
+            None,
+            2,
+            &last,
+            &s,
+            (&p, DriveMode::Cst),
+        );
+        let (m, torque, _) = mode_and_target(o);
+        assert_eq!(m, mode::CST);
+        assert!(torque > 0, "{torque}");
+    }
 }

@@ -7,6 +7,10 @@
 //! has torque on runs its fault reaction and latches [`COMM_FAULT`].
 
 use super::cia402::{self, mode, obj, Axis};
+pub use super::description::{
+    vendor, DRIVE_PRODUCT, IMU_PRODUCT, LINK_COUNTS, TABLET_PRODUCT, VENDOR,
+};
+use super::description::{Device, RigDescription, SUBDEVICES};
 use super::esc::{al, Esc};
 use super::frame::Chain;
 use super::od::{Access, Dictionary};
@@ -18,34 +22,8 @@ use crate::plant::{Plant, PlantError};
 use crate::rig::RigKind;
 use crate::sensors::SensorFrame;
 
-/// The emulated chain's vendor id (not a registered one: an emulator's).
-pub const VENDOR: u32 = 0x4C43_0001;
-/// Product code of an emulated drive.
-pub const DRIVE_PRODUCT: u32 = 0x0000_0402;
-/// Product code of the emulated IMU.
-pub const IMU_PRODUCT: u32 = 0x0000_1400;
-/// Product code of the emulated tablet.
-pub const TABLET_PRODUCT: u32 = 0x0000_1500;
-
-/// The drives' vendor objects: the link-side (rocker) encoder, the strut encoder (i32, counts
-/// of [`LINK_COUNTS`] per revolution) and the encoders' status (u16: bit 0 motor, 1 link,
-/// 2 strut unreadable).
-pub mod vendor {
-    /// Link-side encoder position.
-    pub const LINK_POSITION: u16 = 0x2110;
-    /// Strut encoder position.
-    pub const STRUT_POSITION: u16 = 0x2111;
-    /// Encoder status.
-    pub const ENCODER_STATUS: u16 = 0x2112;
-    /// The sensor device's readings: :01..:03 values (i32, µrad or µm), :04 sample counter
-    /// (u32), :05 the sample's age (u32, µs).
-    pub const SENSOR: u16 = 0x6000;
-}
-
 /// Motor encoder increments per motor revolution (0x608F).
 pub const MOTOR_COUNTS: u32 = 1 << 16;
-/// Link-side encoder counts per revolution.
-pub const LINK_COUNTS: u32 = 1 << 20;
 /// A reading the encoder could not take.
 pub const NO_READING: i32 = i32::MIN;
 /// The error code (0x603F) of a drive that lost its process data (its ESC left OP).
@@ -66,41 +44,44 @@ pub fn radians(c: i32, per_rev: u32) -> f64 {
     f64::from(c) * std::f64::consts::TAU / f64::from(per_rev)
 }
 
-fn identity(product: u32, serial: u32) -> Identity {
+/// The identity of a described device (its serial, or `serial` where the description leaves
+/// it open).
+fn identity(d: &Device, serial: u32) -> Identity {
     Identity {
-        vendor: VENDOR,
-        product,
+        vendor: d.vendor,
+        product: d.product,
         revision: 1,
-        serial,
+        serial: d.serial.unwrap_or(serial),
     }
 }
 
-/// The chain of a rig: drives for joints 1–3, then its sensor.
-pub fn chain(kind: RigKind, p: &PlantParams) -> Chain {
-    let mut escs = Vec::new();
-    for j in 1..=3u32 {
-        let id = identity(DRIVE_PRODUCT, j);
-        let extra: &[(u16, u8)] = match kind {
-            RigKind::Mapaman => &[
-                (vendor::LINK_POSITION, 32),
-                (vendor::STRUT_POSITION, 32),
-                (vendor::ENCODER_STATUS, 16),
-            ],
-            RigKind::Rrr3 => &[(vendor::ENCODER_STATUS, 16)],
-        };
-        let mut od = cia402::dictionary(&id, extra);
+/// The chain `desc` describes: each joint's drive and the rig's sensor at their places.
+pub fn chain(desc: &RigDescription, p: &PlantParams) -> Chain {
+    let mut escs: Vec<Option<Esc>> = (0..SUBDEVICES).map(|_| None).collect();
+    for k in 0..3 {
+        let d = desc.drive(k);
+        let id = identity(&d.device, k as u32 + 1);
+        let extra: Vec<(u16, u8, u8)> = [d.link.map(|e| e.object), d.strut.map(|e| e.object)]
+            .into_iter()
+            .flatten()
+            .map(|o| (o.index, o.subindex, 32))
+            .chain(d.status.map(|o| (o.index, o.subindex, 16)))
+            .collect();
+        let mut od = cia402::dictionary(&id, &extra);
         od.set(obj::ENCODER_RESOLUTION, 1, MOTOR_COUNTS);
         od.set(obj::ENCODER_RESOLUTION, 2, 1);
         od.set(obj::GEAR_RATIO, 1, (p.drive.n * 1000.0).round() as u32);
         od.set(obj::GEAR_RATIO, 2, 1000);
         od.set(obj::RATED_TORQUE, 0, (rated_torque(p) * 1e3).round() as u32);
-        escs.push(Esc::new(id, &format!("labconsole drive j{j}"), od));
+        let name = format!("labconsole drive j{}", k + 1);
+        escs[usize::from(d.device.position) - 1] = Some(Esc::new(id, &name, od));
     }
-    let (product, name, values) = match kind {
-        RigKind::Mapaman => (IMU_PRODUCT, "labconsole imu", 3),
-        RigKind::Rrr3 => (TABLET_PRODUCT, "labconsole tablet", 2),
+    let (name, values) = match desc.kind() {
+        RigKind::Mapaman => ("labconsole imu", 3),
+        RigKind::Rrr3 => ("labconsole tablet", 2),
     };
-    let id = identity(product, 1);
+    let sensor = desc.sensor();
+    let id = identity(sensor, 1);
     let mut od = Dictionary::default();
     let mut map = Vec::new();
     for k in 1..=values + 2 {
@@ -110,8 +91,9 @@ pub fn chain(kind: RigKind, p: &PlantParams) -> Chain {
     od.add_mapping(0x1A00, &map);
     // No outputs: its outputs' sync manager is assigned no PDO.
     od.add(0x1C12, 0, 8, Access::Rw, false);
-    escs.push(Esc::new(id, name, od));
-    Chain::new(escs)
+    escs[usize::from(sensor.position) - 1] = Some(Esc::new(id, name, od));
+    // A checked description has every place taken once.
+    Chain::new(escs.into_iter().flatten().collect())
 }
 
 /// The drives' rated torque, N·m at the motor: the stall torque at the supply voltage, so that
@@ -133,7 +115,7 @@ struct Firmware {
 /// The emulated rig: the drives' firmware and the plant behind the chain (which the raw
 /// socket or the in-process frame pair passes frames through, and each tick is handed).
 pub struct EmulatedRig {
-    kind: RigKind,
+    desc: RigDescription,
     plant: Plant,
     drives: [Firmware; 3],
     frame: SensorFrame,
@@ -142,22 +124,22 @@ pub struct EmulatedRig {
 }
 
 impl EmulatedRig {
-    /// A rig of `kind` with plant `p` (run seed `seed`) cycling at `rate_hz`, its joints at
-    /// `start` (home when `None`), brakes applied, every drive switch-on disabled; and its
-    /// chain.
+    /// The rig `desc` describes with plant `p` (run seed `seed`) cycling at `rate_hz`, its
+    /// joints at `start` (home when `None`), brakes applied, every drive switch-on disabled;
+    /// and its chain.
     pub fn new(
-        kind: RigKind,
+        desc: &RigDescription,
         p: PlantParams,
         seed: u64,
         rate_hz: f64,
         start: Option<[f64; 3]>,
     ) -> Result<(EmulatedRig, Chain), PlantError> {
-        let mut plant = Plant::new_at(kind, p, seed, rate_hz, start)?;
+        let mut plant = Plant::new_at(desc.kind(), p, seed, rate_hz, start)?;
         plant.set_brake(true);
         let frame = plant.sense();
-        let mut chain = chain(kind, &p);
+        let mut chain = chain(desc, &p);
         let rig = EmulatedRig {
-            kind,
+            desc: *desc,
             prev_motor: frame.motor,
             frame,
             plant,
@@ -166,6 +148,11 @@ impl EmulatedRig {
         };
         rig.write_inputs(&mut chain);
         Ok((rig, chain))
+    }
+
+    /// Chain index of joint `k`'s drive.
+    fn at(&self, k: usize) -> usize {
+        usize::from(self.desc.drive(k).device.position) - 1
     }
 
     /// The plant (its truth, for tests).
@@ -210,7 +197,7 @@ impl EmulatedRig {
 
     /// Drive `k`'s outputs, if new; its fault reaction if its ESC has left OP.
     fn command(&mut self, chain: &mut Chain, k: usize) {
-        let e = &mut chain.escs[k];
+        let e = &mut chain.escs[self.at(k)];
         let d = &mut self.drives[k];
         if e.take_outputs() {
             let before = d.axis.state;
@@ -229,7 +216,7 @@ impl EmulatedRig {
 
     /// Drive `k`'s voltage this cycle.
     fn act(&mut self, chain: &Chain, k: usize, motor: f64, rate: f64, p: &PlantParams) -> f64 {
-        let od = &chain.escs[k].od;
+        let od = &chain.escs[self.at(k)].od;
         let m = od.get(obj::MODES, 0) as u8;
         let torque = f64::from(od.get(obj::TARGET_TORQUE, 0) as u16 as i16);
         let target = od.get(obj::TARGET_POSITION, 0) as i32;
@@ -285,7 +272,8 @@ impl EmulatedRig {
         let stall = rated_torque(&p);
         for k in 0..3 {
             let d = self.drives[k];
-            let e = &mut chain.escs[k];
+            let desc = *self.desc.drive(k);
+            let e = &mut chain.escs[self.at(k)];
             let motor = counts(f.motor[k] * p.drive.n, MOTOR_COUNTS);
             let w = (f.motor[k] - self.prev_motor[k]) / self.dt * p.drive.n;
             let tau = p.drive.k_t * (d.volts - p.drive.k_t * w) / p.drive.r;
@@ -310,17 +298,25 @@ impl EmulatedRig {
             if motor == NO_READING || bit(0) {
                 status |= 1;
             }
-            if let (Some(r), Some(s)) = (f.rocker, f.strut) {
-                od.set(vendor::LINK_POSITION, 0, counts(r[k], LINK_COUNTS) as u32);
-                od.set(vendor::STRUT_POSITION, 0, counts(s[k], LINK_COUNTS) as u32);
-                status |= u32::from(bit(1) || !r[k].is_finite()) << 1;
-                status |= u32::from(bit(2) || !s[k].is_finite()) << 2;
+            for (g, enc, angles) in [(1, desc.link, f.rocker), (2, desc.strut, f.strut)] {
+                let (Some(e), Some(a)) = (enc, angles) else {
+                    continue;
+                };
+                let c = if bit(g) {
+                    NO_READING
+                } else {
+                    counts(a[k], e.counts_per_rev)
+                };
+                od.set(e.object.index, e.object.subindex, c as u32);
+                status |= u32::from(c == NO_READING) << g;
             }
-            od.set(vendor::ENCODER_STATUS, 0, status);
+            if let Some(o) = desc.status {
+                od.set(o.index, o.subindex, status);
+            }
             e.put_inputs();
         }
-        let e = &mut chain.escs[3];
-        let (values, seq, t): (Vec<i32>, u64, f64) = match self.kind {
+        let e = &mut chain.escs[usize::from(self.desc.sensor().position) - 1];
+        let (values, seq, t): (Vec<i32>, u64, f64) = match self.desc.kind() {
             RigKind::Mapaman => f.imu.map_or((vec![0; 3], 0, f.t), |s| {
                 (s.value.iter().map(|&v| micro(v)).collect(), s.seq, s.t)
             }),

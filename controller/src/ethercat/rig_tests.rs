@@ -3,6 +3,7 @@
 //! their fault reaction when their SubDevice drops out of OP.
 
 use super::cia402::{self, cw, mode};
+use super::description::RigDescription;
 use super::esc::al;
 use super::rig::{self, EmulatedRig, MOTOR_COUNTS};
 use crate::live::drive::DriveState;
@@ -41,7 +42,8 @@ fn drives_enable_move_stop_and_fault_as_cia_402_drives_do() {
     };
     let md = MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default());
     let p = PlantParams::ideal(RigKind::Rrr3);
-    let (rig, chain) = EmulatedRig::new(RigKind::Rrr3, p, 1, 1000.0, None).unwrap();
+    let (rig, chain) =
+        EmulatedRig::new(&RigDescription::emulated(RigKind::Rrr3), p, 1, 1000.0, None).unwrap();
     let (rig, chain) = (RefCell::new(rig), RefCell::new(chain));
     let work = async {
         let group = md

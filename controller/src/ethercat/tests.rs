@@ -23,7 +23,7 @@ fn drive(joint: u32) -> Esc {
         revision: 1,
         serial: 100 + joint,
     };
-    let od = cia402::dictionary(&id, &[(0x2110, 32)]);
+    let od = cia402::dictionary(&id, &[(0x2110, 0, 32)]);
     Esc::new(id, &format!("labconsole drive j{joint}"), od)
 }
 

@@ -4,7 +4,7 @@
 //! blocks.
 
 use super::drive::{Controlword, DriveState};
-use super::io::RigIo;
+use super::io::{DriveMode, RigIo};
 use super::messages::{Event, LiveRun, Rejection, RunOutcome, State};
 use super::monitor::{OutputMonitor, Verdict};
 use super::motion::{Clock, Ramp};
@@ -576,7 +576,16 @@ impl LoopCore {
         if fresh && !self.safe_state() {
             self.frozen_checks(frame, theta_d, out.u, out.x_fb);
         }
-        self.check_output(out.u, frame);
+        // Under cyclic synchronous position the drive closes the motor loop: what could
+        // chatter is the drive's own output, which it reports, not the console's voltages.
+        let watched = match self.io.drive_mode() {
+            DriveMode::Csp => self.io.applied().unwrap_or([0.0; 3]),
+            DriveMode::Voltage | DriveMode::Cst => out.u,
+        };
+        self.check_output(watched, frame);
+        if !self.safe_state() {
+            self.io.target(out.theta_cmd);
+        }
         self.actuate(if self.safe_state() { [0.0; 3] } else { out.u });
         self.last_out = out;
         out

@@ -60,6 +60,64 @@ pub trait RigIo: Send {
     fn simulated(&self) -> bool {
         false
     }
+    /// Who closes the motor loop: the console through voltages (the in-process plant and the
+    /// rig protocol), or an EtherCAT drive's mode.
+    fn drive_mode(&self) -> DriveMode {
+        DriveMode::Voltage
+    }
+    /// This tick's motor-loop position target θ_cmd (rad at the link), given just before
+    /// [`RigIo::command`] while the console drives the rig. A rig whose drives close the motor
+    /// loop ([`DriveMode::Csp`]) follows it; a command without one holds where the motor is.
+    /// The others ignore it.
+    fn target(&mut self, _theta: [f64; 3]) {}
+}
+
+/// Who closes the motor loop (`status.drive_mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DriveMode {
+    /// The console sends motor voltages and closes every loop (`voltage`).
+    #[default]
+    Voltage,
+    /// EtherCAT cyclic synchronous torque: the console closes every loop; its voltages become
+    /// target torques through the nominal motor model (`cst`).
+    Cst,
+    /// EtherCAT cyclic synchronous position: the drive closes the motor loop on its own gains
+    /// and the console runs the outer loops on its position target, as the papers' Galil
+    /// did (`csp`).
+    Csp,
+}
+
+impl DriveMode {
+    /// The mode's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            DriveMode::Voltage => "voltage",
+            DriveMode::Cst => "cst",
+            DriveMode::Csp => "csp",
+        }
+    }
+
+    /// The modes strategy `s` runs in: every one, for the papers' strategies. Each ends in
+    /// the motor-loop command θ_cmd; under [`DriveMode::Csp`] the drive's own position loop
+    /// takes the place of the inner PD (whose gains then do nothing) and the outer loops act
+    /// on its target, as the papers' Galil closed the motor loop.
+    pub fn of_strategy(s: crate::rig::Strategy) -> &'static [DriveMode] {
+        use crate::rig::Strategy as S;
+        match s {
+            S::Single | S::Dual | S::DoubleDual => {
+                &[DriveMode::Voltage, DriveMode::Cst, DriveMode::Csp]
+            }
+        }
+    }
+
+    /// `--drive-mode`'s value: `cst` or `csp` (the modes of an EtherCAT drive).
+    pub fn parse_fieldbus(s: &str) -> Option<DriveMode> {
+        match s {
+            "cst" => Some(DriveMode::Cst),
+            "csp" => Some(DriveMode::Csp),
+            _ => None,
+        }
+    }
 }
 
 /// What a rig reports of its drive and its link to the console.

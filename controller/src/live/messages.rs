@@ -248,6 +248,8 @@ pub struct Status {
     pub rejected: u64,
     /// The rig's drive state (CiA 402).
     pub drive: DriveState,
+    /// Who closes the motor loop.
+    pub drive_mode: super::io::DriveMode,
     /// E-stops latched so far (a reset names the count it saw).
     pub estop_seq: u64,
     /// The loop's delay to the rig, ticks: commands sent since the one the newest frame

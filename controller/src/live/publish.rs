@@ -27,8 +27,10 @@ impl LoopCore {
         let nan3 = [f64::NAN; 3];
         let truth = self.io.truth();
         // Unless the console drives the rig, the drive applies its own voltages (or none): show
-        // what it applies where the rig says, nothing where it cannot.
-        let u = if self.word == Controlword::VOLTS {
+        // what it applies where the rig says, nothing where it cannot. Under cyclic
+        // synchronous position the drive's own loop always applies them.
+        let console = self.io.drive_mode() != super::io::DriveMode::Csp;
+        let u = if self.word == Controlword::VOLTS && console {
             out.u
         } else {
             self.io.applied().unwrap_or(nan3)
@@ -141,6 +143,7 @@ impl LoopCore {
             alive: true,
             rejected: self.io.rejected(),
             drive: self.io.link().drive,
+            drive_mode: self.io.drive_mode(),
             estop_seq: self.estops_seen,
             loop_delay_ticks: self.io.link().unacked,
         }

@@ -214,6 +214,7 @@ pub struct LiveHandle {
     kind: RigKind,
     rate_hz: f64,
     plant: String,
+    drive_mode: super::io::DriveMode,
 }
 
 impl std::ops::Deref for LiveHandle {
@@ -231,6 +232,7 @@ impl LiveHandle {
         let kind = cfg.kind;
         let rate_hz = cfg.rate_hz;
         let plant = io.describe();
+        let drive_mode = io.drive_mode();
         let prio = cfg.rt_priority;
         let pin = cfg.rt_core;
         let (mut core, endpoint) = LoopCore::detached(cfg, io)?;
@@ -250,6 +252,7 @@ impl LiveHandle {
             kind,
             rate_hz,
             plant,
+            drive_mode,
         })
     }
 
@@ -266,6 +269,11 @@ impl LiveHandle {
     /// The plant, as `sim` or `udp://...`.
     pub fn plant(&self) -> &str {
         &self.plant
+    }
+
+    /// Who closes the motor loop.
+    pub fn drive_mode(&self) -> super::io::DriveMode {
+        self.drive_mode
     }
 
     /// Ends the control thread (the rig is told to hold) and waits for it.

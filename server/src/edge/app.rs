@@ -368,10 +368,10 @@ pub fn open_rig(
             Box::new(UdpRig::connect(cfg.rig, addr, key, Duration::from_secs(3))?)
         }
         PlantSpec::Ethercat(iface) => Box::new(controller::ethercat::master::EthercatRig::connect(
-            cfg.rig,
             iface,
             params,
             cfg.rate_hz,
+            cfg.fieldbus,
         )?),
     })
 }

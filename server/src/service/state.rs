@@ -34,7 +34,7 @@ pub struct Config {
     pub bind: SocketAddr,
     /// The rig.
     pub rig: RigKind,
-    /// `sim` or `udp://HOST:PORT`.
+    /// `sim`, `udp://HOST:PORT` or `ethercat://IFACE`.
     pub plant: String,
     /// Control rate, Hz.
     pub rate_hz: f64,
@@ -76,6 +76,8 @@ pub struct Config {
     pub params: controller::params::PlantParams,
     /// The rig protocol's shared key (`--rig-key-file`), needed for a `udp://` plant.
     pub rig_key: Option<controller::live::RigKey>,
+    /// An EtherCAT chain's drive mode and description (`--drive-mode`, `--rig-description`).
+    pub fieldbus: controller::ethercat::master::Fieldbus,
 }
 
 impl Config {
@@ -104,6 +106,7 @@ impl Config {
             foxglove: None,
             params: controller::params::PlantParams::for_rig(rig),
             rig_key: None,
+            fieldbus: controller::ethercat::master::Fieldbus::emulated(rig),
         }
     }
 }

@@ -24,6 +24,12 @@ pub struct Rig {
     pub sensors: Vec<&'static str>,
     /// The rig's strategies, simplest first.
     pub strategies: Vec<Strategy>,
+    /// Who closes the motor loop on this console (`voltage`, `cst`, `csp`: as the status's
+    /// `drive_mode`).
+    pub drive_mode: &'static str,
+    /// The drive modes each strategy runs in, by strategy.
+    #[schema(example = json!({"single": ["voltage", "cst", "csp"]}))]
+    pub strategy_drive_modes: BTreeMap<&'static str, Vec<&'static str>>,
     /// The error sources of this rig and the metric channels of each.
     pub sources: Sources,
     /// The nominal geometry, mm.

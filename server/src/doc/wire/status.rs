@@ -23,7 +23,7 @@ pub struct Health {
 /// The live rig's status.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 #[schema(example = json!({"rig": "mapaman", "plant": "sim", "strategy": "dual", "state": "idle",
-    "fault": null, "fault_code": null, "drive": "switch_on_disabled", "estop_seq": 0, "estop_by": null, "loop_delay_ticks": 0,
+    "fault": null, "fault_code": null, "drive": "switch_on_disabled", "drive_mode": "voltage", "estop_seq": 0, "estop_by": null, "loop_delay_ticks": 0,
     "trajectory": null, "run_id": null, "t_s": 0.0, "progress": 0.0,
     "rig_time_s": 12.5, "loop": {"rate_hz": 1000.0, "alive": true, "ticks": 12500, "overruns": 0,
     "missed": 0, "period_us": {"p50": 1000.0, "p99": 1012.0, "max": 1090.0},
@@ -33,7 +33,7 @@ pub struct Health {
 pub struct Status {
     /// The rig (`mapaman`, `rrr3`).
     pub rig: &'static str,
-    /// The plant: `sim` or `udp://HOST:PORT`.
+    /// The plant: `sim`, `udp://HOST:PORT` or `ethercat://IFACE`.
     pub plant: String,
     /// The active strategy.
     pub strategy: Strategy,
@@ -48,6 +48,11 @@ pub struct Status {
     /// `ready_to_switch_on`, `switched_on`, `operation_enabled`, `quick_stop_active`,
     /// `fault_reaction_active` or `fault`.
     pub drive: &'static str,
+    /// Who closes the motor loop: `voltage` (the console, through the voltages it sends: the
+    /// in-process plant and the rig protocol), `cst` (EtherCAT cyclic synchronous torque: the
+    /// console still closes every loop) or `csp` (EtherCAT cyclic synchronous position: the
+    /// drive closes the motor loop on its own gains, the console its outer loops).
+    pub drive_mode: &'static str,
     /// E-stops latched so far: a reset sends the count of the status it acted on.
     pub estop_seq: u64,
     /// Who latched the e-stop in force (a person's name, `operator`, `local` on an open
@@ -175,6 +180,7 @@ impl Status {
             fault: st.fault.map(|f| f.to_string()),
             fault_code: st.fault.map(|f| f.code()),
             drive: st.drive.name(),
+            drive_mode: st.drive_mode.name(),
             estop_seq: st.estop_seq,
             estop_by: None,
             loop_delay_ticks: st.loop_delay_ticks,

@@ -5,6 +5,7 @@ use crate::doc::wire::{self, Auth, Geometry, Health, PlantParam, Rig, Sources, S
 use crate::service::state::AppState;
 use axum::extract::State;
 use axum::Json;
+use controller::live::io::DriveMode;
 use controller::params::PLANT_PARAMS;
 use controller::rig::{Kinematics, RigKind};
 
@@ -87,6 +88,15 @@ pub async fn rig(State(s): State<AppState>) -> Json<Rig> {
             .collect(),
         sensors,
         strategies: wire::names::strategies(kind),
+        drive_mode: s.live.drive_mode().name(),
+        strategy_drive_modes: kind
+            .strategies()
+            .iter()
+            .map(|&st| {
+                let modes = DriveMode::of_strategy(st).iter().map(|m| m.name());
+                (st.name(), modes.collect())
+            })
+            .collect(),
         sources: Sources::of(kind),
         geometry,
         plant,
