@@ -2,6 +2,7 @@
 
 use crate::args::{failed, run_experiment, usage, CliError, EmulateArgs, RunArgs};
 use controller::ethercat::master::{EthercatRig, Fieldbus};
+use controller::ethercat::timing::{BusTiming, PeriodStats};
 use controller::live::emulator;
 use controller::live::inject::{InjectSpec, MAX_INJECTED};
 use controller::live::io::{RigIo, SimRig};
@@ -14,6 +15,7 @@ use controller::trial::TrialResult;
 use server::doc::report;
 use std::net::UdpSocket;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Parses `sim` or `udp://HOST:PORT` ([`PlantSpec`]'s sentences, as a usage error).
@@ -44,7 +46,10 @@ fn key_file(path: &str) -> Result<RigKey, CliError> {
     RigKey::from_file(std::path::Path::new(path)).map_err(|e| usage(e.to_string()))
 }
 
-/// Opens the rig's I/O (an EtherCAT chain set up as `fb` says).
+/// A rig's I/O, and an EtherCAT chain's cycle timing.
+pub type OpenedRig = (Box<dyn RigIo>, Option<Arc<BusTiming>>);
+
+/// Opens the rig's I/O (an EtherCAT chain set up as `fb` says, with its cycle's timing).
 pub fn open_rig(
     (spec, fb): (&PlantSpec, &Fieldbus),
     key: Option<&RigKey>,
@@ -52,8 +57,8 @@ pub fn open_rig(
     params: PlantParams,
     seed: u64,
     rate_hz: f64,
-) -> Result<Box<dyn RigIo>, CliError> {
-    Ok(match (spec, key) {
+) -> Result<OpenedRig, CliError> {
+    let io: Box<dyn RigIo> = match (spec, key) {
         (PlantSpec::Sim, _) => {
             Box::new(SimRig::new(kind, params, seed, rate_hz).map_err(|e| usage(e.to_string()))?)
         }
@@ -64,11 +69,15 @@ pub fn open_rig(
         (PlantSpec::Udp(_), None) => {
             return Err(usage("--plant udp://... needs --rig-key-file PATH"))
         }
-        (PlantSpec::Ethercat(iface), _) => Box::new(
-            EthercatRig::connect(*iface, params, rate_hz, *fb)
-                .map_err(|e| CliError::Failed(e.to_string()))?,
-        ),
-    })
+        (PlantSpec::Ethercat(iface), _) => {
+            let rig = EthercatRig::connect(*iface, params, rate_hz, *fb)
+                .map_err(|e| CliError::Failed(e.to_string()))?;
+            eprintln!("labconsole: {}", rig.summary());
+            let timing = rig.timing();
+            return Ok((Box::new(rig), Some(timing)));
+        }
+    };
+    Ok((io, None))
 }
 
 /// `labconsole run`: one live run in real time, headless.
@@ -98,7 +107,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
         controller::envelope::check(exp.kind, &exp.params, exp.rate_hz, strategy, &gains, 2)
             .map_err(|e| usage(e.to_string()))?;
     }
-    let io = open_rig(
+    let (io, timing) = open_rig(
         (&plant, &fb),
         key.as_ref(),
         exp.kind,
@@ -153,6 +162,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
             result: report::result(&exp, &results),
             plant: handle.plant(),
             drive_mode: handle.drive_mode().name(),
+            fieldbus: timing.as_ref().and_then(|t| t.stats()).map(FieldbusDoc::of),
             outcome,
             fault: end.fault.map(|f| f.to_string()),
             fault_code: end.fault.map(|f| f.code()),
@@ -186,6 +196,33 @@ pub fn run(a: &RunArgs) -> Result<ExitCode, CliError> {
     }
 }
 
+/// `run --json`'s `fieldbus`: the EtherCAT cycle's period as the fieldbus thread measured it.
+#[derive(serde::Serialize)]
+struct FieldbusDoc {
+    cycles: u64,
+    period_us: PeriodDoc,
+}
+
+#[derive(serde::Serialize)]
+struct PeriodDoc {
+    p50: f64,
+    p99: f64,
+    max: f64,
+}
+
+impl FieldbusDoc {
+    fn of(s: PeriodStats) -> FieldbusDoc {
+        FieldbusDoc {
+            cycles: s.cycles,
+            period_us: PeriodDoc {
+                p50: s.p50,
+                p99: s.p99,
+                max: s.max,
+            },
+        }
+    }
+}
+
 /// `run --json`: the metrics document (INTERFACE.md, "Metrics") and where and how the run went.
 #[derive(serde::Serialize)]
 struct RunDoc<'a> {
@@ -193,6 +230,8 @@ struct RunDoc<'a> {
     result: server::doc::wire::trials::TrialResult,
     plant: &'a str,
     drive_mode: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    fieldbus: Option<FieldbusDoc>,
     outcome: &'static str,
     fault: Option<String>,
     fault_code: Option<&'static str>,
@@ -397,8 +436,9 @@ fn emulate_ethercat(
     })
     .map_err(|e| CliError::Failed(e.to_string()))?;
     eprintln!(
-        "labconsole: emulator stopped after {} ticks, {} frames, {} rejected, {} unsent, {} overruns",
-        stats.ticks, stats.frames, stats.rejected, stats.unsent, stats.overruns
+        "labconsole: emulator stopped after {} ticks ({} on SYNC0), {} frames, {} rejected, {} \
+         unsent, {} overruns",
+        stats.ticks, stats.on_sync0, stats.frames, stats.rejected, stats.unsent, stats.overruns
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,8 +1,8 @@
 //! EtherCAT end to end: `labconsole run` and `serve` with `--plant ethercat://IFACE` drive,
 //! through ethercrab, the chain that `labconsole emulate --ethercat` serves on the other end of
 //! a veth pair. The emulator's end lives in a network namespace of its own, the console's in
-//! the test's, so the frames never leave the pair. A live run completes and matches the
-//! in-process twin; the strategies keep their order; a SubDevice that drops out of OP and a
+//! the test's, so the frames never leave the pair. A live run completes on SYNC0 of the
+//! distributed clocks and matches the in-process twin; the strategies keep their order; a SubDevice that drops out of OP and a
 //! pulled cable fault the run, naming what failed; an e-stop quick-stops every drive; cyclic
 //! synchronous position runs the outer loops on a chain a rig description gives in another
 //! order, and a console expecting another chain refuses it. Each test
@@ -106,21 +106,36 @@ fn emulator(v: &Veth, rig: &str, extra: &[&str]) -> Emulator {
     Emulator(child)
 }
 
+/// `labconsole run` against the chain. A run the console ended because its own loop stalled
+/// (the VM this suite runs on was descheduled for longer than the command timeout: the
+/// console's correct answer to a stall, but not what these tests are about) is run again, twice
+/// at most; any other outcome is the run's.
 fn run(v: &Veth, rig: &str, extra: &[&str]) -> (std::process::Output, Value) {
-    let out = bin()
-        .args([
-            "run",
-            "--rig",
-            rig,
-            "--plant",
-            &format!("ethercat://{}", v.console),
-            "--json",
-        ])
-        .args(extra)
-        .output()
-        .unwrap();
-    let doc = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
-    (out, doc)
+    let mut tries = 0;
+    loop {
+        let out = bin()
+            .args([
+                "run",
+                "--rig",
+                rig,
+                "--plant",
+                &format!("ethercat://{}", v.console),
+                "--json",
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        let doc: Value = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
+        let stalled = doc["fault_code"] == "communication_lost"
+            && doc["fault"]
+                .as_str()
+                .is_some_and(|f| f.contains("its loop stalled"));
+        tries += 1;
+        if !stalled || tries == 3 {
+            return (out, doc);
+        }
+        eprintln!("the console's loop stalled (a descheduled VM): running it again");
+    }
 }
 
 fn rms(doc: &Value, strategy: &str, source: &str, axis: &str) -> f64 {
@@ -142,6 +157,11 @@ fn a_live_run_through_ethercrab_completes_as_on_the_twin_and_keeps_the_strategie
         String::from_utf8_lossy(&out.stderr)
     );
     assert_eq!(doc["outcome"], "completed", "{doc}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("is in OP (cst; distributed clocks: SYNC0 every 1000 µs)"),
+        "{err}"
+    );
     let (out, twin) = {
         let o = bin()
             .args([
@@ -350,7 +370,7 @@ fn shuffled() -> String {
 
 /// Cyclic synchronous position on a chain that a rig description gives: the drives close the
 /// motor loop, the console its outer loops on their targets (as the papers' Galil did); the
-/// dual loop still takes out the backlash the motor encoder cannot see, and the run reports
+/// dual loops still take out the backlash the motor encoder cannot see, and the run reports
 /// the mode. A console that expects the emulator's own chain refuses this one, naming the
 /// SubDevice that differs.
 #[test]
@@ -372,7 +392,7 @@ fn cyclic_synchronous_position_on_a_described_chain_keeps_the_dual_loops_gain() 
     assert_eq!(doc, Value::Null);
     let ride = "bicycle8:duration_s=10";
     let mut roll = Vec::new();
-    for s in ["single", "dual"] {
+    for s in ["single", "dual", "double-dual"] {
         let args = [
             "--trajectory",
             ride,
@@ -393,9 +413,16 @@ fn cyclic_synchronous_position_on_a_described_chain_keeps_the_dual_loops_gain() 
         assert_eq!(doc["outcome"], "completed", "{doc}");
         roll.push(rms(&doc, s, "computed", "roll_deg"));
     }
-    // Measured: single 0.55°, dual 0.41° (the drive's own integral already takes out much of
-    // what the PD leaves under CST, 1.31° and 0.88°).
-    assert!(roll[1] < 0.9 * roll[0], "roll rms single, dual: {roll:?}");
+    // Measured: single 0.55°, dual 0.41°, double-dual 0.41–0.43° (under CST 1.31°, 0.88°,
+    // 0.40°). The drive's own integral takes out the friction error that the task-space
+    // integral takes out under CST, so the two outer loops end level under CSP; the link-side
+    // loop's gain over the motor encoder alone remains.
+    for outer in &roll[1..] {
+        assert!(
+            *outer < 0.9 * roll[0],
+            "single, dual, double-dual: {roll:?}"
+        );
+    }
 }
 
 /// The fieldbus options are checked before any interface is touched: each refusal is exit 2

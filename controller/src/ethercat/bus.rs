@@ -7,6 +7,7 @@ use super::description::{RigDescription, SUBDEVICES};
 use super::pdo::{
     check, decode, outputs, torque_on, Cmd, Decoded, Group, Reading, Scale, PDI, RX_MAPPING,
 };
+use super::timing::BusTiming;
 use crate::live::drive::{Controlword, DriveState};
 use crate::live::io::DriveMode;
 use crate::live::os;
@@ -14,8 +15,8 @@ use crate::live::plant::Iface;
 use crate::live::safety::{Fault, FieldbusFault};
 use crate::params::PlantParams;
 use crate::sensors::SensorFrame;
-use ethercrab::subdevice_group::{Op, PreOp};
-use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use ethercrab::subdevice_group::{DcConfiguration, HasDc, Op, PreOp};
+use ethercrab::{DcSync, MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -74,10 +75,14 @@ pub(super) struct Bus {
     pub(super) readings: rtrb::Producer<Reading>,
     pub(super) stop: Arc<AtomicBool>,
     pub(super) recover: Arc<AtomicU32>,
+    pub(super) timing: Arc<BusTiming>,
 }
 
 impl Bus {
-    pub(super) fn run(mut self, ready: std::sync::mpsc::Sender<Result<(), ConnectError>>) {
+    pub(super) fn run(
+        mut self,
+        ready: std::sync::mpsc::Sender<Result<Option<Duration>, ConnectError>>,
+    ) {
         let name = self.iface.as_str().to_string();
         let Ok((tx, rx, pdu_loop)) = STORAGE.try_split() else {
             let _ = ready.send(Err(ConnectError::Twice));
@@ -103,7 +108,14 @@ impl Bus {
             mailbox_response: Duration::from_secs(1),
             ..Timeouts::default()
         };
-        let md = MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default());
+        // The static drift compensation at start: ethercrab's default of 10 000 round trips
+        // takes seconds on a loaded machine; a thousand align the clocks as well (the emulated
+        // ones do not drift, and a real chain's are kept aligned every cycle after).
+        let config = MainDeviceConfig {
+            dc_static_sync_iterations: 1000,
+            ..MainDeviceConfig::default()
+        };
+        let md = MainDevice::new(pdu_loop, timeouts, config);
         let work = self.work(&md, &ready);
         let io = async {
             // The socket's task ends only when the interface fails.
@@ -126,7 +138,7 @@ impl Bus {
     async fn work(
         &mut self,
         md: &MainDevice<'_>,
-        ready: &std::sync::mpsc::Sender<Result<(), ConnectError>>,
+        ready: &std::sync::mpsc::Sender<Result<Option<Duration>, ConnectError>>,
     ) {
         let iface = self.iface.as_str().to_string();
         let init = |source| ConnectError::Init {
@@ -169,19 +181,60 @@ impl Bus {
                 return;
             }
         };
-        let group = match group.into_op(md).await {
-            Ok(g) => g,
+        let dc = group.iter(md).any(|sd| sd.dc_support().any());
+        if !dc {
+            let group = match group.into_op(md).await {
+                Ok(g) => g,
+                Err(e) => {
+                    let _ = ready.send(Err(init(e)));
+                    return;
+                }
+            };
+            let _ = ready.send(Ok(None));
+            return self.cycle(&group, md, scales).await;
+        }
+        match self.op_on_sync0(group, md).await {
+            Ok(group) => {
+                let _ = ready.send(Ok(Some(Duration::from_nanos(self.period_ns))));
+                self.cycle(&group, md, scales).await;
+            }
             Err(e) => {
                 let _ = ready.send(Err(init(e)));
-                return;
             }
-        };
-        let _ = ready.send(Ok(()));
-        self.cycle(&group, md, scales).await;
+        }
     }
 }
 
 impl Bus {
+    /// With distributed clocks: every SubDevice that has them on SYNC0 at the loop's period,
+    /// started 100 ms on; the cycles then run half a period after each SYNC0, so that the
+    /// outputs are in place at the next (as a drive in cyclic synchronous mode wants them).
+    async fn op_on_sync0(
+        &self,
+        mut group: Group<PreOp>,
+        md: &MainDevice<'_>,
+    ) -> Result<Group<Op, HasDc>, ethercrab::error::Error> {
+        for mut sd in group.iter_mut(md) {
+            if sd.dc_support().any() {
+                sd.set_dc_sync(DcSync::Sync0);
+            }
+        }
+        let period = Duration::from_nanos(self.period_ns);
+        let group = group
+            .into_pre_op_pdi(md)
+            .await?
+            .configure_dc_sync(
+                md,
+                DcConfiguration {
+                    start_delay: Duration::from_millis(100),
+                    sync0_period: period,
+                    sync0_shift: period / 2,
+                },
+            )
+            .await?;
+        group.into_safe_op(md).await?.into_op(md).await
+    }
+
     /// Maps each drive's PDOs (as a lab configures a drive in PRE-OP) and reads its scale.
     async fn configure(
         &self,
@@ -230,7 +283,10 @@ impl Bus {
     }
 
     /// The cycles, until the console lets go of the rig.
-    async fn cycle(&mut self, group: &Group<Op>, md: &MainDevice<'_>, scales: [Scale; 3]) {
+    async fn cycle<DC>(&mut self, group: &Group<Op, DC>, md: &MainDevice<'_>, scales: [Scale; 3])
+    where
+        Group<Op, DC>: Exchange,
+    {
         let t0 = os::now_ns();
         let mut next = t0 + self.period_ns;
         let mut cmd = Cmd {
@@ -244,9 +300,14 @@ impl Bus {
         let mut epoch = 0u32;
         let mut reset_left = 0u8;
         let mut pending: Option<u64> = None;
+        let mut started: Option<u64> = None;
         loop {
             os::sleep_until(next);
             let now = os::now_ns();
+            if let Some(before) = started.replace(now) {
+                self.timing.record(now - before);
+            }
+            // On its own clock, the next period; on SYNC0, as the exchange says (below).
             next += (now.saturating_sub(next) / self.period_ns + 1) * self.period_ns;
             // The newest command; a fault reset among those that came since counts, whichever
             // came last.
@@ -310,7 +371,7 @@ impl Bus {
             }
             n += 1;
             let t = (os::now_ns() - t0) as f64 * 1e-9;
-            let reading = match group.tx_rx(md).await {
+            let reading = match group.exchange(md).await {
                 Err(_) => Reading {
                     frame: last.frame,
                     drives: last.drives,
@@ -322,17 +383,17 @@ impl Bus {
                     epoch,
                 },
                 Ok(r) => {
+                    if let Some(wait) = r
+                        .wait
+                        .filter(|w| w.as_nanos() <= 2 * u128::from(self.period_ns))
+                    {
+                        next = now + wait.as_nanos() as u64;
+                    }
                     last = decode(&self.desc, group, md, &scales, (t, n));
                     Reading {
                         frame: last.frame,
                         drives: last.drives,
-                        fault: check(
-                            &self.desc,
-                            &r.subdevice_states,
-                            r.working_counter,
-                            &last,
-                            resetting,
-                        ),
+                        fault: check(&self.desc, &r.states[..r.n], r.wkc, &last, resetting),
                         applied: last.applied(&self.params),
                         epoch,
                     }
@@ -345,3 +406,46 @@ impl Bus {
 
 /// How long the cycles go on after the console let go, for the drives' own stop, s.
 const LET_GO_S: f64 = 1.0;
+
+/// One exchange's answer.
+struct Exchanged {
+    wkc: u16,
+    states: [SubDeviceState; SUBDEVICES],
+    n: usize,
+    /// With distributed clocks: how long after the cycle's start the next should start.
+    wait: Option<Duration>,
+}
+
+impl Exchanged {
+    fn of(wkc: u16, found: &[SubDeviceState], wait: Option<Duration>) -> Exchanged {
+        let mut states = [SubDeviceState::None; SUBDEVICES];
+        let n = found.len().min(SUBDEVICES);
+        states[..n].copy_from_slice(&found[..n]);
+        Exchanged {
+            wkc,
+            states,
+            n,
+            wait,
+        }
+    }
+}
+
+/// One process-data exchange, on the fieldbus thread's own clock or on SYNC0.
+trait Exchange {
+    async fn exchange(&self, md: &MainDevice<'_>) -> Result<Exchanged, ethercrab::error::Error>;
+}
+
+impl Exchange for Group<Op> {
+    async fn exchange(&self, md: &MainDevice<'_>) -> Result<Exchanged, ethercrab::error::Error> {
+        let r = self.tx_rx(md).await?;
+        Ok(Exchanged::of(r.working_counter, &r.subdevice_states, None))
+    }
+}
+
+impl Exchange for Group<Op, HasDc> {
+    async fn exchange(&self, md: &MainDevice<'_>) -> Result<Exchanged, ethercrab::error::Error> {
+        let r = self.tx_rx_dc(md).await?;
+        let wait = Some(r.extra.next_cycle_wait);
+        Ok(Exchanged::of(r.working_counter, &r.subdevice_states, wait))
+    }
+}

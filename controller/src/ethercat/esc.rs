@@ -3,7 +3,11 @@
 //! the AL state machine (0x0120 → 0x0130), the SII EEPROM interface (0x0502..0x050F), the
 //! sync managers' mailbox handshake (a write that fills SM0 is a CoE request, its answer
 //! fills SM1 until read), FMMUs mapping the logical process image onto SM2 and SM3, and the
-//! process-data watchdog (100 ms, a real ESC's default) that drops it out of OP.
+//! process-data watchdog (100 ms, a real ESC's default) that drops it out of OP; and a
+//! distributed clock (64-bit, with SYNC0): a local clock the chain sets as each frame passes,
+//! the receive times a broadcast write of 0x0900 latches, the system time (local + the offset
+//! at 0x0920) that a write of 0x0910 corrects, and the SYNC0 start and cycle the MainDevice
+//! sets.
 
 use super::coe;
 use super::od::Dictionary;
@@ -51,6 +55,28 @@ pub struct Esc {
     fresh: bool,
     /// Datagrams addressed to it so far.
     pub datagrams: u64,
+    /// Its local clock, ns, as of the frame passing it.
+    pub now_ns: u64,
+}
+
+/// DC registers.
+mod dc {
+    /// Receive times of ports 0..3 (u32 each), latched by a write here.
+    pub const PORT_TIMES: usize = 0x0900;
+    /// System time (u64): read, local + offset; written, the reference's time to follow.
+    pub const SYSTEM_TIME: usize = 0x0910;
+    /// Local time when the latch frame arrived (u64).
+    pub const RECEIVE_TIME: usize = 0x0918;
+    /// System time offset (i64).
+    pub const OFFSET: usize = 0x0920;
+    /// System time difference (u32: bit 31 set when the local copy was ahead).
+    pub const DIFFERENCE: usize = 0x092C;
+    /// Cyclic unit activation (bit 0 cyclic operation, bit 1 SYNC0).
+    pub const ACTIVATION: usize = 0x0981;
+    /// SYNC0 start, system time (u64).
+    pub const START: usize = 0x0990;
+    /// SYNC0 cycle, ns (u32).
+    pub const CYCLE: usize = 0x09A0;
 }
 
 impl Esc {
@@ -64,7 +90,10 @@ impl Esc {
             since_outputs_s: 0.0,
             fresh: false,
             datagrams: 0,
+            now_ns: 0,
         };
+        // Features: DC supported, 64-bit, enhanced DC sync (SYNC0 and the cyclic unit).
+        e.mem[0x0008..0x000A].copy_from_slice(&0x010Cu16.to_le_bytes());
         e.mem[0x0000] = 0x11; // type
         e.mem[0x0001] = 0x01; // revision
         e.mem[0x0004] = 8; // FMMUs
@@ -113,6 +142,10 @@ impl Esc {
         let dl = self.dl_status().to_le_bytes();
         self.mem[0x0110..0x0112].copy_from_slice(&dl);
         let end = (at + out.len()).min(MEM);
+        if at < dc::SYSTEM_TIME + 8 && end > dc::SYSTEM_TIME {
+            let t = self.system_time().to_le_bytes();
+            self.mem[dc::SYSTEM_TIME..dc::SYSTEM_TIME + 8].copy_from_slice(&t);
+        }
         if at < end {
             out[..end - at].copy_from_slice(&self.mem[at..end]);
         }
@@ -151,6 +184,12 @@ impl Esc {
         if at <= 0x0120 && end > 0x0120 {
             self.al_control(self.mem[0x0120]);
         }
+        if at <= dc::PORT_TIMES && end > dc::PORT_TIMES {
+            self.latch_receive_times();
+        }
+        if at <= dc::SYSTEM_TIME && end >= dc::SYSTEM_TIME + 8 {
+            self.follow(self.u64_at(dc::SYSTEM_TIME));
+        }
         if at <= 0x0502 && end > 0x0503 {
             self.sii_command();
         }
@@ -163,6 +202,67 @@ impl Esc {
             self.since_outputs_s = 0.0;
             self.fresh = true;
         }
+    }
+
+    fn u64_at(&self, r: usize) -> u64 {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&self.mem[r..r + 8]);
+        u64::from_le_bytes(b)
+    }
+
+    /// The DC system time, ns: the local clock plus the offset the MainDevice set.
+    pub fn system_time(&self) -> u64 {
+        self.now_ns.wrapping_add(self.u64_at(dc::OFFSET))
+    }
+
+    /// The latch frame: the ports' receive times (an emulated chain passes a frame at once,
+    /// so every open port's time is the same) and the local receive time.
+    fn latch_receive_times(&mut self) {
+        let t = self.now_ns as u32;
+        let open = if self.last { 1 } else { 2 };
+        for p in 0..4 {
+            let v = if p < open { t } else { 0 };
+            let r = dc::PORT_TIMES + 4 * p;
+            self.mem[r..r + 4].copy_from_slice(&v.to_le_bytes());
+        }
+        let now = self.now_ns.to_le_bytes();
+        self.mem[dc::RECEIVE_TIME..dc::RECEIVE_TIME + 8].copy_from_slice(&now);
+    }
+
+    /// The reference's system time written: the difference goes to 0x092C and the offset
+    /// takes it up at once (a real ESC's loop filters it; the emulated clocks do not drift).
+    fn follow(&mut self, reference: u64) {
+        let diff = reference.wrapping_sub(self.system_time()) as i64;
+        let magnitude = diff.unsigned_abs().min(0x7FFF_FFFF) as u32;
+        let word = magnitude | if diff < 0 { 1 << 31 } else { 0 };
+        self.mem[dc::DIFFERENCE..dc::DIFFERENCE + 4].copy_from_slice(&word.to_le_bytes());
+        let offset = self.u64_at(dc::OFFSET).wrapping_add(diff as u64);
+        self.mem[dc::OFFSET..dc::OFFSET + 8].copy_from_slice(&offset.to_le_bytes());
+    }
+
+    /// The first SYNC0 event after local time `after_ns`, in local time, while the cyclic
+    /// unit runs SYNC0 (with its cycle, ns).
+    pub fn next_sync0(&self, after_ns: u64) -> Option<(u64, u64)> {
+        let on = self.mem[dc::ACTIVATION] & 0x03 == 0x03;
+        let c = dc::CYCLE;
+        let cycle = u64::from(u32::from_le_bytes([
+            self.mem[c],
+            self.mem[c + 1],
+            self.mem[c + 2],
+            self.mem[c + 3],
+        ]));
+        if !on || cycle == 0 {
+            return None;
+        }
+        let offset = self.u64_at(dc::OFFSET);
+        let start = self.u64_at(dc::START);
+        let after = after_ns.wrapping_add(offset);
+        let at = if after < start {
+            start
+        } else {
+            start.saturating_add(((after - start) / cycle + 1).saturating_mul(cycle))
+        };
+        Some((at.wrapping_sub(offset), cycle))
     }
 
     /// Sync manager `n`'s buffer (start, length) if enabled.

@@ -29,6 +29,13 @@ pub struct Chain {
 }
 
 impl Chain {
+    /// The local time of the first SYNC0 event after `after_ns` and its cycle, ns, on the first
+    /// SubDevice whose cyclic unit runs SYNC0 (the MainDevice starts them all on one system
+    /// time), if any does.
+    pub fn next_sync0(&self, after_ns: u64) -> Option<(u64, u64)> {
+        self.escs.iter().find_map(|e| e.next_sync0(after_ns))
+    }
+
     /// A chain of `escs` (the last one ends it).
     pub fn new(mut escs: Vec<Esc>) -> Chain {
         let n = escs.len();
@@ -55,6 +62,10 @@ impl Chain {
         let total = usize::from(h & 0x07FF);
         if 16 + total > frame.len() {
             return Err(FrameError::Short);
+        }
+        let now = crate::live::os::now_ns();
+        for e in &mut self.escs {
+            e.now_ns = now;
         }
         self.datagrams(&mut frame[16..16 + total])?;
         frame[6] |= 0x02;

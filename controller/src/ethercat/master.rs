@@ -13,6 +13,7 @@ use super::bus::Bus;
 pub use super::bus::ConnectError;
 use super::description::RigDescription;
 use super::pdo::{Cmd, Reading};
+use super::timing::BusTiming;
 use crate::live::drive::{Controlword, DriveState};
 use crate::live::io::{DriveMode, LinkStatus, RigIo};
 use crate::live::plant::Iface;
@@ -53,10 +54,13 @@ pub struct EthercatRig {
     mode: DriveMode,
     /// This tick's position target (CSP), taken by the next command.
     target: Option<[f64; 3]>,
+    /// The SYNC0 period the chain cycles on, when it has distributed clocks.
+    sync0: Option<Duration>,
     /// What the drives report they apply, as voltages of the nominal motor model.
     applied: Option<[f64; 3]>,
     stop: Arc<AtomicBool>,
     recover: Arc<AtomicU32>,
+    timing: Arc<BusTiming>,
     /// Resets asked for; readings taken before the fieldbus thread acted on the newest are
     /// dropped (they still show what the reset clears).
     epoch: u32,
@@ -82,7 +86,9 @@ impl EthercatRig {
         let (ready, up) = std::sync::mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let recover = Arc::new(AtomicU32::new(0));
+        let timing = Arc::new(BusTiming::default());
         let bus = Bus {
+            timing: timing.clone(),
             desc: fb.description,
             iface,
             params,
@@ -98,7 +104,8 @@ impl EthercatRig {
             .spawn(move || bus.run(ready))
             .map_err(ConnectError::Thread)?;
         match up.recv_timeout(Duration::from_secs(20)) {
-            Ok(Ok(())) => Ok(EthercatRig {
+            Ok(Ok(sync0)) => Ok(EthercatRig {
+                sync0,
                 kind,
                 iface,
                 to_bus,
@@ -109,6 +116,7 @@ impl EthercatRig {
                 applied: None,
                 stop,
                 recover,
+                timing,
                 epoch: 0,
                 thread: Some(thread),
             }),
@@ -118,6 +126,32 @@ impl EthercatRig {
                 Err(ConnectError::Timeout(iface.as_str().into()))
             }
         }
+    }
+}
+
+impl EthercatRig {
+    /// The SYNC0 period the chain cycles on (`None`: no distributed clocks, the fieldbus
+    /// thread cycles on its own clock).
+    pub fn sync0(&self) -> Option<Duration> {
+        self.sync0
+    }
+
+    /// The fieldbus cycle's timing, as its thread measures it (while it runs, and after).
+    pub fn timing(&self) -> Arc<BusTiming> {
+        self.timing.clone()
+    }
+
+    /// A sentence on the chain as it came up, for the log.
+    pub fn summary(&self) -> String {
+        let clock = match self.sync0 {
+            Some(p) => format!("distributed clocks: SYNC0 every {} µs", p.as_micros()),
+            None => "no distributed clocks: cycling on the console's clock".into(),
+        };
+        format!(
+            "the EtherCAT chain on {} is in OP ({}; {clock})",
+            self.iface.as_str(),
+            self.mode.name()
+        )
     }
 }
 

@@ -3,7 +3,7 @@
 //! `od` and `coe`: the object dictionary and its SDO server; `cia402`: the drive's state
 //! machine; `cmd`: the datagram commands; `frame`: datagrams through the chain; `rig`: the
 //! chain of a rig, its drives' firmware in front of the simulated plant; `description`: which
-//! SubDevice is which part of the rig; `socket` and `serve`:
+//! SubDevice is which part of the rig; `timing`: the fieldbus cycle's period; `socket` and `serve`:
 //! the chain on a raw socket, `labconsole emulate --ethercat`), and `loopback`, an in-process frame pair
 //! for ethercrab, the MainDevice the console uses.
 
@@ -22,6 +22,7 @@ pub mod rig;
 pub mod serve;
 pub mod sii;
 pub mod socket;
+pub mod timing;
 
 #[cfg(test)]
 mod rig_tests;

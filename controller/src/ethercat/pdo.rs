@@ -11,7 +11,7 @@ use crate::live::safety::{Fault, FieldbusFault};
 use crate::params::PlantParams;
 use crate::rig::RigKind;
 use crate::sensors::{missing_bit, SensorFrame, Timed};
-use ethercrab::subdevice_group::Op;
+use ethercrab::subdevice_group::{NoDc, Op};
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 
 /// The group's process image, bytes.
@@ -20,7 +20,7 @@ pub(super) const PDI: usize = 256;
 /// outputs written), 1 for the sensor (inputs).
 pub(super) const WKC: u16 = 3 * 3 + 1;
 
-pub(super) type Group<S> = SubDeviceGroup<SUBDEVICES, PDI, DefaultLock, S>;
+pub(super) type Group<S, DC = NoDc> = SubDeviceGroup<SUBDEVICES, PDI, DefaultLock, S, DC>;
 
 /// A command for the fieldbus thread.
 #[derive(Debug, Clone, Copy)]
@@ -207,9 +207,9 @@ fn u16_at(b: &[u8], at: usize) -> u16 {
 
 /// The cycle's inputs as a sensor frame (time `t`, s since the chain came up) and the drives'
 /// states, each SubDevice where `desc` has it.
-pub(super) fn decode(
+pub(super) fn decode<DC>(
     desc: &RigDescription,
-    group: &Group<Op>,
+    group: &Group<Op, DC>,
     md: &MainDevice<'_>,
     scales: &[Scale; 3],
     (t, n): (f64, u64),

@@ -1,6 +1,8 @@
 //! `labconsole emulate --ethercat IFACE`: the emulated rig's chain on a raw socket. Frames are
 //! answered the moment they arrive (a MainDevice waits for each); the drives and the plant
-//! step on their own clock at the rig's rate, between frames.
+//! step between frames at the rig's rate: on their own clock, or, once the MainDevice started
+//! SYNC0 at that period, on each SYNC0 event of the distributed clock (as drives in cyclic
+//! synchronous mode take their outputs and latch their inputs on it).
 
 use super::frame::Chain;
 use super::rig::EmulatedRig;
@@ -21,6 +23,8 @@ pub struct ServeStats {
     pub unsent: u64,
     /// Missed periods.
     pub overruns: u64,
+    /// Ticks on a SYNC0 event.
+    pub on_sync0: u64,
 }
 
 /// Why the emulator stopped.
@@ -74,6 +78,14 @@ pub fn serve(
         next += (missed + 1) * period;
         rig.tick(chain)?;
         stats.ticks += 1;
+        // SYNC0 at the rig's period: the next tick on its next event (at another period the
+        // plant's step would not match the time that passes, so the drives keep their clock).
+        if let Some((at, cycle)) = chain.next_sync0(now) {
+            if cycle.abs_diff(period) * 100 <= period && at <= now + 2 * period {
+                next = at;
+                stats.on_sync0 += 1;
+            }
+        }
         let t = stats.ticks as f64 / rate_hz;
         for d in drops {
             let due = (t - d.at_s).abs() < 0.5 / rate_hz;

@@ -78,7 +78,14 @@ fn main_device(
         ..Default::default()
     };
     (
-        MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default()),
+        MainDevice::new(
+            pdu_loop,
+            timeouts,
+            MainDeviceConfig {
+                dc_static_sync_iterations: 100,
+                ..MainDeviceConfig::default()
+            },
+        ),
         tx,
         rx,
     )
@@ -176,6 +183,59 @@ fn ethercrab_brings_the_emulated_chain_to_op_and_exchanges_process_data() {
         let r = group.tx_rx(&md).await?;
         assert_ne!(r.subdevice_states[0], SubDeviceState::Op);
         assert_eq!(chain.borrow().escs[0].al_code(), esc::al::WATCHDOG);
+        Ok::<(), Error>(())
+    };
+    let serve = async { match super::loopback::serve(tx, rx, &chain).await {} };
+    futures_lite::future::block_on(futures_lite::future::or(serve, work)).unwrap();
+}
+
+/// Distributed clocks as ethercrab sets them up: every emulated ESC offers a 64-bit clock
+/// with SYNC0; after the static drift compensation they keep one system time, in step with
+/// the MainDevice's; SYNC0 runs on it at the period asked, and a DC cycle says when the next
+/// cycle is due.
+#[test]
+fn ethercrab_starts_sync0_on_the_emulated_distributed_clocks() {
+    use ethercrab::subdevice_group::DcConfiguration;
+    use ethercrab::{DcSupport, DcSync};
+    static STORAGE: PduStorage<16, { PduStorage::element_size(1100) }> = PduStorage::new();
+    let (md, tx, rx) = main_device(&STORAGE);
+    let chain = RefCell::new(chain());
+    let period = Duration::from_millis(1);
+    let work = async {
+        let mut group = md
+            .init_single_group::<8, 256>(ethercrab::std::ethercat_now)
+            .await?;
+        for mut sd in group.iter_mut(&md) {
+            assert_eq!(sd.dc_support(), DcSupport::Bits64);
+            sd.set_dc_sync(DcSync::Sync0);
+        }
+        let dc = DcConfiguration {
+            start_delay: Duration::from_millis(10),
+            sync0_period: period,
+            sync0_shift: period / 2,
+        };
+        let group = group.into_pre_op_pdi(&md).await?;
+        let group = group.configure_dc_sync(&md, dc).await?;
+        let group = group.into_safe_op(&md).await?.into_op(&md).await?;
+        let r = group.tx_rx_dc(&md).await?;
+        let c = chain.borrow();
+        let t = c.escs[0].system_time();
+        for e in &c.escs {
+            assert!(e.system_time().abs_diff(t) < 1_000, "one system time");
+        }
+        let theirs = ethercrab::std::ethercat_now();
+        assert!(
+            theirs.abs_diff(t) < 50_000_000,
+            "ethercrab {theirs}, ESC {t}"
+        );
+        assert!(r.extra.dc_system_time.abs_diff(t) < 50_000_000);
+        assert!(r.extra.next_cycle_wait <= period * 2, "{:?}", r.extra);
+        let now = crate::live::os::now_ns();
+        let (at, cycle) = c.next_sync0(now).expect("SYNC0 runs");
+        assert_eq!(cycle, 1_000_000);
+        assert!(at > now && at <= now + 11_000_000, "{at} after {now}");
+        let (after, _) = c.next_sync0(at).unwrap();
+        assert_eq!(after - at, 1_000_000, "one event a period");
         Ok::<(), Error>(())
     };
     let serve = async { match super::loopback::serve(tx, rx, &chain).await {} };

@@ -367,12 +367,12 @@ pub fn open_rig(
             let key = cfg.rig_key.as_ref().ok_or(ServeError::NoRigKey)?;
             Box::new(UdpRig::connect(cfg.rig, addr, key, Duration::from_secs(3))?)
         }
-        PlantSpec::Ethercat(iface) => Box::new(controller::ethercat::master::EthercatRig::connect(
-            iface,
-            params,
-            cfg.rate_hz,
-            cfg.fieldbus,
-        )?),
+        PlantSpec::Ethercat(iface) => {
+            use controller::ethercat::master::EthercatRig;
+            let rig = EthercatRig::connect(iface, params, cfg.rate_hz, cfg.fieldbus)?;
+            eprintln!("labconsole: {}", rig.summary());
+            Box::new(rig)
+        }
     })
 }
 
