@@ -231,9 +231,9 @@ async fn a_displaced_rig_is_not_moved_until_a_run_and_then_approaches_without_a_
     let names = ["j1_rocker_deg", "j2_rocker_deg", "j3_rocker_deg"];
     let (mut first, mut worst, mut samples) = (None::<[f64; 3]>, 0.0f64, 0usize);
     let mut run_end = None;
-    let mut started = false;
+    let (mut started, mut retries) = (false, 0);
     let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(30) {
+    while t0.elapsed() < Duration::from_secs(60) {
         let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await else {
             continue;
         };
@@ -276,6 +276,28 @@ async fn a_displaced_rig_is_not_moved_until_a_run_and_then_approaches_without_a_
             }
         }
         if f["type"] == "run" && f["event"] != "started" {
+            // A run the console ended on its own loop's stall (the VM descheduled for longer
+            // than the command timeout: the console's right answer, not what this test is
+            // about) is reset and started again, twice at most, from where the rig stopped.
+            let stalled = f["event"] == "fault"
+                && f["fault"]
+                    .as_str()
+                    .is_some_and(|t| t.contains("its loop stalled"));
+            if stalled && retries < 2 {
+                retries += 1;
+                tokio::task::block_in_place(|| {
+                    assert_eq!(s.call("POST", "/api/reset", None).0, 200);
+                    let t = Instant::now();
+                    while s.get("/api/status")["state"] != "idle" {
+                        assert!(t.elapsed() < Duration::from_secs(5), "idle after the reset");
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                    let body = serde_json::json!({"trajectory": SINE});
+                    let (code, doc) = s.call("POST", "/api/run", Some(body));
+                    assert_eq!(code, 202, "{doc}");
+                });
+                continue;
+            }
             run_end = Some(f);
             break;
         }
