@@ -507,6 +507,28 @@ fn bad_fieldbus_options_exit_2_with_a_sentence() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(says), "{args:?}: {err}");
     }
+    // The EtherCAT emulator's injections: only drop_op, with a SubDevice 1 to 4 and a time.
+    for inject in [
+        "drop_op:subdevice=9,at_s=1",
+        "drop_op:subdevice=0,at_s=1",
+        "drop_op:subdevice=2,at_s=-1",
+        "drop_op:subdevice=2,at_s=nan",
+        "drop_op:subdevice=2",
+        "drop_op:subdevice=2,at_s=1,extra=3",
+        "drop_op:",
+        "loss:p=0.2,at_s=1",
+    ] {
+        let out = bin()
+            .args(["emulate", "--ethercat", "lcenone0", "--inject", inject])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{inject}: {err}");
+        assert!(
+            err.contains("drop_op:subdevice=N,at_s=T"),
+            "{inject}: {err}"
+        );
+    }
     let out = bin()
         .args(["serve", "--drive-mode", "csp", "--bind", "127.0.0.1:0"])
         .output()

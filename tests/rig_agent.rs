@@ -425,7 +425,8 @@ fn check_hostile_datagrams(addr: SocketAddr) {
     assert_ne!(last.unwrap().1.state, DriveState::OperationEnabled);
 }
 
-/// A key file others may read is refused with a sentence, exit 2; so is no key at all.
+/// A key file others may read is refused with a sentence, exit 2; so is one whose text is not a
+/// key, and no key at all.
 fn check_key_file_refusals(program: &std::path::Path, args: &[&str]) {
     use std::os::unix::fs::PermissionsExt;
     let dir = tempfile::tempdir().unwrap();
@@ -440,6 +441,32 @@ fn check_key_file_refusals(program: &std::path::Path, args: &[&str]) {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("chmod 600"));
+    // Owner-only files whose text is not a key: not hexadecimal, too short, too long, odd,
+    // empty, binary.
+    let texts: [&[u8]; 6] = [
+        b"zz0102030405060708090a0b0c0d0e0f1011121314151617",
+        b"0102030405060708",
+        &[b'a'; 200],
+        b"0102030405060708090a0b0c0d0e0f1011121314151617181",
+        b"",
+        &[
+            0xff, 0x00, 0x41, 0x0a, 0xc3, 0x28, 0x30, 0x31, 0x32, 0x33, 0x34, 0x35, 0x36, 0x37,
+        ],
+    ];
+    for (k, text) in texts.iter().enumerate() {
+        let bad = dir.path().join(format!("bad{k}.key"));
+        std::fs::write(&bad, text).unwrap();
+        std::fs::set_permissions(&bad, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let out = Command::new(program)
+            .args(args)
+            .args(["--listen", "127.0.0.1:0", "--rig-key-file"])
+            .arg(&bad)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "key text {k}: {err}");
+        assert!(err.contains("hexadecimal digits"), "key text {k}: {err}");
+    }
     let out = Command::new(program)
         .args(args)
         .args(["--listen", "127.0.0.1:0"])
