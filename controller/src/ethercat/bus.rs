@@ -209,6 +209,7 @@ impl Bus {
     /// With distributed clocks: every SubDevice that has them on SYNC0 at the loop's period,
     /// started 100 ms on; the cycles then run half a period after each SYNC0, so that the
     /// outputs are in place at the next (as a drive in cyclic synchronous mode wants them).
+    /// The outputs cycle (zeros: controlword 0, disable voltage) until every SubDevice is in OP.
     async fn op_on_sync0(
         &self,
         mut group: Group<PreOp>,
@@ -232,7 +233,24 @@ impl Bus {
                 },
             )
             .await?;
-        group.into_safe_op(md).await?.into_op(md).await
+        // OP is asked for while the process data cycles on SYNC0, as DC drives want it (many
+        // refuse SAFE-OP → OP, or trip their watchdog, without cyclic outputs).
+        let group = group.into_safe_op(md).await?.request_into_op(md).await?;
+        let t0 = std::time::Instant::now();
+        loop {
+            let started = os::now_ns();
+            let r = group.tx_rx_dc(md).await?;
+            if r.all_op() {
+                return Ok(group);
+            }
+            if t0.elapsed() > Duration::from_secs(5) {
+                return Err(ethercrab::error::Error::Timeout(
+                    ethercrab::error::TimeoutError::StateTransition,
+                ));
+            }
+            let wait = r.extra.next_cycle_wait.min(period * 2);
+            os::sleep_until(started + wait.as_nanos() as u64);
+        }
     }
 
     /// Maps each drive's PDOs (as a lab configures a drive in PRE-OP) and reads its scale.
@@ -295,6 +313,7 @@ impl Bus {
             target: None,
         };
         let mut last = Decoded::default();
+        let (mut decoded, mut held) = (false, [None::<i32>; 3]);
         let mut n = 0u64;
         let mut stopping: Option<u64> = None;
         let mut epoch = 0u32;
@@ -363,9 +382,12 @@ impl Bus {
             };
             let resetting = reset_left > 0 || pending.is_some();
             reset_left = reset_left.saturating_sub(1);
-            for (at, sd) in group.iter(md).enumerate() {
+            // Nothing but zeros (controlword 0: disable voltage) before the first inputs came:
+            // a hold needs the position it holds.
+            for (at, sd) in group.iter(md).enumerate().filter(|_| decoded) {
                 if let Some(k) = self.desc.joint_at(at) {
-                    let out = outputs(cmd, word, k, &last, &scales[k], (&self.params, self.mode));
+                    let model = (&self.params, self.mode);
+                    let out = outputs((cmd, word), (k, &mut held[k]), &last, &scales[k], model);
                     sd.outputs_raw_mut()[..9].copy_from_slice(&out);
                 }
             }
@@ -390,6 +412,7 @@ impl Bus {
                         next = now + wait.as_nanos() as u64;
                     }
                     last = decode(&self.desc, group, md, &scales, (t, n));
+                    decoded = true;
                     Reading {
                         frame: last.frame,
                         drives: last.drives,

@@ -254,15 +254,17 @@ impl Esc {
         if !on || cycle == 0 {
             return None;
         }
-        let offset = self.u64_at(dc::OFFSET);
+        let after = after_ns.wrapping_add(self.u64_at(dc::OFFSET));
         let start = self.u64_at(dc::START);
-        let after = after_ns.wrapping_add(offset);
-        let at = if after < start {
-            start
+        // How long after `after` (system time) the next event comes, 1 to a cycle or up to
+        // the start; added in local time, so the event is never before the time asked,
+        // however the registers wrap.
+        let wait = if after < start {
+            start - after
         } else {
-            start.saturating_add(((after - start) / cycle + 1).saturating_mul(cycle))
+            cycle - (after - start) % cycle
         };
-        Some((at.wrapping_sub(offset), cycle))
+        after_ns.checked_add(wait).map(|at| (at, cycle))
     }
 
     /// Sync manager `n`'s buffer (start, length) if enabled.

@@ -142,11 +142,11 @@ pub(super) fn check(
 /// Drive `k`'s outputs for the console's command in `m` (cyclic synchronous torque or
 /// position): its CiA 402 controlword for the state it is in (or `word`, a fault reset's), and
 /// the target torque of the voltage or the target position of θ_cmd (while it enables, or
-/// without a finite target, a hold where it is).
+/// without a finite target in range, a hold where the joint was when the hold began, kept in
+/// `held`).
 pub(super) fn outputs(
-    cmd: Cmd,
-    word: Option<u16>,
-    k: usize,
+    (cmd, word): (Cmd, Option<u16>),
+    (k, held): (usize, &mut Option<i32>),
     last: &Decoded,
     s: &Scale,
     (p, m): (&PlantParams, DriveMode),
@@ -175,12 +175,20 @@ pub(super) fn outputs(
         .target
         .map(|t| t[k] * s.gear * s.counts / std::f64::consts::TAU)
         .filter(|c| c.is_finite() && c.abs() < 2.0e9);
+    // A hold is at the position where it began (`held`), not wherever the joint has crept to.
+    let mut hold_at = || *held.get_or_insert(last.positions[k]);
     let (m, torque, target) = if hold {
-        (mode::CSP, 0i16, last.positions[k])
+        (mode::CSP, 0i16, hold_at())
     } else if m == DriveMode::Csp {
-        let at = target.map_or(last.positions[k], |c| c.round() as i32);
-        (mode::CSP, 0i16, at)
+        match target {
+            Some(c) => {
+                *held = None;
+                (mode::CSP, 0i16, c.round() as i32)
+            }
+            None => (mode::CSP, 0i16, hold_at()),
+        }
     } else {
+        *held = None;
         let u = cmd.volts[k].clamp(-p.drive.v_max, p.drive.v_max);
         let u = if u.is_finite() { u } else { 0.0 };
         let tau = p.drive.k_t * (u - p.drive.k_t * last.speeds[k]) / p.drive.r;
@@ -328,7 +336,9 @@ mod tests {
         let rad = 0.01;
         let want = (rad * 100.0 * 65536.0 / std::f64::consts::TAU).round() as i32;
         let csp = (&p, DriveMode::Csp);
-        let o = outputs(cmd(Some([rad, 0.0, 0.0])), None, 0, &last, &s, csp);
+        let out =
+            |c: Cmd, k: usize, last: &Decoded, m| outputs((c, None), (k, &mut None), last, &s, m);
+        let o = out(cmd(Some([rad, 0.0, 0.0])), 0, &last, csp);
         assert_eq!(mode_and_target(o), (mode::CSP, 0, want));
         assert_eq!(u16::from_le_bytes([o[0], o[1]]), cw::ENABLE_OPERATION);
         for t in [
@@ -337,23 +347,26 @@ mod tests {
             Some([f64::INFINITY; 3]),
             Some([1e12; 3]),
         ] {
-            let o = outputs(cmd(t), None, 0, &last, &s, csp);
+            let o = out(cmd(t), 0, &last, csp);
             assert_eq!(mode_and_target(o), (mode::CSP, 0, 1234), "{t:?}");
         }
         let enabling = Cmd {
             word: Controlword(Controlword::ENABLE),
             ..cmd(Some([rad; 3]))
         };
-        let o = outputs(enabling, None, 1, &last, &s, csp);
+        let o = out(enabling, 1, &last, csp);
         assert_eq!(mode_and_target(o), (mode::CSP, 0, -5));
-        let o = outputs(
-            cmd(Some([rad; 3])),
-            None,
-            2,
-            &last,
-            &s,
-            (&p, DriveMode::Cst),
-        );
+        // A hold stays where it began while the joint creeps; a target ends it.
+        let mut held = None;
+        let mut crept = last;
+        for drift in [0, 40, 90] {
+            crept.positions[1] = -5 + drift;
+            let o = outputs((enabling, None), (1, &mut held), &crept, &s, csp);
+            assert_eq!(mode_and_target(o), (mode::CSP, 0, -5), "crept {drift}");
+        }
+        outputs((cmd(Some([rad; 3])), None), (1, &mut held), &crept, &s, csp);
+        assert_eq!(held, None);
+        let o = out(cmd(Some([rad; 3])), 2, &last, (&p, DriveMode::Cst));
         let (m, torque, _) = mode_and_target(o);
         assert_eq!(m, mode::CST);
         assert!(torque > 0, "{torque}");

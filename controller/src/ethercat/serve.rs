@@ -81,7 +81,7 @@ pub fn serve(
         // SYNC0 at the rig's period: the next tick on its next event (at another period the
         // plant's step would not match the time that passes, so the drives keep their clock).
         if let Some((at, cycle)) = chain.next_sync0(now) {
-            if cycle.abs_diff(period) * 100 <= period && at <= now + 2 * period {
+            if cycle.abs_diff(period) * 100 <= period && at > now && at - now <= 2 * period {
                 next = at;
                 stats.on_sync0 += 1;
             }

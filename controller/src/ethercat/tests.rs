@@ -242,6 +242,48 @@ fn ethercrab_starts_sync0_on_the_emulated_distributed_clocks() {
     futures_lite::future::block_on(futures_lite::future::or(serve, work)).unwrap();
 }
 
+/// Regression: a hostile MainDevice's DC registers (an offset and a SYNC0 start that wrap the
+/// system time) gave a SYNC0 event in the past, and the emulator's loop ticked at CPU speed
+/// without answering another frame. Whatever the registers hold, the next event is after
+/// the time asked, or there is none.
+#[test]
+fn hostile_dc_registers_never_give_a_sync0_event_in_the_past() {
+    let mut rng = 0x2701_u64;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let mut e = drive(1);
+    let edge = [0, 1, u64::MAX, u64::MAX - 1, 1 << 63, (1 << 63) - 1];
+    for round in 0..20_000u32 {
+        let pick = |r: u64, k: u32| {
+            if k % 3 == 0 {
+                edge[(r % 6) as usize]
+            } else {
+                r
+            }
+        };
+        let (offset, start) = (pick(next(), round), pick(next(), round / 3));
+        let cycle = match round % 4 {
+            0 => 1,
+            1 => 1_000_000,
+            2 => u64::from(u32::MAX),
+            _ => next() % 5_000_000,
+        } as u32;
+        e.write(0x0920, &offset.to_le_bytes());
+        e.write(0x0990, &start.to_le_bytes());
+        e.write(0x09A0, &cycle.to_le_bytes());
+        e.write(0x0981, &[0x03]);
+        let now = pick(next(), round / 7);
+        if let Some((at, c)) = e.next_sync0(now) {
+            assert!(at > now, "round {round}: event {at} not after {now}");
+            assert_eq!(c, u64::from(cycle));
+        }
+    }
+}
+
 #[test]
 fn a_refused_transition_has_a_code_and_must_be_acknowledged() {
     let mut e = drive(1);

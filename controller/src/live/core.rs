@@ -573,15 +573,16 @@ impl LoopCore {
             self.trip(Fault::NonFiniteOutput, Some(frame));
         }
         self.check_following(theta_d, frame);
-        if fresh && !self.safe_state() {
-            self.frozen_checks(frame, theta_d, out.u, out.x_fb);
-        }
-        // Under cyclic synchronous position the drive closes the motor loop: what could
-        // chatter is the drive's own output, which it reports, not the console's voltages.
+        // Under cyclic synchronous position the drive closes the motor loop: what could stall
+        // a joint or chatter is the drive's own output, which it reports, not the console's
+        // voltages.
         let watched = match self.io.drive_mode() {
             DriveMode::Csp => self.io.applied().unwrap_or([0.0; 3]),
             DriveMode::Voltage | DriveMode::Cst => out.u,
         };
+        if fresh && !self.safe_state() {
+            self.frozen_checks(frame, theta_d, watched, out.x_fb);
+        }
         self.check_output(watched, frame);
         if !self.safe_state() {
             self.io.target(out.theta_cmd);
