@@ -259,7 +259,7 @@ fn hostile_dc_registers_never_give_a_sync0_event_in_the_past() {
     let edge = [0, 1, u64::MAX, u64::MAX - 1, 1 << 63, (1 << 63) - 1];
     for round in 0..20_000u32 {
         let pick = |r: u64, k: u32| {
-            if k % 3 == 0 {
+            if k.is_multiple_of(3) {
                 edge[(r % 6) as usize]
             } else {
                 r
