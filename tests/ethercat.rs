@@ -413,8 +413,8 @@ fn cyclic_synchronous_position_on_a_described_chain_keeps_the_dual_loops_gain() 
         assert_eq!(doc["outcome"], "completed", "{doc}");
         roll.push(rms(&doc, s, "computed", "roll_deg"));
     }
-    // Measured: single 0.55°, dual 0.41°, double-dual 0.41–0.43° (under CST 1.31°, 0.88°,
-    // 0.40°). The drive's own integral takes out the friction error that the task-space
+    // Measured (`scripts/ethercat-modes`): single 0.55°, dual 0.41°, double-dual 0.41–0.43°
+    // (under CST 1.31°, 0.88°, 0.40°). The drive's own integral takes out the friction error that the task-space
     // integral takes out under CST, so the two outer loops end level under CSP; the link-side
     // loop's gain over the motor encoder alone remains.
     for outer in &roll[1..] {

@@ -2,11 +2,9 @@
 //! mapping over CoE, OP) and then cycles it at the loop's rate, taking the newest command from
 //! the console's ring and handing back each cycle's reading.
 
-use super::cia402::{cw, mode, obj};
+use super::cia402::{cw, mode, obj, torque_on};
 use super::description::{RigDescription, SUBDEVICES};
-use super::pdo::{
-    check, decode, outputs, torque_on, Cmd, Decoded, Group, Reading, Scale, PDI, RX_MAPPING,
-};
+use super::pdo::{check, decode, outputs, Cmd, Decoded, Group, Reading, Scale, PDI, RX_MAPPING};
 use super::timing::BusTiming;
 use crate::live::drive::{Controlword, DriveState};
 use crate::live::io::DriveMode;

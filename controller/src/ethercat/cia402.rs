@@ -63,6 +63,16 @@ pub fn statusword(s: DriveState) -> u16 {
     base | 0x0010 | 0x0200
 }
 
+/// Whether a drive in this state has its torque on (enabled, or stopping on its own).
+pub fn torque_on(s: DriveState) -> bool {
+    matches!(
+        s,
+        DriveState::OperationEnabled
+            | DriveState::QuickStopActive
+            | DriveState::FaultReactionActive
+    )
+}
+
 /// The state a statusword shows (CiA 402's masks; `None` for one no state has).
 pub fn state_of(sw: u16) -> Option<DriveState> {
     use DriveState as S;

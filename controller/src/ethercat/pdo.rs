@@ -54,16 +54,6 @@ pub(super) struct Scale {
     pub(super) rated: f64,
 }
 
-/// Whether a drive in this state has its torque on.
-pub(super) fn torque_on(s: DriveState) -> bool {
-    matches!(
-        s,
-        DriveState::OperationEnabled
-            | DriveState::QuickStopActive
-            | DriveState::FaultReactionActive
-    )
-}
-
 /// The drives' outputs as mapped: controlword, target torque, target position, mode.
 pub(super) const RX_MAPPING: [u32; 4] = [0x6040_0010, 0x6071_0010, 0x607A_0020, 0x6060_0008];
 
@@ -143,7 +133,7 @@ pub(super) fn check(
 /// position): its CiA 402 controlword for the state it is in (or `word`, a fault reset's), and
 /// the target torque of the voltage or the target position of θ_cmd (while it enables, or
 /// without a finite target in range, a hold where the joint was when the hold began, kept in
-/// `held`).
+/// `held` while the drive stays enabled).
 pub(super) fn outputs(
     (cmd, word): (Cmd, Option<u16>),
     (k, held): (usize, &mut Option<i32>),
@@ -175,8 +165,17 @@ pub(super) fn outputs(
         .target
         .map(|t| t[k] * s.gear * s.counts / std::f64::consts::TAU)
         .filter(|c| c.is_finite() && c.abs() < 2.0e9);
-    // A hold is at the position where it began (`held`), not wherever the joint has crept to.
-    let mut hold_at = || *held.get_or_insert(last.positions[k]);
+    // A hold is at the position where it began (`held`), not wherever the joint has crept to;
+    // it begins once the drive is enabled. Until then (enabling, stopped, off) the target is
+    // where the joint is, so that an enable starts there (commanded = actual).
+    let mut hold_at = || {
+        if state == S::OperationEnabled {
+            *held.get_or_insert(last.positions[k])
+        } else {
+            *held = None;
+            last.positions[k]
+        }
+    };
     let (m, torque, target) = if hold {
         (mode::CSP, 0i16, hold_at())
     } else if m == DriveMode::Csp {
@@ -366,6 +365,25 @@ mod tests {
         }
         outputs((cmd(Some([rad; 3])), None), (1, &mut held), &crept, &s, csp);
         assert_eq!(held, None);
+        // Regression: a hold latched before a stop outlived it. A CSP drive quick-stopped and
+        // switched off away from its last hold was enabled again onto that old position (a
+        // jerk back). A drive without torque holds nothing: the next enable starts where the
+        // joint is (commanded = actual).
+        let off = Cmd {
+            word: Controlword(Controlword::DISABLE),
+            ..cmd(None)
+        };
+        let mut stopped = crept;
+        stopped.positions[1] = 700;
+        outputs((off, None), (1, &mut held), &crept, &s, csp);
+        stopped.drives[1] = DriveState::SwitchOnDisabled;
+        outputs((off, None), (1, &mut held), &stopped, &s, csp);
+        let o = outputs((enabling, None), (1, &mut held), &stopped, &s, csp);
+        assert_eq!(
+            mode_and_target(o),
+            (mode::CSP, 0, 700),
+            "enabled where it is"
+        );
         let o = out(cmd(Some([rad; 3])), 2, &last, (&p, DriveMode::Cst));
         let (m, torque, _) = mode_and_target(o);
         assert_eq!(m, mode::CST);

@@ -6,7 +6,7 @@
 //! [`crate::live::axis`]'s hold and quick-stop profile; a drive whose ESC leaves OP while it
 //! has torque on runs its fault reaction and latches [`COMM_FAULT`].
 
-use super::cia402::{self, mode, obj, Axis};
+use super::cia402::{self, mode, obj, torque_on, Axis};
 pub use super::description::{
     vendor, DRIVE_PRODUCT, IMU_PRODUCT, LINK_COUNTS, TABLET_PRODUCT, VENDOR,
 };
@@ -343,13 +343,4 @@ fn micro(v: f64) -> i32 {
     } else {
         NO_READING
     }
-}
-
-fn torque_on(s: DriveState) -> bool {
-    matches!(
-        s,
-        DriveState::OperationEnabled
-            | DriveState::QuickStopActive
-            | DriveState::FaultReactionActive
-    )
 }
